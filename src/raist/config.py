@@ -1,0 +1,31 @@
+"""Configuration dataclasses. Defaults are the paper's values (RAIST, Sec. III and V-C)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from raist.data.vocab import CAUSE_CLASSES, GOALS
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The RAIST network (paper Sec. III-C); each flag switches one contribution off for ablations."""
+
+    input_dim: int = 256  # size of the appearance features a_i^t coming from the backbone
+    hidden_dim: int = 256  # D: embedding size of the graph layers (paper: 256)
+    pos_embed_dim: int = 5  # d: size of theta_m(p) fed to the Fourier mapping (paper: 5)
+    fourier_features: int = 30  # k: rows of B, so gamma() has 2k outputs (paper: 30)
+    fourier_sigma: float = 10.0  # sigma of B ~ N(0, sigma^2) (paper: 10, after Tancik et al.)
+    fourier_seed: int = 0  # seed of the fixed random matrix B
+    distance_threshold: float = 3.0  # mu: edges only between nodes at most this far apart
+    # [position units: relative depth in the paper; metres on the simulated benchmark]
+    temporal_kernel: int = 3  # tau: frames spanned by the temporal convolution (paper: 3)
+    num_layers: int = 3  # ST-GCN layers (paper: 3)
+    num_goals: int = len(GOALS)  # classes of the tactical-behaviour head
+    num_causes: int = len(CAUSE_CLASSES)  # classes of the cause head ("none" + causes)
+    dropout: float = 0.0  # dropout before the classifier heads
+    temporal_conv: bool = True  # off: no temporal message passing (pure spatial GCN)
+    context: bool = True  # off: a_i^t is used without the static-scene product a * c
+    vulnerability_weights: bool = True  # off: one theta and one temporal conv for all classes
+    fourier_mapping: bool = True  # off: f_p uses W_p on the raw sum theta_i + theta_j
+    distance_gate: bool = True  # off: every pair of valid nodes may interact

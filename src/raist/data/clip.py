@@ -1,0 +1,465 @@
+"""The Clip contract: one ego vehicle, T frames, N tracked road agents.
+
+Every source (the SUMO benchmark, a dashcam video, an HDD session) produces ``Clip`` objects and
+every consumer (features, model, risk identification, metrics) reads them. Arrays are numpy;
+shapes are part of the API:
+
+======================  ====================  =================================================
+field                   shape / dtype         meaning
+======================  ====================  =================================================
+``intrinsics``          float32 [3, 3]        camera matrix K (pixels)
+``frames``              uint8 [T, H, W, 3]    RGB frames, optional once features are cached
+``depth``               float32 [T, H, W]     depth along the optical axis, optional
+``instance``            int32 [T, H, W]       track index + 1 per pixel (0 = background), optional
+``ego_speed``           float32 [T]           ego speed [m/s], NaN where unknown
+``tracks.track_ids``    int64 [N]             stable ids within the clip (unique)
+``tracks.category``     int64 [N]             index into ``vocab.CATEGORIES``
+``tracks.boxes``        float32 [N, T, 4]     x1, y1, x2, y2 [px]; ignored where not present
+``tracks.present``      bool [N, T]           tracklet presence r_i
+``tracks.position``     float32 [N, T, 3]     camera frame [m or relative-depth units]:
+                                              x right, y down, z forward
+``tracks.visibility``   float32 [N, T]        visible fraction of the box in [0, 1]
+                                              (0 = outside the view or fully occluded)
+``labels.stimulus``     int64 [T]             index into ``vocab.STIMULI`` per frame
+``labels.goal``         str                   tactical behaviour, one of ``vocab.GOALS``
+``labels.cause``        str | None            one of ``vocab.CAUSES``; None for Go clips
+``labels.risk_ids``     tuple[int, ...]       track ids of the causal risk object(s)
+``labels.risk_groups``  tuple[tuple[int]]     minimal sets of track ids whose joint removal
+                                              frees the ego
+``labels.key_frame``    int                   frame the behaviour and risk labels refer to
+``features.agent``      float32 [N, T, D]     appearance a_i^t per track
+``features.ego``        float32 [T, D]        global video feature (the ego node)
+``features.context``    float32 [T, D]        static-scene context c^t, optional
+======================  ====================  =================================================
+
+The ego is not a track: the model adds it as node 0 at the origin.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from raist.data.vocab import CATEGORIES, CAUSES, GOALS, STIMULI, VULNERABLE_INDICES
+from raist.io import atomic_write
+
+#: Version of the single-clip ``.npz`` layout written by ``save_clip``.
+CLIP_FORMAT_VERSION = 1
+
+
+class ClipValidationError(ValueError):
+    """A clip field has the wrong shape, dtype or value; the message names field and fix."""
+
+
+def _fail(clip_id: str, name: str, expected: str, got: str, fix: str = "") -> None:
+    msg = f"clip {clip_id!r}: field {name!r} expected {expected}, got {got}"
+    if fix:
+        msg += f"; {fix}"
+    raise ClipValidationError(msg)
+
+
+def _shape_str(array: Any) -> str:
+    if isinstance(array, np.ndarray):
+        return f"shape {tuple(array.shape)} dtype {array.dtype}"
+    return f"{type(array).__name__}"
+
+
+def _check_array(
+    clip_id: str, name: str, array: Any, shape: tuple[int | None, ...], kind: str
+) -> np.ndarray:
+    """Check ndim, sizes (None = any) and dtype kind ('f', 'i', 'b', 'u')."""
+    expected = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
+    if not isinstance(array, np.ndarray):
+        _fail(clip_id, name, f"a numpy array of shape {expected}", _shape_str(array))
+    if array.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, array.shape, strict=False)
+    ):
+        _fail(clip_id, name, f"shape {expected}", f"shape {tuple(array.shape)}")
+    kinds = {"f": "fc", "i": "iu", "b": "b", "u": "u"}[kind]
+    if array.dtype.kind not in kinds:
+        names = {"f": "float", "i": "integer", "b": "bool", "u": "uint8"}
+        _fail(clip_id, name, f"{names[kind]} dtype", f"dtype {array.dtype}")
+    return array
+
+
+@dataclass
+class Tracks:
+    """The N road agents of a clip (see the module docstring for shapes)."""
+
+    track_ids: np.ndarray
+    category: np.ndarray
+    boxes: np.ndarray
+    present: np.ndarray
+    position: np.ndarray
+    visibility: np.ndarray | None = None
+
+    @property
+    def num_agents(self) -> int:
+        """N, the number of tracks."""
+        return int(self.track_ids.shape[0])
+
+    @property
+    def vulnerable(self) -> np.ndarray:
+        """Bool [N]: person or bicycle (m = 1)."""
+        return np.isin(self.category, sorted(VULNERABLE_INDICES))
+
+    @staticmethod
+    def empty(num_frames: int) -> Tracks:
+        """Tracks of a clip with no road agents."""
+        return Tracks(
+            track_ids=np.zeros(0, np.int64),
+            category=np.zeros(0, np.int64),
+            boxes=np.zeros((0, num_frames, 4), np.float32),
+            present=np.zeros((0, num_frames), bool),
+            position=np.zeros((0, num_frames, 3), np.float32),
+            visibility=np.zeros((0, num_frames), np.float32),
+        )
+
+    def index_of(self, track_id: int) -> int:
+        """Row of ``track_id`` in the arrays.
+
+        Raises:
+            KeyError: naming the known ids.
+        """
+        hits = np.flatnonzero(self.track_ids == track_id)
+        if hits.size == 0:
+            raise KeyError(f"track id {track_id} not in clip; known ids {self.track_ids.tolist()}")
+        return int(hits[0])
+
+    def select(self, rows: np.ndarray | list[int]) -> Tracks:
+        """A copy holding only ``rows`` (in that order)."""
+        idx = np.asarray(rows, dtype=np.int64)
+        return Tracks(
+            track_ids=self.track_ids[idx].copy(),
+            category=self.category[idx].copy(),
+            boxes=self.boxes[idx].copy(),
+            present=self.present[idx].copy(),
+            position=self.position[idx].copy(),
+            visibility=None if self.visibility is None else self.visibility[idx].copy(),
+        )
+
+
+@dataclass
+class Labels:
+    """Behaviour and risk labels of a clip."""
+
+    stimulus: np.ndarray
+    goal: str = "cruising"
+    cause: str | None = None
+    risk_ids: tuple[int, ...] = ()
+    risk_groups: tuple[tuple[int, ...], ...] = ()
+    key_frame: int = -1
+
+    @property
+    def is_stop(self) -> bool:
+        """True when the key frame's stimulus is Stop or Deviate (the Stop class of Stop/Go)."""
+        return int(self.stimulus[self.key_frame]) != STIMULI.index("go")
+
+
+@dataclass
+class Features:
+    """Per-node features of a clip, from a video backbone (see the module docstring)."""
+
+    agent: np.ndarray
+    ego: np.ndarray
+    context: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        """D, the feature size."""
+        return int(self.ego.shape[-1])
+
+
+@dataclass
+class Clip:
+    """One clip of T frames: the data contract of raist.
+
+    Construction validates every field and raises ``ClipValidationError`` naming the field,
+    the expected shape and what came. ``key_frame`` -1 is normalised to T - 1.
+    """
+
+    clip_id: str
+    intrinsics: np.ndarray
+    tracks: Tracks
+    ego_speed: np.ndarray
+    labels: Labels | None = None
+    features: Features | None = None
+    frames: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    instance: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @property
+    def num_frames(self) -> int:
+        """T."""
+        return int(self.ego_speed.shape[0])
+
+    @property
+    def num_agents(self) -> int:
+        """N."""
+        return self.tracks.num_agents
+
+    @property
+    def key_frame(self) -> int:
+        """The labelled frame (the last when there are no labels)."""
+        return self.labels.key_frame if self.labels is not None else self.num_frames - 1
+
+    def validate(self) -> None:
+        """Check every field; see the class docstring."""
+        cid = self.clip_id
+        if not isinstance(cid, str) or not cid:
+            raise ClipValidationError(f"clip_id must be a non-empty string, got {cid!r}")
+        _check_array(cid, "ego_speed", self.ego_speed, (None,), "f")
+        T = self.num_frames
+        if T < 1:
+            _fail(cid, "ego_speed", "at least one frame", "0 frames")
+        K = _check_array(cid, "intrinsics", self.intrinsics, (3, 3), "f")
+        if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+            _fail(cid, "intrinsics", "a finite K with fx, fy > 0", f"{K.tolist()}")
+        self._validate_tracks(T)
+        if self.labels is not None:
+            self._validate_labels(T)
+        if self.features is not None:
+            self._validate_features(T)
+        self._validate_images(T)
+
+    def _validate_tracks(self, T: int) -> None:
+        cid, tr = self.clip_id, self.tracks
+        if not isinstance(tr, Tracks):
+            _fail(cid, "tracks", "a Tracks", type(tr).__name__)
+        ids = _check_array(cid, "tracks.track_ids", tr.track_ids, (None,), "i")
+        N = ids.shape[0]
+        if np.unique(ids).size != N:
+            _fail(cid, "tracks.track_ids", "unique ids", f"duplicates in {ids.tolist()}")
+        cat = _check_array(cid, "tracks.category", tr.category, (N,), "i")
+        if N and (cat.min() < 0 or cat.max() >= len(CATEGORIES)):
+            _fail(cid, "tracks.category", f"indices into {CATEGORIES}", f"{cat.tolist()}")
+        present = _check_array(cid, "tracks.present", tr.present, (N, T), "b")
+        boxes = _check_array(cid, "tracks.boxes", tr.boxes, (N, T, 4), "f")
+        pos = _check_array(cid, "tracks.position", tr.position, (N, T, 3), "f")
+        never = np.flatnonzero(~present.any(axis=1)) if N else np.zeros(0, np.int64)
+        if never.size:
+            _fail(
+                cid,
+                "tracks.present",
+                "every track present in at least one frame",
+                f"track ids {ids[never].tolist()} never present",
+                "drop those tracks",
+            )
+        for name, arr in (("tracks.position", pos), ("tracks.boxes", boxes)):
+            bad = ~np.isfinite(arr).all(axis=-1) & present
+            if bad.any():
+                n, t = np.argwhere(bad)[0]
+                _fail(
+                    cid,
+                    name,
+                    "finite values wherever the track is present",
+                    f"NaN/inf for track id {int(ids[n])} at frame {int(t)} "
+                    f"({int(bad.sum())} entries in all)",
+                    "mark those frames as not present or fix the values",
+                )
+        if tr.visibility is not None:
+            vis = _check_array(cid, "tracks.visibility", tr.visibility, (N, T), "f")
+            if np.any((vis < 0) | (vis > 1) | ~np.isfinite(vis)):
+                _fail(cid, "tracks.visibility", "values in [0, 1]", "values outside")
+
+    def _validate_labels(self, T: int) -> None:
+        cid, lab = self.clip_id, self.labels
+        assert lab is not None
+        stim = _check_array(cid, "labels.stimulus", lab.stimulus, (T,), "i")
+        if stim.min() < 0 or stim.max() >= len(STIMULI):
+            _fail(cid, "labels.stimulus", f"indices into {STIMULI}", f"{stim.tolist()}")
+        if lab.goal not in GOALS:
+            _fail(cid, "labels.goal", f"one of {GOALS}", repr(lab.goal))
+        if lab.cause is not None and lab.cause not in CAUSES:
+            _fail(cid, "labels.cause", f"None or one of {CAUSES}", repr(lab.cause))
+        if lab.key_frame < 0:
+            lab.key_frame += T
+        if not 0 <= lab.key_frame < T:
+            _fail(cid, "labels.key_frame", f"a frame index in [0, {T})", str(lab.key_frame))
+        known = set(self.tracks.track_ids.tolist())
+        lab.risk_ids = tuple(int(i) for i in lab.risk_ids)
+        lab.risk_groups = tuple(tuple(int(i) for i in g) for g in lab.risk_groups)
+        for name, ids in (("labels.risk_ids", lab.risk_ids),) + tuple(
+            ("labels.risk_groups", g) for g in lab.risk_groups
+        ):
+            missing = sorted(set(ids) - known)
+            if missing:
+                _fail(cid, name, "ids of tracks in the clip", f"unknown ids {missing}")
+
+    def _validate_features(self, T: int) -> None:
+        cid, feat = self.clip_id, self.features
+        assert feat is not None
+        ego = _check_array(cid, "features.ego", feat.ego, (T, None), "f")
+        D = ego.shape[1]
+        agent = _check_array(cid, "features.agent", feat.agent, (self.num_agents, T, D), "f")
+        arrays = [("features.ego", ego), ("features.agent", agent)]
+        if feat.context is not None:
+            arrays.append(("features.context", _check_array(
+                cid, "features.context", feat.context, (T, D), "f")))
+        for name, arr in arrays:
+            if not np.isfinite(arr).all():
+                _fail(cid, name, "finite values", "NaN/inf", "re-extract the features")
+
+    def _validate_images(self, T: int) -> None:
+        cid = self.clip_id
+        hw: tuple[int, int] | None = None
+        if self.frames is not None:
+            fr = _check_array(cid, "frames", self.frames, (T, None, None, 3), "u")
+            if fr.dtype != np.uint8:
+                _fail(cid, "frames", "dtype uint8", f"dtype {fr.dtype}")
+            hw = (fr.shape[1], fr.shape[2])
+        for name, kind in (("depth", "f"), ("instance", "i")):
+            arr = getattr(self, name)
+            if arr is None:
+                continue
+            shape = (T, *hw) if hw is not None else (T, None, None)
+            arr = _check_array(cid, name, arr, shape, kind)
+            hw = hw or (arr.shape[1], arr.shape[2])
+
+    def without_tracks(self, track_ids: list[int] | tuple[int, ...]) -> Clip:
+        """The same clip built without the given tracks (features and labels follow).
+
+        Risk labels that name a removed track are dropped from the copy.
+        """
+        drop = set(int(i) for i in track_ids)
+        keep = [n for n, tid in enumerate(self.tracks.track_ids.tolist()) if tid not in drop]
+        feats = self.features
+        if feats is not None:
+            feats = Features(feats.agent[keep].copy(), feats.ego.copy(),
+                             None if feats.context is None else feats.context.copy())
+        labels = self.labels
+        if labels is not None:
+            labels = dataclasses.replace(
+                labels,
+                risk_ids=tuple(i for i in labels.risk_ids if i not in drop),
+                risk_groups=tuple(g for g in labels.risk_groups if not set(g) & drop),
+            )
+        return dataclasses.replace(self, tracks=self.tracks.select(keep), features=feats,
+                                   labels=labels)
+
+
+# --------------------------------------------------------------------------- save / load
+
+
+def save_clip(clip: Clip, path: str | os.PathLike[str], *, include_images: bool = True) -> None:
+    """Write one clip to ``path`` (``.npz``, readable with plain numpy) atomically.
+
+    Keys: ``intrinsics``, ``ego_speed``, ``track_ids``, ``category``, ``boxes``, ``present``,
+    ``position``, ``visibility`` (optional), ``stimulus`` (optional), ``feat_agent``, ``feat_ego``,
+    ``feat_context`` (optional), ``frames``, ``depth``, ``instance`` (optional), and ``meta``: a
+    UTF-8 JSON string with ``format_version``, ``clip_id``, the scalar labels and ``meta``.
+    """
+    tr = clip.tracks
+    arrays: dict[str, np.ndarray] = {
+        "intrinsics": clip.intrinsics.astype(np.float32),
+        "ego_speed": clip.ego_speed.astype(np.float32),
+        "track_ids": tr.track_ids.astype(np.int64),
+        "category": tr.category.astype(np.int64),
+        "boxes": tr.boxes.astype(np.float32),
+        "present": tr.present.astype(bool),
+        "position": tr.position.astype(np.float32),
+    }
+    if tr.visibility is not None:
+        arrays["visibility"] = tr.visibility.astype(np.float32)
+    header: dict[str, Any] = {
+        "format_version": CLIP_FORMAT_VERSION,
+        "clip_id": clip.clip_id,
+        "meta": clip.meta,
+        "labels": None,
+    }
+    if clip.labels is not None:
+        lab = clip.labels
+        arrays["stimulus"] = lab.stimulus.astype(np.int64)
+        header["labels"] = {
+            "goal": lab.goal,
+            "cause": lab.cause,
+            "risk_ids": list(lab.risk_ids),
+            "risk_groups": [list(g) for g in lab.risk_groups],
+            "key_frame": lab.key_frame,
+        }
+    if clip.features is not None:
+        arrays["feat_agent"] = clip.features.agent.astype(np.float32)
+        arrays["feat_ego"] = clip.features.ego.astype(np.float32)
+        if clip.features.context is not None:
+            arrays["feat_context"] = clip.features.context.astype(np.float32)
+    if include_images:
+        for name in ("frames", "depth", "instance"):
+            value = getattr(clip, name)
+            if value is not None:
+                arrays[name] = np.asarray(value)
+    arrays["meta"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
+    with atomic_write(path) as handle:
+        np.savez(handle, **arrays)  # type: ignore[arg-type]
+
+
+def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
+    """Read a clip written by ``save_clip``.
+
+    Raises:
+        FileNotFoundError: when ``path`` does not exist.
+        ClipValidationError: when the file is not a clip file or holds invalid fields.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"clip file {p} does not exist")
+    try:
+        data = np.load(p, allow_pickle=False)
+        header = json.loads(bytes(data["meta"]).decode("utf-8"))
+    except (OSError, ValueError, KeyError) as err:
+        raise ClipValidationError(
+            f"{p} is not a raist clip file ({err}); re-create it with save_clip or raist simulate"
+        ) from err
+    if header.get("format_version") != CLIP_FORMAT_VERSION:
+        raise ClipValidationError(
+            f"{p}: clip format version {header.get('format_version')} is not supported "
+            f"(this raist reads version {CLIP_FORMAT_VERSION})"
+        )
+    files = set(data.files)
+
+    def opt(name: str) -> np.ndarray | None:
+        return data[name] if name in files else None
+
+    tracks = Tracks(
+        track_ids=data["track_ids"],
+        category=data["category"],
+        boxes=data["boxes"],
+        present=data["present"],
+        position=data["position"],
+        visibility=opt("visibility"),
+    )
+    labels = None
+    if header.get("labels") is not None:
+        lab = header["labels"]
+        labels = Labels(
+            stimulus=data["stimulus"],
+            goal=lab["goal"],
+            cause=lab["cause"],
+            risk_ids=tuple(lab["risk_ids"]),
+            risk_groups=tuple(tuple(g) for g in lab["risk_groups"]),
+            key_frame=int(lab["key_frame"]),
+        )
+    features = None
+    if "feat_ego" in files:
+        features = Features(data["feat_agent"], data["feat_ego"], opt("feat_context"))
+    return Clip(
+        clip_id=header["clip_id"],
+        intrinsics=data["intrinsics"],
+        tracks=tracks,
+        ego_speed=data["ego_speed"],
+        labels=labels,
+        features=features,
+        frames=opt("frames") if images else None,
+        depth=opt("depth") if images else None,
+        instance=opt("instance") if images else None,
+        meta=header.get("meta") or {},
+    )
