@@ -88,7 +88,7 @@ def _check_array(
     return array
 
 
-@dataclass
+@dataclass(eq=False)
 class Tracks:
     """The N road agents of a clip (see the module docstring for shapes)."""
 
@@ -145,7 +145,7 @@ class Tracks:
         )
 
 
-@dataclass
+@dataclass(eq=False)
 class Labels:
     """Behaviour and risk labels of a clip."""
 
@@ -162,7 +162,7 @@ class Labels:
         return int(self.stimulus[self.key_frame]) != STIMULI.index("go")
 
 
-@dataclass
+@dataclass(eq=False)
 class Features:
     """Per-node features of a clip, from a video backbone (see the module docstring)."""
 
@@ -176,7 +176,7 @@ class Features:
         return int(self.ego.shape[-1])
 
 
-@dataclass
+@dataclass(eq=False)
 class Clip:
     """One clip of T frames: the data contract of raist.
 

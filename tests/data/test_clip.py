@@ -1,0 +1,146 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from raist.data.clip import (
+    Clip,
+    ClipValidationError,
+    Features,
+    Labels,
+    Tracks,
+    load_clip,
+    save_clip,
+)
+from tests.conftest import make_clip
+
+
+def test_key_frame_defaults_to_last(clip):
+    assert clip.key_frame == clip.num_frames - 1
+    assert clip.labels.is_stop
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "needle"),
+    [
+        ("boxes", np.zeros((3, 4, 4), np.float32), "tracks.boxes"),
+        ("position", np.zeros((3, 5, 2), np.float32), "tracks.position"),
+        ("present", np.ones((3, 5), np.float32), "bool dtype"),
+        ("category", np.array([0, 1, 9]), "tracks.category"),
+        ("track_ids", np.array([1, 1, 2]), "unique"),
+    ],
+)
+def test_bad_track_fields_name_the_field(clip, field, value, needle):
+    tracks = dataclasses.replace(clip.tracks, **{field: value})
+    with pytest.raises(ClipValidationError, match=needle):
+        dataclasses.replace(clip, tracks=tracks)
+
+
+def test_nan_position_where_present_is_rejected_with_track_and_frame(clip):
+    pos = clip.tracks.position.copy()
+    pos[1, 0, 2] = np.nan
+    with pytest.raises(ClipValidationError, match=r"track id 11 at frame 0"):
+        dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, position=pos))
+
+
+def test_nan_position_where_absent_is_allowed(clip):
+    pos = clip.tracks.position.copy()
+    present = clip.tracks.present.copy()
+    present[1, 3] = False
+    pos[1, 3] = np.nan
+    dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, position=pos,
+                                                         present=present))
+
+
+def test_track_never_present_is_rejected(clip):
+    present = clip.tracks.present.copy()
+    present[2] = False
+    with pytest.raises(ClipValidationError, match="never present"):
+        dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, present=present))
+
+
+def test_labels_and_features_are_checked(clip):
+    with pytest.raises(ClipValidationError, match="labels.goal"):
+        dataclasses.replace(clip, labels=dataclasses.replace(clip.labels, goal="flying"))
+    with pytest.raises(ClipValidationError, match="unknown ids"):
+        dataclasses.replace(clip, labels=dataclasses.replace(clip.labels, risk_ids=(99,)))
+    feats = Features(clip.features.agent[:, :, :4], clip.features.ego)
+    with pytest.raises(ClipValidationError, match="features.agent"):
+        dataclasses.replace(clip, features=feats)
+    bad = clip.features.ego.copy()
+    bad[0, 0] = np.inf
+    with pytest.raises(ClipValidationError, match="features.ego"):
+        dataclasses.replace(clip, features=Features(clip.features.agent, bad))
+
+
+def test_frames_must_be_uint8_rgb(clip):
+    with pytest.raises(ClipValidationError, match="frames"):
+        dataclasses.replace(clip, frames=np.zeros((5, 8, 8, 3), np.float32))
+    with pytest.raises(ClipValidationError, match="depth"):
+        dataclasses.replace(clip, frames=np.zeros((5, 8, 8, 3), np.uint8),
+                            depth=np.zeros((5, 8, 9), np.float32))
+
+
+def test_clip_without_agents_is_valid():
+    T = 4
+    c = Clip("empty", np.eye(3, dtype=np.float32), Tracks.empty(T), np.zeros(T, np.float32))
+    assert c.num_agents == 0
+
+
+def test_without_tracks_drops_rows_features_and_risk_labels(clip):
+    c = clip.without_tracks([10])
+    assert c.tracks.track_ids.tolist() == [11, 12]
+    np.testing.assert_array_equal(c.features.agent, clip.features.agent[1:])
+    assert c.labels.risk_ids == ()
+    assert clip.labels.risk_ids == (10,)  # the original is untouched
+
+
+def test_save_load_round_trip(tmp_path, clip):
+    frames = np.random.default_rng(0).integers(0, 255, (5, 6, 7, 3), dtype=np.uint8)
+    clip = dataclasses.replace(clip, frames=frames, meta={"family": "grid", "evidence": [1.5]})
+    path = tmp_path / "c.npz"
+    save_clip(clip, path)
+    back = load_clip(path)
+    for name in ("track_ids", "category", "boxes", "present", "position", "visibility"):
+        np.testing.assert_array_equal(getattr(back.tracks, name), getattr(clip.tracks, name))
+    np.testing.assert_array_equal(back.features.context, clip.features.context)
+    np.testing.assert_array_equal(back.frames, frames)
+    np.testing.assert_array_equal(back.labels.stimulus, clip.labels.stimulus)
+    for name in ("goal", "cause", "risk_ids", "risk_groups", "key_frame"):
+        assert getattr(back.labels, name) == getattr(clip.labels, name)
+    assert back.meta == clip.meta
+    assert load_clip(path, images=False).frames is None
+    # readable without raist
+    raw = np.load(path)
+    assert json.loads(bytes(raw["meta"]))["clip_id"] == "c0"
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_clip(tmp_path / "nope.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ClipValidationError, match="not a raist clip file"):
+        load_clip(bad)
+
+
+def test_save_is_atomic_on_failure(tmp_path, clip):
+    path = tmp_path / "c.npz"
+    save_clip(clip, path)
+    before = path.read_bytes()
+    broken = make_clip()
+    broken.meta = {"x": object()}  # not JSON-serialisable
+    with pytest.raises(TypeError):
+        save_clip(broken, path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["c.npz"]
+
+
+def test_labels_default_key_frame_negative_index():
+    T = 3
+    tracks = Tracks(np.array([1]), np.array([2]), np.zeros((1, T, 4), np.float32),
+                    np.ones((1, T), bool), np.zeros((1, T, 3), np.float32))
+    lab = Labels(np.array([0, 1, 0]), key_frame=-2)
+    c = Clip("k", np.eye(3, dtype=np.float32), tracks, np.zeros(T, np.float32), lab)
+    assert c.key_frame == 1 and c.labels.is_stop
