@@ -29,3 +29,24 @@ class ModelConfig:
     vulnerability_weights: bool = True  # off: one theta and one temporal conv for all classes
     fourier_mapping: bool = True  # off: f_p uses W_p on the raw sum theta_i + theta_j
     distance_gate: bool = True  # off: every pair of valid nodes may interact
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training of the network (paper Sec. V-C: Adam, lr 1e-3, 40 epochs in its Fig. 3)."""
+
+    epochs: int = 40  # passes over the training split
+    batch_size: int = 32  # clips per optimisation step
+    learning_rate: float = 1e-3  # Adam initial learning rate (paper: 0.001)
+    weight_decay: float = 0.0  # Adam L2 penalty (paper: Adam defaults)
+    stop_weight: float = 1.0  # weight of the Stop/Go loss (the task risk identification uses)
+    goal_weight: float = 1.0  # weight of the tactical-behaviour loss
+    cause_weight: float = 1.0  # weight of the cause loss
+    class_weighting: bool = True  # weight each class by inverse training frequency
+    seed: int = 0  # seed of initialisation, shuffling and splits
+    num_workers: int = 0  # DataLoader worker processes
+    accelerator: str = "auto"  # Lightning accelerator: "cpu", "gpu", "auto"
+    devices: str = "auto"  # Lightning devices: "auto", a count ("4") or a list ("0,1")
+    strategy: str = "auto"  # Lightning strategy: "auto", "ddp", ...
+    precision: str = "32-true"  # Lightning precision, e.g. "16-mixed" on GPUs
+    progress_bar: bool = True  # show Lightning's progress bar

@@ -1,0 +1,138 @@
+"""``raist train``: features for a dataset's splits, Lightning fit, best model file, loss curves."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+
+from raist.config import ModelConfig, TrainConfig
+from raist.data.clip import Clip
+from raist.io import write_json
+from raist.train.checkpoint import save_model
+from raist.train.module import ClipDataModule, RaistModule, class_weights, module_from_configs
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What a training run left behind."""
+
+    best_model: Path  # best.pt: config + weights + record
+    best_checkpoint: Path  # the Lightning checkpoint with the lowest validation loss
+    best_val_loss: float
+    epochs_run: int
+    seconds: float
+    clips_per_second: float  # training throughput (train clips x epochs / fit time)
+
+
+def _devices(value: str) -> Any:
+    if value == "auto":
+        return "auto"
+    if "," in value:
+        return [int(v) for v in value.split(",") if v]
+    return int(value)
+
+
+def fit(
+    train_clips: Sequence[Clip],
+    val_clips: Sequence[Clip],
+    out_dir: str | os.PathLike[str],
+    model_config: ModelConfig,
+    train_config: TrainConfig,
+    *,
+    record: dict[str, Any] | None = None,
+    resume: bool = True,
+) -> TrainResult:
+    """Train the network on clips that carry features; write the run folder.
+
+    Run folder: ``checkpoints/`` (``last.ckpt``, ``best-*.ckpt``), ``logs/metrics.csv``,
+    ``best.pt`` (see ``raist.train.checkpoint``), ``loss_curves.png``, ``train.json``.
+    A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
+
+    Raises:
+        ValueError: when a split is empty or clips lack features or labels.
+    """
+    if not train_clips or not val_clips:
+        raise ValueError(
+            f"training needs clips in both splits, got {len(train_clips)} train and "
+            f"{len(val_clips)} validation clips; simulate more clips or change the split"
+        )
+    missing = [c.clip_id for c in (*train_clips, *val_clips) if c.features is None]
+    if missing:
+        raise ValueError(f"clips without features: {missing[:5]}; extract features first")
+    dim = train_clips[0].features.dim  # type: ignore[union-attr]
+    if dim != model_config.input_dim:
+        model_config = dataclasses.replace(model_config, input_dim=dim)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    L.seed_everything(train_config.seed, workers=True, verbose=False)
+    record = dict(record or {})
+    record.update(n_train=len(train_clips), n_val=len(val_clips))
+    module = module_from_configs(model_config, train_config,
+                                 class_weights(train_clips, model_config), record)
+    data = ClipDataModule(train_clips, val_clips, train_config)
+    ckpt_dir = out / "checkpoints"
+    best_cb = L.pytorch.callbacks.ModelCheckpoint(
+        dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor="val/loss", mode="min",
+        save_top_k=1, save_last=True,
+    )
+    loggers: list[Any] = [L.pytorch.loggers.CSVLogger(out, name="logs", version="")]
+    try:
+        import tensorboard  # noqa: F401
+
+        loggers.append(L.pytorch.loggers.TensorBoardLogger(out, name="tensorboard", version=""))
+    except ImportError:
+        pass
+    trainer = L.Trainer(
+        max_epochs=train_config.epochs,
+        accelerator=train_config.accelerator,
+        devices=_devices(train_config.devices),
+        strategy=train_config.strategy,
+        precision=train_config.precision,  # type: ignore[arg-type]
+        logger=loggers,
+        callbacks=[best_cb],
+        enable_progress_bar=train_config.progress_bar,
+        enable_model_summary=False,
+        log_every_n_steps=1,
+        deterministic=False,
+        num_sanity_val_steps=0,
+    )
+    last = ckpt_dir / "last.ckpt"
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume and last.exists() else None)
+    seconds = time.perf_counter() - start
+    best_path = Path(best_cb.best_model_path or last)
+    best_loss = float(best_cb.best_model_score) if best_cb.best_model_score is not None else float("nan")
+    result = TrainResult(
+        best_model=out / "best.pt",
+        best_checkpoint=best_path,
+        best_val_loss=best_loss,
+        epochs_run=int(trainer.current_epoch),
+        seconds=seconds,
+        clips_per_second=len(train_clips) * max(1, trainer.current_epoch) / max(seconds, 1e-9),
+    )
+    if trainer.is_global_zero:
+        state = torch.load(best_path, map_location="cpu", weights_only=True)
+        weights = {k.removeprefix("model."): v for k, v in state["state_dict"].items()
+                   if k.startswith("model.")}
+        record.update(best_val_loss=best_loss, best_epoch=int(state.get("epoch", -1)),
+                      train_config=dataclasses.asdict(train_config))
+        save_model(result.best_model, weights, model_config, record)
+        metrics_csv = out / "logs" / "metrics.csv"
+        if metrics_csv.exists():
+            from raist.viz.plots import plot_loss_curves
+
+            plot_loss_curves(metrics_csv, out / "loss_curves.png")
+        write_json(out / "train.json", {
+            **{k: str(v) if isinstance(v, Path) else v
+               for k, v in dataclasses.asdict(result).items()},
+            "model_config": dataclasses.asdict(model_config),
+            "record": record,
+        })
+    return result

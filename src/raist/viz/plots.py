@@ -1,0 +1,98 @@
+"""Plots of a run: loss curves (the paper's Fig. 3) and mAcc against the IoU threshold."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections import defaultdict
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from raist.io import atomic_write  # noqa: E402
+
+
+def read_epoch_metrics(metrics_csv: str | os.PathLike[str]) -> dict[str, dict[int, float]]:
+    """Per-epoch values of each column of a Lightning ``metrics.csv``.
+
+    Returns:
+        ``{column: {epoch: value}}`` for every numeric column except ``epoch`` and ``step``.
+    """
+    path = Path(metrics_csv)
+    if not path.is_file():
+        raise FileNotFoundError(f"metrics file {path} does not exist; was the run trained?")
+    out: dict[str, dict[int, float]] = defaultdict(dict)
+    with path.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            if not row.get("epoch"):
+                continue
+            epoch = int(float(row["epoch"]))
+            for key, value in row.items():
+                if key in ("epoch", "step") or value in ("", None):
+                    continue
+                out[key][epoch] = float(value)
+    return dict(out)
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike[str]) -> None:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    with atomic_write(path) as handle:
+        handle.write(buffer.getvalue())
+
+
+def plot_loss_curves(metrics_csv: str | os.PathLike[str], out: str | os.PathLike[str]) -> None:
+    """Training and validation loss per epoch, side by side (as the paper's Fig. 3)."""
+    metrics = read_epoch_metrics(metrics_csv)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for ax, split in zip(axes, ("train", "val"), strict=True):
+        for key, style in ((f"{split}/loss", "-"), (f"{split}/stop_loss", "--"),
+                           (f"{split}/goal_loss", ":"), (f"{split}/cause_loss", "-.")):
+            series = metrics.get(key)
+            if series:
+                epochs = sorted(series)
+                ax.plot(epochs, [series[e] for e in epochs], style, label=key.split("/")[1])
+        ax.set_title("training loss" if split == "train" else "validation loss")
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    _save(fig, out)
+
+
+def plot_macc_vs_iou(
+    curves: Mapping[str, Mapping[str, Mapping[str, float]]], out: str | os.PathLike[str]
+) -> None:
+    """Accuracy against the IoU threshold, one panel per cause, one line per method.
+
+    Args:
+        curves: ``{method: {cause: {"0.50": percent, ...}}}``.
+        out: PNG path.
+    """
+    causes = sorted({c for per in curves.values() for c in per})
+    if not causes:
+        raise ValueError("no accuracy curves to plot")
+    cols = min(4, len(causes))
+    rows = math.ceil(len(causes) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), squeeze=False)
+    for ax, cause in zip(axes.flat, causes, strict=False):
+        for method, per in curves.items():
+            if cause in per:
+                ths = sorted(per[cause], key=float)
+                ax.plot([float(t) for t in ths], [per[cause][t] for t in ths], marker="o",
+                        ms=3, label=method)
+        ax.set_title(cause.replace("_", " "))
+        ax.set_xlabel("IoU threshold")
+        ax.set_ylabel("accuracy (%)")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(causes):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    _save(fig, out)

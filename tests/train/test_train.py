@@ -1,0 +1,88 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from raist.config import ModelConfig, TrainConfig
+from raist.data.batch import collate
+from raist.data.clip import Labels
+from raist.train.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
+from raist.train.module import class_weights
+from raist.train.run import fit
+from tests.conftest import make_clip
+
+TINY = ModelConfig(input_dim=8, hidden_dim=8, num_layers=2)
+FAST = TrainConfig(epochs=2, batch_size=4, progress_bar=False, accelerator="cpu", devices="1")
+
+
+def _clips(n, seed=0):
+    clips = []
+    for i in range(n):
+        c = make_clip(f"c{i}", num_agents=1 + i % 3, seed=seed + i)
+        stim = np.zeros(c.num_frames, np.int64)
+        if i % 2:
+            stim[-1] = 1
+        c.labels = Labels(stim, goal="cruising", cause="congestion" if i % 2 else None,
+                          risk_ids=(10,) if i % 2 else ())
+        clips.append(c)
+    return clips
+
+
+def test_class_weights_are_inverse_frequency():
+    clips = _clips(4)
+    clips[0].labels.stimulus[-1] = 1  # 3 stop, 1 go
+    w = class_weights(clips, TINY)
+    np.testing.assert_allclose(w["stop"], [4 / (2 * 1), 4 / (2 * 3)])
+    assert w["goal"][0] == pytest.approx(1.0)
+
+
+def test_model_file_round_trip(tmp_path):
+    from raist.model import RAIST
+
+    torch.manual_seed(0)
+    model = RAIST(TINY).eval()
+    save_model(tmp_path / "m.pt", model.state_dict(), TINY, {"trained_on": "x"})
+    back, record = load_model(tmp_path / "m.pt")
+    batch = collate(_clips(3))
+    with torch.no_grad():
+        torch.testing.assert_close(back(batch).stop_logits, model(batch).stop_logits)
+    assert record == {"trained_on": "x"}
+    assert read_checkpoint(tmp_path / "m.pt")["model_config"] == TINY
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        read_checkpoint(tmp_path / "none.pt")
+    (tmp_path / "bad.pt").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        read_checkpoint(tmp_path / "bad.pt")
+    torch.save({"a": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a raist checkpoint"):
+        read_checkpoint(tmp_path / "other.pt")
+
+
+def test_fit_writes_run_and_resumes(tmp_path):
+    clips = _clips(12)
+    result = fit(clips[:8], clips[8:], tmp_path / "run", TINY, FAST)
+    run = tmp_path / "run"
+    for name in ("best.pt", "loss_curves.png", "train.json", "logs/metrics.csv",
+                 "checkpoints/last.ckpt"):
+        assert (run / name).is_file(), name
+    assert result.epochs_run == 2
+    # the Lightning checkpoint holds its config and loads with weights_only=True
+    lightning_ckpt = read_checkpoint(result.best_checkpoint)
+    assert lightning_ckpt["model_config"] == TINY
+    model, record = load_model(run / "best.pt")
+    assert record["n_train"] == 8 and np.isfinite(record["best_val_loss"])
+    # resume: two more epochs continue from last.ckpt
+    more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
+    assert more.epochs_run == 4
+    lines = (run / "logs" / "metrics.csv").read_text().splitlines()
+    epochs = {line.split(",")[0] for line in lines[1:]}
+    assert len(lines) > 1 and epochs
+
+
+def test_fit_rejects_empty_split(tmp_path):
+    with pytest.raises(ValueError, match="both splits"):
+        fit(_clips(2), [], tmp_path, TINY, FAST)
