@@ -1,0 +1,223 @@
+"""The RAIST network (paper Sec. III-C): edge function -> ST-GCN layers -> pooled heads.
+
+Layout: ``(B, C, T, V)`` = batch, channels, frames, nodes. Node 0 is the ego: always present,
+non-vulnerable, at the origin, carrying the global video feature. Nodes 1.. are road agents;
+padding and absent (node, frame) entries are masked out everywhere (graph, batch-norm
+statistics, pooling), so masking node i is exactly removing track i from the clip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from raist.config import ModelConfig
+from raist.data.batch import Batch
+from raist.model.layers import STGCNLayer, zero_invalid
+
+
+@dataclass
+class ModelOutput:
+    """What the network returns: logits (softmax is applied by consumers).
+
+    Shapes:
+        stop_logits: (B, 2); index 0 = Go, 1 = Stop.
+        goal_logits: (B, num_goals).
+        cause_logits: (B, num_causes).
+        adjacency: (B, L, T, V, V) the G used by each of the L layers, when requested.
+    """
+
+    stop_logits: Tensor
+    goal_logits: Tensor
+    cause_logits: Tensor
+    adjacency: Tensor | None = None
+
+
+def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueError:
+    msg = f"RAIST input {name!r}: expected {expected}, got shape {tuple(got.shape)} {got.dtype}"
+    return ValueError(msg + (f"; {fix}" if fix else ""))
+
+
+class RAIST(nn.Module):
+    """The risk-aware spatio-temporal graph network.
+
+    Args:
+        config: sizes and off switches (defaults = the paper's).
+    """
+
+    def __init__(self, config: ModelConfig = ModelConfig()) -> None:  # noqa: B008
+        super().__init__()
+        self.config = config
+        dim = config.hidden_dim
+        self.input_proj = (
+            nn.Linear(config.input_dim, dim) if config.input_dim != dim else None
+        )
+        self.layers = nn.ModuleList(STGCNLayer(config) for _ in range(config.num_layers))
+        self.dropout = nn.Dropout(config.dropout)
+        self.stop_head = nn.Linear(dim, 2)
+        self.goal_head = nn.Linear(dim, config.num_goals)
+        self.cause_head = nn.Linear(dim, config.num_causes)
+
+    def forward(self, batch: Batch, *, return_adjacency: bool = False) -> ModelOutput:
+        """Run the network on a collated ``Batch`` (see ``forward_tensors``)."""
+        return self.forward_tensors(
+            batch.appearance,
+            batch.position,
+            batch.mask,
+            batch.vulnerable,
+            batch.context,
+            return_adjacency=return_adjacency,
+        )
+
+    def forward_tensors(
+        self,
+        appearance: Tensor,
+        position: Tensor,
+        mask: Tensor,
+        vulnerable: Tensor,
+        context: Tensor | None = None,
+        *,
+        return_adjacency: bool = False,
+    ) -> ModelOutput:
+        """Run the network on plain tensors.
+
+        Args:
+            appearance: a_i^t; node 0 = the ego's global feature.
+            position: 3-D positions (node 0 is placed at the origin by the model).
+            mask: node v exists at frame t; the ego (node 0) must be present at every frame.
+            vulnerable: m = 1 (person, bicycle); node 0 is treated as non-vulnerable.
+            context: static-scene context c^t, multiplied into the agent nodes' appearance
+                when ``config.context`` is on.
+            return_adjacency: also return the G of every layer.
+
+        Raises:
+            ValueError: naming the input whose shape, dtype or values are wrong.
+
+        Shape:
+            appearance (B, D_in, T, V), position (B, 3, T, V), mask (B, T, V) bool,
+            vulnerable (B, V) bool, context (B, D_in, T) -> logits (B, 2), (B, goals),
+            (B, causes); adjacency (B, L, T, V, V).
+        """
+        features, adjacency = self.encode(appearance, position, mask, vulnerable, context)
+        weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
+        pooled = (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, C)
+        pooled = self.dropout(pooled)
+        return ModelOutput(
+            stop_logits=self.stop_head(pooled),
+            goal_logits=self.goal_head(pooled),
+            cause_logits=self.cause_head(pooled),
+            adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
+        )
+
+    def encode(
+        self,
+        appearance: Tensor,
+        position: Tensor,
+        mask: Tensor,
+        vulnerable: Tensor,
+        context: Tensor | None = None,
+    ) -> tuple[Tensor, list[Tensor]]:
+        """Node features after the last layer, and the G of every layer (before pooling).
+
+        Shape:
+            inputs as ``forward_tensors`` -> (B, D, T, V) and L x (B, T, V, V).
+        """
+        self._check_inputs(appearance, position, mask, vulnerable, context)
+        ego = torch.zeros_like(mask[:1, :1, :])  # (1, 1, V) bool
+        ego[..., 0] = True
+        position = torch.where(mask[:, None] & ~ego[:, None], position, 0.0)  # (B, 3, T, V)
+        vulnerable = vulnerable & ~ego[:, 0]  # (B, V)
+        x = zero_invalid(appearance, mask)  # (B, D_in, T, V)
+        if self.config.context and context is not None:
+            agents = ~ego[:, None]  # (1, 1, 1, V)
+            x = torch.where(agents, x * context[..., None], x)  # (B, D_in, T, V)
+        if self.input_proj is not None:
+            x = self.input_proj(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, D, T, V)
+            x = zero_invalid(x, mask)
+        adjacency: list[Tensor] = []
+        for layer in self.layers:
+            x, g = layer(x, position, mask, vulnerable)  # (B, D, T, V), (B, T, V, V)
+            adjacency.append(g)
+        return x, adjacency
+
+    def _check_inputs(
+        self,
+        appearance: Tensor,
+        position: Tensor,
+        mask: Tensor,
+        vulnerable: Tensor,
+        context: Tensor | None,
+    ) -> None:
+        din = self.config.input_dim
+        if appearance.dim() != 4:
+            raise _shape_error("appearance", "4 dims (B, D_in, T, V)", appearance)
+        B, D, T, V = appearance.shape
+        if din != D:
+            raise _shape_error(
+                "appearance", f"(B, D_in={din}, T, V)", appearance,
+                "use features of config.input_dim channels or set ModelConfig.input_dim",
+            )
+        if B < 1 or T < 1 or V < 1:
+            raise _shape_error("appearance", "B, T, V >= 1 (V includes the ego node)", appearance)
+        if tuple(position.shape) != (B, 3, T, V):
+            raise _shape_error("position", f"(B, 3, T, V) = {(B, 3, T, V)}", position)
+        if tuple(mask.shape) != (B, T, V) or mask.dtype != torch.bool:
+            raise _shape_error("mask", f"bool (B, T, V) = {(B, T, V)}", mask)
+        if tuple(vulnerable.shape) != (B, V) or vulnerable.dtype != torch.bool:
+            raise _shape_error("vulnerable", f"bool (B, V) = {(B, V)}", vulnerable)
+        if context is not None and tuple(context.shape) != (B, din, T):
+            raise _shape_error("context", f"(B, D_in, T) = {(B, din, T)} or None", context)
+        if not bool(mask[:, :, 0].all()):
+            raise ValueError(
+                "RAIST input 'mask': node 0 (the ego) must be present at every frame, "
+                "got mask[:, :, 0] with False entries; build batches with raist.data.collate"
+            )
+        for name, value, valid in (
+            ("position", position, mask[:, None]),
+            ("appearance", appearance, mask[:, None]),
+        ):
+            bad = ~torch.isfinite(value) & valid
+            if bool(bad.any()):
+                b, _, t, v = (int(i) for i in torch.nonzero(bad)[0])
+                raise ValueError(
+                    f"RAIST input {name!r}: expected finite values where mask is True, got "
+                    f"NaN/inf at batch {b}, frame {t}, node {v} ({int(bad.sum())} entries); "
+                    "mark those frames absent in the mask or fix the values"
+                )
+        if context is not None and not bool(torch.isfinite(context).all()):
+            raise ValueError("RAIST input 'context': expected finite values, got NaN/inf")
+
+
+def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
+    """Analytic FLOPs (2 x multiply-adds) of one clip's forward pass.
+
+    Counts the matrix products and convolutions (what ``torch.utils.flop_counter`` counts):
+    input projection, per layer phi, omega, f_a, theta, the Fourier product and W_p, G X, W^a
+    and the temporal convolution, and the three heads. Element-wise work (exp, cos, batch
+    norm, masking) is left out; it is O(T V^2) against the O(T V D^2) of the products.
+
+    Args:
+        config: the network's configuration.
+        num_frames: T.
+        num_nodes: V, nodes including the ego (N agents + 1).
+    """
+    T, V = num_frames, num_nodes
+    D, d, k = config.hidden_dim, config.pos_embed_dim, config.fourier_features
+    nodes = T * V
+    macs = nodes * config.input_dim * D if config.input_dim != D else 0
+    classes = 2 if config.vulnerability_weights else 1
+    per_layer = 2 * nodes * D * D  # phi, omega
+    per_layer += T * V * V * D  # f_a
+    per_layer += nodes * 3 * d * classes  # theta_m
+    if config.fourier_mapping:
+        per_layer += nodes * d * k + T * V * V * 2 * k  # 2 pi B theta; pairwise W_p gamma
+    else:
+        per_layer += nodes * d  # W_p theta per node
+    per_layer += T * V * V * D + nodes * D * D  # G X, W^a
+    kernel = config.temporal_kernel if config.temporal_conv else 1
+    per_layer += nodes * D * D * kernel  # temporal convolution
+    macs += config.num_layers * per_layer
+    macs += D * (2 + config.num_goals + config.num_causes)  # heads
+    return 2 * macs

@@ -1,0 +1,100 @@
+"""Each off switch of ModelConfig changes exactly what it names."""
+
+from __future__ import annotations
+
+import torch
+
+from raist.model.layers import EdgeFunction
+from tests.model.helpers import random_inputs, tiny_config, tiny_model
+
+
+def _logits(model, inp):
+    out = model.forward_tensors(**inp)
+    return torch.cat([out.stop_logits, out.goal_logits, out.cause_logits], dim=1)
+
+
+def test_fourier_mapping_off_leaves_b_unused():
+    inp = random_inputs()
+    for fourier, should_change in ((True, True), (False, False)):
+        model = tiny_model(fourier_mapping=fourier).eval()
+        before = _logits(model, inp)
+        for layer in model.layers:
+            layer.edge.fourier.mul_(1.7)
+        changed = not torch.allclose(before, _logits(model, inp))
+        assert changed == should_change
+    assert tiny_model(fourier_mapping=False).layers[0].edge.w_p.in_features == 3  # d
+
+
+def test_distance_gate_off_lets_a_far_pair_interact():
+    cfg_on, cfg_off = tiny_config(distance_threshold=3.0), tiny_config(
+        distance_threshold=3.0, distance_gate=False)
+    pos = torch.zeros(1, 3, 1, 2)
+    pos[0, 2, 0, 1] = 50.0  # 50 units ahead of the ego
+    mask = torch.ones(1, 1, 2, dtype=torch.bool)
+    vul = torch.zeros(1, 2, dtype=torch.bool)
+    feats = torch.randn(1, 8, 1, 2)
+    graphs = []
+    for cfg in (cfg_on, cfg_off):
+        torch.manual_seed(0)
+        edge = EdgeFunction(8, cfg)
+        with torch.no_grad():
+            edge.theta.weight.zero_()  # f_p independent of position: only the gate differs
+            edge.w_p.bias.fill_(10.0)
+        graphs.append(edge(feats, pos, mask, vul)[0, 0])
+    assert graphs[0][0, 1] == 0 and graphs[0][1, 0] == 0
+    assert graphs[1][0, 1] > 0 and graphs[1][1, 0] > 0
+    torch.testing.assert_close(graphs[0].diagonal(), torch.ones(2))
+
+
+def test_context_off_ignores_context_and_on_uses_it_for_agents_only():
+    inp = random_inputs()
+    other = dict(inp, context=torch.randn_like(inp["context"]))
+    on, off = tiny_model(context=True).eval(), tiny_model(context=False).eval()
+    assert torch.equal(_logits(off, inp), _logits(off, other))
+    assert torch.equal(_logits(off, inp), _logits(off, dict(inp, context=None)))
+    assert not torch.allclose(_logits(on, inp), _logits(on, other))
+    ego_only = random_inputs(V=1)
+    ego_other = dict(ego_only, context=torch.randn_like(ego_only["context"]))
+    torch.testing.assert_close(_logits(on, ego_only), _logits(on, ego_other))
+
+
+def test_temporal_conv_off_keeps_frames_apart():
+    inp = random_inputs(T=6)
+    t = 2
+    poked = dict(inp, appearance=inp["appearance"].clone())
+    poked["appearance"][:, :, t] += 1.0
+    for temporal, others_change in ((False, False), (True, True)):
+        model = tiny_model(temporal_conv=temporal).eval()
+        a, _ = model.encode(**inp)
+        b, _ = model.encode(**poked)
+        diff = (a - b).abs().amax(dim=(0, 1, 3))  # (T,)
+        assert diff[t] > 1e-4
+        others = torch.cat([diff[:t], diff[t + 1:]])
+        assert bool((others > 1e-6).any()) == others_change
+    assert tiny_model(temporal_conv=False).layers[0].temporal.convs[0].kernel_size == (1,)
+
+
+def test_vulnerability_weights_off_shares_theta_and_temporal_conv():
+    inp = random_inputs()
+    flipped = dict(inp, vulnerable=inp["vulnerable"].clone())
+    flipped["vulnerable"][:, 1:] = ~flipped["vulnerable"][:, 1:]
+    shared, separate = (tiny_model(vulnerability_weights=False).eval(),
+                        tiny_model(vulnerability_weights=True).eval())
+    assert torch.equal(_logits(shared, inp), _logits(shared, flipped))
+    assert not torch.allclose(_logits(separate, inp), _logits(separate, flipped))
+    layer_s, layer_v = shared.layers[0], separate.layers[0]
+    assert len(layer_s.temporal.convs) == 1 and len(layer_v.temporal.convs) == 2
+    assert layer_s.edge.theta.out_features == 3 and layer_v.edge.theta.out_features == 6
+
+
+def test_vulnerable_temporal_weights_only_act_on_vulnerable_nodes():
+    inp = random_inputs()
+    none_vul = dict(inp, vulnerable=torch.zeros_like(inp["vulnerable"]))
+    for case, should_change in ((inp, True), (none_vul, False)):
+        model = tiny_model().eval()
+        before, _ = model.encode(**case)
+        with torch.no_grad():
+            for layer in model.layers:
+                layer.temporal.convs[1].weight.mul_(2.0)  # the vulnerable nodes' conv
+        after, _ = model.encode(**case)
+        assert (not torch.equal(before, after)) == should_change
