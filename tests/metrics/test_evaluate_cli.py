@@ -1,0 +1,87 @@
+import json
+
+import numpy as np
+import pytest
+
+from raist.cli import main
+from raist.data.clip import Clip, Labels, Tracks, save_clip
+from raist.data.vocab import STIMULI
+
+K = np.array([[178, 0, 178], [0, 178, 100], [0, 0, 1]], np.float32)
+
+
+def two_agent_clip(clip_id: str, cause: str | None, risk: int | None, near: int) -> Clip:
+    """Tracks 1 and 2 with fixed boxes; ``near`` is the one nearer the camera."""
+    T = 3
+    boxes = np.zeros((2, T, 4), np.float32)
+    boxes[0] = [0, 0, 50, 50]
+    boxes[1] = [100, 0, 150, 50]
+    position = np.zeros((2, T, 3), np.float32)
+    position[:, :, 2] = 20.0
+    position[near - 1, :, 2] = 5.0
+    tracks = Tracks(np.array([1, 2]), np.array([2, 2]), boxes, np.ones((2, T), bool), position)
+    stim = np.full(T, STIMULI.index("stop" if cause else "go"), np.int64)
+    labels = Labels(stim, cause=cause, risk_ids=() if risk is None else (risk,))
+    return Clip(clip_id, K, tracks, np.zeros(T, np.float32), labels)
+
+
+def write_dataset(root) -> None:
+    """Range is right on the crossing-vehicle and congestion clips, wrong on the pedestrian one."""
+    clips = [
+        two_agent_clip("a", "crossing_vehicle", 1, near=1),
+        two_agent_clip("b", "crossing_pedestrian", 2, near=1),
+        two_agent_clip("c", "congestion", 2, near=2),
+        two_agent_clip("d", None, None, near=1),
+    ]
+    for c in clips:
+        save_clip(c, root / "test" / f"{c.clip_id}.npz")
+    save_clip(two_agent_clip("z", "parked_vehicle", 1, near=1), root / "train" / "z.npz")
+
+
+def test_baseline_then_evaluate(tmp_path, capsys):
+    data = tmp_path / "data"
+    write_dataset(data)
+    for method in ("range", "random"):
+        rc = main(["baseline", "--data", str(data), "--split", "test", "--method", method,
+                   "--out", str(tmp_path / f"{method}.jsonl"), "--seed", "1"])
+        assert rc == 0
+    out_json, out_md = tmp_path / "res.json", tmp_path / "res.md"
+    rc = main(["evaluate", "--data", str(data), "--predictions", str(tmp_path / "range.jsonl"),
+               str(tmp_path / "random.jsonl"), "--json", str(out_json), "--md", str(out_md)])
+    assert rc == 0
+    res = json.loads(out_json.read_text())
+    assert list(res["methods"]) == ["range", "random"]
+    assert res["n_samples"] == {"crossing_vehicle": 1, "crossing_pedestrian": 1,
+                                "parked_vehicle": 0, "congestion": 1}
+    rng = res["methods"]["range"]
+    assert rng["mAcc"] == {"crossing_vehicle": 100.0, "crossing_pedestrian": 0.0,
+                           "parked_vehicle": None, "congestion": 100.0}
+    assert rng["mAcc_by_threshold"]["crossing_vehicle"]["0.95"] == 100.0
+    assert rng["precision"] == pytest.approx(50.0)  # 2 of 4 fired predictions are right
+    assert rng["recall"] == pytest.approx(200 / 3)
+    assert rng["false_alarm"] == 100.0  # fires on the Go clip
+    assert rng["stop_accuracy"] is None
+    # random picks one of two agents per clip: each mAcc is 0 or 100
+    assert all(v in (0.0, 100.0) for k, v in res["methods"]["random"]["mAcc"].items()
+               if k != "parked_vehicle")
+    printed = capsys.readouterr().out
+    assert "| Range | 100.0 | 0.0 | – | 100.0 |" in printed
+    assert out_md.read_text().splitlines()[0].startswith("| Method | Crossing Vehicle")
+
+
+def test_evaluate_errors(tmp_path, capsys):
+    data = tmp_path / "data"
+    write_dataset(data)
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"clip_id": "a", "method": "m", "fired": "yes"}\n')
+    assert main(["evaluate", "--data", str(data), "--predictions", str(bad)]) == 2
+    assert "bad.jsonl:1: field 'fired'" in capsys.readouterr().err
+    main(["baseline", "--data", str(data), "--split", "train", "--method", "range",
+          "--out", str(tmp_path / "train.jsonl")])
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(tmp_path / "nope"), "--predictions",
+                 str(tmp_path / "train.jsonl")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert main(["evaluate", "--data", str(data), "--predictions",
+                 str(tmp_path / "train.jsonl")]) == 2
+    assert "another split" in capsys.readouterr().err
