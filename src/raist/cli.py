@@ -43,8 +43,8 @@ def _run_demo(args: argparse.Namespace) -> int:
 def _load_clips(data: str, split: str) -> list[Clip]:
     """The labelled clips of ``split`` in dataset ``data`` (no images), sorted by id.
 
-    Reads a ``ClipStore`` dataset; without ``raist.data.store`` it reads the clip files
-    ``DATA/SPLIT/*.npz`` written by ``save_clip``.
+    Reads a ``ClipStore`` dataset (``raist simulate``); a plain folder of clip files
+    ``DATA/SPLIT/*.npz`` written by ``save_clip`` is accepted too.
     """
     import importlib.util
     from pathlib import Path
@@ -56,26 +56,34 @@ def _load_clips(data: str, split: str) -> list[Clip]:
     root = Path(data)
     if not root.is_dir():
         raise CommandError(f"--data {data}: no such folder; give a dataset made by raist simulate")
-    if importlib.util.find_spec("raist.data.store") is None:
-        folder = root / split
-        files = sorted(folder.glob("*.npz")) if folder.is_dir() else []
-        if not files:
-            raise CommandError(f"--data {data}: no clip files {folder}/*.npz for split {split!r}")
-        try:
-            return [load_clip(f, images=False) for f in tqdm(files, desc="loading", unit="clip")]
-        except ClipValidationError as err:
-            raise CommandError(str(err)) from None
-    from raist.data.store import ClipStore
+    folder = root / split
+    plain = sorted(folder.glob("*.npz")) if folder.is_dir() else []
+    store_error = ""
+    if importlib.util.find_spec("raist.data.store") is not None:
+        from raist.data.store import ClipStore
 
+        try:
+            store = ClipStore(root)
+            ids = sorted(store.ids(split))
+        except (OSError, ValueError, KeyError) as err:
+            store_error = f"{err}; "
+        else:
+            try:
+                clips = [store.load(i, images=False)
+                         for i in tqdm(ids, desc="loading", unit="clip")]
+            except (OSError, ValueError, KeyError) as err:
+                raise CommandError(f"--data {data} --split {split}: {err}") from None
+            if not clips:
+                raise CommandError(f"--data {data}: split {split!r} holds no clips")
+            return clips
+    if not plain:
+        raise CommandError(
+            f"--data {data}: {store_error}no clip files {folder}/*.npz for split {split!r}"
+        )
     try:
-        store = ClipStore(root)
-        ids = sorted(store.ids(split))
-        clips = [store.load(i, images=False) for i in tqdm(ids, desc="loading", unit="clip")]
-    except (OSError, ValueError, KeyError) as err:
-        raise CommandError(f"--data {data} --split {split}: {err}") from None
-    if not clips:
-        raise CommandError(f"--data {data}: split {split!r} holds no clips")
-    return clips
+        return [load_clip(f, images=False) for f in tqdm(plain, desc="loading", unit="clip")]
+    except ClipValidationError as err:
+        raise CommandError(str(err)) from None
 
 
 def _add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
