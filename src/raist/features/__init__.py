@@ -1,1 +1,49 @@
-"""raist.features."""
+"""raist.features: video backbones + ROIAlign (a_i^t, ego), static-scene context c^t, the cache.
+
+Typical use::
+
+    from raist.features import FeatureConfig, build_extractor
+
+    extractor = build_extractor(FeatureConfig(backbone="small", weights=None), cache_dir="cache")
+    clips = extractor.with_features(clips)  # copies with clip.features filled
+"""
+
+from raist.features.backbones import (
+    BACKBONES,
+    S3DBackbone,
+    SmallVideoCNN,
+    VideoBackbone,
+    WeightsUnavailableError,
+    get_backbone,
+    pool_features,
+    time_index,
+)
+from raist.features.cache import FeatureExtractor, build_extractor, clip_fingerprint
+from raist.features.config import FeatureConfig
+from raist.features.context import (
+    ContextEncoder,
+    Inpainter,
+    agent_masks,
+    inpaint_clip,
+    opencv_inpainter,
+)
+
+__all__ = [
+    "BACKBONES",
+    "ContextEncoder",
+    "FeatureConfig",
+    "FeatureExtractor",
+    "Inpainter",
+    "S3DBackbone",
+    "SmallVideoCNN",
+    "VideoBackbone",
+    "WeightsUnavailableError",
+    "agent_masks",
+    "build_extractor",
+    "clip_fingerprint",
+    "get_backbone",
+    "inpaint_clip",
+    "opencv_inpainter",
+    "pool_features",
+    "time_index",
+]

@@ -1,0 +1,280 @@
+"""FeatureExtractor: batched feature extraction with an on-disk cache for frozen backbones.
+
+Cache layout: ``<cache_dir>/<backbone_key>/<clip_id>.npz`` holding ``agent``, ``ego``,
+``context`` (optional), ``frames_digest`` and ``tracks_digest``.
+
+- ``backbone_key`` = ``<backbone name>-<sha1 of (name, weights identity, ROI size, parameter
+  digest, context encoder identity)>``: another backbone, other weights or another context
+  encoder write to another folder.
+- The clip fingerprint (digest of the frames and of boxes/present/instance/shape) is stored in the
+  file; a file whose fingerprint differs from the clip is recomputed and overwritten. A clip loaded
+  without frames is served from the cache when its track digest matches.
+- Files are written atomically (``raist.io.atomic_write``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from raist.data.clip import Clip, Features
+from raist.features.backbones import VideoBackbone, get_backbone
+from raist.features.config import FeatureConfig
+from raist.features.context import ContextEncoder, opencv_inpainter
+from raist.io import atomic_write
+
+#: Bumped when the meaning of cached arrays changes.
+CACHE_VERSION = 1
+
+
+def _digest(*arrays: np.ndarray | None) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for arr in arrays:
+        if arr is None:
+            h.update(b"<none>")
+            continue
+        a = np.ascontiguousarray(arr)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.data)
+    return h.hexdigest()
+
+
+def clip_fingerprint(clip: Clip) -> tuple[str, str]:
+    """(frames digest, tracks digest) of a clip: a change of either invalidates its cache entry.
+
+    The tracks digest covers boxes, presence, the instance map and T; the frames digest the RGB
+    bytes ("" when the clip has no frames).
+    """
+    tr = clip.tracks
+    tracks = _digest(
+        tr.boxes.astype(np.float32),
+        tr.present.astype(bool),
+        clip.instance,
+        np.asarray([clip.num_frames]),
+    )
+    frames = "" if clip.frames is None else _digest(clip.frames)
+    return frames, tracks
+
+
+def module_digest(module: torch.nn.Module) -> str:
+    """Digest of a module's state dict (parameters and buffers, in order)."""
+    h = hashlib.blake2b(digest_size=16)
+    for key, value in module.state_dict().items():
+        t = value.detach().cpu().contiguous()
+        h.update(f"{key}{t.dtype}{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def _safe_name(clip_id: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9._-]", "_", clip_id)
+    if name != clip_id:
+        name += "-" + hashlib.sha1(clip_id.encode()).hexdigest()[:8]
+    return name
+
+
+class FeatureExtractor:
+    """Features of clips from a backbone and an optional context encoder, cached on disk.
+
+    Args:
+        backbone: the video backbone (put in eval mode, run without gradients).
+        context_encoder: ResNet-18 context; None gives ``Features.context = None``.
+        cache_dir: folder of the cache; None disables caching.
+        batch_size: clips per backbone forward (clips with equal frame shapes are batched).
+        progress: show a tqdm bar in ``with_features``.
+    """
+
+    def __init__(
+        self,
+        backbone: VideoBackbone,
+        context_encoder: ContextEncoder | None = None,
+        cache_dir: str | os.PathLike[str] | None = None,
+        *,
+        batch_size: int = 4,
+        progress: bool = True,
+    ) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if context_encoder is not None and context_encoder.out_dim != backbone.out_channels:
+            raise ValueError(
+                f"context_encoder.out_dim {context_encoder.out_dim} != backbone "
+                f"{backbone.name!r} out_channels {backbone.out_channels}; a * c needs equal D: "
+                f"build ContextEncoder(out_dim={backbone.out_channels})"
+            )
+        self.backbone = backbone
+        self.context_encoder = context_encoder
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        self.batch_size = batch_size
+        self.progress = progress
+        #: clips whose features were computed (not read from the cache) by this extractor
+        self.computed = 0
+        self._key: str | None = None
+
+    # ------------------------------------------------------------------ keys
+    @property
+    def backbone_key(self) -> str:
+        """Cache folder name: backbone name + digest of its identity and the context encoder's."""
+        if self._key is None:
+            bb, ce = self.backbone, self.context_encoder
+            parts = [
+                f"v{CACHE_VERSION}", bb.name, bb.weights_id, f"roi{bb.roi_output_size}",
+                type(bb).__name__, module_digest(bb),
+            ]
+            if ce is None:
+                parts.append("context-none")
+            else:
+                parts += [ce.weights_id, ce.inpaint_id, f"D{ce.out_dim}", module_digest(ce)]
+            self._key = f"{bb.name}-{hashlib.sha1('|'.join(parts).encode()).hexdigest()[:16]}"
+        return self._key
+
+    def cache_path(self, clip: Clip) -> Path | None:
+        """Where the features of ``clip`` are cached (None without a cache folder)."""
+        if self.cache_dir is None:
+            return None
+        return self.cache_dir / self.backbone_key / f"{_safe_name(clip.clip_id)}.npz"
+
+    # ------------------------------------------------------------------ cache io
+    def _load(self, clip: Clip) -> Features | None:
+        path = self.cache_path(clip)
+        if path is None or not path.is_file():
+            return None
+        frames_d, tracks_d = clip_fingerprint(clip)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if str(data["tracks_digest"]) != tracks_d:
+                    return None
+                if clip.frames is not None and str(data["frames_digest"]) != frames_d:
+                    return None
+                context = data["context"] if "context" in data.files else None
+                feats = Features(data["agent"], data["ego"], context)
+        except (OSError, ValueError, KeyError):
+            return None  # unreadable entry: recompute and overwrite
+        if (context is None) != (self.context_encoder is None):
+            return None
+        return feats
+
+    def _store(self, clip: Clip, feats: Features) -> None:
+        path = self.cache_path(clip)
+        if path is None:
+            return
+        frames_d, tracks_d = clip_fingerprint(clip)
+        arrays: dict[str, np.ndarray] = {
+            "agent": feats.agent, "ego": feats.ego,
+            "frames_digest": np.asarray(frames_d), "tracks_digest": np.asarray(tracks_d),
+        }
+        if feats.context is not None:
+            arrays["context"] = feats.context
+        with atomic_write(path) as handle:
+            np.savez(handle, **arrays)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ compute
+    def _device(self) -> torch.device:
+        for p in self.backbone.parameters():
+            return p.device
+        return torch.device("cpu")
+
+    @torch.no_grad()
+    def _compute(self, clips: Sequence[Clip]) -> list[Features]:
+        """One backbone forward for clips of equal frame shape (tracks padded to max N)."""
+        for clip in clips:
+            if clip.frames is None:
+                raise ValueError(
+                    f"clip {clip.clip_id!r}: field 'frames' is None and no cached features match; "
+                    "load the clip with images=True or point cache_dir at its cached features"
+                )
+        device = self._device()
+        self.backbone.eval()
+        n_max = max(c.num_agents for c in clips)
+        T = clips[0].num_frames
+        boxes = np.zeros((len(clips), n_max, T, 4), np.float32)
+        present = np.zeros((len(clips), n_max, T), bool)
+        for b, c in enumerate(clips):
+            boxes[b, : c.num_agents] = np.nan_to_num(c.tracks.boxes)
+            present[b, : c.num_agents] = c.tracks.present
+        frames = torch.from_numpy(np.stack([c.frames for c in clips]))  # type: ignore[misc]
+        x = self.backbone.preprocess(frames.to(device))  # (B, 3, T, H, W)
+        agent, ego = self.backbone.extract(
+            x, torch.from_numpy(boxes).to(device), torch.from_numpy(present).to(device)
+        )  # (B, N, T, C), (B, T, C)
+        agent_np, ego_np = agent.float().cpu().numpy(), ego.float().cpu().numpy()
+        out = []
+        for b, c in enumerate(clips):
+            ctx = None if self.context_encoder is None else self.context_encoder.encode(c)
+            out.append(Features(agent_np[b, : c.num_agents].copy(), ego_np[b].copy(), ctx))
+        self.computed += len(clips)
+        return out
+
+    def features(self, clip: Clip) -> Features:
+        """Features of one clip, from the cache when its entry matches, else computed and stored."""
+        return self._features_many([clip])[0]
+
+    def _features_many(self, clips: Sequence[Clip], bar: tqdm | None = None) -> list[Features]:
+        result: list[Features | None] = [self._load(c) for c in clips]
+        todo = [i for i, f in enumerate(result) if f is None]
+        if bar is not None:
+            bar.update(len(clips) - len(todo))
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for i in todo:
+            shape = () if clips[i].frames is None else tuple(clips[i].frames.shape)  # type: ignore[union-attr]
+            groups.setdefault(shape, []).append(i)
+        for idx in groups.values():
+            for start in range(0, len(idx), self.batch_size):
+                chunk = idx[start : start + self.batch_size]
+                for i, feats in zip(chunk, self._compute([clips[i] for i in chunk]), strict=True):
+                    self._store(clips[i], feats)
+                    result[i] = feats
+                if bar is not None:
+                    bar.update(len(chunk))
+        return [f for f in result if f is not None]
+
+    def with_features(self, clips: Sequence[Clip]) -> list[Clip]:
+        """Copies of ``clips`` with ``.features`` filled (the inputs are not modified).
+
+        The cache key is recomputed first, so a backbone changed since the last call (e.g.
+        trained further) reads and writes its own cache folder.
+        """
+        self._key = None
+        out: list[Clip] = []
+        step = max(self.batch_size * 8, 1)
+        with tqdm(total=len(clips), desc=f"features ({self.backbone.name})", unit="clip",
+                  disable=not self.progress) as bar:
+            for start in range(0, len(clips), step):
+                part = clips[start : start + step]
+                feats = self._features_many(part, bar)
+                out += [dataclasses.replace(c, features=f) for c, f in zip(part, feats, strict=True)]
+        return out
+
+
+def build_extractor(
+    config: FeatureConfig, cache_dir: str | os.PathLike[str] | None = None, *, progress: bool = True
+) -> FeatureExtractor:
+    """A ``FeatureExtractor`` made from a ``FeatureConfig`` (backbone frozen, on ``config.device``).
+
+    Raises:
+        WeightsUnavailableError: pretrained weights are asked for but not available offline.
+    """
+    backbone = get_backbone(config.backbone, weights=config.weights,
+                            roi_output_size=config.roi_output_size, seed=config.seed)
+    backbone.freeze().to(config.device)
+    context = None
+    if config.context:
+        inpainter = (None if config.inpaint == "none"
+                     else opencv_inpainter(config.inpaint, config.inpaint_radius))
+        context = ContextEncoder(
+            out_dim=config.context_dim or backbone.out_channels,
+            weights=config.context_weights,
+            inpainter=inpainter,
+            inpaint=config.inpaint != "none",
+            mask_dilation=config.mask_dilation,
+            seed=config.seed,
+        ).to(config.device)
+    return FeatureExtractor(backbone, context, cache_dir, batch_size=config.batch_size,
+                            progress=progress)

@@ -1,0 +1,234 @@
+"""Static-scene context c^t: road agents inpainted away, then a ResNet-18 embedding per frame.
+
+Paper "Static Scene Encoding": the frames are inpainted into agent-free scenes S^{1:T}, encoded by
+ResNet-18 into frame-wise context embeddings c^t, and each appearance is updated as
+``a_i^t <- a_i^t * c^t`` (the product is applied in the network, ``ModelConfig.context``).
+
+The agent mask of frame t is the clip's instance map (> 0) when the clip has one, otherwise the
+union of the boxes of the tracks present at t; it is dilated by ``mask_dilation`` pixels so that
+the inpainting starts from clean background. The inpainter is any callable
+``(rgb uint8 [H, W, 3], mask uint8 [H, W] (255 = fill)) -> rgb uint8 [H, W, 3]``; the default is
+OpenCV's Telea method.
+
+**Dimension matching (a fixed projection).** ResNet-18 gives 512 values per frame (global average
+pool). For ``a * c`` the context must have the backbone's D, so the 512-d embedding r is mapped by
+a *fixed*, seeded Gaussian matrix P [D, 512] and rescaled to unit root-mean-square,
+``c = sqrt(D) * P r / ||P r||``. A fixed map keeps c a frozen, cacheable feature (a learned map
+would have to live in the network and be trained with it), random projections preserve the
+geometry of the embeddings (Johnson-Lindenstrauss), and the unit RMS keeps ``a * c`` on the scale
+of ``a`` whatever the ResNet weights. With ``out_dim=None`` (or 512) c is r, rescaled the same way.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from raist.features.backbones import (
+    _file_digest,
+    load_state_dict_file,
+    load_torchvision_weights,
+)
+
+if TYPE_CHECKING:
+    from raist.data.clip import Clip
+
+#: ``(rgb uint8 [H, W, 3], mask uint8 [H, W], 255 where to fill) -> rgb uint8 [H, W, 3]``.
+Inpainter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+RESNET18_DIM = 512
+
+
+def opencv_inpainter(method: str = "telea", radius: float = 3.0) -> Inpainter:
+    """An ``Inpainter`` using ``cv2.inpaint``.
+
+    Args:
+        method: ``"telea"`` (Telea's fast marching) or ``"ns"`` (Navier-Stokes).
+        radius: neighbourhood considered around each filled pixel [px].
+    """
+    flags = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}
+    if method not in flags:
+        raise ValueError(f"inpaint method: expected one of {sorted(flags)}, got {method!r}")
+    flag = flags[method]
+
+    def inpaint(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        if not mask.any():
+            return rgb.copy()
+        return cv2.inpaint(np.ascontiguousarray(rgb), mask.astype(np.uint8), radius, flag)
+
+    inpaint.__qualname__ = f"opencv_inpainter({method!r}, radius={radius:g})"
+    return inpaint
+
+
+def agent_masks(clip: Clip, *, dilation: int = 2) -> np.ndarray:
+    """Where the road agents are, per frame: the instance map when present, else the boxes.
+
+    Args:
+        clip: a clip with ``frames`` (or ``instance``).
+        dilation: grow the mask by this many pixels [px].
+
+    **Shape:** returns uint8 [T, H, W], 255 on agents, 0 elsewhere.
+    """
+    if clip.frames is not None:
+        T, H, W = clip.frames.shape[:3]
+    elif clip.instance is not None:
+        T, H, W = clip.instance.shape
+    else:
+        raise ValueError(f"clip {clip.clip_id!r}: field 'frames' is None; context needs frames")
+    if clip.instance is not None:
+        masks = (clip.instance > 0).astype(np.uint8) * 255
+    else:
+        masks = np.zeros((T, H, W), np.uint8)
+        boxes, present = clip.tracks.boxes, clip.tracks.present
+        for n, t in zip(*np.nonzero(present), strict=True):
+            x1, y1, x2, y2 = boxes[n, t]
+            c1, r1 = max(int(np.floor(x1)), 0), max(int(np.floor(y1)), 0)
+            c2, r2 = min(int(np.ceil(x2)), W), min(int(np.ceil(y2)), H)
+            if c2 > c1 and r2 > r1:
+                masks[t, r1:r2, c1:c2] = 255
+    if dilation > 0:
+        kernel = np.ones((2 * dilation + 1, 2 * dilation + 1), np.uint8)
+        masks = np.stack([cv2.dilate(m, kernel) for m in masks])
+    return masks
+
+
+def inpaint_clip(clip: Clip, inpainter: Inpainter, *, dilation: int = 2) -> np.ndarray:
+    """The static scenes S^{1:T}: every frame with its agents inpainted away.
+
+    **Shape:** returns uint8 [T, H, W, 3].
+    """
+    if clip.frames is None:
+        raise ValueError(f"clip {clip.clip_id!r}: field 'frames' is None; context needs frames")
+    masks = agent_masks(clip, dilation=dilation)
+    out = np.empty_like(clip.frames)
+    for t, (rgb, mask) in enumerate(zip(clip.frames, masks, strict=True)):
+        filled = inpainter(rgb, mask)
+        if filled.shape != rgb.shape or filled.dtype != np.uint8:
+            raise ValueError(
+                f"inpainter returned {filled.dtype} {filled.shape} for frame {t}, expected uint8 "
+                f"{rgb.shape}; an Inpainter maps (rgb uint8 [H, W, 3], mask) -> uint8 [H, W, 3]"
+            )
+        out[t] = filled
+    return out
+
+
+class ContextEncoder(nn.Module):
+    """ResNet-18 embedding of inpainted frames, projected to D (see the module docstring).
+
+    Args:
+        out_dim: D, the backbone's feature size; None keeps ResNet-18's 512.
+        weights: None (random, seeded), ``"imagenet"`` (torchvision
+            ``ResNet18_Weights.IMAGENET1K_V1``) or the path of a local ``.pth`` state dict.
+        inpainter: replaces the default ``opencv_inpainter("telea")``; None = no inpainting.
+        mask_dilation: growth of the agent mask before inpainting [px].
+        seed: seed of the random initialisation and of the projection P.
+
+    Raises:
+        WeightsUnavailableError: the weights cannot be found; the message says where to put them.
+    """
+
+    def __init__(
+        self,
+        *,
+        out_dim: int | None = None,
+        weights: str | os.PathLike[str] | None = None,
+        inpainter: Inpainter | None = None,
+        inpaint: bool = True,
+        mask_dilation: int = 2,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        from torchvision.models import ResNet18_Weights, resnet18
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net = resnet18(weights=None)
+        self.weights_id = f"random-seed{seed}"
+        if weights is not None:
+            if str(weights) == "imagenet":
+                state = load_torchvision_weights(
+                    ResNet18_Weights.IMAGENET1K_V1, what="context ResNet-18",
+                    flag="--context-weights",
+                )
+                self.weights_id = "ResNet18_Weights.IMAGENET1K_V1"
+            else:
+                state = load_state_dict_file(weights, what="context ResNet-18",
+                                             flag="--context-weights")
+                self.weights_id = f"file-{_file_digest(Path(weights))}"
+            net.load_state_dict(state)
+        net.fc = nn.Identity()
+        self.encoder = net
+        self.out_dim = RESNET18_DIM if out_dim is None else int(out_dim)
+        proj = torch.eye(RESNET18_DIM)
+        if self.out_dim != RESNET18_DIM:
+            gen = torch.Generator().manual_seed(seed)
+            proj = torch.randn(self.out_dim, RESNET18_DIM, generator=gen) / RESNET18_DIM**0.5
+        self.register_buffer("projection", proj)  # (D, 512), fixed
+        self.register_buffer("_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1),
+                             persistent=False)
+        self.register_buffer("_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.inpainter: Inpainter | None = (
+            (inpainter or opencv_inpainter("telea")) if inpaint else None
+        )
+        self.mask_dilation = mask_dilation
+        #: identity of the inpainting step (part of the cache key)
+        self.inpaint_id = (
+            "none" if self.inpainter is None
+            else f"{getattr(self.inpainter, '__qualname__', repr(self.inpainter))}-d{mask_dilation}"
+        )
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.eval()
+
+    def train(self, mode: bool = True) -> ContextEncoder:
+        """The encoder is a frozen feature: it always stays in eval mode."""
+        return super().train(False)
+
+    def forward(self, images: Tensor) -> Tensor:
+        """Context embedding of normalised images.
+
+        **Shape:** (M, 3, H, W) ImageNet-normalised -> (M, D), unit root-mean-square per row.
+        """
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(
+                f"images: expected normalised float (M, 3, H, W), got shape {tuple(images.shape)}"
+            )
+        r = self.encoder(images)  # (M, 512)
+        c = r @ self.projection.T  # (M, D)
+        norm = c.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        return c / norm * self.out_dim**0.5
+
+    @torch.no_grad()
+    def encode_frames(self, frames: np.ndarray) -> np.ndarray:
+        """Embed uint8 RGB frames (already inpainted): [M, H, W, 3] -> float32 [M, D]."""
+        if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+            raise ValueError(
+                f"frames: expected uint8 [M, H, W, 3] RGB, got {frames.dtype} {frames.shape}"
+            )
+        x = torch.from_numpy(np.ascontiguousarray(frames)).to(self._mean.device)
+        x = x.permute(0, 3, 1, 2).float().div_(255.0)  # (M, 3, H, W)
+        return self((x - self._mean) / self._std).float().cpu().numpy()  # type: ignore[no-any-return]
+
+    def static_scenes(self, clip: Clip) -> np.ndarray:
+        """The frames with agents inpainted away (the frames themselves without an inpainter).
+
+        **Shape:** uint8 [T, H, W, 3].
+        """
+        if clip.frames is None:
+            raise ValueError(f"clip {clip.clip_id!r}: field 'frames' is None; context needs frames")
+        if self.inpainter is None:
+            return clip.frames
+        return inpaint_clip(clip, self.inpainter, dilation=self.mask_dilation)
+
+    def encode(self, clip: Clip) -> np.ndarray:
+        """Context c^t of one clip: float32 [T, D]."""
+        return self.encode_frames(self.static_scenes(clip))
