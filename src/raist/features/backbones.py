@@ -1,4 +1,4 @@
-"""Video backbones and ROIAlign pooling: frames -> appearance a_i^t per track, ego feature per frame.
+"""Video backbones and ROIAlign: frames -> appearance a_i^t per track and frame, ego feature.
 
 Paper "Appearance": a 3-D video network (I3D cut at Mixed_3c) gives a spatio-temporal feature
 map; ROIAlign over each track's box at each frame gives the object feature a_i^t, and global
@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torchvision.models import WeightsEnum
 from torchvision.ops import roi_align
 
 if TYPE_CHECKING:
@@ -55,7 +56,9 @@ def _file_digest(path: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def load_state_dict_file(path: str | os.PathLike[str], *, what: str, flag: str) -> dict[str, Tensor]:
+def load_state_dict_file(
+    path: str | os.PathLike[str], *, what: str, flag: str
+) -> dict[str, Tensor]:
     """Read a ``.pth`` state dict from a local file (``weights_only=True``).
 
     Args:
@@ -89,17 +92,20 @@ def load_state_dict_file(path: str | os.PathLike[str], *, what: str, flag: str) 
     return state
 
 
-def load_torchvision_weights(weights_enum: object, *, what: str, flag: str) -> dict[str, Tensor]:
+def load_torchvision_weights(
+    weights_enum: WeightsEnum, *, what: str, flag: str
+) -> dict[str, Tensor]:
     """State dict of a torchvision ``WeightsEnum`` member, from the torch hub cache or its URL.
 
     Raises:
         WeightsUnavailableError: when the file is not cached and cannot be downloaded; the
             message names the URL, the cache file to put it at and the flag for a local copy.
     """
-    url: str = weights_enum.url  # type: ignore[attr-defined]
+    url: str = weights_enum.url
     cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(url).name
     try:
-        return weights_enum.get_state_dict(progress=False, check_hash=False)  # type: ignore[attr-defined,no-any-return]
+        state: dict[str, Tensor] = weights_enum.get_state_dict(progress=False, check_hash=False)
+        return state
     except Exception as err:  # noqa: BLE001 - offline: URLError, OSError, HTTPError, ...
         raise WeightsUnavailableError(
             f"{what}: pretrained weights {weights_enum} are not in the torch hub cache "
@@ -182,6 +188,8 @@ class VideoBackbone(nn.Module):
     spatial_stride: int = 1
     mean: tuple[float, float, float] = KINETICS_MEAN
     std: tuple[float, float, float] = KINETICS_STD
+    _mean: Tensor
+    _std: Tensor
 
     def __init__(self, *, roi_output_size: int = 7) -> None:
         super().__init__()
@@ -246,7 +254,7 @@ class VideoBackbone(nn.Module):
                 f"frames: expected a float tensor, got dtype {frames.dtype}; "
                 "use backbone.preprocess() on uint8 frames"
             )
-        return self.trunk(frames)  # type: ignore[no-any-return]
+        return self.trunk(frames)
 
     def extract(self, frames: Tensor, boxes: Tensor, present: Tensor) -> tuple[Tensor, Tensor]:
         """Appearance per track and frame and the ego feature per frame (differentiable).
@@ -380,7 +388,9 @@ class S3DBackbone(VideoBackbone):
                 )
                 self.weights_id = "S3D_Weights.KINETICS400_V1"
             else:
-                state = load_state_dict_file(weights, what="S3D backbone", flag="--backbone-weights")
+                state = load_state_dict_file(
+                    weights, what="S3D backbone", flag="--backbone-weights"
+                )
                 self.weights_id = f"file-{_file_digest(Path(weights))}"
             self._load_cut(full, state, str(weights))
         self.trunk = full.features[:S3D_MIXED_3C_END]

@@ -249,7 +249,9 @@ class FeatureExtractor:
             for start in range(0, len(clips), step):
                 part = clips[start : start + step]
                 feats = self._features_many(part, bar)
-                out += [dataclasses.replace(c, features=f) for c, f in zip(part, feats, strict=True)]
+                out += [
+                    dataclasses.replace(c, features=f) for c, f in zip(part, feats, strict=True)
+                ]
         return out
 
 

@@ -136,6 +136,10 @@ class ContextEncoder(nn.Module):
         WeightsUnavailableError: the weights cannot be found; the message says where to put them.
     """
 
+    projection: Tensor
+    _mean: Tensor
+    _std: Tensor
+
     def __init__(
         self,
         *,
@@ -216,7 +220,8 @@ class ContextEncoder(nn.Module):
             )
         x = torch.from_numpy(np.ascontiguousarray(frames)).to(self._mean.device)
         x = x.permute(0, 3, 1, 2).float().div_(255.0)  # (M, 3, H, W)
-        return self((x - self._mean) / self._std).float().cpu().numpy()  # type: ignore[no-any-return]
+        out: np.ndarray = self((x - self._mean) / self._std).float().cpu().numpy()
+        return out
 
     def static_scenes(self, clip: Clip) -> np.ndarray:
         """The frames with agents inpainted away (the frames themselves without an inpainter).
