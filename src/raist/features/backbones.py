@@ -20,7 +20,6 @@ Kinetics recipe, so that every box stays in the map; only the colour normalisati
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -28,8 +27,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torchvision.models import WeightsEnum
 from torchvision.ops import roi_align
+
+from raist.features.weights import (
+    WeightsUnavailableError,
+    file_digest,
+    load_state_dict_file,
+    load_torchvision_weights,
+    strip_prefix,
+)
 
 if TYPE_CHECKING:
     from raist.data.clip import Clip
@@ -42,77 +48,6 @@ KINETICS_STD = (0.22803, 0.22145, 0.216989)
 #: 0 conv1 (s 1x2x2 spatial, 2x1x1 temporal), 1 pool, 2 conv2a, 3 conv2b, 4 pool, 5 Mixed_3b,
 #: 6 Mixed_3c (480 channels). Index 7 is the next max-pool.
 S3D_MIXED_3C_END = 7
-
-
-class WeightsUnavailableError(RuntimeError):
-    """Pretrained weights were asked for but cannot be found or loaded; the message says how."""
-
-
-def _file_digest(path: Path) -> str:
-    h = hashlib.sha1()
-    with path.open("rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
-
-
-def load_state_dict_file(
-    path: str | os.PathLike[str], *, what: str, flag: str
-) -> dict[str, Tensor]:
-    """Read a ``.pth`` state dict from a local file (``weights_only=True``).
-
-    Args:
-        path: the file.
-        what: what the weights are for, used in the error message.
-        flag: the CLI flag that passes the path, used in the error message.
-
-    Raises:
-        WeightsUnavailableError: naming the path when it is missing or not a state dict.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise WeightsUnavailableError(
-            f"{what}: weights file {p} does not exist; pass the path of a .pth state dict "
-            f"({flag} PATH) or use weights=None for random initialisation"
-        )
-    try:
-        state = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - any unreadable file gets the same clear message
-        raise WeightsUnavailableError(
-            f"{what}: cannot read weights file {p} ({type(err).__name__}: {err}); "
-            "expected a torch state dict saved with torch.save(model.state_dict(), path)"
-        ) from err
-    if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
-        state = state["state_dict"]
-    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
-        raise WeightsUnavailableError(
-            f"{what}: weights file {p} does not hold a state dict (name -> tensor); "
-            "save it with torch.save(model.state_dict(), path)"
-        )
-    return state
-
-
-def load_torchvision_weights(
-    weights_enum: WeightsEnum, *, what: str, flag: str
-) -> dict[str, Tensor]:
-    """State dict of a torchvision ``WeightsEnum`` member, from the torch hub cache or its URL.
-
-    Raises:
-        WeightsUnavailableError: when the file is not cached and cannot be downloaded; the
-            message names the URL, the cache file to put it at and the flag for a local copy.
-    """
-    url: str = weights_enum.url
-    cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(url).name
-    try:
-        state: dict[str, Tensor] = weights_enum.get_state_dict(progress=False, check_hash=False)
-        return state
-    except Exception as err:  # noqa: BLE001 - offline: URLError, OSError, HTTPError, ...
-        raise WeightsUnavailableError(
-            f"{what}: pretrained weights {weights_enum} are not in the torch hub cache "
-            f"({cached}) and cannot be downloaded ({type(err).__name__}: {err}). Download {url} "
-            f"on a machine with internet and copy it to {cached}, or pass its path ({flag} PATH), "
-            "or use weights=None for random initialisation"
-        ) from err
 
 
 def time_index(num_frames: int, map_frames: int, device: torch.device | None = None) -> Tensor:
@@ -334,14 +269,8 @@ class SmallVideoCNN(VideoBackbone):
         self.weights_id = f"random-seed{seed}-c{'-'.join(map(str, channels))}"
         if weights is not None:
             state = load_state_dict_file(weights, what="SmallVideoCNN", flag="--backbone-weights")
-            self.trunk.load_state_dict(_strip_prefix(state, "trunk."))
-            self.weights_id = f"file-{_file_digest(Path(weights))}"
-
-
-def _strip_prefix(state: dict[str, Tensor], prefix: str) -> dict[str, Tensor]:
-    if all(k.startswith(prefix) for k in state):
-        return {k[len(prefix):]: v for k, v in state.items()}
-    return state
+            self.trunk.load_state_dict(strip_prefix(state, "trunk."))
+            self.weights_id = f"file-{file_digest(Path(weights))}"
 
 
 class S3DBackbone(VideoBackbone):
@@ -391,7 +320,7 @@ class S3DBackbone(VideoBackbone):
                 state = load_state_dict_file(
                     weights, what="S3D backbone", flag="--backbone-weights"
                 )
-                self.weights_id = f"file-{_file_digest(Path(weights))}"
+                self.weights_id = f"file-{file_digest(Path(weights))}"
             self._load_cut(full, state, str(weights))
         self.trunk = full.features[:S3D_MIXED_3C_END]
         if weights is not None:
@@ -400,7 +329,7 @@ class S3DBackbone(VideoBackbone):
     @staticmethod
     def _load_cut(full: nn.Module, state: dict[str, Tensor], source: str) -> None:
         """Load the ``features.0`` .. ``features.6`` entries of a full or cut state dict."""
-        state = _strip_prefix(state, "trunk.")
+        state = strip_prefix(state, "trunk.")
         if not any(k.startswith("features.") for k in state):
             state = {f"features.{k}": v for k, v in state.items()}
         wanted = {

@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from raist.features.backbones import (
-    _file_digest,
+from raist.features.weights import (
+    file_digest,
     load_state_dict_file,
     load_torchvision_weights,
 )
@@ -167,7 +167,7 @@ class ContextEncoder(nn.Module):
             else:
                 state = load_state_dict_file(weights, what="context ResNet-18",
                                              flag="--context-weights")
-                self.weights_id = f"file-{_file_digest(Path(weights))}"
+                self.weights_id = f"file-{file_digest(Path(weights))}"
             net.load_state_dict(state)
         net.fc = nn.Identity()
         self.encoder = net
