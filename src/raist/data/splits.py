@@ -1,0 +1,54 @@
+"""Dataset splits: held-out network families for test, whole networks for validation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+
+def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[str] = (),
+                val_fraction: float = 0.15, seed: int = 0) -> dict[str, list[str]]:
+    """Split manifest rows into train / val / test clip ids (each in manifest order).
+
+    With ``test_families``, test holds every clip of those families and val takes about
+    ``val_fraction`` of the remaining *networks*. Without, test and val each take about
+    ``val_fraction`` of the networks (a seeded permutation), so no network is shared between
+    splits; with fewer than three networks the split falls back to whole clips by index.
+
+    Args:
+        entries: manifest rows with ``clip_id``, ``family`` and ``network``.
+        test_families: families held out for test.
+        val_fraction: share of networks (or clips) for validation (and test) in [0, 1).
+        seed: seed of the permutation.
+
+    Returns:
+        ``{"train": [...], "val": [...], "test": [...]}``.
+    """
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    held = set(test_families)
+    rest = [e for e in entries if e["family"] not in held]
+    nets = sorted({e["network"] for e in rest})
+    rng = np.random.default_rng(seed)
+    by_clip = len(nets) < 3
+    units = [e["clip_id"] for e in rest] if by_clip else nets
+    perm = [units[i] for i in rng.permutation(len(units))]
+    n_val = int(round(val_fraction * len(units))) if units else 0
+    if val_fraction > 0 and len(units) >= 2:
+        n_val = max(1, n_val)
+    val = set(perm[:n_val])
+    test_units: set[str] = set()
+    if not held:
+        test_units = set(perm[n_val: 2 * n_val])
+    split: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    for e in entries:
+        unit = e["clip_id"] if by_clip else e["network"]
+        if e["family"] in held or unit in test_units:
+            split["test"].append(e["clip_id"])
+        elif unit in val:
+            split["val"].append(e["clip_id"])
+        else:
+            split["train"].append(e["clip_id"])
+    return split

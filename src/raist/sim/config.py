@@ -1,0 +1,123 @@
+"""``SimConfig``: every setting of a ``raist simulate`` run, filled by the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Scenario templates, in the order used by the default mix.
+SCENARIOS: tuple[str, ...] = (
+    "crossing_vehicle",
+    "crossing_pedestrian",
+    "parked_vehicle",
+    "congestion",
+    "sign",
+    "red_light",
+    "go",
+)
+
+#: Default proportions of the scenario templates.
+DEFAULT_MIX: dict[str, float] = {
+    "crossing_vehicle": 2.0,
+    "crossing_pedestrian": 2.0,
+    "parked_vehicle": 1.0,
+    "congestion": 1.0,
+    "sign": 1.0,
+    "red_light": 1.0,
+    "go": 2.0,
+}
+
+
+@dataclass
+class SimConfig:
+    """Settings of a simulated-dataset run (defaults give the benchmark's standard clips)."""
+
+    out: str = "runs/sim"  # output folder of the dataset
+    clips: int = 200  # number of clips in the whole dataset (all shards together)
+    seed: int = 0  # master seed: clip i is a pure function of (seed, i)
+    mix: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MIX))  # template weights
+    families: tuple[str, ...] = ()  # network families to draw from; () = all families
+    test_families: tuple[str, ...] = ()  # families held out as the test split
+    networks_per_family: int = 4  # distinct seeded networks per family
+    workers: int = 1  # simulation processes
+    shard: tuple[int, int] = (0, 1)  # (i, n): this run makes clips with index % n == i
+    render: bool = True  # render RGB / depth / instance frames (else boxes by projection only)
+    num_frames: int = 20  # T, frames per clip
+    frame_rate: float = 3.0  # ego recording rate [Hz]
+    steps_per_frame: int = 3  # SUMO steps per frame (step length = 1 / (rate * this)) [-]
+    width: int = 356  # image width [px]
+    height: int = 200  # image height [px]
+    hfov_deg: float = 90.0  # horizontal field of view [deg]
+    track_range: float = 60.0  # agents farther than this from the ego are not tracked [m]
+    cf_range: float = 45.0  # agents nearer than this at the fork are removal candidates [m]
+    cf_max_candidates: int = 12  # at most this many single removals per clip [-]
+    stop_speed: float = 2.0  # ego slower than this is "stop" [m/s]
+    go_speed: float = 3.0  # a branch "goes" when the ego reaches this speed [m/s]
+    go_gain: float = 4.0  # ... and drives this much farther than the unchanged world [m]
+    cf_horizon: float = 2.0  # branches run this long past the key frame [s]
+    background_vehicles: int = 30  # background vehicles per clip [-]
+    background_persons: int = 14  # background pedestrians per clip [-]
+    max_attempts: int = 6  # scenario attempts per clip before falling back to a Go clip [-]
+    val_fraction: float = 0.15  # share of non-test clips in the validation split [-]
+
+    @property
+    def step_length(self) -> float:
+        """SUMO step length [s] (a divisor of the frame interval)."""
+        return round(1.0 / (self.frame_rate * self.steps_per_frame), 3)
+
+    def validate(self) -> None:
+        """Check ranges; raise ValueError naming the field, what came and how to fix it."""
+        if self.clips < 1:
+            raise ValueError(f"clips must be >= 1, got {self.clips}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        i, n = self.shard
+        if n < 1 or not 0 <= i < n:
+            raise ValueError(f"shard must be i/n with 0 <= i < n, got {i}/{n}")
+        unknown = sorted(set(self.mix) - set(SCENARIOS))
+        if unknown:
+            raise ValueError(f"mix: unknown scenario(s) {unknown}; known: {', '.join(SCENARIOS)}")
+        if any(w < 0 for w in self.mix.values()) or sum(self.mix.values()) <= 0:
+            raise ValueError(f"mix: weights must be >= 0 and not all 0, got {self.mix}")
+        from raist.sim.network import FAMILIES
+
+        for name in (*self.families, *self.test_families):
+            if name not in FAMILIES:
+                raise ValueError(
+                    f"family {name!r} is unknown; known families: {', '.join(FAMILIES)}"
+                )
+        if self.num_frames < 2:
+            raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able settings (recorded in ``dataset.json``)."""
+        d = dataclasses.asdict(self)
+        d["families"] = list(self.families)
+        d["test_families"] = list(self.test_families)
+        d["shard"] = list(self.shard)
+        return d
+
+
+def parse_mix(text: str) -> dict[str, float]:
+    """Parse ``name=weight,name=weight`` into a mix dict.
+
+    Raises:
+        ValueError: naming the bad item and the expected form.
+    """
+    mix: dict[str, float] = {}
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"mix item {item!r} must look like name=weight, e.g. go=2")
+        try:
+            weight = float(value)
+        except ValueError:
+            raise ValueError(f"mix item {item!r}: weight {value!r} is not a number") from None
+        mix[name.strip()] = weight
+    if not mix:
+        raise ValueError(f"mix {text!r} is empty; expected e.g. crossing_vehicle=2,go=1")
+    return mix

@@ -1,0 +1,147 @@
+"""Counterfactual risk objects: remove agents in forked branches of the world and re-run it.
+
+From the state at the fork frame F, each agent near the ego is removed in its own forked copy of
+the simulation and the world is run to the key frame K plus a horizon. An agent is a risk object
+when, without it, the ego *goes*: it reaches ``go_speed`` while driving at least ``go_gain``
+farther than in the unchanged world, at or after K (for a Deviate key frame: it keeps its lane and speed). Where
+no single removal frees the ego, sets are tried (the pedestrians, the crossing vehicles, growing
+prefixes of the queue ahead, then everyone) and shrunk greedily to minimal sets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from raist.sim.config import SimConfig
+from raist.sim.forking import fork_call
+from raist.sim.scenarios import EGO, Scenario
+
+if TYPE_CHECKING:
+    from raist.sim.episode import EgoSample, FrameRecord
+
+
+@dataclass
+class Branch:
+    """One re-run of the world with some agents removed."""
+
+    removed: tuple[str, ...]  # SUMO ids removed at F
+    freed: bool  # the ego goes without them
+    max_speed: float  # ego's highest speed in the branch [m/s]
+    gain: float  # extra distance driven versus the unchanged world, at the last frame run [m]
+    frames: int  # frames run after F
+
+
+@dataclass
+class RiskResult:
+    """Outcome of the counterfactual search at one key frame."""
+
+    singles: list[str] = field(default_factory=list)  # SUMO ids that alone free the ego
+    groups: list[tuple[str, ...]] = field(default_factory=list)  # minimal freeing sets
+    branches: list[Branch] = field(default_factory=list)  # every branch run (evidence)
+    candidates: list[str] = field(default_factory=list)  # agents considered
+    baseline_speed: float = 0.0  # ego's highest speed in the unchanged world after F [m/s]
+
+
+def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
+            trace: list[EgoSample], fork: int, key: int, kind: str, step: int) -> Branch:
+    """Body of one forked branch (runs in the child)."""
+    from raist.sim.episode import advance
+
+    persons = set(ts.person.getIDList())
+    for sid in removed:
+        if sid in persons:
+            ts.person.remove(sid)
+        else:
+            ts.vehicle.remove(sid)
+    horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
+    lane0 = trace[fork].lane
+    best, gain = 0.0, 0.0
+    last = key if kind == "deviate" else min(len(trace) - 1, key + horizon)
+    for k in range(fork + 1, last + 1):
+        step, ego = advance(ts, sc, step, cfg.steps_per_frame)
+        if ego is None:  # left the network: it certainly went
+            return Branch(removed, True, best, gain, k - fork)
+        best = max(best, ego.speed)
+        gain = ego.odometer - trace[k].odometer
+        if kind == "deviate":
+            if k == key:
+                freed = ego.lane == lane0 and ego.speed >= cfg.go_speed
+                return Branch(removed, freed, best, gain, k - fork)
+        elif k >= key and ego.speed >= cfg.go_speed and gain >= cfg.go_gain:
+            return Branch(removed, True, best, gain, k - fork)
+    return Branch(removed, False, best, gain, last - fork)
+
+
+def candidates(frame: FrameRecord, sc: Scenario, cfg: SimConfig) -> list[str]:
+    """Agents near the ego at F, nearest first: not behind it, plus the template's protagonists."""
+    ego = frame.ego
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
+    scored = []
+    for a in frame.agents:
+        dx, dy = a.x - ego.x, a.y - ego.y
+        d = math.hypot(dx, dy)
+        ahead = dx * c + dy * s
+        if a.sid in sc.protagonists or (d <= cfg.cf_range and ahead > -3.0):
+            scored.append((0 if a.sid in sc.protagonists else 1, d, a.sid))
+    scored.sort()
+    return [sid for _, _, sid in scored[: cfg.cf_max_candidates]]
+
+
+def _queue_ahead(frame: FrameRecord, ids: list[str]) -> list[str]:
+    """Vehicles among ``ids`` heading like the ego and ahead of it, nearest first."""
+    ego = frame.ego
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
+    out = []
+    for a in frame.agents:
+        if a.sid not in ids or a.person:
+            continue
+        dx, dy = a.x - ego.x, a.y - ego.y
+        dh = abs((a.heading - ego.heading + math.pi) % (2 * math.pi) - math.pi)
+        if dx * c + dy * s > 0 and abs(-dx * s + dy * c) < 4.0 and dh < math.radians(35):
+            out.append((dx * c + dy * s, a.sid))
+    return [sid for _, sid in sorted(out)]
+
+
+def identify(ts: Any, sc: Scenario, cfg: SimConfig, frame: FrameRecord, trace: list[EgoSample],
+             fork: int, key: int, kind: str, step: int) -> RiskResult:
+    """Run the removal branches from the current state (the fork frame F)."""
+    res = RiskResult(candidates=candidates(frame, sc, cfg))
+    res.baseline_speed = max(t.speed for t in trace[fork + 1:]) if len(trace) > fork + 1 else 0.0
+
+    def run(removed: tuple[str, ...]) -> Branch:
+        br = fork_call(lambda: _branch(ts, sc, cfg, removed, trace, fork, key, kind, step))
+        res.branches.append(br)
+        return br
+
+    for sid in res.candidates:
+        if run((sid,)).freed:
+            res.singles.append(sid)
+    if res.singles or not res.candidates:
+        return res
+    persons = {a.sid for a in frame.agents if a.person}
+    peds = [s for s in res.candidates if s in persons]
+    queue = _queue_ahead(frame, res.candidates)
+    others = [s for s in res.candidates if s not in persons and s not in queue]
+    trials: list[tuple[str, ...]] = []
+    if len(peds) >= 2:
+        trials.append(tuple(peds))
+    if len(others) >= 2:
+        trials.append(tuple(others))
+    trials += [tuple(queue[:n]) for n in range(2, len(queue) + 1)]
+    trials.append(tuple(res.candidates))
+    for group in trials:
+        if not run(group).freed:
+            continue
+        members = list(group)
+        for sid in list(members):  # greedy shrink to a minimal set
+            rest = tuple(m for m in members if m != sid)
+            if len(rest) >= 2 and run(rest).freed:
+                members = list(rest)
+        res.groups.append(tuple(members))
+        break
+    return res
+
+
+__all__ = ["EGO", "Branch", "RiskResult", "candidates", "identify"]

@@ -1,0 +1,283 @@
+"""One SUMO episode: plan a template, find its key frame, record T frames, run counterfactuals.
+
+The episode runs inside a forked process that owns one libsumo simulation:
+
+1. the template and background traffic are added;
+2. a forked *search* copy runs the world forward to find the key frame K (the first frame, late
+   enough for a whole clip, where the template's Stop or Deviate happens) and records the ego's
+   unchanged future up to K + horizon (the counterfactual baseline);
+3. the main copy replays the identical world, records frames K - T + 1 .. K and, at the fork
+   frame F (before the ego's decision), forks one branch per removal of a nearby agent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from raist.data.vocab import STIMULI
+from raist.sim import counterfactual
+from raist.sim.config import SimConfig
+from raist.sim.forking import fork_call
+from raist.sim.netinfo import NetInfo
+from raist.sim.scenarios import EGO, Scenario, plan
+from raist.sim.scene import TrafficLight, heading_from_sumo_angle
+from raist.sim.traffic import TYPE_SIZE, add_background
+
+
+@dataclass
+class EgoSample:
+    """The ego at one frame."""
+
+    x: float  # footprint centre [m]
+    y: float  # [m]
+    heading: float  # [rad]
+    speed: float  # [m/s]
+    odometer: float  # distance driven since insertion [m]
+    road: str  # SUMO edge id (":"-prefixed inside junctions)
+    lane: int  # SUMO lane index
+    pos: float  # position along the lane [m]
+
+
+@dataclass
+class AgentSample:
+    """One agent at one frame."""
+
+    sid: str  # SUMO id
+    type_id: str  # SUMO vType id
+    x: float  # footprint centre [m]
+    y: float  # [m]
+    heading: float  # [rad]
+    speed: float  # [m/s]
+    parked: bool  # a vehicle halted at a stop
+    color: tuple[int, int, int]
+    person: bool
+
+
+@dataclass
+class FrameRecord:
+    """Everything recorded at one frame."""
+
+    ego: EgoSample
+    agents: list[AgentSample]
+    lights: list[TrafficLight]
+
+
+@dataclass
+class Episode:
+    """A recorded, counterfactually labelled episode."""
+
+    scenario: Scenario
+    key_kind: str  # "stop", "deviate" or "go"
+    frames: list[FrameRecord]  # the clip's T frames
+    search_trace: list[EgoSample]  # ego from frame 0 to K + horizon, unchanged world
+    key: int  # K, absolute frame index
+    fork: int  # F, absolute frame index
+    risk: counterfactual.RiskResult | None
+    next_tls: tuple[str, float, str] | None  # (tls id, distance [m], state) ahead at K
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def start_sumo(net: str, types: str, cfg: SimConfig, seed: int) -> Any:
+    """Start libsumo on ``net`` and return the module."""
+    import libsumo as ts
+
+    ts.start([
+        "sumo", "-n", net, "--additional-files", types,
+        "--step-length", f"{cfg.step_length}", "--seed", str(seed % 2**31),
+        "--no-step-log", "--no-warnings", "--time-to-teleport", "-1",
+        "--lanechange.duration", "1.5", "--collision.action", "none",
+    ])
+    return ts
+
+
+def ego_sample(ts: Any) -> EgoSample | None:
+    """The ego's state now, or None when it has left the network."""
+    try:
+        x, y = ts.vehicle.getPosition(EGO)
+    except Exception:  # noqa: BLE001 - libsumo raises TraCIException for unknown ids
+        return None
+    h = heading_from_sumo_angle(ts.vehicle.getAngle(EGO))
+    half = TYPE_SIZE["ego"][0] / 2
+    return EgoSample(x - half * math.cos(h), y - half * math.sin(h), h, ts.vehicle.getSpeed(EGO),
+                     ts.vehicle.getDistance(EGO), ts.vehicle.getRoadID(EGO),
+                     ts.vehicle.getLaneIndex(EGO), ts.vehicle.getLanePosition(EGO))
+
+
+def advance(ts: Any, sc: Scenario, step: int, steps: int) -> tuple[int, EgoSample | None]:
+    """Run ``steps`` SUMO steps with the template's trigger hook; return the step and the ego."""
+    ego = None
+    for _ in range(steps):
+        ts.simulationStep()
+        step += 1
+        ego = ego_sample(ts)
+        if ego is None:
+            return step, None
+        sc.on_step(ts, step, ego.road, ego.pos)
+    return step, ego
+
+
+def record_agents(ts: Any, ego: EgoSample, radius: float) -> list[AgentSample]:
+    """Vehicles and persons within ``radius`` [m] of the ego."""
+    out: list[AgentSample] = []
+    for vid in ts.vehicle.getIDList():
+        if vid == EGO:
+            continue
+        x, y = ts.vehicle.getPosition(vid)
+        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 12.0) ** 2:
+            continue
+        typ = ts.vehicle.getTypeID(vid)
+        h = heading_from_sumo_angle(ts.vehicle.getAngle(vid))
+        half = TYPE_SIZE.get(typ, (4.5, 1.8, 1.5))[0] / 2
+        r, g, b, _ = ts.vehicle.getColor(vid)
+        out.append(AgentSample(vid, typ, x - half * math.cos(h), y - half * math.sin(h), h,
+                               ts.vehicle.getSpeed(vid), bool(ts.vehicle.isStopped(vid)),
+                               (r, g, b), False))
+    for pid in ts.person.getIDList():
+        x, y = ts.person.getPosition(pid)
+        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 5.0) ** 2:
+            continue
+        r, g, b, _ = ts.person.getColor(pid)
+        out.append(AgentSample(pid, "ped", x, y, heading_from_sumo_angle(ts.person.getAngle(pid)),
+                               ts.person.getSpeed(pid), False, (r, g, b), True))
+    return out
+
+
+def record_lights(ts: Any, ego: EgoSample, cache: dict[str, list[tuple[int, float, float]]]
+                  ) -> list[TrafficLight]:
+    """One signal head per incoming lane of traffic lights within 90 m of the ego."""
+    lights: list[TrafficLight] = []
+    for tls in ts.trafficlight.getIDList():
+        if tls not in cache:
+            heads, seen = [], set()
+            for i, group in enumerate(ts.trafficlight.getControlledLinks(tls)):
+                for lane, _, _ in group:
+                    if lane in seen or lane.startswith(":"):
+                        continue
+                    seen.add(lane)
+                    shape = np.asarray(ts.lane.getShape(lane))
+                    d = shape[-1] - shape[-2]
+                    d = d / max(float(np.linalg.norm(d)), 1e-9)
+                    p = shape[-1] + 2.6 * np.array([d[1], -d[0]])  # right of the lane end
+                    heads.append((i, float(p[0]), float(p[1])))
+            cache[tls] = heads
+        heads = cache[tls]
+        if not heads or min((x - ego.x) ** 2 + (y - ego.y) ** 2 for _, x, y in heads) > 90.0**2:
+            continue
+        state = ts.trafficlight.getRedYellowGreenState(tls)
+        for i, x, y in heads:
+            s = state[i].lower()
+            lights.append(TrafficLight(x, y, "g" if s in "go" else ("y" if s in "yu" else "r")))
+    return lights
+
+
+def _key_condition(sc: Scenario, cfg: SimConfig, prev: EgoSample | None, ego: EgoSample,
+                   ts: Any) -> str | None:
+    """'stop' / 'deviate' when this frame may be a key frame of the template."""
+    if (sc.name == "parked_vehicle" and prev is not None and prev.road == ego.road == sc.e_in
+            and prev.lane != ego.lane and sc.obstacle_pos - ego.pos > -3.0):
+        return "deviate"
+    if ego.speed < cfg.stop_speed and sc.key_ready(ego.road, ego.pos, ego.road.startswith(":")):
+        return "stop"
+    return None
+
+
+def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
+           ) -> tuple[int, str, list[EgoSample], int] | None:
+    """Run the world forward: key frame, its kind, the ego trace to K + horizon, trigger step."""
+    T, spf = cfg.num_frames, cfg.steps_per_frame
+    horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
+    trace: list[EgoSample] = []
+    step, key, kind = 0, -1, "go"
+    run = 0
+    for k in range(max_frames + horizon):
+        step, ego = advance(ts, sc, step, spf)
+        if ego is None:
+            if key < 0:
+                return None
+            trace.append(trace[-1])
+            continue
+        trace.append(ego)
+        if key >= 0:
+            if k >= key + horizon:
+                break
+            continue
+        if sc.name == "go":
+            if k == go_key:
+                if ego.speed < cfg.stop_speed:
+                    return None
+                key = k
+            continue
+        cond = _key_condition(sc, cfg, trace[-2] if k else None, ego, ts)
+        run = run + 1 if cond == "stop" else 0
+        if cond == "deviate" and k >= T - 1:
+            key, kind = k, "deviate"
+        elif cond == "stop" and k >= T - 1 and (run >= 2 or sc.name == "sign"):
+            key, kind = k, "stop"
+        elif k >= max_frames:
+            return None
+    if key < 0 or len(trace) < key + horizon + 1:
+        return None
+    return key, kind, trace, sc.trigger_step
+
+
+def fork_frame(trace: list[EgoSample], key: int, start: int, trigger_frame: int) -> int:
+    """F: one frame before the ego starts braking for the key frame (at least the clip start)."""
+    k = key
+    while k > start and trace[k - 1].speed > trace[k].speed + 0.05:
+        k -= 1
+    return int(min(max(k - 1, start, trigger_frame + 1), key - 1))
+
+
+def run_episode(info: NetInfo, types: str, name: str, cfg: SimConfig, seed: int
+                ) -> Episode | None:
+    """Simulate one clip of template ``name``; None when the template did not happen."""
+    rng = np.random.default_rng(seed)
+    sc = plan(name, info, rng)
+    ts = start_sumo(info.path, types, cfg, seed)
+    try:
+        sc.setup(ts)
+        if not sc.params.get("empty"):
+            add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons)
+        T, spf = cfg.num_frames, cfg.steps_per_frame
+        go_key = int(rng.integers(T - 1, T + 25))
+        found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 70))
+        if found is None:
+            return None
+        key, kind, trace, trigger_step = found
+        start = key - T + 1
+        trigger_frame = (trigger_step - 1) // spf if trigger_step >= 0 else -1
+        fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
+        frames: list[FrameRecord] = []
+        light_cache: dict[str, list[tuple[int, float, float]]] = {}
+        step, risk, next_tls = 0, None, None
+        for k in range(key + 1):
+            step, ego = advance(ts, sc, step, spf)
+            if ego is None:
+                return None
+            if k >= start:
+                frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
+                                          record_lights(ts, ego, light_cache)))
+            if k == fork and kind != "go":
+                risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
+            if k == key:
+                nxt = ts.vehicle.getNextTLS(EGO)
+                if nxt:
+                    next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())
+        return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
+    finally:
+        ts.close()
+
+
+def stimulus(ep: Episode, cfg: SimConfig) -> np.ndarray:
+    """Per-frame stimulus indices: stop below the stop speed, deviate around a lane change."""
+    stim = np.zeros(len(ep.frames), np.int64)
+    for t, fr in enumerate(ep.frames):
+        if fr.ego.speed < cfg.stop_speed:
+            stim[t] = STIMULI.index("stop")
+    if ep.key_kind == "deviate":
+        stim[max(0, len(stim) - 3):] = STIMULI.index("deviate")
+    return stim

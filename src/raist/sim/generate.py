@@ -1,0 +1,174 @@
+"""``generate_dataset``: make a simulated dataset with worker processes, resumable and shardable.
+
+Clip ``i`` is a pure function of ``(seed, i)``, so a run that was killed resumes by skipping the
+clips already in the manifest; the manifest is written in index order (results that arrive early
+are held back), so an interrupted and resumed run gives the same bytes as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import selectors
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from raist.data.splits import make_splits
+from raist.data.store import DATASET_FORMAT_VERSION, manifest_name, read_manifest
+from raist.io import write_json
+from raist.sim.config import SimConfig
+
+#: Settings that must match when a run resumes into an existing dataset folder.
+_FIXED = ("seed", "mix", "families", "test_families", "networks_per_family", "render",
+          "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg")
+
+
+class SimulationError(RuntimeError):
+    """A run cannot start or a worker failed; the message says why and how to fix it."""
+
+
+def _check_folder(cfg: SimConfig) -> Path:
+    out = Path(cfg.out)
+    try:
+        (out / "clips").mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise SimulationError(f"cannot create output folder {out}: {err.strerror}; "
+                              "choose a writable --out") from err
+    if not os.access(out, os.W_OK):
+        raise SimulationError(f"output folder {out} is not writable; choose a writable --out")
+    info = out / "dataset.json"
+    mine = cfg.to_dict()
+    if info.is_file():
+        old = json.loads(info.read_text())["config"]
+        diff = [k for k in _FIXED if old.get(k) != mine.get(k)]
+        if diff:
+            raise SimulationError(
+                f"{out} holds a dataset made with other settings ({', '.join(diff)} differ: "
+                f"{ {k: old.get(k) for k in diff} }); use another --out or the same settings")
+    keep = {k: v for k, v in mine.items() if k not in ("workers", "shard", "out")}
+    write_json(info, {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION,
+                      "config": keep})
+    return out
+
+
+def _append(path: Path, row: dict[str, Any]) -> None:
+    """Append one manifest line with a single write + fsync (a torn last line is ignored)."""
+    data = (json.dumps(row, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _repair(path: Path) -> None:
+    """Drop a torn last line left by a killed run."""
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as handle:
+            handle.truncate(data.rfind(b"\n") + 1)
+
+
+def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]:
+    """Make (or finish) the clips of ``cfg`` in ``cfg.out``; return a summary.
+
+    Raises:
+        ValueError: bad settings (named).
+        SimulationError: unwritable folder, mismatching existing dataset, a failed worker.
+    """
+    cfg.validate()
+    out = _check_folder(cfg)
+    manifest = out / manifest_name(cfg.shard)
+    _repair(manifest)
+    done = {int(r["index"]) for r in read_manifest(manifest)}
+    i, n = cfg.shard
+    todo = [k for k in range(cfg.clips) if k % n == i and k not in done]
+    workers = max(1, min(cfg.workers, len(todo)))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    src = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    procs: list[subprocess.Popen[bytes]] = []
+    sel = selectors.DefaultSelector()
+    for w in range(workers if todo else 0):
+        job = {"config": cfg.to_dict(), "indices": todo[w::workers]}
+        p = subprocess.Popen([sys.executable, "-m", "raist.sim.worker"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, env=env)
+        assert p.stdin is not None and p.stdout is not None
+        p.stdin.write(json.dumps(job).encode())
+        p.stdin.close()
+        procs.append(p)
+        sel.register(p.stdout, selectors.EVENT_READ, p)
+    pending: dict[int, dict[str, Any]] = {}
+    order = iter(todo)
+    nxt = next(order, None)
+    bar = tqdm(total=len(todo), desc="simulate", unit="clip", disable=not progress)
+    buffers: dict[int, bytes] = {}
+    try:
+        open_streams = len(procs)
+        while open_streams:
+            for key, _ in sel.select():
+                stream = key.fileobj
+                chunk = os.read(stream.fileno(), 1 << 16)  # type: ignore[union-attr]
+                fd = stream.fileno()  # type: ignore[union-attr]
+                if not chunk:
+                    sel.unregister(stream)
+                    open_streams -= 1
+                    continue
+                buffers[fd] = buffers.get(fd, b"") + chunk
+                *lines, buffers[fd] = buffers[fd].split(b"\n")
+                for line in lines:
+                    msg = json.loads(line)
+                    if not msg["ok"]:
+                        raise SimulationError(f"clip {msg['index']} failed: {msg['error']}")
+                    pending[int(msg["row"]["index"])] = msg["row"]
+                    bar.update(1)
+                while nxt is not None and nxt in pending:
+                    _append(manifest, pending.pop(nxt))
+                    nxt = next(order, None)
+        for p in procs:
+            if p.wait() != 0:
+                raise SimulationError(f"simulation worker exited with status {p.returncode}")
+    finally:
+        bar.close()
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    rows = read_manifest(manifest)
+    all_rows = _all_rows(out)
+    write_json(out / "splits.json", make_splits(all_rows, test_families=cfg.test_families,
+                                                val_fraction=cfg.val_fraction, seed=cfg.seed))
+    return summarize(rows)
+
+
+def _all_rows(out: Path) -> list[dict[str, Any]]:
+    from raist.data.store import all_manifests
+
+    return [r for path in all_manifests(out) for r in read_manifest(path)]
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts per cause, per template, per agent class, and labelled risk objects."""
+    classes: Counter[str] = Counter()
+    for r in rows:
+        classes.update(r.get("classes", {}))
+    return {
+        "clips": len(rows),
+        "stop_clips": sum(1 for r in rows if r["stop"]),
+        "per_cause": dict(sorted(Counter(str(r["cause"]) for r in rows).items())),
+        "per_template": dict(sorted(Counter(r["scenario"] for r in rows).items())),
+        "per_class": dict(sorted(classes.items())),
+        "risk_objects": sum(len(r["risk_ids"]) for r in rows),
+        "risk_groups": sum(len(r["risk_groups"]) for r in rows),
+        "risk_out_of_view": sum(int(r.get("risk_out_of_view", 0)) for r in rows),
+        "stop_clips_with_risk": dict(sorted(Counter(
+            r["cause"] for r in rows if r["risk_ids"] or r["risk_groups"]).items())),
+    }

@@ -1,0 +1,128 @@
+"""Clip labels from an episode: stimulus, goal (tactical behaviour), cause and risk objects."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from raist.data.clip import Clip, Labels
+from raist.sim.capture import Capture
+from raist.sim.config import SimConfig
+from raist.sim.episode import AgentSample, Episode, stimulus
+from raist.sim.netinfo import turn_angle
+
+
+class Unresolved(Exception):
+    """A Stop with no identifiable cause (the attempt is discarded)."""
+
+
+def goal(ep: Episode) -> str:
+    """Tactical behaviour of the clip from the ego's route and lane changes."""
+    sc, info = ep.scenario, ep.scenario.info
+    lanes = [(f.ego.road, f.ego.lane) for f in ep.frames]
+    for (r0, l0), (r1, l1) in zip(lanes, lanes[1:], strict=False):
+        if r0 == r1 and not r0.startswith(":") and l0 != l1 and ep.key_kind != "deviate":
+            return "left_lane_change" if l1 > l0 else "right_lane_change"
+    roads = [f.ego.road for f in ep.frames]
+    near_junction = any(r.startswith(":" + sc.junction + "_") for r in roads) or (
+        roads[-1] == sc.e_in and info.edges[sc.e_in].length - ep.frames[-1].ego.pos < 35.0)
+    if not near_junction:
+        return "cruising"
+    angle = turn_angle(info.edges[sc.e_in], info.edges[sc.e_out])
+    if angle > math.radians(35):
+        return "left_turn"
+    if angle < -math.radians(35):
+        return "right_turn"
+    if sc.e_in in info.crossed.get(sc.junction, ()) or sc.e_out in info.crossed.get(sc.junction, ()):
+        return "crosswalk_passing"
+    return "intersection_passing"
+
+
+def agent_cause(a: AgentSample, ego: Any) -> str:
+    """Cause named by one risk agent at the fork frame."""
+    if a.person:
+        return "crossing_pedestrian"
+    if a.parked:
+        return "parked_vehicle"
+    dh = abs((a.heading - ego.heading + math.pi) % (2 * math.pi) - math.pi)
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
+    lateral = abs(-(a.x - ego.x) * s + (a.y - ego.y) * c)
+    if dh < math.radians(35) and lateral < 4.0:
+        return "congestion"
+    return "crossing_vehicle"
+
+
+def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, ...]]]:
+    """Cause, single risk objects and minimal risk groups (SUMO ids).
+
+    Raises:
+        Unresolved: a Stop with neither a risk object nor a light or sign to explain it.
+    """
+    if ep.key_kind == "go":
+        return None, [], []
+    risk = ep.risk
+    assert risk is not None
+    fork_frame = ep.frames[ep.fork - (ep.key - len(ep.frames) + 1)]
+    at_fork = {a.sid: a for a in fork_frame.agents}
+    named = risk.singles or [s for g in risk.groups for s in g]
+    if named:
+        causes = [agent_cause(at_fork[s], fork_frame.ego) for s in named if s in at_fork]
+        order = ("crossing_pedestrian", "parked_vehicle", "crossing_vehicle", "congestion")
+        cause = min(causes, key=order.index) if causes else "congestion"
+        return cause, list(risk.singles), list(risk.groups)
+    if ep.next_tls is not None and ep.next_tls[1] < 45.0 and ep.next_tls[2] in ("r", "y"):
+        return "red_light", [], []
+    info, sc = ep.scenario.info, ep.scenario
+    if info.node_type.get(sc.junction) in ("allway_stop", "priority_stop") and sc.name == "sign":
+        return "sign", [], []
+    raise Unresolved(f"stop in template {sc.name} with no risk object, light or sign")
+
+
+def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimConfig,
+               meta: dict[str, Any]) -> Clip:
+    """Assemble the labelled ``Clip`` of an episode."""
+    cause, singles, groups = cause_and_risk(ep)
+    row = {sid: int(tid) for sid, tid in zip(cap.sumo_ids, cap.tracks.track_ids.tolist(),
+                                               strict=True)}
+    out_of_view = sorted({s for s in singles if s not in row}
+                         | {s for g in groups for s in g if s not in row})
+    risk_ids = tuple(row[s] for s in singles if s in row)
+    risk_groups = tuple(tuple(row[s] for s in g if s in row) for g in groups)
+    risk_groups = tuple(g for g in risk_groups if g)
+    labels = Labels(stimulus=stimulus(ep, cfg), goal=goal(ep), cause=cause, risk_ids=risk_ids,
+                    risk_groups=risk_groups, key_frame=len(ep.frames) - 1)
+    cf: dict[str, Any] = {}
+    if ep.risk is not None:
+        cf = {
+            "fork_frame": ep.fork - (ep.key - len(ep.frames) + 1),
+            "baseline_max_speed": round(ep.risk.baseline_speed, 3),
+            "candidates": ep.risk.candidates,
+            "branches": [
+                {"removed": list(b.removed), "track_ids": [row.get(s) for s in b.removed],
+                 "freed": b.freed, "max_speed": round(b.max_speed, 3), "gain": round(b.gain, 3),
+                 "frames": b.frames}
+                for b in ep.risk.branches
+            ],
+        }
+    meta = {
+        **meta,
+        "scenario": ep.scenario.name,
+        "junction": ep.scenario.junction,
+        "route": ep.scenario.route,
+        "key_kind": ep.key_kind,
+        "sumo_ids": cap.sumo_ids,
+        "risk_sumo_ids": singles,
+        "risk_group_sumo_ids": [list(g) for g in groups],
+        "risk_out_of_view": out_of_view,
+        "protagonists": ep.scenario.protagonists,
+        "counterfactual": cf,
+        "ego_xy": [[round(f.ego.x, 3), round(f.ego.y, 3), round(f.ego.heading, 4)]
+                   for f in ep.frames],
+        "frame_interval_s": round(cfg.steps_per_frame * cfg.step_length, 4),
+    }
+    speed = np.asarray([f.ego.speed for f in ep.frames], np.float32)
+    return Clip(clip_id=clip_id, intrinsics=K.astype(np.float32), tracks=cap.tracks,
+                ego_speed=speed, labels=labels, frames=cap.frames, depth=cap.depth,
+                instance=cap.instance, meta=meta)
