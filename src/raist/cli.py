@@ -66,13 +66,14 @@ def _load_clips(data: str, split: str) -> list[Clip]:
             store = ClipStore(root)
             ids = sorted(store.ids(split))
         except (OSError, ValueError, KeyError) as err:
-            store_error = f"{err}; "
+            store_error = f"{err.args[0] if err.args else err}; "
         else:
             try:
                 clips = [store.load(i, images=False)
                          for i in tqdm(ids, desc="loading", unit="clip")]
             except (OSError, ValueError, KeyError) as err:
-                raise CommandError(f"--data {data} --split {split}: {err}") from None
+                msg = err.args[0] if err.args else err
+                raise CommandError(f"--data {data} --split {split}: {msg}") from None
             if not clips:
                 raise CommandError(f"--data {data}: split {split!r} holds no clips")
             return clips
@@ -108,6 +109,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             preds.extend(read_predictions(path))
         except (FileNotFoundError, PredictionFormatError) as err:
             raise CommandError(str(err)) from None
+    if not preds:
+        raise CommandError(f"no predictions in {' '.join(args.predictions)}")
     clips = _load_clips(args.data, args.split)
     try:
         results = evaluate_predictions(clips, preds)
@@ -149,6 +152,169 @@ def _run_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- extract
+
+
+def _add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("extract", help="video -> detect, track, depth, 3-D -> clips on disk")
+    p.add_argument("--video", required=True, help="input video (any container FFmpeg reads)")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--split", default="test", help="split name recorded per clip (default: test)")
+    p.add_argument("--fps", type=float, default=3.0, help="sampling rate [frames/s] (default: 3)")
+    p.add_argument("--height", type=int, default=200, help="frame height [px] (default: 200)")
+    p.add_argument("--width", type=int, default=356, help="frame width [px] (default: 356)")
+    p.add_argument("--clip-len", type=int, default=20, help="frames per clip T (default: 20)")
+    p.add_argument("--stride", type=int, default=20, help="frames between clips (default: 20)")
+    p.add_argument("--max-seconds", type=float, default=None, help="decode at most this many s")
+    p.add_argument("--detector", choices=["mobilenet", "resnet50"], default="resnet50",
+                   help="Faster R-CNN backbone (default: resnet50)")
+    p.add_argument("--detector-weights", default=None,
+                   help="state dict of the detector (default: torchvision's COCO weights cache)")
+    p.add_argument("--download", action=argparse.BooleanOptionalAction, default=False,
+                   help="let torchvision download the detector weights when not cached")
+    p.add_argument("--score-threshold", type=float, default=0.5, help="detection score cut")
+    p.add_argument("--min-size", type=int, default=None,
+                   help="short side the detector resizes frames to [px] (default: torchvision's)")
+    p.add_argument("--tracker", choices=["deepsort", "iou"], default="deepsort",
+                   help="tracker (default: deepsort)")
+    p.add_argument("--embedder", choices=["auto", "mobilenet", "histogram"], default="auto",
+                   help="Deep SORT appearance embedder (default: auto)")
+    p.add_argument("--embedder-weights", default=None, help="MobileNetV2 embedder weights (.pt)")
+    depth = p.add_mutually_exclusive_group()
+    depth.add_argument("--depth-weights", default=None,
+                       help="folder of a transformers depth model (DPT / MiDaS / Depth Anything)")
+    depth.add_argument("--depth-maps", default=None,
+                       help=".npy float [F, H, W] depth [m] per resampled frame (e.g. rendered)")
+    p.add_argument("--depth-output", choices=["inverse", "metric"], default="inverse",
+                   help="what the depth model predicts (default: inverse = relative, MiDaS)")
+    p.add_argument("--random-weights", action=argparse.BooleanOptionalAction, default=False,
+                   help="random detector and depth networks: checks the plumbing only")
+    cam = p.add_mutually_exclusive_group()
+    cam.add_argument("--intrinsics", default=None, help="K as JSON or a 3x3 text file")
+    cam.add_argument("--hfov", type=float, default=90.0,
+                     help="horizontal field of view for the default K [deg] (default: 90)")
+    p.add_argument("--frames", action=argparse.BooleanOptionalAction, default=True,
+                   help="store the frames in the clips")
+    p.add_argument("--store-depth", action=argparse.BooleanOptionalAction, default=False,
+                   help="store the depth maps in the clips")
+    p.set_defaults(func=_run_extract)
+
+
+def _run_extract(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from raist.perception.config import (
+        DepthConfig,
+        DetectorConfig,
+        ExtractConfig,
+        TrackerConfig,
+        VideoConfig,
+    )
+    from raist.perception.depth import GivenDepth, TransformersDepth, tiny_dpt
+    from raist.perception.detect import FasterRCNNDetector
+    from raist.perception.errors import PerceptionError
+    from raist.perception.extract import clips_from_video, resolve_intrinsics, write_dataset
+    from raist.perception.track import tracker_from_name
+    from raist.perception.video import read_video
+
+    cfg = ExtractConfig(
+        video=VideoConfig(fps=args.fps, height=args.height, width=args.width,
+                          clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
+                          max_seconds=args.max_seconds),
+        detector=DetectorConfig(arch=args.detector, score_threshold=args.score_threshold,
+                                min_size=args.min_size),
+        tracker=TrackerConfig(embedder=args.embedder, embedder_weights=args.embedder_weights),
+        depth=DepthConfig(output=args.depth_output),
+        include_frames=args.frames,
+        include_depth=args.store_depth,
+    )
+    if not (args.depth_weights or args.depth_maps or args.random_weights):
+        raise CommandError("no depth source: pass --depth-weights DIR (a transformers DPT / "
+                           "Depth Anything folder) or --depth-maps FILE.npy")
+    try:
+        weights = None if args.random_weights else (args.detector_weights or "default")
+        detector = FasterRCNNDetector(cfg.detector, weights=weights,
+                                      allow_download=args.download, progress=True)
+        tracker = tracker_from_name(args.tracker, cfg.tracker)
+        if args.depth_maps:
+            try:
+                depth: GivenDepth | TransformersDepth = GivenDepth(np.load(args.depth_maps))
+            except (OSError, ValueError) as err:
+                raise CommandError(f"--depth-maps {args.depth_maps}: {err}") from None
+        elif args.depth_weights:
+            depth = TransformersDepth.from_pretrained(args.depth_weights, cfg.depth)
+        else:
+            small = DepthConfig(input_height=64, input_width=64, output=args.depth_output)
+            depth = TransformersDepth(tiny_dpt(), small, progress=True)
+        video = read_video(args.video, cfg.video)
+        K = resolve_intrinsics(video, cfg, intrinsics_file=args.intrinsics)
+        clips = clips_from_video(video, cfg, detector, tracker, depth, K)
+    except (PerceptionError, ValueError) as err:
+        raise CommandError(str(err)) from None
+    info = {"source": "video", "source_video": str(args.video), "fps": args.fps,
+            "height": args.height, "width": args.width, "clip_len": args.clip_len,
+            "stride": args.stride, "detector": args.detector, "tracker": args.tracker,
+            "embedder": getattr(tracker, "embedder_name", None), "depth_units": depth.units,
+            "random_weights": args.random_weights, "split": args.split,
+            "intrinsics": K.tolist()}
+    manifest = write_dataset(clips, args.out, info, split=args.split)
+    agents = sum(c.num_agents for c in clips)
+    print(f"raist extract: {len(clips)} clips, {agents} tracks in all, depth in {depth.units} "
+          f"units -> {manifest}")
+    return 0
+
+
+# --------------------------------------------------------------------------- simulate
+
+
+def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("simulate", help="make a simulated SUMO dataset with causal risk labels")
+    p.add_argument("--out", required=True, help="dataset folder (created; a rerun resumes it)")
+    p.add_argument("--clips", type=int, default=200, help="clips in the dataset (default: 200)")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
+    p.add_argument("--mix", default=None,
+                   help="template weights, e.g. crossing_vehicle=2,crossing_pedestrian=2,"
+                        "parked_vehicle=1,congestion=1,sign=1,red_light=1,go=2")
+    p.add_argument("--family", action="append", default=None,
+                   help="network family to use (repeatable; default: all)")
+    p.add_argument("--test-family", action="append", default=None,
+                   help="family held out as the test split (repeatable)")
+    p.add_argument("--workers", type=int, default=1, help="simulation processes (default: 1)")
+    p.add_argument("--shard", default="0/1", help="i/n: make only clips with index %% n == i")
+    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=True,
+                   help="render RGB, depth and instance frames (default: on)")
+    p.set_defaults(func=_run_simulate)
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from raist.sim.config import SimConfig, parse_mix
+    from raist.sim.generate import SimulationError, generate_dataset
+
+    try:
+        i, _, n = args.shard.partition("/")
+        shard = (int(i), int(n))
+    except ValueError:
+        raise CommandError(f"--shard must look like i/n (e.g. 0/4), got {args.shard!r}") from None
+    try:
+        cfg = SimConfig(out=args.out, clips=args.clips, seed=args.seed,
+                        families=tuple(args.family or ()),
+                        test_families=tuple(args.test_family or ()),
+                        workers=args.workers, shard=shard, render=args.render)
+        if args.mix is not None:
+            cfg.mix = parse_mix(args.mix)
+        summary = generate_dataset(cfg)
+    except (ValueError, SimulationError) as err:
+        raise CommandError(str(err)) from None
+    print(f"raist simulate: {summary['clips']} clips in {args.out} "
+          f"({summary['stop_clips']} Stop/Deviate)")
+    for key in ("per_cause", "per_template", "per_class", "stop_clips_with_risk"):
+        items = ", ".join(f"{k}={v}" for k, v in summary[key].items())
+        print(f"  {key.replace('_', ' ')}: {items}")
+    print(f"  labelled risk objects: {summary['risk_objects']} "
+          f"(+{summary['risk_groups']} groups; {summary['risk_out_of_view']} out of view)")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -161,8 +327,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"raist {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_demo(sub)
+    _add_simulate(sub)
     _add_evaluate(sub)
     _add_baseline(sub)
+    _add_extract(sub)
     return parser
 
 

@@ -85,3 +85,34 @@ def test_evaluate_errors(tmp_path, capsys):
     assert main(["evaluate", "--data", str(data), "--predictions",
                  str(tmp_path / "train.jsonl")]) == 2
     assert "another split" in capsys.readouterr().err
+
+
+def test_evaluate_reads_a_clip_store(tmp_path, capsys):
+    store = pytest.importorskip("raist.data.store")
+    data = tmp_path / "store"
+    clips = [two_agent_clip("a", "crossing_vehicle", 1, near=2),
+             two_agent_clip("b", "parked_vehicle", 2, near=2),
+             two_agent_clip("t", "congestion", 1, near=1)]
+    rows = []
+    for n, c in enumerate(clips):
+        save_clip(c, data / "clips" / f"{c.clip_id}.npz")
+        rows.append(json.dumps({"clip_id": c.clip_id, "path": f"clips/{c.clip_id}.npz",
+                                "index": n}))
+    (data / "dataset.json").write_text(json.dumps({"format_version": store.DATASET_FORMAT_VERSION}))
+    (data / "manifest.jsonl").write_text("\n".join(rows) + "\n")
+    (data / "splits.json").write_text(json.dumps({"train": ["t"], "test": ["a", "b"]}))
+    pred = tmp_path / "range.jsonl"
+    assert main(["baseline", "--data", str(data), "--method", "range", "--out", str(pred)]) == 0
+    assert len(pred.read_text().splitlines()) == 2  # the test split only
+    out = tmp_path / "res.json"
+    assert main(["evaluate", "--data", str(data), "--predictions", str(pred),
+                 "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["n_samples"] == {"crossing_vehicle": 1, "crossing_pedestrian": 0,
+                                "parked_vehicle": 1, "congestion": 0}
+    assert res["methods"]["range"]["mAcc"]["crossing_vehicle"] == 0.0
+    assert res["methods"]["range"]["mAcc"]["parked_vehicle"] == 100.0
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(data), "--split", "val", "--predictions",
+                 str(pred)]) == 2
+    assert "split 'val'" in capsys.readouterr().err
