@@ -1,0 +1,244 @@
+"""Road-agent detection: a small ``Detector`` protocol and torchvision's Faster R-CNN.
+
+The paper detects road agents with Faster R-CNN. Two torchvision builders are offered:
+``fasterrcnn_resnet50_fpn_v2`` (``arch="resnet50"``, the paper's detector family) and
+``fasterrcnn_mobilenet_v3_large_fpn`` (``arch="mobilenet"``, for CPUs). Their COCO labels are mapped
+onto ``raist.data.vocab.CATEGORIES``; other COCO classes are dropped.
+
+Weights: ``weights=None`` builds a randomly initialised network (tests, timing);
+``weights="default"`` takes torchvision's COCO weights from the torch hub cache
+(``$TORCH_HOME/hub/checkpoints``), downloading them only when ``allow_download`` is set;
+a path loads a state dict saved with ``torch.save(model.state_dict(), path)``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from raist.data.vocab import CATEGORIES
+from raist.perception.config import DetectorConfig
+from raist.perception.errors import WeightsNotFoundError
+
+#: Default DetectorConfig (frozen, shared).
+DEFAULT_DETECTOR = DetectorConfig()
+
+#: torchvision COCO label index -> index into ``CATEGORIES``.
+COCO_TO_CATEGORY: dict[int, int] = {
+    1: CATEGORIES.index("person"),
+    2: CATEGORIES.index("bicycle"),
+    3: CATEGORIES.index("car"),
+    4: CATEGORIES.index("motorcycle"),
+    6: CATEGORIES.index("bus"),
+    8: CATEGORIES.index("truck"),
+}
+
+#: ``DetectorConfig.arch`` values.
+ARCHS: tuple[str, ...] = ("resnet50", "mobilenet")
+
+
+@dataclass
+class Detections:
+    """Detections of one frame.
+
+    Attributes:
+        boxes: float32 [M, 4] x1, y1, x2, y2 [px].
+        scores: float32 [M] confidence in [0, 1].
+        category: int64 [M] index into ``CATEGORIES``.
+    """
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    category: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.boxes.shape[0])
+
+    @staticmethod
+    def empty() -> Detections:
+        """No detections."""
+        return Detections(np.zeros((0, 4), np.float32), np.zeros(0, np.float32),
+                          np.zeros(0, np.int64))
+
+
+@runtime_checkable
+class Detector(Protocol):
+    """Anything that turns frames into per-frame detections."""
+
+    def detect(self, frames: np.ndarray) -> list[Detections]:
+        """Detect road agents.
+
+        **Shape**: ``frames`` uint8 [F, H, W, 3] RGB -> a list of F ``Detections``.
+        """
+        ...
+
+
+def _checkpoint_file(url: str) -> Path:
+    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(url)
+
+
+def _builder(arch: str) -> tuple[Any, Any]:
+    from torchvision.models import detection as tvd
+
+    if arch == "resnet50":
+        return tvd.fasterrcnn_resnet50_fpn_v2, tvd.FasterRCNN_ResNet50_FPN_V2_Weights.DEFAULT
+    if arch == "mobilenet":
+        return (tvd.fasterrcnn_mobilenet_v3_large_fpn,
+                tvd.FasterRCNN_MobileNet_V3_Large_FPN_Weights.DEFAULT)
+    raise ValueError(f"detector arch must be one of {ARCHS}, got {arch!r}")
+
+
+def build_faster_rcnn(
+    config: DetectorConfig = DEFAULT_DETECTOR,
+    *,
+    weights: str | os.PathLike[str] | None = None,
+    weights_backbone: Any = None,
+    allow_download: bool = False,
+) -> nn.Module:
+    """Build a torchvision Faster R-CNN with 91 COCO classes.
+
+    Args:
+        config: architecture, thresholds, NMS and input size.
+        weights: None (random init), ``"default"`` (torchvision COCO weights from the cache) or
+            the path of a state dict.
+        weights_backbone: torchvision backbone weights when ``weights`` is None (None = random).
+        allow_download: let torchvision download the default weights when they are not cached.
+
+    Raises:
+        WeightsNotFoundError: when the weights are neither cached nor at the given path.
+    """
+    build, default = _builder(config.arch)
+    kwargs: dict[str, Any] = {
+        "box_score_thresh": config.score_threshold,
+        "box_nms_thresh": config.nms_iou,
+        "box_detections_per_img": config.max_detections,
+    }
+    if config.min_size is not None:
+        kwargs["min_size"] = config.min_size
+    if weights is None:
+        return build(weights=None, weights_backbone=weights_backbone, num_classes=91, **kwargs)
+    if str(weights) == "default":
+        cached = _checkpoint_file(default.url)
+        if not cached.is_file() and not allow_download:
+            raise WeightsNotFoundError(
+                f"no Faster R-CNN ({config.arch}) weights in the torch cache ({cached}); "
+                "pass --detector-weights PATH (a state dict), copy the file there, "
+                "or allow the download"
+            )
+        try:
+            return build(weights=default, weights_backbone=None, **kwargs)
+        except (OSError, RuntimeError) as err:
+            raise WeightsNotFoundError(
+                f"cannot get Faster R-CNN ({config.arch}) weights {default.url} ({err}); "
+                "pass --detector-weights PATH"
+            ) from err
+    path = Path(weights)
+    if not path.is_file():
+        raise WeightsNotFoundError(
+            f"detector weights file {path} does not exist; expected a state dict of "
+            f"torchvision's Faster R-CNN {config.arch} (91 COCO classes)"
+        )
+    model = build(weights=None, weights_backbone=None, num_classes=91, **kwargs)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
+            state = state["model"]
+        model.load_state_dict(state)
+    except (RuntimeError, OSError, KeyError, TypeError) as err:
+        first = str(err).strip().splitlines()[0]
+        raise WeightsNotFoundError(
+            f"detector weights file {path} does not fit Faster R-CNN {config.arch}: {first}; "
+            "check --detector matches the weights"
+        ) from err
+    return model
+
+
+class FasterRCNNDetector:
+    """``Detector`` backed by a torchvision Faster R-CNN (see ``build_faster_rcnn``)."""
+
+    def __init__(
+        self,
+        config: DetectorConfig = DEFAULT_DETECTOR,
+        *,
+        weights: str | os.PathLike[str] | None = None,
+        weights_backbone: Any = None,
+        allow_download: bool = False,
+        model: nn.Module | None = None,
+        progress: bool = False,
+    ) -> None:
+        self.config = config
+        self.model = model if model is not None else build_faster_rcnn(
+            config, weights=weights, weights_backbone=weights_backbone,
+            allow_download=allow_download)
+        self.model.eval().to(torch.device(config.device))
+        self.progress = progress
+        self.weights = None if weights is None else str(weights)
+
+    @torch.inference_mode()
+    def detect(self, frames: np.ndarray) -> list[Detections]:
+        """Detect persons, bicycles, cars, motorcycles, buses and trucks.
+
+        **Shape**: ``frames`` uint8 [F, H, W, 3] RGB -> F ``Detections``.
+        """
+        if frames.ndim != 4 or frames.shape[-1] != 3:
+            raise ValueError(f"frames: expected [F, H, W, 3] RGB, got {frames.shape}")
+        device = torch.device(self.config.device)
+        out: list[Detections] = []
+        bs = max(1, self.config.batch_size)
+        starts = range(0, frames.shape[0], bs)
+        for s in tqdm(starts, desc="detect", unit="batch", disable=not self.progress):
+            batch = torch.from_numpy(np.ascontiguousarray(frames[s:s + bs])).to(device)
+            images = list(batch.permute(0, 3, 1, 2).float().div_(255.0))  # F x (3, H, W)
+            for res in self.model(images):
+                out.append(_to_detections(res, self.config.score_threshold))
+        return out
+
+
+def _to_detections(res: dict[str, torch.Tensor], threshold: float) -> Detections:
+    labels = res["labels"].cpu().numpy()
+    scores = res["scores"].cpu().numpy()
+    boxes = res["boxes"].cpu().numpy()
+    keep = np.isin(labels, list(COCO_TO_CATEGORY)) & (scores >= threshold)
+    cat = np.array([COCO_TO_CATEGORY[int(lab)] for lab in labels[keep]], np.int64)
+    return Detections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), cat)
+
+
+class GivenDetector:
+    """``Detector`` that returns boxes known in advance (ground truth, another detector's file).
+
+    Args:
+        detections: one ``Detections`` per frame, in frame order.
+    """
+
+    def __init__(self, detections: Sequence[Detections]) -> None:
+        self.detections = list(detections)
+
+    def detect(self, frames: np.ndarray) -> list[Detections]:
+        """The stored detections of frames ``0 .. F-1`` (F = ``len(frames)``).
+
+        Raises:
+            ValueError: when fewer detections than frames are stored.
+        """
+        if frames.shape[0] > len(self.detections):
+            raise ValueError(f"GivenDetector holds {len(self.detections)} frames of "
+                             f"detections, {frames.shape[0]} frames were given")
+        return self.detections[: frames.shape[0]]
+
+
+def detector_from_name(name: str, config: DetectorConfig, *, weights: str | None,
+                       allow_download: bool = False) -> FasterRCNNDetector:
+    """The CLI's detector table: ``"mobilenet"`` or ``"resnet50"`` with the given weights."""
+    if name not in ARCHS:
+        raise ValueError(f"--detector must be one of {ARCHS}, got {name!r}")
+    from dataclasses import replace
+
+    return FasterRCNNDetector(replace(config, arch=name), weights=weights or "default",
+                              allow_download=allow_download, progress=True)

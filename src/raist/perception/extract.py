@@ -1,0 +1,181 @@
+"""Video to Clip objects: decode -> detect -> track -> depth -> lift -> cut into clips.
+
+Tracking runs over the whole resampled video, so a track keeps its id across overlapping
+clips; each clip holds the tracks present in at least one of its frames. Clips carry frames,
+intrinsics, boxes, presence and 3-D positions; labels are None and ego speed is NaN (unknown).
+
+On disk (``write_dataset``), the dataset layout shared with the simulator::
+
+    DIR/dataset.json        what made the dataset (source, fps, size, models, depth units)
+    DIR/manifest.jsonl      one JSON object per clip: clip_id, path, split, num_agents,
+                            num_frames, source_video, start_time, end_time [s], has_labels
+    DIR/clips/<id>.npz      one clip, written by raist.data.clip.save_clip
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from raist.data.clip import Clip, Tracks, save_clip
+from raist.io import atomic_write, write_json
+from raist.perception.config import ExtractConfig
+from raist.perception.depth import DepthSource
+from raist.perception.detect import Detector
+from raist.perception.lift import lift_tracks
+from raist.perception.track import Tracker
+from raist.perception.video import (
+    DecodedVideo,
+    clip_windows,
+    intrinsics_from_hfov,
+    load_intrinsics,
+    read_video,
+)
+
+#: Version of the dataset layout written by ``write_dataset``.
+DATASET_FORMAT_VERSION = 1
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", text).strip("_") or "video"
+
+
+def resolve_intrinsics(video: DecodedVideo, config: ExtractConfig, *,
+                       intrinsics: np.ndarray | None = None,
+                       intrinsics_file: str | os.PathLike[str] | None = None) -> np.ndarray:
+    """K at the output resolution: explicit array, file, or the field-of-view default."""
+    out_size = (config.video.height, config.video.width)
+    if intrinsics is not None:
+        return np.asarray(intrinsics, np.float32)
+    if intrinsics_file is not None:
+        return load_intrinsics(intrinsics_file, video.source_size, out_size)
+    return intrinsics_from_hfov(*out_size, config.video.hfov_deg, video.source_size)
+
+
+def clips_from_video(
+    video: DecodedVideo,
+    config: ExtractConfig,
+    detector: Detector,
+    tracker: Tracker,
+    depth: DepthSource,
+    K: np.ndarray,
+    *,
+    progress: bool = True,
+) -> list[Clip]:
+    """Run the front end on decoded frames (see ``extract_clips``)."""
+    vc = config.video
+    windows = clip_windows(video.num_frames, vc.clip_len, vc.stride, source=str(video.path),
+                           fps=vc.fps)
+    frames = video.frames
+    detections = detector.detect(frames)
+    tracks = tracker.track(frames, detections)
+    depth_maps = depth.estimate(frames)
+    boxes = np.nan_to_num(tracks.boxes, nan=0.0)
+    position, valid = lift_tracks(boxes, tracks.present, depth_maps, K, config.depth.window)
+    present = tracks.present & valid
+    stem = _slug(video.path.stem)
+    clips: list[Clip] = []
+    for start, end in tqdm(windows, desc="clips", unit="clip", disable=not progress):
+        rows = np.flatnonzero(present[:, start:end].any(axis=1))
+        T = end - start
+        tr = Tracks(
+            track_ids=tracks.track_ids[rows].astype(np.int64),
+            category=tracks.category[rows].astype(np.int64),
+            boxes=boxes[rows, start:end].astype(np.float32),
+            present=present[rows, start:end].copy(),
+            position=position[rows, start:end].astype(np.float32),
+        )
+        meta: dict[str, Any] = {
+            "source": "video",
+            "source_video": str(video.path),
+            "start_time": float(video.times[start]),
+            "end_time": float(video.times[end - 1]),
+            "frame_times": [float(t) for t in video.times[start:end]],
+            "source_times": [float(t) for t in video.source_times[start:end]],
+            "fps": vc.fps,
+            "depth_units": depth.units,
+            "detector": type(detector).__name__,
+            "tracker": type(tracker).__name__,
+            "dropped_no_depth": int((tracks.present[:, start:end] & ~valid[:, start:end]).sum()),
+        }
+        clips.append(Clip(
+            clip_id=f"{stem}_{start:06d}",
+            intrinsics=np.asarray(K, np.float32),
+            tracks=tr,
+            ego_speed=np.full(T, np.nan, np.float32),
+            labels=None,
+            frames=frames[start:end].copy() if config.include_frames else None,
+            depth=depth_maps[start:end].astype(np.float32) if config.include_depth else None,
+            meta=meta,
+        ))
+    return clips
+
+
+def extract_clips(
+    video_path: str | os.PathLike[str],
+    config: ExtractConfig,
+    detector: Detector,
+    tracker: Tracker,
+    depth: DepthSource,
+    *,
+    intrinsics: np.ndarray | None = None,
+    intrinsics_file: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> list[Clip]:
+    """Turn a video file into clips of ``config.video.clip_len`` frames.
+
+    Args:
+        video_path: any container / codec FFmpeg decodes.
+        config: video, model and output settings.
+        detector: per-frame road-agent detector.
+        tracker: associates detections into tracklets.
+        depth: per-frame depth (network or given maps, frame-aligned with the resampled video).
+        intrinsics: K [3, 3] at the output resolution (overrides the file and the default).
+        intrinsics_file: JSON or text file with K (see ``raist.perception.video``).
+        progress: show tqdm bars.
+
+    Raises:
+        VideoError: missing / corrupt / empty / too short video.
+        IntrinsicsError: unreadable intrinsics.
+    """
+    video = read_video(video_path, config.video, progress=progress)
+    K = resolve_intrinsics(video, config, intrinsics=intrinsics, intrinsics_file=intrinsics_file)
+    return clips_from_video(video, config, detector, tracker, depth, K, progress=progress)
+
+
+def manifest_entry(clip: Clip, rel_path: str, split: str = "test") -> dict[str, Any]:
+    """One ``manifest.jsonl`` line for ``clip`` stored at ``rel_path`` (relative to DIR)."""
+    return {
+        "clip_id": clip.clip_id,
+        "path": rel_path,
+        "split": split,
+        "num_agents": clip.num_agents,
+        "num_frames": clip.num_frames,
+        "source_video": clip.meta.get("source_video"),
+        "start_time": clip.meta.get("start_time"),
+        "end_time": clip.meta.get("end_time"),
+        "has_labels": clip.labels is not None,
+    }
+
+
+def write_dataset(clips: Sequence[Clip], out_dir: str | os.PathLike[str],
+                  info: dict[str, Any], *, split: str = "test", progress: bool = True) -> Path:
+    """Write ``clips`` in the dataset layout (module docstring); returns the manifest path."""
+    out = Path(out_dir)
+    lines = []
+    for clip in tqdm(clips, desc="write", unit="clip", disable=not progress):
+        rel = f"clips/{clip.clip_id}.npz"
+        save_clip(clip, out / rel)
+        lines.append(json.dumps(manifest_entry(clip, rel, split)))
+    with atomic_write(out / "manifest.jsonl", "w") as handle:
+        handle.write("".join(line + "\n" for line in lines))
+    write_json(out / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
+                                      "num_clips": len(clips), **info})
+    return out / "manifest.jsonl"

@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from raist.data.vocab import CATEGORIES
+from raist.perception.config import DetectorConfig
+from raist.perception.detect import (
+    COCO_TO_CATEGORY,
+    Detector,
+    FasterRCNNDetector,
+    GivenDetector,
+    _to_detections,
+    build_faster_rcnn,
+)
+from raist.perception.errors import WeightsNotFoundError
+
+
+def test_coco_mapping_matches_torchvision_names() -> None:
+    from torchvision.models.detection import FasterRCNN_ResNet50_FPN_V2_Weights as W
+
+    names = W.DEFAULT.meta["categories"]
+    assert {names[k]: CATEGORIES[v] for k, v in COCO_TO_CATEGORY.items()} == {
+        c: c for c in CATEGORIES}
+
+
+def test_mobilenet_random_init_runs_on_tiny_frames() -> None:
+    torch.manual_seed(0)
+    cfg = DetectorConfig(arch="mobilenet", min_size=64, score_threshold=0.0, batch_size=2)
+    det = FasterRCNNDetector(cfg, weights=None)
+    assert isinstance(det, Detector)
+    frames = np.random.default_rng(0).integers(0, 255, (3, 48, 64, 3), dtype=np.uint8)
+    out = det.detect(frames)
+    assert len(out) == 3
+    for d in out:
+        assert d.boxes.shape == (len(d), 4) and d.scores.shape == (len(d),)
+        assert d.boxes.dtype == np.float32 and d.category.dtype == np.int64
+        assert set(d.category.tolist()) <= set(range(len(CATEGORIES)))
+
+
+def test_label_filter_and_threshold() -> None:
+    res = {"boxes": torch.tensor([[0, 0, 1, 1], [1, 1, 2, 2], [2, 2, 3, 3], [3, 3, 4, 4.]]),
+           "labels": torch.tensor([1, 5, 8, 3]), "scores": torch.tensor([0.9, 0.9, 0.6, 0.4])}
+    d = _to_detections(res, 0.5)
+    assert d.category.tolist() == [CATEGORIES.index("person"), CATEGORIES.index("truck")]
+    np.testing.assert_allclose(d.boxes, [[0, 0, 1, 1], [2, 2, 3, 3]])
+    np.testing.assert_allclose(d.scores, [0.9, 0.6])
+
+
+def test_missing_weights_clear_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    with pytest.raises(WeightsNotFoundError, match="no Faster R-CNN .*--detector-weights"):
+        build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights="default")
+    with pytest.raises(WeightsNotFoundError, match="does not exist"):
+        build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights=tmp_path / "x.pth")
+    bad = tmp_path / "bad.pth"
+    torch.save({"nothing": torch.zeros(1)}, bad)
+    with pytest.raises(WeightsNotFoundError, match="does not fit"):
+        build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights=bad)
+    with pytest.raises(ValueError, match="arch"):
+        build_faster_rcnn(DetectorConfig(arch="yolo"))
+
+
+def test_weights_file_roundtrip(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    cfg = DetectorConfig(arch="mobilenet", min_size=64, score_threshold=0.0)
+    model = build_faster_rcnn(cfg)
+    path = tmp_path / "w.pth"
+    torch.save(model.state_dict(), path)
+    loaded = build_faster_rcnn(cfg, weights=path)
+    for (k, a), b in zip(model.state_dict().items(), loaded.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+
+
+def test_given_detector_needs_enough_frames() -> None:
+    with pytest.raises(ValueError, match="holds 0 frames"):
+        GivenDetector([]).detect(np.zeros((1, 4, 4, 3), np.uint8))

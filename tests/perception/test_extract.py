@@ -1,0 +1,100 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from raist.cli import main
+from raist.data.clip import load_clip
+from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
+from raist.perception.depth import GivenDepth
+from raist.perception.detect import GivenDetector
+from raist.perception.extract import extract_clips, write_dataset
+from raist.perception.track import DeepSortTracker
+from raist.perception.video import read_video
+from tests.perception.synth import render_video, three_agents
+
+
+@pytest.fixture
+def scene_video(tmp_path: Path):  # type: ignore[no-untyped-def]
+    scene = three_agents()
+    _, depth = render_video(scene, tmp_path / "scene.mp4")
+    v = read_video(tmp_path / "scene.mp4", VideoConfig(), progress=False)
+    idx = np.rint(v.source_times * scene.fps).astype(int)
+    return scene, tmp_path / "scene.mp4", idx, depth[idx]
+
+
+def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    scene, path, idx, depth = scene_video
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=4),
+                        tracker=TrackerConfig(embedder="histogram"))
+    clips = extract_clips(path, cfg, GivenDetector([scene.detections(i) for i in idx]),
+                          DeepSortTracker(cfg.tracker), GivenDepth(depth),
+                          intrinsics=scene.K.astype(np.float32), progress=False)
+    assert [c.clip_id for c in clips] == ["scene_000000", "scene_000004"]
+    for c, start in zip(clips, (0, 4), strict=True):
+        assert c.num_frames == 5 and c.num_agents == 3 and c.labels is None
+        assert c.frames is not None and c.frames.shape == (5, 200, 356, 3)
+        assert np.isnan(c.ego_speed).all()
+        true = scene.centres[:, idx[start:start + 5]]
+        np.testing.assert_allclose(c.tracks.position, true, atol=1e-3)
+        assert c.meta["start_time"] == pytest.approx(start / 3)
+        assert c.meta["depth_units"] == "m"
+    # ids are shared across overlapping clips
+    np.testing.assert_array_equal(clips[0].tracks.track_ids, clips[1].tracks.track_ids)
+    manifest = write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
+    lines = [json.loads(x) for x in manifest.read_text().splitlines()]
+    assert [x["clip_id"] for x in lines] == ["scene_000000", "scene_000004"]
+    assert lines[1]["path"] == "clips/scene_000004.npz" and lines[1]["num_agents"] == 3
+    assert lines[1]["start_time"] == pytest.approx(4 / 3)
+    back = load_clip(tmp_path / "ds" / lines[1]["path"])
+    np.testing.assert_array_equal(back.tracks.boxes, clips[1].tracks.boxes)
+    info = json.loads((tmp_path / "ds" / "dataset.json").read_text())
+    assert info["num_clips"] == 2
+
+
+def test_cli_extract_with_depth_maps_and_random_detector(scene_video, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:  # type: ignore[no-untyped-def]
+    _, path, _, depth = scene_video
+    np.save(tmp_path / "depth.npy", depth)
+    out = tmp_path / "ds"
+    rc = main(["extract", "--video", str(path), "--out", str(out), "--clip-len", "6",
+               "--stride", "6", "--detector", "mobilenet", "--random-weights", "--min-size", "96",
+               "--depth-maps", str(tmp_path / "depth.npy"), "--embedder", "histogram",
+               "--hfov", "90"])
+    assert rc == 0
+    lines = (out / "manifest.jsonl").read_text().splitlines()
+    assert len(lines) == 2
+    c = load_clip(out / json.loads(lines[0])["path"])
+    assert c.num_frames == 6
+    np.testing.assert_allclose(c.intrinsics[0, 0], 178.0, rtol=1e-6)
+    assert "2 clips" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--depth-maps", "DEPTH"], "no Faster R-CNN"),
+    (["--random-weights"], "needs 20 frames"),
+    ([], "no depth source"),
+])
+def test_cli_extract_clear_errors(scene_video, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                  extra: list[str], message: str,
+                                  monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    _, path, _, depth = scene_video
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    np.save(tmp_path / "depth.npy", depth)
+    extra = [str(tmp_path / "depth.npy") if x == "DEPTH" else x for x in extra]
+    clip_len = "20" if "needs" in message else "6"
+    rc = main(["extract", "--video", str(path), "--out", str(tmp_path / "o"),
+               "--detector", "mobilenet", "--min-size", "96", "--clip-len", clip_len, *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("raist extract: error: ")
+
+
+def test_cli_extract_missing_video(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["extract", "--video", str(tmp_path / "none.mp4"), "--out", str(tmp_path / "o"),
+               "--random-weights"])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err

@@ -1,0 +1,152 @@
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+from raist.perception.config import VideoConfig
+from raist.perception.errors import IntrinsicsError, VideoError
+from raist.perception.video import (
+    clip_windows,
+    intrinsics_from_hfov,
+    load_intrinsics,
+    read_video,
+)
+from tests.perception.synth import three_agents, write_video
+
+
+def _ramp_video(path: Path, fps: float, n: int, codec: str = "libx264") -> Path:
+    """Frame i has grey level 5 * i, so the chosen source frame can be read back."""
+    frames = np.stack([np.full((48, 64, 3), 5 * i, np.uint8) for i in range(n)])
+    return write_video(path, frames, fps, codec)
+
+
+def test_10fps_4s_gives_12_frames_at_3fps(tmp_path: Path) -> None:
+    p = _ramp_video(tmp_path / "ramp.mp4", 10, 40)
+    v = read_video(p, VideoConfig(height=48, width=64), progress=False)
+    assert v.num_frames == 12
+    np.testing.assert_allclose(v.times, np.arange(12) / 3.0)
+    # nearest source frame to k/3 s: round(10 k / 3)
+    expected_src = np.rint(np.arange(12) * 10 / 3) / 10
+    np.testing.assert_allclose(v.source_times, expected_src, atol=1e-9)
+    levels = v.frames[:, 24, 32, 0].astype(int)
+    np.testing.assert_allclose(levels, 5 * np.rint(np.arange(12) * 10 / 3), atol=3)
+    assert v.source_size == (48, 64) and v.source_fps == pytest.approx(10.0)
+
+
+def test_resize_and_other_container(tmp_path: Path) -> None:
+    p = _ramp_video(tmp_path / "ramp.avi", 25, 50, codec="mpeg4")  # 2 s
+    v = read_video(p, VideoConfig(height=20, width=30, fps=2.0), progress=False)
+    assert v.frames.shape == (4, 20, 30, 3) and v.frames.dtype == np.uint8
+    np.testing.assert_allclose(v.times, [0, 0.5, 1.0, 1.5])
+
+
+def test_upsampling_repeats_frames(tmp_path: Path) -> None:
+    p = _ramp_video(tmp_path / "slow.mp4", 2, 4)  # frames at 0, .5, 1, 1.5; end 2 s
+    v = read_video(p, VideoConfig(height=48, width=64, fps=3.0), progress=False)
+    assert v.num_frames == 6
+    np.testing.assert_allclose(v.source_times, [0, 0.5, 0.5, 1.0, 1.5, 1.5])
+
+
+def test_max_seconds(tmp_path: Path) -> None:
+    p = _ramp_video(tmp_path / "ramp.mp4", 10, 40)
+    v = read_video(p, VideoConfig(height=48, width=64, max_seconds=2.0), progress=False)
+    assert v.num_frames == 6
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(VideoError, match="does not exist"):
+        read_video(tmp_path / "nope.mp4", progress=False)
+
+
+def test_zero_byte_file(tmp_path: Path) -> None:
+    p = tmp_path / "empty.mp4"
+    p.write_bytes(b"")
+    with pytest.raises(VideoError, match="empty"):
+        read_video(p, progress=False)
+
+
+def test_corrupt_file(tmp_path: Path) -> None:
+    p = tmp_path / "bad.mp4"
+    p.write_bytes(np.random.default_rng(0).integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    with pytest.raises(VideoError, match="cannot read|corrupt|no video|no decodable"):
+        read_video(p, progress=False)
+
+
+def test_truncated_file_is_error_or_shorter(tmp_path: Path) -> None:
+    good = _ramp_video(tmp_path / "ramp.mp4", 10, 40)
+    p = tmp_path / "trunc.mp4"
+    p.write_bytes(good.read_bytes()[: 200])
+    with pytest.raises(VideoError):
+        read_video(p, progress=False)
+
+
+def test_container_without_frames(tmp_path: Path) -> None:
+    p = tmp_path / "noframes.mkv"
+    with av.open(str(p), "w") as out:
+        s = out.add_stream("libx264", rate=10)
+        s.width, s.height, s.pix_fmt = 64, 48, "yuv420p"
+        out.start_encoding()
+    assert p.stat().st_size > 0
+    with pytest.raises(VideoError, match="no decodable frames"):
+        read_video(p, progress=False)
+
+
+def test_clip_windows() -> None:
+    assert clip_windows(12, 5, 5) == [(0, 5), (5, 10)]
+    assert clip_windows(12, 5, 2) == [(0, 5), (2, 7), (4, 9), (6, 11)]
+    with pytest.raises(VideoError, match="a clip needs 20 frames"):
+        clip_windows(12, 20, 20, source="v.mp4")
+
+
+def test_video_shorter_than_clip(tmp_path: Path) -> None:
+    p = _ramp_video(tmp_path / "ramp.mp4", 10, 40)
+    v = read_video(p, VideoConfig(height=48, width=64), progress=False)
+    with pytest.raises(VideoError, match="12 frames at 3 fps.*needs 20 frames"):
+        clip_windows(v.num_frames, 20, 20, source=str(p))
+
+
+def test_intrinsics_default_from_hfov() -> None:
+    K = intrinsics_from_hfov(200, 356, 90.0)
+    assert K[0, 0] == pytest.approx(178.0) and K[1, 1] == pytest.approx(178.0)
+    assert (K[0, 2], K[1, 2]) == (178.0, 100.0)
+    K60 = intrinsics_from_hfov(200, 356, 60.0, source_size=(720, 1280))
+    assert K60[0, 0] == pytest.approx(178 / math.tan(math.radians(30)), rel=1e-6)
+    assert K60[1, 1] == pytest.approx(K60[0, 0] * (200 / 720) / (356 / 1280), rel=1e-6)
+    with pytest.raises(IntrinsicsError):
+        intrinsics_from_hfov(200, 356, 180.0)
+
+
+def test_intrinsics_files(tmp_path: Path) -> None:
+    j = tmp_path / "k.json"
+    j.write_text(json.dumps({"fx": 1000, "fy": 1000, "cx": 640, "cy": 360,
+                             "width": 1280, "height": 720}))
+    K = load_intrinsics(j, (1080, 1920), (200, 356))
+    np.testing.assert_allclose(K, [[1000 * 356 / 1280, 0, 640 * 356 / 1280],
+                                   [0, 1000 * 200 / 720, 360 * 200 / 720], [0, 0, 1]], rtol=1e-6)
+    t = tmp_path / "k.txt"
+    np.savetxt(t, [[712, 0, 356], [0, 712, 200], [0, 0, 1]])
+    K = load_intrinsics(t, (400, 712), (200, 356))
+    np.testing.assert_allclose(K, [[356, 0, 178], [0, 356, 100], [0, 0, 1]], rtol=1e-6)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"fx": 1}))
+    with pytest.raises(IntrinsicsError, match="bad.json"):
+        load_intrinsics(bad, (1, 1), (1, 1))
+    with pytest.raises(IntrinsicsError, match="does not exist"):
+        load_intrinsics(tmp_path / "none.json", (1, 1), (1, 1))
+
+
+def test_synthetic_scene_decodes(tmp_path: Path) -> None:
+    sc = three_agents()
+    frames = np.stack([sc.render(f)[0] for f in range(sc.num_frames)])
+    p = write_video(tmp_path / "s.mkv", frames, sc.fps)
+    v = read_video(p, progress=False)
+    assert v.frames.shape == (12, 200, 356, 3)
+    # colour of agent 0 survives encoding at its box centre
+    b = sc.boxes(0)[0]
+    cu, cv = int((b[0] + b[2]) / 2), int((b[1] + b[3]) / 2)
+    np.testing.assert_allclose(v.frames[0, cv, cu].astype(int), sc.colours[0], atol=12)
