@@ -116,7 +116,7 @@ def test_masked_entries_with_garbage_do_not_matter():
     dirty = {k: v.clone() for k, v in inp.items()}
     hidden = ~inp["mask"][:, None].expand_as(inp["position"])
     dirty["position"][hidden] = float("nan")
-    dirty["appearance"][~inp["mask"][:, None].expand_as(inp["appearance"])] = 1e6
+    dirty["appearance"][~inp["mask"][:, None].expand_as(inp["appearance"])] = float("nan")
     torch.testing.assert_close(_logits(model.forward_tensors(**dirty)),
                                _logits(model.forward_tensors(**inp)))
 
@@ -161,6 +161,10 @@ def test_nan_position_of_a_present_node_is_reported_with_its_place():
     assert inp["mask"][1, 2, 3]
     inp["position"][1, 0, 2, 3] = float("nan")
     with pytest.raises(ValueError, match=r"'position'.*batch 1, frame 2, node 3"):
+        tiny_model().forward_tensors(**inp)
+    inp = random_inputs()
+    inp["appearance"][0, 4, 0, 2] = float("inf")
+    with pytest.raises(ValueError, match=r"'appearance'.*batch 0, frame 0, node 2"):
         tiny_model().forward_tensors(**inp)
 
 

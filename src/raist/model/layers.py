@@ -62,8 +62,8 @@ class MaskedBatchNorm(nn.Module):
             mean, var = self.running_mean, self.running_var
         scale = self.weight / torch.sqrt(var + self.eps)  # (C,)
         shift = self.bias - mean * scale  # (C,)
-        out = x * scale[None, :, None, None] + shift[None, :, None, None]  # (B, C, T, V)
-        return out * weight
+        out = torch.addcmul(shift[None, :, None, None], x, scale[None, :, None, None])
+        return out * weight  # (B, C, T, V)
 
 
 class EdgeFunction(nn.Module):
@@ -109,7 +109,18 @@ class EdgeFunction(nn.Module):
         self, features: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor
     ) -> Tensor:
         """The row-normalised interaction graph G (see the class docstring)."""
-        x = features.permute(0, 2, 3, 1)  # (B, T, V, C)
+        x = features.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
+        return self.from_channels_last(x, position, mask, vulnerable)
+
+    def from_channels_last(
+        self, x: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor
+    ) -> Tensor:
+        """``forward`` with the features already channels-last.
+
+        Shape:
+            x (B, T, V, C), position (B, 3, T, V), mask (B, T, V), vulnerable (B, V)
+            -> (B, T, V, V).
+        """
         f_a = graph.appearance_relation(self.phi(x), self.omega(x))  # (B, T, V, V)
         theta = self.embed_position(position, vulnerable)  # (B, T, V, d)
         fourier = self.fourier if self.config.fourier_mapping else None
@@ -144,18 +155,21 @@ class NodeTemporalConv(nn.Module):
     def forward(self, x: Tensor, vulnerable: Tensor) -> Tensor:
         """Convolve every node along its frames (see the class docstring)."""
         B, C, T, V = x.shape
-        flat = x.permute(0, 3, 1, 2).reshape(B * V, C, T)  # (B*V, C, T)
+        nodes = x.permute(0, 3, 1, 2)  # (B, V, C, T) view
         if len(self.convs) == 1:
-            out = self.convs[0](flat)  # (B*V, C, T)
+            out = self.convs[0](nodes.reshape(B * V, C, T))  # (B*V, C, T)
         else:
             sel = vulnerable.reshape(B * V)  # (B*V,)
-            idx_v = torch.nonzero(sel).flatten()
-            idx_n = torch.nonzero(~sel).flatten()
-            out = flat.new_zeros(B * V, C, T)
-            if idx_n.numel():
-                out = out.index_copy(0, idx_n, self.convs[0](flat.index_select(0, idx_n)))
-            if idx_v.numel():
-                out = out.index_copy(0, idx_v, self.convs[1](flat.index_select(0, idx_v)))
+            order = torch.cat([torch.nonzero(~sel).flatten(), torch.nonzero(sel).flatten()])
+            n_plain = int((~sel).sum())
+            b_idx, v_idx = order // V, order % V
+            grouped = nodes[b_idx, v_idx]  # (B*V, C, T): non-vulnerable nodes first
+            parts = [conv(chunk) for conv, chunk in
+                     zip(self.convs, (grouped[:n_plain], grouped[n_plain:]), strict=True)
+                     if chunk.shape[0]]
+            inverse = torch.empty_like(order)
+            inverse[order] = torch.arange(B * V, device=order.device)
+            out = torch.cat(parts).index_select(0, inverse)  # (B*V, C, T) in node order
         return out.view(B, V, C, T).permute(0, 2, 3, 1)  # (B, C, T, V)
 
 
@@ -183,10 +197,10 @@ class STGCNLayer(nn.Module):
         self, x: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor
     ) -> tuple[Tensor, Tensor]:
         """Apply the layer; returns the new features and the G it used."""
-        adjacency = self.edge(x, position, mask, vulnerable)  # (B, T, V, V)
-        xw = self.spatial(x.permute(0, 2, 3, 1))  # (B, T, V, C)
+        x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
+        adjacency = self.edge.from_channels_last(x_last, position, mask, vulnerable)
+        xw = self.spatial(x_last)  # (B, T, V, C)
+        # rows of G are zero for absent entries, so X' is already zero there
         spatial = torch.relu(adjacency @ xw).permute(0, 3, 1, 2)  # (B, C, T, V)
-        spatial = zero_invalid(spatial, mask)
         out = torch.relu(self.temporal(spatial, vulnerable) + x)  # (B, C, T, V)
-        out = self.norm(zero_invalid(out, mask), mask)  # (B, C, T, V)
-        return out, adjacency
+        return self.norm(out, mask), adjacency  # norm zeroes absent entries

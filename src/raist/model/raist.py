@@ -129,10 +129,11 @@ class RAIST(nn.Module):
         ego[..., 0] = True
         position = torch.where(mask[:, None] & ~ego[:, None], position, 0.0)  # (B, 3, T, V)
         vulnerable = vulnerable & ~ego[:, 0]  # (B, V)
-        x = zero_invalid(appearance, mask)  # (B, D_in, T, V)
+        x = torch.where(mask[:, None], appearance, 0.0)  # (B, D_in, T, V)
         if self.config.context and context is not None:
-            agents = ~ego[:, None]  # (1, 1, 1, V)
-            x = torch.where(agents, x * context[..., None], x)  # (B, D_in, T, V)
+            ego_col = ego[:, None]  # (1, 1, 1, V)
+            factor = torch.where(ego_col, 1.0, context[..., None])  # (B, D_in, T, V)
+            x = x * factor  # a * c on the agents, the ego's global feature unchanged
         if self.input_proj is not None:
             x = self.input_proj(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
@@ -174,11 +175,10 @@ class RAIST(nn.Module):
                 "RAIST input 'mask': node 0 (the ego) must be present at every frame, "
                 "got mask[:, :, 0] with False entries; build batches with raist.data.collate"
             )
-        for name, value, valid in (
-            ("position", position, mask[:, None]),
-            ("appearance", appearance, mask[:, None]),
-        ):
-            bad = ~torch.isfinite(value) & valid
+        for name, value in (("position", position), ("appearance", appearance)):
+            if bool(torch.isfinite(value.sum())):  # one cheap pass when all is finite
+                continue
+            bad = ~torch.isfinite(value) & mask[:, None]
             if bool(bad.any()):
                 b, _, t, v = (int(i) for i in torch.nonzero(bad)[0])
                 raise ValueError(
