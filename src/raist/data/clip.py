@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -351,13 +352,23 @@ class Clip:
 # --------------------------------------------------------------------------- save / load
 
 
-def save_clip(clip: Clip, path: str | os.PathLike[str], *, include_images: bool = True) -> None:
-    """Write one clip to ``path`` (``.npz``, readable with plain numpy) atomically.
+def save_clip(
+    clip: Clip,
+    path: str | os.PathLike[str],
+    *,
+    include_images: bool = True,
+    compress: bool = True,
+) -> None:
+    """Write one clip to ``path`` (``.npz``, readable with plain ``numpy.load``) atomically.
 
     Keys: ``intrinsics``, ``ego_speed``, ``track_ids``, ``category``, ``boxes``, ``present``,
     ``position``, ``visibility`` (optional), ``stimulus`` (optional), ``feat_agent``, ``feat_ego``,
     ``feat_context`` (optional), ``frames``, ``depth``, ``instance`` (optional), and ``meta``: a
     UTF-8 JSON string with ``format_version``, ``clip_id``, the scalar labels and ``meta``.
+
+    With ``compress`` (default) members are deflated at zlib level 1 (fast; rendered frames
+    shrink about 7x), ``depth`` is stored as float16 and ``instance`` as uint16 when it fits;
+    ``load_clip`` returns them as float32 / int32 again.
     """
     tr = clip.tracks
     arrays: dict[str, np.ndarray] = {
@@ -397,9 +408,20 @@ def save_clip(clip: Clip, path: str | os.PathLike[str], *, include_images: bool 
             value = getattr(clip, name)
             if value is not None:
                 arrays[name] = np.asarray(value)
+        if compress and clip.depth is not None:
+            arrays["depth"] = np.asarray(clip.depth).astype(np.float16)
+        if compress and clip.instance is not None:
+            inst = np.asarray(clip.instance)
+            if inst.size == 0 or (inst.min() >= 0 and inst.max() < 2**16):
+                arrays["instance"] = inst.astype(np.uint16)
     arrays["meta"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
     with atomic_write(path) as handle:
-        np.savez(handle, **arrays)  # type: ignore[arg-type]
+        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with zipfile.ZipFile(handle, "w", compression=method, compresslevel=1) as archive:
+            for name, value in arrays.items():
+                with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.ascontiguousarray(value),
+                                              allow_pickle=False)
 
 
 def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
@@ -428,6 +450,10 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
 
     def opt(name: str) -> np.ndarray | None:
         return data[name] if name in files else None
+
+    def image(name: str, dtype: type) -> np.ndarray | None:
+        value = opt(name) if images else None
+        return None if value is None else value.astype(dtype, copy=False)
 
     tracks = Tracks(
         track_ids=data["track_ids"],
@@ -459,7 +485,7 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
         labels=labels,
         features=features,
         frames=opt("frames") if images else None,
-        depth=opt("depth") if images else None,
-        instance=opt("instance") if images else None,
+        depth=image("depth", np.float32),
+        instance=image("instance", np.int32),
         meta=header.get("meta") or {},
     )
