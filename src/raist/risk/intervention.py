@@ -1,0 +1,269 @@
+"""Causal risk identification by intervention (paper Sec. IV).
+
+Two-stage inference: the network predicts Stop/Go for the clip; when ``P(Stop) >= delta`` the
+risk object is the track whose removal makes Go most likely,
+``o = argmax_i s_i`` with ``s_i = P(Go | clip without track i)``.
+
+Removing track i is done by masking its node (``mask[:, :, i] = False``), which the network
+guarantees to be exactly the same as rebuilding the clip without the track; so all removals of
+a clip are rows of one batched forward. Risk groups: the agents that interact most strongly
+with the ego node in the last layer's graph are the candidates, and every subset of the given
+sizes is removed in one manipulation (also batched).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from raist.data.batch import Batch, collate
+from raist.data.clip import Clip
+from raist.model import RAIST
+
+
+@dataclass
+class GroupScore:
+    """The Go probability after removing a set of tracks at once."""
+
+    track_ids: tuple[int, ...]
+    score: float
+
+
+@dataclass
+class RiskResult:
+    """Risk identification of one clip.
+
+    Attributes:
+        clip_id: the clip.
+        p_stop: P(Stop) of the full clip.
+        fired: ``p_stop >= delta``: the clip is a Stop whose cause is looked for.
+        scores: s_i = P(Go | clip without track i), for every track id.
+        risk_id: argmax s_i when fired (None when not fired or the clip has no agents).
+        risk_box: the risk object's box x1, y1, x2, y2 [px] at the key frame (the nearest frame
+            where it is present when it is absent there).
+        groups: the groups tried (fired clips only).
+        key_frame: the frame the behaviour and the box refer to.
+    """
+
+    clip_id: str
+    p_stop: float
+    fired: bool
+    scores: dict[int, float]
+    risk_id: int | None
+    risk_box: list[float] | None
+    groups: list[GroupScore] = field(default_factory=list)
+    key_frame: int = -1
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (track ids as string keys of ``scores``)."""
+        return {
+            "clip_id": self.clip_id,
+            "p_stop": float(self.p_stop),
+            "fired": bool(self.fired),
+            "scores": {str(k): float(v) for k, v in self.scores.items()},
+            "risk_id": None if self.risk_id is None else int(self.risk_id),
+            "risk_box": None if self.risk_box is None else [float(x) for x in self.risk_box],
+            "groups": [{"track_ids": [int(i) for i in g.track_ids], "score": float(g.score)}
+                       for g in self.groups],
+            "key_frame": int(self.key_frame),
+        }
+
+
+@contextmanager
+def _inference(model: nn.Module) -> Iterator[None]:
+    """Eval mode and no_grad, restoring the model's training flag afterwards."""
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            yield
+    finally:
+        model.train(was_training)
+
+
+def _device(model: nn.Module) -> torch.device:
+    return next(model.parameters()).device
+
+
+def _go_probability(
+    model: RAIST, batch: Batch, rows: Tensor, removals: Sequence[Sequence[int]]
+) -> Tensor:
+    """P(Go) of ``batch`` rows ``rows[r]`` with the nodes ``removals[r]`` masked out.
+
+    Shape:
+        rows (R,) -> (R,).
+    """
+    mask = batch.mask.index_select(0, rows).clone()  # (R, T, V)
+    for r, nodes in enumerate(removals):
+        mask[r, :, list(nodes)] = False
+    context = None if batch.context is None else batch.context.index_select(0, rows)
+    out = model.forward_tensors(
+        batch.appearance.index_select(0, rows),  # (R, D, T, V)
+        batch.position.index_select(0, rows),  # (R, 3, T, V)
+        mask,
+        batch.vulnerable.index_select(0, rows),  # (R, V)
+        context,
+    )
+    return torch.softmax(out.stop_logits, dim=1)[:, 0]  # (R,)
+
+
+def removal_scores(model: RAIST, batch_one_clip: Batch) -> Tensor:
+    """s_i = P(Go | clip without track i) for every track, all in one batched forward.
+
+    Args:
+        model: the network (run in eval mode without gradients).
+        batch_one_clip: ``collate([clip])`` of one clip (padding allowed).
+
+    Returns:
+        s_i in the order of the clip's tracks (nodes 1..N).
+
+    Shape:
+        -> (N,).
+    """
+    if batch_one_clip.size != 1:
+        raise ValueError(
+            f"removal_scores: batch_one_clip expected one clip, got a batch of "
+            f"{batch_one_clip.size}; use identify_risk for several clips"
+        )
+    batch = batch_one_clip.to(_device(model))
+    nodes = torch.nonzero(batch.track_ids[0] >= 0).flatten().tolist()
+    if not nodes:
+        return torch.zeros(0)
+    with _inference(model):
+        rows = torch.zeros(len(nodes), dtype=torch.long, device=batch.mask.device)
+        return _go_probability(model, batch, rows, [[n] for n in nodes]).cpu()
+
+
+def removal_scores_looped(model: RAIST, clip: Clip) -> Tensor:
+    """Reference for ``removal_scores``: rebuild the clip without each track, one forward each.
+
+    Shape:
+        -> (N,).
+    """
+    device = _device(model)
+    scores = []
+    with _inference(model):
+        for tid in clip.tracks.track_ids.tolist():
+            out = model(collate([clip.without_tracks([tid])]).to(device))
+            scores.append(torch.softmax(out.stop_logits, dim=1)[0, 0].cpu())
+    return torch.stack(scores) if scores else torch.zeros(0)
+
+
+def _box_at(clip: Clip, row: int, frame: int) -> list[float]:
+    """The box of track ``row`` at ``frame``, or at the nearest frame where it is present."""
+    present = np.flatnonzero(clip.tracks.present[row])
+    nearest = int(present[np.argmin(np.abs(present - frame))])
+    return [float(x) for x in clip.tracks.boxes[row, nearest]]
+
+
+def _group_removals(
+    ego_strength: Tensor, num_agents: int, sizes: Sequence[int], candidates: int
+) -> list[tuple[int, ...]]:
+    """Subsets (as node indices) of the ``candidates`` agents interacting most with the ego."""
+    top = min(candidates, num_agents)
+    order = torch.argsort(ego_strength[1 : num_agents + 1], descending=True, stable=True)
+    best = sorted(int(i) + 1 for i in order[:top])
+    return [combo for size in sizes if 2 <= size <= top
+            for combo in itertools.combinations(best, size)]
+
+
+def identify_risk(
+    model: RAIST,
+    clips: Sequence[Clip],
+    *,
+    delta: float = 0.5,
+    groups: bool = True,
+    group_sizes: Sequence[int] = (2, 3),
+    group_candidates: int = 4,
+    batch_size: int = 64,
+) -> list[RiskResult]:
+    """Two-stage causal risk identification for every clip (paper Sec. IV).
+
+    Stage 1 runs the clips in batches of ``batch_size`` and keeps P(Stop) and the last layer's
+    G. Stage 2 scores every single-track removal of every clip and, for fired clips with
+    ``groups``, every subset of sizes ``group_sizes`` of the ``group_candidates`` agents with
+    the largest ``sum_t G_t(0, j) + G_t(j, 0)``; all these removals run as rows of batched
+    forwards of at most ``batch_size`` rows.
+
+    Args:
+        model: the network (run in eval mode without gradients; its mode is restored).
+        clips: clips with features.
+        delta: Stop threshold of the first stage.
+        groups: also try risk groups on fired clips.
+        group_sizes: sizes of the groups tried (sizes below 2 are ignored).
+        group_candidates: how many of the strongest ego interactions form the groups.
+        batch_size: rows per forward pass.
+
+    Returns:
+        One ``RiskResult`` per clip, in order.
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    device = _device(model)
+    p_stop: list[float] = []
+    strength: list[Tensor] = []  # per clip (V_c,) interaction with the ego node
+    with _inference(model):
+        for start in range(0, len(clips), batch_size):
+            chunk = clips[start : start + batch_size]
+            batch = collate(chunk).to(device)
+            out = model(batch, return_adjacency=True)
+            assert out.adjacency is not None
+            last = out.adjacency[:, -1]  # (b, T, V, V)
+            ego = (last[:, :, 0, :] + last[:, :, :, 0]).sum(dim=1)  # (b, V)
+            p_stop.extend(torch.softmax(out.stop_logits, dim=1)[:, 1].cpu().tolist())
+            strength.extend(ego[b].cpu() for b in range(len(chunk)))
+
+    # every removal to score: (clip index, node indices, group or not)
+    jobs: list[tuple[int, tuple[int, ...], bool]] = []
+    for c, clip in enumerate(clips):
+        jobs.extend((c, (n,), False) for n in range(1, clip.num_agents + 1))
+        if groups and p_stop[c] >= delta:
+            jobs.extend((c, combo, True) for combo in _group_removals(
+                strength[c], clip.num_agents, group_sizes, group_candidates))
+    go = _score_jobs(model, clips, jobs, batch_size)
+
+    results = []
+    for c, clip in enumerate(clips):
+        fired = p_stop[c] >= delta
+        ids = clip.tracks.track_ids.tolist()
+        scores: dict[int, float] = {}
+        tried: list[GroupScore] = []
+        for (jc, nodes, is_group), s in zip(jobs, go, strict=True):
+            if jc != c:
+                continue
+            if is_group:
+                tried.append(GroupScore(tuple(ids[n - 1] for n in nodes), s))
+            else:
+                scores[ids[nodes[0] - 1]] = s
+        risk_id = risk_box = None
+        if fired and scores:
+            risk_id = max(scores, key=lambda k: scores[k])
+            risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
+        results.append(RiskResult(clip.clip_id, p_stop[c], fired, scores, risk_id, risk_box,
+                                  tried, clip.key_frame))
+    return results
+
+
+def _score_jobs(
+    model: RAIST, clips: Sequence[Clip], jobs: Sequence[tuple[int, tuple[int, ...], bool]],
+    batch_size: int,
+) -> list[float]:
+    """P(Go) of each removal job, in batched forwards of at most ``batch_size`` rows."""
+    device = _device(model)
+    go: list[float] = []
+    with _inference(model):
+        for start in range(0, len(jobs), batch_size):
+            part = jobs[start : start + batch_size]
+            used = sorted({c for c, _, _ in part})
+            local = {c: i for i, c in enumerate(used)}
+            batch = collate([clips[c] for c in used]).to(device)
+            rows = torch.tensor([local[c] for c, _, _ in part], device=device)
+            go.extend(_go_probability(model, batch, rows, [n for _, n, _ in part]).cpu().tolist())
+    return go

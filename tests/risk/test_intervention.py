@@ -1,0 +1,161 @@
+"""Causal risk identification: batched == looped, groups, empty clips, a learned risk object."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from raist.data.batch import collate
+from raist.data.clip import Clip, Features, Labels, Tracks
+from raist.model import RAIST
+from raist.risk import identify_risk, removal_scores, removal_scores_looped
+from tests.conftest import make_clip
+from tests.model.helpers import tiny_config
+
+
+def _model(seed: int = 0) -> RAIST:
+    torch.manual_seed(seed)
+    return RAIST(tiny_config(distance_threshold=30.0))
+
+
+def _go(model: RAIST, clip: Clip) -> float:
+    with torch.no_grad():
+        return float(torch.softmax(model.eval()(collate([clip])).stop_logits, 1)[0, 0])
+
+
+def test_batched_removals_equal_the_looped_reference():
+    model = _model()
+    model.train()  # removal_scores must switch to eval itself and restore the mode
+    clip = make_clip("a", num_agents=5, seed=3)
+    fast = removal_scores(model, collate([clip], num_nodes=8))
+    assert model.training
+    slow = removal_scores_looped(model, clip)
+    assert fast.shape == (5,)
+    torch.testing.assert_close(fast, slow, atol=1e-5, rtol=1e-5)
+    assert fast.std() > 1e-4  # the removals really differ
+
+
+def test_identify_risk_scores_and_groups_equal_rebuilt_clips():
+    model = _model(1)
+    clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 2, 4))]
+    results = identify_risk(model, clips, delta=0.0, group_sizes=(2, 3), group_candidates=4,
+                            batch_size=7)
+    for clip, res in zip(clips, results, strict=True):
+        assert res.fired
+        assert res.p_stop == 1 - _go(model, clip) or abs(res.p_stop - 1 + _go(model, clip)) < 1e-5
+        assert list(res.scores) == clip.tracks.track_ids.tolist()
+        for tid, s in res.scores.items():
+            assert abs(s - _go(model, clip.without_tracks([tid]))) < 1e-5
+        assert res.risk_id == max(res.scores, key=res.scores.get)
+        n_cand = min(4, clip.num_agents)
+        expected = sum(len(list(itertools.combinations(range(n_cand), k)))
+                       for k in (2, 3) if k <= n_cand)
+        assert len(res.groups) == expected
+        for g in res.groups:
+            assert abs(g.score - _go(model, clip.without_tracks(list(g.track_ids)))) < 1e-5
+
+
+def test_groups_come_from_the_strongest_ego_interactions():
+    model = _model(2).eval()
+    clip = make_clip("g", num_agents=6, seed=5)
+    (res,) = identify_risk(model, [clip], delta=0.0, group_sizes=(2,), group_candidates=3)
+    out = model(collate([clip]), return_adjacency=True)
+    last = out.adjacency[0, -1]  # (T, V, V)
+    strength = (last[:, 0, 1:] + last[:, 1:, 0]).sum(0)
+    top = set(clip.tracks.track_ids[torch.argsort(strength, descending=True)[:3].numpy()])
+    members = {i for g in res.groups for i in g.track_ids}
+    assert members == top and len(res.groups) == 3
+
+
+def test_batch_size_does_not_change_results():
+    model = _model(3)
+    clips = [make_clip(f"c{i}", num_agents=i % 4, seed=i) for i in range(5)]
+    a = identify_risk(model, clips, delta=0.3, batch_size=64)
+    b = identify_risk(model, clips, delta=0.3, batch_size=2)
+    for x, y in zip(a, b, strict=True):
+        assert x.risk_id == y.risk_id and x.fired == y.fired
+        np.testing.assert_allclose(list(x.scores.values()), list(y.scores.values()), atol=1e-5)
+
+
+def test_clip_without_agents_fires_by_p_stop_but_names_no_object():
+    model = _model()
+    empty = make_clip("empty", num_agents=0, seed=0)
+    (fired,) = identify_risk(model, [empty], delta=0.0)
+    (quiet,) = identify_risk(model, [empty], delta=1.01)
+    assert fired.fired and not quiet.fired
+    assert fired.risk_id is None and fired.risk_box is None
+    assert fired.scores == {} and fired.groups == []
+    assert np.isfinite(fired.p_stop)
+    assert removal_scores(model, collate([empty])).shape == (0,)
+
+
+def test_to_json_round_trips():
+    model = _model()
+    clip = make_clip("j", num_agents=4, seed=2)
+    (res,) = identify_risk(model, [clip], delta=0.0)
+    data = res.to_json()
+    assert json.loads(json.dumps(data)) == data
+    assert set(data) == {"clip_id", "p_stop", "fired", "scores", "risk_id", "risk_box",
+                         "groups", "key_frame"}
+    assert data["scores"] == {str(k): v for k, v in res.scores.items()}
+    assert data["risk_box"] == res.risk_box and len(data["risk_box"]) == 4
+    assert data["key_frame"] == clip.key_frame
+
+
+def test_risk_box_falls_back_to_nearest_present_frame():
+    model = _model()
+    clip = make_clip("b", num_agents=1, seed=4)
+    clip.tracks.present[0] = [True, True, False, False, False]
+    (res,) = identify_risk(model, [clip], delta=0.0)
+    assert res.risk_id == 10 and res.key_frame == 4
+    assert res.risk_box == clip.tracks.boxes[0, 1].tolist()
+
+
+# ------------------------------------------------------------------ a learned risk object
+
+
+def _scene(rng: np.random.Generator, clip_id: str, danger: bool, T: int = 4, D: int = 8) -> Clip:
+    """Distractor agents; with ``danger`` one more agent whose feature channel 0 is large."""
+    n_dist = int(rng.integers(1, 4))
+    N = n_dist + int(danger)
+    agent = rng.normal(0, 0.3, (N, T, D)).astype(np.float32)
+    agent[:, :, 0] = -1.0
+    position = np.stack([rng.uniform(-3, 3, (N, T)), np.zeros((N, T)),
+                         rng.uniform(3, 15, (N, T))], -1).astype(np.float32)
+    order = rng.permutation(N)  # the dangerous agent anywhere in the track order
+    if danger:
+        agent[order[0], :, 0] = 3.0
+    boxes = np.tile(np.array([10, 10, 40, 60], np.float32), (N, T, 1))
+    tracks = Tracks(np.arange(100, 100 + N), rng.integers(0, 6, N), boxes,
+                    np.ones((N, T), bool), position)
+    stim = np.full(T, int(danger), np.int64)
+    labels = Labels(stim, risk_ids=(100 + int(order[0]),) if danger else ())
+    feats = Features(agent, np.zeros((T, D), np.float32))
+    K = np.eye(3, dtype=np.float32)
+    return Clip(clip_id, K, tracks, np.zeros(T, np.float32), labels, feats)
+
+
+def test_identification_finds_the_agent_that_makes_the_model_stop():
+    rng = np.random.default_rng(0)
+    train = [_scene(rng, f"t{i}", danger=i % 2 == 0) for i in range(32)]
+    batch = collate(train)
+    torch.manual_seed(0)
+    model = RAIST(tiny_config(distance_threshold=30.0, num_layers=2))
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    model.train()
+    for _ in range(60):
+        opt.zero_grad()
+        F.cross_entropy(model(batch).stop_logits, batch.stop).backward()
+        opt.step()
+    test = [_scene(rng, f"x{i}", danger=True) for i in range(6)]
+    test += [_scene(rng, f"go{i}", danger=False) for i in range(2)]
+    results = identify_risk(model, test, delta=0.5)
+    for clip, res in zip(test[:6], results[:6], strict=True):
+        assert res.fired, res.p_stop
+        assert res.risk_id == clip.labels.risk_ids[0]
+        assert res.scores[res.risk_id] > 0.5
+    assert not any(r.fired for r in results[6:])
