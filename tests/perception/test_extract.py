@@ -8,6 +8,7 @@ import pytest
 
 from raist.cli import main
 from raist.data.clip import load_clip
+from raist.data.store import ClipStore
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
 from raist.perception.detect import GivenDetector
@@ -53,6 +54,10 @@ def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type:
     np.testing.assert_array_equal(back.tracks.boxes, clips[1].tracks.boxes)
     info = json.loads((tmp_path / "ds" / "dataset.json").read_text())
     assert info["num_clips"] == 2
+    store = ClipStore(tmp_path / "ds")
+    assert store.ids("test") == ["scene_000000", "scene_000004"] and store.ids("train") == []
+    np.testing.assert_array_equal(store.load("scene_000000").tracks.position,
+                                  clips[0].tracks.position)
 
 
 def test_cli_extract_with_depth_maps_and_random_detector(scene_video, tmp_path: Path,

@@ -9,7 +9,10 @@ On disk (``write_dataset``), the dataset layout shared with the simulator::
     DIR/dataset.json        what made the dataset (source, fps, size, models, depth units)
     DIR/manifest.jsonl      one JSON object per clip: clip_id, path, split, num_agents,
                             num_frames, source_video, start_time, end_time [s], has_labels
+    DIR/splits.json         {"train": [...], "val": [...], "test": [...]} (all clips in one split)
     DIR/clips/<id>.npz      one clip, written by raist.data.clip.save_clip
+
+``raist.data.store.ClipStore`` reads it.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from raist.data.clip import Clip, Tracks, save_clip
+from raist.data.store import DATASET_FORMAT_VERSION
 from raist.io import atomic_write, write_json
 from raist.perception.config import ExtractConfig
 from raist.perception.depth import DepthSource
@@ -38,10 +42,6 @@ from raist.perception.video import (
     load_intrinsics,
     read_video,
 )
-
-#: Version of the dataset layout written by ``write_dataset``.
-DATASET_FORMAT_VERSION = 1
-
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "_", text).strip("_") or "video"
@@ -150,10 +150,12 @@ def extract_clips(
     return clips_from_video(video, config, detector, tracker, depth, K, progress=progress)
 
 
-def manifest_entry(clip: Clip, rel_path: str, split: str = "test") -> dict[str, Any]:
+def manifest_entry(clip: Clip, rel_path: str, split: str = "test", index: int = 0
+                   ) -> dict[str, Any]:
     """One ``manifest.jsonl`` line for ``clip`` stored at ``rel_path`` (relative to DIR)."""
     return {
         "clip_id": clip.clip_id,
+        "index": index,
         "path": rel_path,
         "split": split,
         "num_agents": clip.num_agents,
@@ -170,12 +172,16 @@ def write_dataset(clips: Sequence[Clip], out_dir: str | os.PathLike[str],
     """Write ``clips`` in the dataset layout (module docstring); returns the manifest path."""
     out = Path(out_dir)
     lines = []
-    for clip in tqdm(clips, desc="write", unit="clip", disable=not progress):
+    for index, clip in enumerate(tqdm(clips, desc="write", unit="clip", disable=not progress)):
         rel = f"clips/{clip.clip_id}.npz"
         save_clip(clip, out / rel)
-        lines.append(json.dumps(manifest_entry(clip, rel, split)))
+        lines.append(json.dumps(manifest_entry(clip, rel, split, index)))
     with atomic_write(out / "manifest.jsonl", "w") as handle:
         handle.write("".join(line + "\n" for line in lines))
+    splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    splits.setdefault(split, [])
+    splits[split] = [c.clip_id for c in clips]
+    write_json(out / "splits.json", splits)
     write_json(out / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
                                       "num_clips": len(clips), **info})
     return out / "manifest.jsonl"

@@ -1,0 +1,406 @@
+"""HDD (Honda Research Institute Driving Dataset) sessions and the risk-object lists of Li et al.
+
+Assumed layout (the release is distributed on request; names are configurable in ``HDDLayout``)::
+
+    ROOT/camera/<session>/<frame>.jpg        front-camera frames, <frame> an integer (zero-padded)
+    ROOT/camera/<session>/timestamps.csv     header "frame,timestamp": frame number, unix time [s]
+    ROOT/can/<session>.csv                   CAN bus, header with "timestamp" [s, unix] and
+                                             "speed" [km/h] columns (others are kept, unused)
+    ROOT/eaf/<session>.eaf                   ELAN annotations; times [ms] from the first frame
+    ROOT/splits/train.txt, splits/test.txt   one session id per line (100 and 36 sessions)
+
+ELAN tiers are found by name (case-insensitive substring): ``goal`` (goal-oriented layer),
+``stimulus`` (stimulus-driven layer) and ``cause`` (cause layer). Labels are normalised (lower
+case, ``-``/``_`` -> space) and mapped onto ``raist.data.vocab``: goals by ``HDDLabelMap.goal``
+(with ``goal_ignore`` mapped to ``cruising``), stimuli by prefix (``stop...`` -> stop,
+``deviate...``/``avoid...`` -> deviate, no annotation -> go), causes by ``HDDLabelMap.cause``
+(``cause_ignore`` -> None). Any other label raises ``HDDFormatError``.
+
+Risk-object lists (Li et al., CVPR 2020): one text file per cause named after it
+(``crossing_vehicle.txt``, ...), one object per line: ``session clip_folder frame_id cx cy w h``,
+whitespace- or comma-separated, the box normalised to [0, 1] by the image width and height.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from raist.data.vocab import CAUSES, GOALS, STIMULI
+
+
+class HDDFormatError(ValueError):
+    """An HDD file does not follow the documented layout; the message names file and fix."""
+
+
+@dataclass(frozen=True)
+class HDDLayout:
+    """Where the parts of a session live under the HDD root."""
+
+    camera_dir: str = "camera"  # folder of per-session frame folders
+    frame_suffix: str = ".jpg"  # extension of the frame images
+    timestamps_name: str = "timestamps.csv"  # per-session frame timestamps (frame, timestamp [s])
+    can_dir: str = "can"  # folder of per-session CAN csv files
+    eaf_dir: str = "eaf"  # folder of per-session ELAN files
+    splits_dir: str = "splits"  # folder with train.txt and test.txt
+    speed_column: str = "speed"  # CAN column holding the ego speed
+    speed_unit: str = "km/h"  # unit of that column: "km/h" or "m/s"
+    time_column: str = "timestamp"  # CAN column holding unix time [s]
+    num_train: int = 100  # sessions in the train split (Li et al.)
+    num_test: int = 36  # sessions in the test split (Li et al.)
+
+
+def _norm(label: str) -> str:
+    return re.sub(r"\s+", " ", re.sub(r"[-_]", " ", label.strip().lower()))
+
+
+@dataclass(frozen=True)
+class HDDLabelMap:
+    """HDD label names (normalised) -> raist vocabularies."""
+
+    goal: Mapping[str, str] = field(default_factory=lambda: {
+        "intersection passing": "intersection_passing", "left turn": "left_turn",
+        "right turn": "right_turn", "left lane change": "left_lane_change",
+        "right lane change": "right_lane_change", "crosswalk passing": "crosswalk_passing",
+        "background": "cruising"})  # goal-oriented label -> GOALS
+    goal_ignore: frozenset[str] = frozenset({
+        "left lane branch", "right lane branch", "railroad passing", "merge", "u turn",
+        "park", "park park"})  # goal labels outside GOALS, read as cruising
+    cause: Mapping[str, str] = field(default_factory=lambda: {
+        "congestion": "congestion", "crossing vehicle": "crossing_vehicle",
+        "crossing pedestrian": "crossing_pedestrian", "parked vehicle": "parked_vehicle",
+        "sign": "sign", "red light": "red_light"})  # cause label -> CAUSES
+    cause_ignore: frozenset[str] = frozenset({
+        "yellow light", "merging vehicle", "on road bicyclist", "pedestrian near ego lane",
+        "park", "on road motorcyclist", "vehicle cut in", "road work", "turning vehicle",
+        "vehicle passing with lane departure"})  # causes outside CAUSES, read as None
+
+    def goal_of(self, label: str, where: str) -> str:
+        """GOALS name of an HDD goal label."""
+        n = _norm(label)
+        if n in self.goal:
+            return self.goal[n]
+        if n in self.goal_ignore:
+            return "cruising"
+        raise HDDFormatError(f"{where}: unknown goal-oriented label {label!r}; known "
+                             f"{sorted(self.goal)}, ignored {sorted(self.goal_ignore)}; add it "
+                             "to HDDLabelMap.goal or goal_ignore")
+
+    def stimulus_of(self, label: str, where: str) -> str:
+        """STIMULI name of an HDD stimulus-driven label."""
+        n = _norm(label)
+        if n.startswith("stop"):
+            return "stop"
+        if n.startswith(("deviate", "avoid")):
+            return "deviate"
+        raise HDDFormatError(f"{where}: unknown stimulus-driven label {label!r}; expected a "
+                             "label starting with stop, deviate or avoid")
+
+    def cause_of(self, label: str, where: str) -> str | None:
+        """CAUSES name of an HDD cause label (None for ignored causes)."""
+        n = _norm(label)
+        if n in self.cause:
+            return self.cause[n]
+        if n in self.cause_ignore:
+            return None
+        raise HDDFormatError(f"{where}: unknown cause label {label!r}; known "
+                             f"{sorted(self.cause)}, ignored {sorted(self.cause_ignore)}; add it "
+                             "to HDDLabelMap.cause or cause_ignore")
+
+
+#: Default layout and label map.
+DEFAULT_LAYOUT = HDDLayout()
+DEFAULT_LABELS = HDDLabelMap()
+
+
+@dataclass(frozen=True)
+class Annotation:
+    """One ELAN annotation: a labelled interval [start, end) in seconds."""
+
+    start: float
+    end: float
+    value: str
+
+
+def read_eaf(path: str | Path) -> dict[str, list[Annotation]]:
+    """Tiers of an ELAN ``.eaf`` file: ``{tier id: annotations sorted by start}``.
+
+    Times are seconds from the media start (``TIME_ORIGIN`` of the media descriptor added).
+
+    Raises:
+        HDDFormatError: missing file, bad XML or dangling time-slot references.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise HDDFormatError(f"ELAN file {p} does not exist")
+    try:
+        root = ET.parse(p).getroot()
+    except ET.ParseError as err:
+        raise HDDFormatError(f"ELAN file {p} is not valid XML: {err}") from err
+    origin = 0.0
+    media = root.find("HEADER/MEDIA_DESCRIPTOR")
+    if media is not None and media.get("TIME_ORIGIN"):
+        origin = float(media.get("TIME_ORIGIN", "0")) / 1000.0
+    slots = {s.get("TIME_SLOT_ID"): s.get("TIME_VALUE") for s in root.iter("TIME_SLOT")}
+    tiers: dict[str, list[Annotation]] = {}
+    for tier in root.iter("TIER"):
+        tid = tier.get("TIER_ID", "")
+        items = []
+        for ann in tier.iter("ALIGNABLE_ANNOTATION"):
+            a, b = ann.get("TIME_SLOT_REF1"), ann.get("TIME_SLOT_REF2")
+            if slots.get(a) is None or slots.get(b) is None:
+                raise HDDFormatError(f"{p}: tier {tid!r} annotation {ann.get('ANNOTATION_ID')} "
+                                     f"refers to time slots {a}, {b} without a TIME_VALUE")
+            value = (ann.findtext("ANNOTATION_VALUE") or "").strip()
+            items.append(Annotation(int(slots[a]) / 1000.0 + origin,  # type: ignore[arg-type]
+                                    int(slots[b]) / 1000.0 + origin,  # type: ignore[arg-type]
+                                    value))
+        tiers[tid] = sorted(items, key=lambda x: x.start)
+    return tiers
+
+
+def _tier(tiers: Mapping[str, list[Annotation]], key: str, path: str) -> list[Annotation]:
+    hits = [t for t in tiers if key in t.lower()]
+    if len(hits) != 1:
+        raise HDDFormatError(f"{path}: expected one tier whose name contains {key!r}, found "
+                             f"{hits or 'none'} among {sorted(tiers)}")
+    return tiers[hits[0]]
+
+
+@dataclass
+class FrameLabels:
+    """Per-frame labels of a session at fixed times.
+
+    Attributes:
+        times: float64 [K] seconds from the first frame.
+        stimulus: int64 [K] index into ``STIMULI``.
+        goal: int64 [K] index into ``GOALS``.
+        cause: list of K ``CAUSES`` names or None.
+    """
+
+    times: np.ndarray
+    stimulus: np.ndarray
+    goal: np.ndarray
+    cause: list[str | None]
+
+
+def labels_at(tiers: Mapping[str, list[Annotation]], times: np.ndarray,
+              label_map: HDDLabelMap = DEFAULT_LABELS, *, source: str = "eaf") -> FrameLabels:
+    """Labels of the goal, stimulus and cause tiers at ``times`` [s] (interval [start, end))."""
+    times = np.asarray(times, np.float64)
+    K = times.shape[0]
+    goal = np.full(K, GOALS.index("cruising"), np.int64)
+    stim = np.full(K, STIMULI.index("go"), np.int64)
+    cause: list[str | None] = [None] * K
+    layers = (("goal", label_map.goal_of), ("stimulus", label_map.stimulus_of),
+              ("cause", label_map.cause_of))
+    for key, fn in layers:
+        for ann in _tier(tiers, key, source):
+            name = fn(ann.value, f"{source} tier {key} at {ann.start:.3f} s")
+            hit = np.flatnonzero((times >= ann.start) & (times < ann.end))
+            for k in hit:
+                if key == "goal":
+                    goal[k] = GOALS.index(str(name))
+                elif key == "stimulus":
+                    stim[k] = STIMULI.index(str(name))
+                elif name is not None:
+                    assert name in CAUSES
+                    cause[k] = name
+    return FrameLabels(times, stim, goal, cause)
+
+
+def read_timestamps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(frame numbers int64 [F], unix times float64 [F])`` from a timestamps csv."""
+    p = Path(path)
+    if not p.is_file():
+        raise HDDFormatError(f"frame timestamps file {p} does not exist")
+    with p.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    try:
+        frames = np.array([int(r["frame"]) for r in rows], np.int64)
+        times = np.array([float(r["timestamp"]) for r in rows], np.float64)
+    except (KeyError, ValueError, TypeError) as err:
+        raise HDDFormatError(f"{p}: expected a header 'frame,timestamp' and numbers ({err})"
+                             ) from err
+    if frames.size == 0 or np.any(np.diff(times) <= 0):
+        raise HDDFormatError(f"{p}: expected at least one row and increasing timestamps")
+    return frames, times
+
+
+def read_can(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``(unix times [s], ego speed [m/s])`` from a CAN csv."""
+    p = Path(path)
+    if not p.is_file():
+        raise HDDFormatError(f"CAN file {p} does not exist")
+    with p.open(newline="") as handle:
+        rows = list(csv.DictReader(handle, skipinitialspace=True))
+    try:
+        t = np.array([float(r[layout.time_column]) for r in rows], np.float64)
+        v = np.array([float(r[layout.speed_column]) for r in rows], np.float64)
+    except (KeyError, ValueError, TypeError) as err:
+        raise HDDFormatError(f"{p}: expected columns {layout.time_column!r} and "
+                             f"{layout.speed_column!r} with numbers ({err})") from err
+    if layout.speed_unit == "km/h":
+        v = v / 3.6
+    elif layout.speed_unit != "m/s":
+        raise HDDFormatError(f"speed unit must be 'km/h' or 'm/s', got {layout.speed_unit!r}")
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def nearest_indices(times: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+    """Index of the time nearest to each tick (ties go to the earlier time).
+
+    **Shape**: ``times`` [F] increasing, ``ticks`` [K] -> int64 [K].
+    """
+    times = np.asarray(times, np.float64)
+    if times.size == 1:
+        return np.zeros(len(ticks), np.int64)
+    hi = np.clip(np.searchsorted(times, ticks), 1, times.size - 1)
+    earlier = np.abs(times[hi - 1] - ticks) <= np.abs(times[hi] - ticks)
+    return np.where(earlier, hi - 1, hi).astype(np.int64)
+
+
+@dataclass
+class HDDSession:
+    """One session resampled to a fixed rate.
+
+    Attributes:
+        session_id: e.g. ``201702271017``.
+        frame_paths: K image paths, the frame nearest to each tick.
+        times: float64 [K] tick times [s] from the first frame.
+        ego_speed: float32 [K] [m/s] (linear interpolation of the CAN speed; NaN outside it).
+        labels: per-tick labels.
+    """
+
+    session_id: str
+    frame_paths: list[Path]
+    times: np.ndarray
+    ego_speed: np.ndarray
+    labels: FrameLabels
+
+
+def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
+                 layout: HDDLayout = DEFAULT_LAYOUT,
+                 label_map: HDDLabelMap = DEFAULT_LABELS) -> HDDSession:
+    """Read one session and resample it to ``fps`` (nearest frame to each tick).
+
+    Raises:
+        HDDFormatError: naming the missing or malformed file.
+    """
+    base = Path(root)
+    cam = base / layout.camera_dir / session_id
+    frames, stamps = read_timestamps(cam / layout.timestamps_name)
+    rel = stamps - stamps[0]
+    end = rel[-1] + (float(np.median(np.diff(rel))) if rel.size > 1 else 1.0 / fps)
+    ticks = np.arange(0.0, end - 1e-9, 1.0 / fps)
+    pick = nearest_indices(rel, ticks)
+    width = len(next(iter(sorted(p.stem for p in cam.glob("*" + layout.frame_suffix))), "0"))
+    paths = [cam / f"{int(frames[i]):0{width}d}{layout.frame_suffix}" for i in pick]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise HDDFormatError(f"session {session_id}: {len(missing)} frame images missing, e.g. "
+                             f"{missing[0]}")
+    can_t, can_v = read_can(base / layout.can_dir / f"{session_id}.csv", layout)
+    speed = np.interp(stamps[0] + ticks, can_t, can_v, left=np.nan, right=np.nan)
+    eaf = base / layout.eaf_dir / f"{session_id}.eaf"
+    labels = labels_at(read_eaf(eaf), ticks, label_map, source=str(eaf))
+    return HDDSession(session_id, paths, ticks, speed.astype(np.float32), labels)
+
+
+def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
+               strict: bool = True) -> dict[str, list[str]]:
+    """``{"train": [...], "test": [...]}`` session ids from the split files.
+
+    Raises:
+        HDDFormatError: a missing file, a session in both splits, or (``strict``) counts other
+            than ``layout.num_train`` / ``layout.num_test``.
+    """
+    out = {}
+    for name, count in (("train", layout.num_train), ("test", layout.num_test)):
+        p = Path(root) / layout.splits_dir / f"{name}.txt"
+        if not p.is_file():
+            raise HDDFormatError(f"split file {p} does not exist; one session id per line")
+        ids = [line.strip() for line in p.read_text().splitlines() if line.strip()]
+        if strict and len(ids) != count:
+            raise HDDFormatError(f"{p}: expected {count} sessions (the {layout.num_train}/"
+                                 f"{layout.num_test} split), got {len(ids)}")
+        out[name] = ids
+    both = sorted(set(out["train"]) & set(out["test"]))
+    if both:
+        raise HDDFormatError(f"sessions in both train and test splits: {both}")
+    return out
+
+
+@dataclass(frozen=True)
+class RiskObjectSample:
+    """One annotated risk object: normalised centre box at a frame of a clip of a session."""
+
+    session: str
+    clip: str
+    frame: int
+    cause: str
+    cx: float
+    cy: float
+    w: float
+    h: float
+
+    def box_xyxy(self, width: int, height: int) -> np.ndarray:
+        """The box in pixels, x1, y1, x2, y2 (float32 [4])."""
+        return np.array([(self.cx - self.w / 2) * width, (self.cy - self.h / 2) * height,
+                         (self.cx + self.w / 2) * width, (self.cy + self.h / 2) * height],
+                        np.float32)
+
+
+def read_risk_list(path: str | Path, cause: str | None = None,
+                   label_map: HDDLabelMap = DEFAULT_LABELS) -> list[RiskObjectSample]:
+    """Read one risk-object list; ``cause`` defaults to the file name (e.g. parked_vehicle.txt).
+
+    Raises:
+        HDDFormatError: naming the file and line of a malformed entry.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise HDDFormatError(f"risk-object list {p} does not exist")
+    name = cause if cause is not None else label_map.cause_of(p.stem, str(p))
+    if name is None or name not in CAUSES:
+        raise HDDFormatError(f"{p}: cause {p.stem!r} is not one of {CAUSES}")
+    out = []
+    for n, line in enumerate(p.read_text().splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        parts = [x for x in re.split(r"[\s,]+", line.strip()) if x]
+        try:
+            if len(parts) != 7:
+                raise ValueError(f"{len(parts)} fields")
+            box = [float(x) for x in parts[3:]]
+            frame = int(parts[2])
+            if not all(0.0 <= b <= 1.0 for b in box):
+                raise ValueError("box values outside [0, 1]")
+        except ValueError as err:
+            raise HDDFormatError(f"{p}:{n}: expected 'session clip_folder frame_id cx cy w h' "
+                                 f"with a normalised box, got {line.strip()!r} ({err})") from err
+        out.append(RiskObjectSample(parts[0], parts[1], frame, name, *box))
+    return out
+
+
+def read_risk_lists(folder: str | Path, label_map: HDDLabelMap = DEFAULT_LABELS
+                    ) -> dict[str, list[RiskObjectSample]]:
+    """All ``*.txt`` risk-object lists of ``folder``, keyed by cause."""
+    p = Path(folder)
+    files = sorted(p.glob("*.txt"))
+    if not files:
+        raise HDDFormatError(f"no risk-object lists (*.txt) in {p}")
+    out: dict[str, list[RiskObjectSample]] = {}
+    for f in files:
+        samples = read_risk_list(f, label_map=label_map)
+        if samples:
+            out.setdefault(samples[0].cause, []).extend(samples)
+    return out
