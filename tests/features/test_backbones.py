@@ -35,9 +35,10 @@ def test_s3d_cut_is_mixed_3c_with_480_channels_and_claimed_strides(s3d_random):
 
 def test_small_cnn_strides():
     bb = SmallVideoCNN()
-    assert (bb.out_channels, bb.temporal_stride, bb.spatial_stride) == (128, 1, 8)
+    assert (bb.out_channels, bb.temporal_stride, bb.spatial_stride) == (64, 1, 8)
     with torch.no_grad():
-        assert tuple(bb(torch.zeros(2, 3, 6, 64, 112)).shape) == (2, 128, 6, 8, 14)
+        assert tuple(bb(torch.zeros(2, 3, 6, 64, 112)).shape) == (2, 64, 6, 8, 14)
+    assert SmallVideoCNN(channels=(8, 16, 32)).out_channels == 32
 
 
 def test_time_index_maps_frames_to_map_steps():
@@ -79,7 +80,7 @@ def test_absent_entries_are_exactly_zero():
     assert (agent[present] > 0).all()
     clip = random_clip(T=4)
     a, e = SmallVideoCNN().appearance(clip)
-    assert a.shape == (2, 4, 128) and e.shape == (4, 128) and a.dtype == np.float32
+    assert a.shape == (2, 4, 64) and e.shape == (4, 64) and a.dtype == np.float32
     assert not a[1, 1].any() and a[0, 1].any()
 
 

@@ -128,9 +128,9 @@ def test_clip_without_frames_reads_the_cache_or_explains(tmp_path):
 def test_build_extractor_from_config(tmp_path):
     cfg = FeatureConfig(backbone="small", weights=None, context_weights=None, inpaint="ns")
     ex = build_extractor(cfg, tmp_path, progress=False)
-    assert ex.backbone.frozen and ex.context_encoder.out_dim == 128
+    assert ex.backbone.frozen and ex.context_encoder.out_dim == 64
     clip = ex.with_features([random_clip("c", T=4)])[0]
-    assert clip.features.dim == 128 and clip.features.context.shape == (4, 128)
+    assert clip.features.dim == 64 and clip.features.context.shape == (4, 64)
     assert build_extractor(dataclasses.replace(cfg, context=False)).context_encoder is None
     with pytest.raises(WeightsUnavailableError, match="missing.pth"):
         build_extractor(dataclasses.replace(cfg, weights=str(tmp_path / "missing.pth")))

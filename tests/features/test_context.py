@@ -136,3 +136,17 @@ def test_context_loads_a_local_resnet18(tmp_path):
     enc = ContextEncoder(weights=path)
     torch.testing.assert_close(enc.encoder.conv1.weight, net.conv1.weight)
     assert enc.weights_id.startswith("file-")
+
+
+def test_context_at_half_scale():
+    frames, boxes, background = _scene_with_agent(T=2)
+    enc = ContextEncoder(out_dim=16, scale=0.5)
+    clip = video_clip(frames, boxes)
+    scenes = enc.static_scenes(clip)
+    assert scenes.shape == (2, 32, 56, 3)
+    half_bg = background[:, ::2, ::2].astype(float)
+    assert np.abs(scenes[:, 10:20, 20:32] - half_bg[:, 10:20, 20:32]).max() < 12
+    assert enc.encode(clip).shape == (2, 16)
+    assert enc.inpaint_id != ContextEncoder(out_dim=16).inpaint_id
+    with pytest.raises(ValueError, match="context scale"):
+        ContextEncoder(scale=0.0)

@@ -11,7 +11,7 @@ Backbones (``get_backbone(name)``), D = their natural channel count (the network
 name       D      t-stride  s-stride   what
 =========  =====  ========  =========  ===============================================
 ``s3d``    480    2         8          torchvision S3D (Kinetics-400) cut after Mixed_3c
-``small``  128    1         8          ``SmallVideoCNN``, 3 x (Conv3d + BN + ReLU), from scratch
+``small``  64     1         8          ``SmallVideoCNN``, 3 x (Conv3d + BN + ReLU), from scratch
 =========  =====  ========  =========  ===============================================
 
 Frames are fed at their native size (paper: 200 x 356), without the 224 x 224 crop of the
@@ -237,8 +237,10 @@ class SmallVideoCNN(VideoBackbone):
     """A small 3-D CNN that trains from scratch on a CPU.
 
     Three blocks of Conv3d(3x3x3, spatial stride 2, temporal stride 1) + BatchNorm + ReLU with
-    ``channels`` outputs (default 32, 64, 128): T' = T, spatial stride 8, D = channels[-1].
+    ``channels`` outputs (default 16, 32, 64): T' = T, spatial stride 8, D = channels[-1].
     Trainable by default (use it end to end); ``freeze()`` makes it a fixed extractor.
+    The default widths cost 5.4 GFLOP per paper-size clip (T=20, 200 x 356), a quarter of
+    (32, 64, 128) (21.6 GFLOP), see docs/benchmarks.md "Feature extraction (CPU)".
 
     **Shape:** (B, 3, T, H, W) -> (B, channels[-1], T, ceil(H/8), ceil(W/8)).
     """
@@ -251,7 +253,7 @@ class SmallVideoCNN(VideoBackbone):
         self,
         *,
         weights: str | os.PathLike[str] | None = None,
-        channels: tuple[int, int, int] = (32, 64, 128),
+        channels: tuple[int, int, int] = (16, 32, 64),
         roi_output_size: int = 7,
         seed: int = 0,
     ) -> None:

@@ -276,6 +276,7 @@ def build_extractor(
             inpainter=inpainter,
             inpaint=config.inpaint != "none",
             mask_dilation=config.mask_dilation,
+            scale=config.context_scale,
             seed=config.seed,
         ).to(config.device)
     return FeatureExtractor(backbone, context, cache_dir, batch_size=config.batch_size,

@@ -13,7 +13,7 @@ class FeatureConfig:
     local ``.pth`` path, or put the torchvision files in the torch hub cache (the error says where).
     """
 
-    backbone: str = "s3d"  # "s3d" (D=480, ~ I3D Mixed_3c as in the paper) or "small" (D=128)
+    backbone: str = "s3d"  # "s3d" (D=480, ~ I3D Mixed_3c as in the paper) or "small" (D=64)
     weights: str | None = "kinetics"  # backbone weights: None, "kinetics" (s3d only) or a .pth path
     roi_output_size: int = 7  # side of the ROIAlign grid averaged into a_i^t [feature cells]
     context: bool = True  # compute the static-scene context c^t (inpainting + ResNet-18)
@@ -22,6 +22,7 @@ class FeatureConfig:
     inpaint: str = "telea"  # agent removal: "telea" / "ns" (cv2.inpaint) or "none"
     inpaint_radius: float = 3.0  # cv2.inpaint neighbourhood radius [px]
     mask_dilation: int = 2  # growth of the agent masks before inpainting [px]
+    context_scale: float = 1.0  # resize factor of frames before inpainting + ResNet-18 (0, 1]
     seed: int = 0  # seed of random initialisations and of the context projection
     batch_size: int = 4  # clips per backbone forward [clips]
     device: str = "cpu"  # torch device of the extraction ("cpu", "cuda", "cuda:1", ...)

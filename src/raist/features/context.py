@@ -101,16 +101,38 @@ def agent_masks(clip: Clip, *, dilation: int = 2) -> np.ndarray:
     return masks
 
 
-def inpaint_clip(clip: Clip, inpainter: Inpainter, *, dilation: int = 2) -> np.ndarray:
+def _resize(images: np.ndarray, scale: float, interpolation: int) -> np.ndarray:
+    """Resize [T, H, W, ...] images by ``scale`` (1.0: returned as they are)."""
+    if scale == 1.0:
+        return images
+    H, W = images.shape[1:3]
+    size = (max(round(W * scale), 1), max(round(H * scale), 1))
+    return np.stack([cv2.resize(im, size, interpolation=interpolation) for im in images])
+
+
+def inpaint_clip(
+    clip: Clip, inpainter: Inpainter | None, *, dilation: int = 2, scale: float = 1.0
+) -> np.ndarray:
     """The static scenes S^{1:T}: every frame with its agents inpainted away.
 
-    **Shape:** returns uint8 [T, H, W, 3].
+    Args:
+        clip: a clip with frames.
+        inpainter: the inpainting callable; None returns the (resized) frames unchanged.
+        dilation: growth of the agent masks [px of the full-size frame].
+        scale: resize factor applied to frames and masks before inpainting (< 1 is faster).
+
+    **Shape:** returns uint8 [T, round(H * scale), round(W * scale), 3].
     """
     if clip.frames is None:
         raise ValueError(f"clip {clip.clip_id!r}: field 'frames' is None; context needs frames")
-    masks = agent_masks(clip, dilation=dilation)
-    out = np.empty_like(clip.frames)
-    for t, (rgb, mask) in enumerate(zip(clip.frames, masks, strict=True)):
+    if not 0.0 < scale <= 1.0:
+        raise ValueError(f"context scale: expected a factor in (0, 1], got {scale}")
+    frames = _resize(clip.frames, scale, cv2.INTER_AREA)
+    if inpainter is None:
+        return frames
+    masks = _resize(agent_masks(clip, dilation=dilation), scale, cv2.INTER_NEAREST)
+    out = np.empty_like(frames)
+    for t, (rgb, mask) in enumerate(zip(frames, masks, strict=True)):
         filled = inpainter(rgb, mask)
         if filled.shape != rgb.shape or filled.dtype != np.uint8:
             raise ValueError(
@@ -130,6 +152,8 @@ class ContextEncoder(nn.Module):
             ``ResNet18_Weights.IMAGENET1K_V1``) or the path of a local ``.pth`` state dict.
         inpainter: replaces the default ``opencv_inpainter("telea")``; None = no inpainting.
         mask_dilation: growth of the agent mask before inpainting [px].
+        scale: resize factor of the frames before inpainting and ResNet-18 (1.0 = native size;
+            0.5 is about 4x cheaper).
         seed: seed of the random initialisation and of the projection P.
 
     Raises:
@@ -148,9 +172,13 @@ class ContextEncoder(nn.Module):
         inpainter: Inpainter | None = None,
         inpaint: bool = True,
         mask_dilation: int = 2,
+        scale: float = 1.0,
         seed: int = 0,
     ) -> None:
         super().__init__()
+        if not 0.0 < scale <= 1.0:
+            raise ValueError(f"context scale: expected a factor in (0, 1], got {scale}")
+        self.scale = float(scale)
         from torchvision.models import ResNet18_Weights, resnet18
 
         with torch.random.fork_rng(devices=[]):
@@ -188,7 +216,7 @@ class ContextEncoder(nn.Module):
         self.inpaint_id = (
             "none" if self.inpainter is None
             else f"{getattr(self.inpainter, '__qualname__', repr(self.inpainter))}-d{mask_dilation}"
-        )
+        ) + f"-s{self.scale:g}"
         for p in self.parameters():
             p.requires_grad_(False)
         self.eval()
@@ -224,15 +252,11 @@ class ContextEncoder(nn.Module):
         return out
 
     def static_scenes(self, clip: Clip) -> np.ndarray:
-        """The frames with agents inpainted away (the frames themselves without an inpainter).
+        """The frames, resized by ``scale``, with agents inpainted away (unless no inpainter).
 
-        **Shape:** uint8 [T, H, W, 3].
+        **Shape:** uint8 [T, round(H * scale), round(W * scale), 3].
         """
-        if clip.frames is None:
-            raise ValueError(f"clip {clip.clip_id!r}: field 'frames' is None; context needs frames")
-        if self.inpainter is None:
-            return clip.frames
-        return inpaint_clip(clip, self.inpainter, dilation=self.mask_dilation)
+        return inpaint_clip(clip, self.inpainter, dilation=self.mask_dilation, scale=self.scale)
 
     def encode(self, clip: Clip) -> np.ndarray:
         """Context c^t of one clip: float32 [T, D]."""

@@ -1,0 +1,149 @@
+"""Feature extraction throughput on CPU: clips/s per backbone and for the static-scene context.
+
+Paper-size clips (T=20 frames of 200 x 356, N=20 tracks). Stages, timed interleaved over rounds
+(the machine may be shared, so compare ratios within one run):
+
+- ``s3d``: S3D cut at Mixed_3c (weights=None: random weights time the same as Kinetics ones)
+  + ROIAlign + global pooling, eval, no_grad;
+- ``small``: SmallVideoCNN + ROIAlign (eval, no_grad);
+- ``inpaint``: cv2.inpaint (Telea) of the agents in all T frames;
+- ``resnet18``: the context ResNet-18 on the T inpainted frames;
+- ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``).
+
+It also reports the FLOPs of each network per clip (torch FlopCounterMode) and the achieved
+GFLOP/s of a 1024^2 float32 matmul loop, so that a time can be set against the machine's rate.
+
+    .venv/bin/python benchmarks/bench_features.py --rounds 3 --batch 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from raist.data.clip import Clip, Tracks
+from raist.features import ContextEncoder, agent_masks, get_backbone, opencv_inpainter
+
+
+def make_clip(T: int, H: int, W: int, N: int, seed: int = 0) -> Clip:
+    """Smooth random frames with N coloured boxes (15-60 px wide), 90 % presence."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(60, 200, (T, H // 8 + 1, W // 8 + 1, 3)).astype(np.uint8)
+    frames = np.repeat(np.repeat(base, 8, axis=1), 8, axis=2)[:, :H, :W].copy()
+    w = rng.uniform(15, 60, (N, 1))
+    h = rng.uniform(15, 50, (N, 1))
+    x1 = rng.uniform(0, W - 60, (N, 1)) + np.linspace(0, 20, T)[None]
+    y1 = rng.uniform(H * 0.3, H - 50, (N, 1)) + np.zeros((1, T))
+    boxes = np.stack([x1, y1, x1 + w, y1 + h], axis=-1).astype(np.float32)  # (N, T, 4)
+    present = rng.random((N, T)) < 0.9
+    present[:, 0] = True
+    for n in range(N):
+        for t in np.flatnonzero(present[n]):
+            a, b, c, d = boxes[n, t].astype(int)
+            frames[t, b:d, a:c] = rng.integers(0, 256, 3)
+    tracks = Tracks(np.arange(N), np.zeros(N, np.int64), boxes, present,
+                    np.zeros((N, T, 3), np.float32))
+    K = np.array([[300.0, 0, W / 2], [0, 300.0, H / 2], [0, 0, 1]], np.float32)
+    return Clip("bench", K, tracks, np.zeros(T, np.float32), frames=frames)
+
+
+def matmul_gflops(size: int = 1024, iters: int = 10) -> float:
+    """Achieved GFLOP/s of a float32 square matmul loop."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(iters):
+        a @ b
+    return 2 * size**3 * iters / (time.perf_counter() - start) / 1e9
+
+
+def count_flops(fn: Callable[[], object]) -> int:
+    """FLOPs of one call (torch FlopCounterMode; convolutions and matmuls)."""
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20, help="T")
+    parser.add_argument("--height", type=int, default=200, help="H [px]")
+    parser.add_argument("--width", type=int, default=356, help="W [px]")
+    parser.add_argument("--agents", type=int, default=20, help="N")
+    parser.add_argument("--batch", type=int, default=1, help="clips per backbone forward")
+    parser.add_argument("--rounds", type=int, default=3, help="timed rounds per stage")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    B, T = args.batch, args.frames
+    clip = make_clip(T, args.height, args.width, args.agents)
+    s3d = get_backbone("s3d", weights=None).freeze()
+    small = get_backbone("small", weights=None).freeze()
+    context = ContextEncoder(out_dim=s3d.out_channels, weights=None)
+    inpainter = opencv_inpainter("telea")
+    frames = torch.from_numpy(np.stack([clip.frames] * B))  # type: ignore[list-item]
+    boxes = torch.from_numpy(np.stack([clip.tracks.boxes] * B))
+    present = torch.from_numpy(np.stack([clip.tracks.present] * B))
+    scenes = context.static_scenes(clip)
+    masks = agent_masks(clip, dilation=2)
+
+    def backbone_stage(bb: torch.nn.Module) -> Callable[[], object]:
+        def run() -> object:
+            with torch.no_grad():
+                return bb.extract(bb.preprocess(frames), boxes, present)  # type: ignore[operator]
+
+        return run
+
+    def inpaint_stage() -> object:
+        for _ in range(B):
+            for rgb, mask in zip(clip.frames, masks, strict=True):  # type: ignore[arg-type]
+                inpainter(rgb, mask)
+        return None
+
+    stages: dict[str, Callable[[], object]] = {
+        "s3d": backbone_stage(s3d),
+        "small": backbone_stage(small),
+        "inpaint": inpaint_stage,
+        "resnet18": lambda: [context.encode_frames(scenes) for _ in range(B)],
+        "context": lambda: [context.encode(clip) for _ in range(B)],
+    }
+    flops = {
+        "s3d": count_flops(stages["s3d"]) / B,
+        "small": count_flops(stages["small"]) / B,
+        "resnet18": count_flops(stages["resnet18"]) / B,
+    }
+    for fn in stages.values():  # warm-up
+        fn()
+    times: dict[str, list[float]] = {k: [] for k in stages}
+    rates = []
+    for _ in range(args.rounds):
+        rates.append(matmul_gflops())
+        for name, fn in stages.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - start) / B)
+    gflops = statistics.median(rates)
+    mask_frac = float((masks > 0).mean())
+    print(f"T={T} HxW={args.height}x{args.width} N={args.agents} batch={B} "
+          f"threads={torch.get_num_threads()} rounds={args.rounds} "
+          f"agent mask = {mask_frac:.0%} of the frame; matmul {gflops:.1f} GFLOP/s")
+    print(f"{'stage':<10} {'s/clip':>8} {'clips/s':>8} {'GFLOP/clip':>11} {'GFLOP/s':>8} "
+          f"{'vs small':>9}")
+    ref = statistics.median(times["small"])
+    for name, ts in times.items():
+        sec = statistics.median(ts)
+        g = flops.get(name)
+        gtxt = f"{g / 1e9:11.2f} {g / 1e9 / sec:8.1f}" if g else f"{'-':>11} {'-':>8}"
+        print(f"{name:<10} {sec:8.3f} {1 / sec:8.2f} {gtxt} {sec / ref:8.1f}x")
+
+
+if __name__ == "__main__":
+    main()

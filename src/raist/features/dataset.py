@@ -1,0 +1,59 @@
+"""Clips of a dataset split with their features, ready for training or risk identification."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Sequence
+
+from tqdm import tqdm
+
+from raist.data.clip import Clip
+from raist.data.store import ClipStore
+from raist.features.cache import FeatureExtractor
+
+
+def load_with_features(
+    store: ClipStore,
+    clip_ids: Sequence[str],
+    extractor: FeatureExtractor,
+    *,
+    chunk: int = 16,
+    keep_images: bool = False,
+    progress: bool = True,
+    desc: str = "features",
+) -> list[Clip]:
+    """Load clips, attach features (cached when the extractor has a cache), drop the images.
+
+    Clips are loaded ``chunk`` at a time so that only a few clips' frames are in memory at once.
+
+    Args:
+        store: the dataset.
+        clip_ids: clips to load, in order.
+        extractor: the frozen backbone (+ context encoder) with its cache.
+        chunk: clips per extraction call.
+        keep_images: keep frames / depth / instance in the returned clips.
+        progress: show a progress bar.
+        desc: label of the progress bar.
+
+    Returns:
+        The clips, with ``features`` filled.
+    """
+    out: list[Clip] = []
+    bar = tqdm(total=len(clip_ids), desc=desc, unit="clip", disable=not progress)
+    try:
+        for start in range(0, len(clip_ids), chunk):
+            part = [store.load(cid) for cid in clip_ids[start : start + chunk]]
+            for done in extractor.with_features(part):
+                if not keep_images:
+                    done = dataclasses.replace(done, frames=None, depth=None, instance=None)
+                out.append(done)
+            bar.update(len(part))
+    finally:
+        bar.close()
+    return out
+
+
+def default_cache_dir(data_dir: str | os.PathLike[str]) -> str:
+    """Feature cache beside a dataset: ``<data>/features``."""
+    return os.path.join(os.fspath(data_dir), "features")
