@@ -315,6 +315,47 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- show
+
+
+def _add_show(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("show", help="draw a clip: frames, boxes, risk object, bird's-eye view")
+    p.add_argument("dataset", metavar="DIR", help="dataset folder (written by raist simulate)")
+    p.add_argument("--clip", required=True, help="clip id (see the dataset's manifest.jsonl)")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--frames", type=int, default=4,
+                   help="evenly spaced frames to draw; the key frame is added (default: 4)")
+    p.set_defaults(func=_run_show)
+
+
+def _run_show(args: argparse.Namespace) -> int:
+    from raist.data.clip import ClipValidationError
+    from raist.data.store import ClipStore
+    from raist.viz.show import show_clip
+
+    if args.frames < 1:
+        raise CommandError(f"--frames must be >= 1, got {args.frames}")
+    try:
+        store = ClipStore(args.dataset)
+    except (FileNotFoundError, ValueError) as err:
+        raise CommandError(str(err)) from None
+    try:
+        clip = store.load(args.clip)
+    except KeyError:
+        ids = store.ids()
+        known = ", ".join(ids[:5]) + (f", ... ({len(ids)} in all)" if len(ids) > 5 else "")
+        raise CommandError(f"clip {args.clip!r} is not in {args.dataset}; known ids: "
+                           f"{known or 'none'}") from None
+    except (FileNotFoundError, ClipValidationError) as err:
+        raise CommandError(str(err)) from None
+    try:
+        path = show_clip(clip, args.out, frames=args.frames)
+    except (OSError, ValueError) as err:
+        raise CommandError(str(err)) from None
+    print(f"raist show: {clip.clip_id} -> {path}")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -331,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_baseline(sub)
     _add_extract(sub)
+    _add_show(sub)
     return parser
 
 
