@@ -50,3 +50,31 @@ class TrainConfig:
     strategy: str = "auto"  # Lightning strategy: "auto", "ddp", ...
     precision: str = "32-true"  # Lightning precision, e.g. "16-mixed" on GPUs
     progress_bar: bool = True  # show Lightning's progress bar
+
+
+@dataclass(frozen=True)
+class RiskConfig:
+    """Two-stage causal risk identification (paper Sec. IV)."""
+
+    delta: float = 0.5  # Stop threshold of the first stage: identify only when P(Stop) >= delta
+    groups: bool = True  # also remove candidate risk groups in one manipulation
+    group_sizes: tuple[int, ...] = (2, 3)  # sizes of the groups tried [agents]
+    group_candidates: int = 4  # agents with the strongest ego interactions to form groups from
+    batch_size: int = 64  # removals per batched forward [clips]
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """``raist demo``: simulate, train, identify and evaluate on a held-out network family."""
+
+    clips: int = 360  # simulated clips in all splits
+    seed: int = 1  # master seed of simulation, training and the random baseline
+    test_family: str = "suburb"  # network family held out as the test split
+    workers: int = 2  # simulation processes
+    epochs: int = 30  # training epochs
+    batch_size: int = 16  # clips per optimisation step
+    hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
+    distance_threshold: float = 20.0  # mu [m] on the simulated (metric) data
+    backbone: str = "small"  # video backbone (trained-from-scratch 3-D CNN, frozen at init)
+    context: bool = True  # static-scene context (inpainting + ResNet-18)
+    examples: int = 4  # test clips drawn with risk scores and interaction edges

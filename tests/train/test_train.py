@@ -66,7 +66,7 @@ def test_fit_writes_run_and_resumes(tmp_path):
     clips = _clips(12)
     result = fit(clips[:8], clips[8:], tmp_path / "run", TINY, FAST)
     run = tmp_path / "run"
-    for name in ("best.pt", "loss_curves.png", "train.json", "logs/metrics.csv",
+    for name in ("best.pt", "loss_curves.png", "train.json", "logs/fit-0/metrics.csv",
                  "checkpoints/last.ckpt"):
         assert (run / name).is_file(), name
     assert result.epochs_run == 2
@@ -78,9 +78,12 @@ def test_fit_writes_run_and_resumes(tmp_path):
     # resume: two more epochs continue from last.ckpt
     more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
     assert more.epochs_run == 4
-    lines = (run / "logs" / "metrics.csv").read_text().splitlines()
-    epochs = {line.split(",")[0] for line in lines[1:]}
-    assert len(lines) > 1 and epochs
+    from raist.viz.plots import read_epoch_metrics
+
+    first = read_epoch_metrics(run / "logs" / "fit-0" / "metrics.csv")
+    second = read_epoch_metrics(run / "logs" / "fit-1" / "metrics.csv")
+    assert sorted(first["val/loss"]) == [0, 1]
+    assert sorted(second["val/loss"]) == [2, 3]  # resumed at epoch 2, not from scratch
 
 
 def test_fit_rejects_empty_split(tmp_path):

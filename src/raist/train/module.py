@@ -145,11 +145,6 @@ class RaistModule(L.LightningModule):
         return torch.optim.Adam(self.model.parameters(), lr=self.train_config.learning_rate,
                                 weight_decay=self.train_config.weight_decay)
 
-    def transfer_batch_to_device(self, batch: Batch, device: torch.device,
-                                 dataloader_idx: int) -> Batch:
-        """Batches are dataclasses of tensors."""
-        return batch.to(device)
-
 
 def module_from_configs(
     model_config: ModelConfig,

@@ -16,7 +16,7 @@ from raist.config import ModelConfig, TrainConfig
 from raist.data.clip import Clip
 from raist.io import write_json
 from raist.train.checkpoint import save_model
-from raist.train.module import ClipDataModule, RaistModule, class_weights, module_from_configs
+from raist.train.module import ClipDataModule, class_weights, module_from_configs
 
 
 @dataclasses.dataclass
@@ -51,7 +51,8 @@ def fit(
 ) -> TrainResult:
     """Train the network on clips that carry features; write the run folder.
 
-    Run folder: ``checkpoints/`` (``last.ckpt``, ``best-*.ckpt``), ``logs/metrics.csv``,
+    Run folder: ``checkpoints/`` (``last.ckpt``, ``best-*.ckpt``), ``logs/fit-K/metrics.csv``
+    (one per call),
     ``best.pt`` (see ``raist.train.checkpoint``), ``loss_curves.png``, ``train.json``.
     A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
 
@@ -82,11 +83,14 @@ def fit(
         dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor="val/loss", mode="min",
         save_top_k=1, save_last=True,
     )
-    loggers: list[Any] = [L.pytorch.loggers.CSVLogger(out, name="logs", version="")]
+    # one log folder per fit call, so a resumed run keeps the earlier epochs' metrics
+    version = f"fit-{len(list((out / 'logs').glob('fit-*')))}"
+    loggers: list[Any] = [L.pytorch.loggers.CSVLogger(out, name="logs", version=version)]
     try:
         import tensorboard  # noqa: F401
 
-        loggers.append(L.pytorch.loggers.TensorBoardLogger(out, name="tensorboard", version=""))
+        loggers.append(L.pytorch.loggers.TensorBoardLogger(out, name="tensorboard",
+                                                           version=version))
     except ImportError:
         pass
     trainer = L.Trainer(
@@ -108,7 +112,8 @@ def fit(
     trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume and last.exists() else None)
     seconds = time.perf_counter() - start
     best_path = Path(best_cb.best_model_path or last)
-    best_loss = float(best_cb.best_model_score) if best_cb.best_model_score is not None else float("nan")
+    score = best_cb.best_model_score
+    best_loss = float(score) if score is not None else float("nan")
     result = TrainResult(
         best_model=out / "best.pt",
         best_checkpoint=best_path,
@@ -124,11 +129,11 @@ def fit(
         record.update(best_val_loss=best_loss, best_epoch=int(state.get("epoch", -1)),
                       train_config=dataclasses.asdict(train_config))
         save_model(result.best_model, weights, model_config, record)
-        metrics_csv = out / "logs" / "metrics.csv"
-        if metrics_csv.exists():
+        logs = sorted((out / "logs").glob("fit-*/metrics.csv"))
+        if logs:
             from raist.viz.plots import plot_loss_curves
 
-            plot_loss_curves(metrics_csv, out / "loss_curves.png")
+            plot_loss_curves(logs, out / "loss_curves.png")
         write_json(out / "train.json", {
             **{k: str(v) if isinstance(v, Path) else v
                for k, v in dataclasses.asdict(result).items()},

@@ -7,7 +7,7 @@ import io
 import math
 import os
 from collections import defaultdict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -17,26 +17,32 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from raist.io import atomic_write  # noqa: E402
 
+MetricsFiles = str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
 
-def read_epoch_metrics(metrics_csv: str | os.PathLike[str]) -> dict[str, dict[int, float]]:
-    """Per-epoch values of each column of a Lightning ``metrics.csv``.
+
+def read_epoch_metrics(metrics_csv: MetricsFiles) -> dict[str, dict[int, float]]:
+    """Per-epoch values of each column of Lightning ``metrics.csv`` files.
+
+    Several files (the fits of a resumed run, in order) are merged; later files win.
 
     Returns:
         ``{column: {epoch: value}}`` for every numeric column except ``epoch`` and ``step``.
     """
-    path = Path(metrics_csv)
-    if not path.is_file():
-        raise FileNotFoundError(f"metrics file {path} does not exist; was the run trained?")
+    paths = ([Path(metrics_csv)] if isinstance(metrics_csv, str | os.PathLike)
+             else [Path(p) for p in metrics_csv])
     out: dict[str, dict[int, float]] = defaultdict(dict)
-    with path.open(newline="") as handle:
-        for row in csv.DictReader(handle):
-            if not row.get("epoch"):
-                continue
-            epoch = int(float(row["epoch"]))
-            for key, value in row.items():
-                if key in ("epoch", "step") or value in ("", None):
+    for path in paths:
+        if not path.is_file():
+            raise FileNotFoundError(f"metrics file {path} does not exist; was the run trained?")
+        with path.open(newline="") as handle:
+            for row in csv.DictReader(handle):
+                if not row.get("epoch"):
                     continue
-                out[key][epoch] = float(value)
+                epoch = int(float(row["epoch"]))
+                for key, value in row.items():
+                    if key in ("epoch", "step") or value in ("", None):
+                        continue
+                    out[key][epoch] = float(value)
     return dict(out)
 
 
@@ -48,7 +54,7 @@ def _save(fig: plt.Figure, path: str | os.PathLike[str]) -> None:
         handle.write(buffer.getvalue())
 
 
-def plot_loss_curves(metrics_csv: str | os.PathLike[str], out: str | os.PathLike[str]) -> None:
+def plot_loss_curves(metrics_csv: MetricsFiles, out: str | os.PathLike[str]) -> None:
     """Training and validation loss per epoch, side by side (as the paper's Fig. 3)."""
     metrics = read_epoch_metrics(metrics_csv)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))

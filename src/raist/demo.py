@@ -1,0 +1,179 @@
+"""``raist demo``: the paper's pipeline end to end on the simulated benchmark.
+
+Simulate a benchmark whose test split is a network family never trained on, extract features,
+train RAIST, identify risk objects on the test split, run the random and range baselines with
+the same evaluator, and write the Table I layout with plots into the output folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from raist.config import DemoConfig, ModelConfig, RiskConfig, TrainConfig
+from raist.data.batch import collate
+from raist.data.clip import Clip
+from raist.data.store import ClipStore
+from raist.features.cache import build_extractor
+from raist.features.config import FeatureConfig
+from raist.features.dataset import load_with_features
+from raist.io import write_json, write_text
+from raist.metrics.evaluate import evaluate_predictions, format_table
+from raist.risk.baselines import run_baseline
+from raist.risk.intervention import identify_risk
+from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.sim.config import SimConfig
+from raist.sim.generate import generate_dataset
+from raist.train.checkpoint import load_model
+from raist.train.run import fit
+from raist.viz.interactions import draw_interactions
+from raist.viz.plots import plot_macc_vs_iou
+
+#: Settings of ``raist demo --quick`` (seconds; what the tests run).
+QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1, context=False)
+
+
+def feature_config(cfg: DemoConfig) -> FeatureConfig:
+    """Frozen features of the demo: randomly initialised backbone, no pretrained weights."""
+    return FeatureConfig(backbone=cfg.backbone, weights=None, context=cfg.context,
+                         context_weights=None, seed=cfg.seed)
+
+
+def _stage(name: str, log: Callable[[str], None]) -> Callable[[], float]:
+    log(f"== {name}")
+    start = time.perf_counter()
+    return lambda: time.perf_counter() - start
+
+
+def run_demo(
+    cfg: DemoConfig,
+    out_dir: str | Path,
+    *,
+    risk: RiskConfig | None = None,
+    command: str = "raist demo",
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run the whole demo into ``out_dir``; a rerun resumes simulation, features and training.
+
+    Returns:
+        The evaluation results (the ``results.json`` schema) plus ``"timings"`` [s].
+    """
+    risk = risk or RiskConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+
+    done = _stage(f"simulate {cfg.clips} clips (test family: {cfg.test_family})", log)
+    sim = SimConfig(out=str(out / "data"), clips=cfg.clips, seed=cfg.seed,
+                    test_families=(cfg.test_family,), workers=cfg.workers)
+    generate_dataset(sim, progress=True)
+    timings["simulate"] = done()
+    store = ClipStore(out / "data")
+
+    done = _stage(f"features ({cfg.backbone}{' + context' if cfg.context else ''})", log)
+    extractor = build_extractor(feature_config(cfg), out / "data" / "features", progress=False)
+    splits = {name: load_with_features(store, store.ids(name), extractor, desc=name)
+              for name in ("train", "val", "test")}
+    timings["features"] = done()
+    log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
+
+    done = _stage(f"train RAIST ({cfg.epochs} epochs)", log)
+    model_cfg = ModelConfig(hidden_dim=cfg.hidden_dim, distance_threshold=cfg.distance_threshold,
+                            context=cfg.context)
+    train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
+                            accelerator="cpu", devices="1")
+    record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
+    result = fit(splits["train"], splits["val"], out / "run", model_cfg, train_cfg,
+                 record=record)
+    timings["train"] = done()
+    shutil.copyfile(out / "run" / "loss_curves.png", out / "loss_curves.png")
+
+    done = _stage("identify risk objects on the test split", log)
+    model, _ = load_model(result.best_model)
+    test = splits["test"]
+    raist_preds = [r.to_prediction("raist") for r in identify_risk(
+        model, test, delta=risk.delta, groups=risk.groups, group_sizes=risk.group_sizes,
+        group_candidates=risk.group_candidates, batch_size=risk.batch_size)]
+    preds = (raist_preds + run_baseline(test, "random", seed=cfg.seed)
+             + run_baseline(test, "range"))
+    write_predictions(out / "predictions.jsonl", preds)
+    timings["identify"] = done()
+
+    done = _stage("evaluate", log)
+    results = evaluate_predictions(test, preds)
+    table = format_table(results)
+    write_json(out / "results.json", results)
+    write_text(out / "results.md", _results_markdown(table, cfg, command, len(test)))
+    plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
+                     out / "macc_vs_iou.png")
+    draw_examples(model, test, raist_preds, out / "examples", cfg.examples, store)
+    timings["evaluate"] = done()
+    log(table)
+    log(f"results in {out}: results.md, results.json, loss_curves.png, macc_vs_iou.png, "
+        "examples/")
+    results["timings"] = timings
+    return results
+
+
+def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
+    return (
+        f"# Risk-object identification on the simulated benchmark\n\n"
+        f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
+        f"training. mAcc (%) over IoU thresholds 0.50:0.05:0.95 (a clip where a method does not "
+        f"fire counts as wrong).\n\n{table}\n\nMade by `{command}` "
+        f"({cfg.clips} clips, seed {cfg.seed}, {cfg.epochs} epochs, D={cfg.hidden_dim}, "
+        f"mu={cfg.distance_threshold} m, backbone {cfg.backbone}"
+        f"{' + context' if cfg.context else ''}).\n"
+    )
+
+
+def draw_examples(
+    model: torch.nn.Module,
+    clips: Sequence[Clip],
+    predictions: Sequence[RiskPrediction],
+    out_dir: Path,
+    count: int,
+    store: ClipStore | None = None,
+) -> list[Path]:
+    """Draw up to ``count`` fired test clips of distinct causes with scores and edges of G."""
+    by_id = {p.clip_id: p for p in predictions}
+    chosen: list[Clip] = []
+    causes: set[str | None] = set()
+    for clip in clips:
+        pred = by_id.get(clip.clip_id)
+        cause = clip.labels.cause if clip.labels else None
+        if pred is None or not pred.fired or cause in causes or clip.num_agents == 0:
+            continue
+        chosen.append(clip)
+        causes.add(cause)
+        if len(chosen) == count:
+            break
+    paths = []
+    for clip in chosen:
+        with torch.no_grad():
+            adjacency = model(collate([clip]), return_adjacency=True).adjacency
+        g = adjacency[0, -1, clip.key_frame].cpu().numpy()  # last layer, key frame: (V, V)
+        pred = by_id[clip.clip_id]
+        full = clip
+        if clip.frames is None and store is not None:
+            full = dataclasses.replace(clip, frames=store.load(clip.clip_id).frames)
+        paths.append(draw_interactions(full, g, out_dir / f"{clip.clip_id}.png",
+                                       risk_scores=pred.scores, chosen=pred.risk_id,
+                                       p_stop=pred.p_stop))
+    return paths
+
+
+def summarize_beats(results: dict[str, Any]) -> dict[str, bool]:
+    """Per cause: does RAIST's mAcc beat both baselines?"""
+    methods = results["methods"]
+    out = {}
+    for cause, value in methods.get("raist", {}).get("mAcc", {}).items():
+        others = [methods[m]["mAcc"].get(cause) for m in ("random", "range") if m in methods]
+        out[cause] = value is not None and all(o is None or value > o for o in others)
+    return out
