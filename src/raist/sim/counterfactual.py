@@ -130,7 +130,8 @@ def identify(ts: Any, sc: Scenario, cfg: SimConfig, frame: FrameRecord, trace: l
     if len(others) >= 2:
         trials.append(tuple(others))
     trials += [tuple(queue[:n]) for n in range(2, len(queue) + 1)]
-    trials.append(tuple(res.candidates))
+    if len(res.candidates) >= 2:
+        trials.append(tuple(res.candidates))
     for group in trials:
         if not run(group).freed:
             continue

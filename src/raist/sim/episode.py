@@ -82,7 +82,7 @@ class Episode:
 
 
 def start_sumo(net: str, types: str, cfg: SimConfig, seed: int) -> Any:
-    """Start libsumo on ``net`` and return the module."""
+    """Start libsumo on ``net`` (with SUMO's random seed ``seed``) and return the module."""
     import libsumo as ts
 
     ts.start([
@@ -180,9 +180,14 @@ def _key_condition(sc: Scenario, cfg: SimConfig, prev: EgoSample | None, ego: Eg
     if (sc.name == "parked_vehicle" and prev is not None and prev.road == ego.road == sc.e_in
             and prev.lane != ego.lane and sc.obstacle_pos - ego.pos > -3.0):
         return "deviate"
-    if ego.speed < cfg.stop_speed and sc.key_ready(ego.road, ego.pos, ego.road.startswith(":")):
-        return "stop"
-    return None
+    if ego.speed >= cfg.stop_speed or not sc.key_ready(ego.road, ego.pos,
+                                                         ego.road.startswith(":")):
+        return None
+    if sc.name in ("parked_vehicle", "congestion"):  # held by the obstacle, not a junction
+        leader = ts.vehicle.getLeader(EGO, 25.0)
+        if not leader or leader[0] not in sc.protagonists or leader[1] > 20.0:
+            return None
+    return "stop"
 
 
 def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
@@ -232,44 +237,51 @@ def fork_frame(trace: list[EgoSample], key: int, start: int, trigger_frame: int)
     return int(min(max(k - 1, start, trigger_frame + 1), key - 1))
 
 
-def run_episode(info: NetInfo, types: str, name: str, cfg: SimConfig, seed: int
-                ) -> Episode | None:
-    """Simulate one clip of template ``name``; None when the template did not happen."""
+def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> Episode | None:
+    """Simulate one clip of template ``name``; None when the template did not happen.
+
+    Args:
+        ts: libsumo, started on ``info``'s network (``start_sumo``) and not yet stepped. The
+            episode changes its simulation: call this in a forked copy to reuse a started SUMO.
+        info: the network.
+        name: scenario template.
+        cfg: settings.
+        seed: seed of the template's and the background's random choices.
+
+    Raises:
+        NoFit: when the network has no place for the template.
+    """
     rng = np.random.default_rng(seed)
     sc = plan(name, info, rng)
-    ts = start_sumo(info.path, types, cfg, seed)
-    try:
-        sc.setup(ts)
-        if not sc.params.get("empty"):
-            add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons)
-        T, spf = cfg.num_frames, cfg.steps_per_frame
-        go_key = int(rng.integers(T - 1, T + 25))
-        found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 70))
-        if found is None:
+    sc.setup(ts)
+    if not sc.params.get("empty"):
+        add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons)
+    T, spf = cfg.num_frames, cfg.steps_per_frame
+    go_key = int(rng.integers(T - 1, T + 25))
+    found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))
+    if found is None:
+        return None
+    key, kind, trace, trigger_step = found
+    start = key - T + 1
+    trigger_frame = (trigger_step - 1) // spf if trigger_step >= 0 else -1
+    fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
+    frames: list[FrameRecord] = []
+    light_cache: dict[str, list[tuple[int, float, float]]] = {}
+    step, risk, next_tls = 0, None, None
+    for k in range(key + 1):
+        step, ego = advance(ts, sc, step, spf)
+        if ego is None:
             return None
-        key, kind, trace, trigger_step = found
-        start = key - T + 1
-        trigger_frame = (trigger_step - 1) // spf if trigger_step >= 0 else -1
-        fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
-        frames: list[FrameRecord] = []
-        light_cache: dict[str, list[tuple[int, float, float]]] = {}
-        step, risk, next_tls = 0, None, None
-        for k in range(key + 1):
-            step, ego = advance(ts, sc, step, spf)
-            if ego is None:
-                return None
-            if k >= start:
-                frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
-                                          record_lights(ts, ego, light_cache)))
-            if k == fork and kind != "go":
-                risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
-            if k == key:
-                nxt = ts.vehicle.getNextTLS(EGO)
-                if nxt:
-                    next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())
-        return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
-    finally:
-        ts.close()
+        if k >= start:
+            frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
+                                      record_lights(ts, ego, light_cache)))
+        if k == fork and kind != "go":
+            risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
+        if k == key:
+            nxt = ts.vehicle.getNextTLS(EGO)
+            if nxt:
+                next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())
+    return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
 
 
 def stimulus(ep: Episode, cfg: SimConfig) -> np.ndarray:

@@ -112,13 +112,18 @@ def plain_xml(spec: NetworkSpec) -> tuple[str, str, str]:
         degree[a] += 1
         degree[b] += 1
     junctions = [n for n in coords if degree[n] >= 3]
+    # one priority junction where a major road passes (minor roads yield there), then one
+    # junction of each other kind, then a random mix
+    on_major = [_node_id(i, j) for j in range(0, ny, 2) for i in range(1, nx - 1)]
+    first = on_major[int(rng.integers(len(on_major)))]
+    rest = [n for n in junctions if n != first]
+    rng.shuffle(rest)
     weights = np.asarray(fam.kind_weights, float)
-    kinds = list(JUNCTION_KINDS) + list(
-        rng.choice(JUNCTION_KINDS, size=max(0, len(junctions) - len(JUNCTION_KINDS)),
+    kinds = list(JUNCTION_KINDS[:1] + JUNCTION_KINDS[2:]) + list(
+        rng.choice(JUNCTION_KINDS, size=max(0, len(rest) - len(JUNCTION_KINDS) + 1),
                    p=weights / weights.sum())
     )
-    rng.shuffle(kinds)
-    kind_of = dict(zip(junctions, kinds, strict=False))
+    kind_of = {first: "priority", **dict(zip(rest, kinds, strict=False))}
     major_lanes = int(rng.choice(fam.lanes_major))
     minor_lanes = int(rng.choice(fam.lanes_minor))
     major_speed = float(rng.choice(fam.speed_major))

@@ -43,6 +43,13 @@ class Scenario:
     obstacle_pos: float = 0.0  # position of the obstacle on e_in [m]
     params: dict[str, Any] = field(default_factory=dict)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the network and generator (re-attach ``info`` after unpickling)."""
+        state = dict(self.__dict__)
+        state["info"] = None
+        state["rng"] = None
+        return state
+
     # ------------------------------------------------------------------ planning
 
     @property
@@ -125,7 +132,9 @@ class Scenario:
             return False
         if self.name in ("crossing_pedestrian", "crossing_vehicle") and self.trigger_step < 0:
             return False
-        target = self.obstacle_pos or self.info.edges[self.e_in].length
+        if self.name in ("parked_vehicle", "congestion"):  # the caller checks the leader
+            return road in self.route
+        target = self.info.edges[self.e_in].length
         d = self.dist_to(road, pos, target)
         if junction_road:
             return self.name in ("crossing_vehicle", "crossing_pedestrian")
@@ -220,7 +229,7 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
         NoFit: when the network has no junction for it.
     """
     sc = Scenario(name, info, rng)
-    sc.approach = float(rng.uniform(95.0, 125.0))
+    sc.approach = float(rng.uniform(85.0, 110.0))
     if name == "crossing_vehicle":
         sc.pick_route(("priority",), lambda e, n: _is_minor_with_major_through(info, e, n))
         ins = [o for o in info.incoming(sc.junction) if o.priority > info.edges[sc.e_in].priority]
@@ -229,9 +238,10 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
                 if o.dst != f_in.src and abs(turn_angle(f_in, o)) < math.radians(30)]
         if not outs:
             raise NoFit("no straight exit for the foe")
-        sc.params.update(foe_in=f_in.id, foe_out=outs[0].id, foes=int(rng.choice([1, 1, 1, 2])),
-                         foe_lead=float(rng.uniform(-0.3, 0.9)))
-        sc.params["trigger"] = info.edges[sc.e_in].speed * float(rng.uniform(3.2, 4.2))
+        lead = float(rng.uniform(3.0, 4.0))  # ego's nominal time from the trigger to J [s]
+        sc.params.update(foe_in=f_in.id, foe_out=outs[0].id, foes=int(rng.choice([1, 1, 2, 3])),
+                         foe_lead=lead + float(rng.uniform(0.0, 1.0)),
+                         trigger=info.edges[sc.e_in].speed * lead)
     elif name == "crossing_pedestrian":
         sc.pick_route(("priority", "traffic_light"),
                       lambda e, n: info.node_type[n] == "priority" and e.id in info.crossed.get(n, ()))

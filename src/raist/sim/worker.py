@@ -9,17 +9,21 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import pickle
+import struct
 import sys
-from collections import Counter
+from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from raist.data.clip import save_clip
-from raist.data.vocab import CATEGORIES
+from raist.data.clip import Clip, save_clip
+from raist.data.vocab import CATEGORIES, STIMULI
 from raist.sim import camera
 from raist.sim.config import SCENARIOS, SimConfig
+from raist.sim.episode import run_episode, start_sumo
 from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.network import FAMILIES, NetworkSpec, build_network
@@ -47,89 +51,184 @@ def clip_id(cfg: SimConfig, index: int) -> str:
     return f"s{cfg.seed}-{index:06d}"
 
 
-class Worker:
-    """Makes clips; caches networks, their geometry and renderers per process."""
+def _send(fd: int, obj: object) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(struct.pack("<Q", len(data)) + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _recv(handle: Any) -> Any:
+    head = handle.read(8)
+    if len(head) < 8:
+        return None
+    (size,) = struct.unpack("<Q", head)
+    return pickle.loads(handle.read(size))
+
+
+class RenderServer:
+    """A forked child that renders, labels and saves episodes and prints their manifest rows.
+
+    It runs beside the simulation so that rendering one clip overlaps simulating the next, and
+    so that the simulation process (forked for every branch) stays small: fork time grows with
+    the memory of the process forked, and a renderer holds large road rasters.
+    """
 
     def __init__(self, cfg: SimConfig) -> None:
         self.cfg = cfg
-        self.out = Path(cfg.out)
-        self.net_dir = self.out / "networks"
+        read_fd, self._fd = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:
+            os.close(self._fd)
+            code = 0
+            try:
+                self._serve(os.fdopen(read_fd, "rb"))
+            except BaseException:  # noqa: BLE001 - the parent sees the exit status
+                code = 1
+            finally:
+                sys.stdout.flush()
+                os._exit(code)
+        os.close(read_fd)
+
+    def submit(self, job: tuple[str, NetworkSpec, Any, dict[str, Any]]) -> None:
+        """Queue (clip id, network, episode, meta) for rendering."""
+        _send(self._fd, job)
+
+    def close(self) -> int:
+        """Finish the queued clips; return the child's exit status."""
+        _send(self._fd, None)
+        os.close(self._fd)
+        _, status = os.waitpid(self.pid, 0)
+        return os.waitstatus_to_exitcode(status)
+
+    def _serve(self, handle: Any) -> None:
+        from raist.sim.capture import capture
+        from raist.sim.labels import build_clip
+
+        cfg = self.cfg
+        out = Path(cfg.out)
+        K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
+        nets: OrderedDict[str, tuple[NetInfo, Any]] = OrderedDict()
+        while True:
+            job = _recv(handle)
+            if job is None:
+                return
+            cid, spec, ep, meta = job
+            try:
+                if spec.name not in nets:
+                    info = NetInfo.load(build_network(spec, out / "networks"))
+                    renderer = None
+                    if cfg.render:
+                        from raist.sim.render import Renderer
+
+                        renderer = Renderer(info.geometry, K, cfg.width, cfg.height,
+                                            seed=spec.seed)
+                    nets[spec.name] = (info, renderer)
+                    while len(nets) > 2:  # renderers are large: keep the last two
+                        nets.popitem(last=False)
+                nets.move_to_end(spec.name)
+                info, renderer = nets[spec.name]
+                ep.scenario.info = info
+                cap = capture(ep.frames, K, cfg.width, cfg.height, renderer, cfg.track_range)
+                clip = build_clip(cid, ep, cap, K, cfg, meta)
+                save_clip(clip, out / f"clips/{cid}.npz")
+                line = json.dumps({"ok": True, "row": _row(clip, meta)})
+            except Exception as err:  # noqa: BLE001 - reported to the parent
+                line = json.dumps({"ok": False, "index": meta["index"],
+                                   "error": f"{type(err).__name__}: {err}"})
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+
+def _row(clip: Clip, meta: dict[str, Any]) -> dict[str, Any]:
+    lab = clip.labels
+    assert lab is not None
+    classes = Counter(CATEGORIES[c] for c in clip.tracks.category.tolist())
+    return {
+        "clip_id": clip.clip_id, "index": meta["index"], "family": meta["family"],
+        "seed": meta["seed"], "network": meta["network"], "scenario": meta["scenario"],
+        "template": meta["template"], "cause": lab.cause, "goal": lab.goal,
+        "stop": bool(lab.is_stop), "stimulus": STIMULI[int(lab.stimulus[lab.key_frame])],
+        "num_agents": clip.num_agents, "risk_ids": list(lab.risk_ids),
+        "risk_groups": [list(g) for g in lab.risk_groups],
+        "risk_out_of_view": len(clip.meta["risk_out_of_view"]),
+        "classes": dict(sorted(classes.items())), "failed_attempts": meta["failed_attempts"],
+        "path": f"clips/{clip.clip_id}.npz",
+    }
+
+
+class Worker:
+    """Simulates clips; keeps one started SUMO (of the last network) to fork attempts from."""
+
+    def __init__(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.net_dir = Path(cfg.out) / "networks"
         self.types = str(types_file(self.net_dir))
-        self.K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
-        self._nets: dict[str, tuple[NetInfo, Any]] = {}
+        self._infos: dict[str, NetInfo] = {}
+        self._started: str | None = None
+        self._ts: Any = None
 
-    def network(self, spec: NetworkSpec) -> tuple[NetInfo, Any]:
-        """NetInfo and renderer (None without rendering) of a network."""
-        if spec.name not in self._nets:
-            info = NetInfo.load(build_network(spec, self.net_dir))
-            renderer = None
-            if self.cfg.render:
-                from raist.sim.render import Renderer
+    def sumo(self, spec: NetworkSpec) -> tuple[NetInfo, Any]:
+        """NetInfo of a network and libsumo started on it (at time 0)."""
+        if spec.name not in self._infos:
+            self._infos[spec.name] = NetInfo.load(build_network(spec, self.net_dir))
+        info = self._infos[spec.name]
+        if self._started != spec.name:
+            if self._ts is not None:
+                self._ts.close()
+            self._ts = start_sumo(info.path, self.types, self.cfg, _hash("sumo", spec.name) % 2**31)
+            self._started = spec.name
+        return info, self._ts
 
-                renderer = Renderer(info.geometry, self.K, self.cfg.width, self.cfg.height,
-                                    seed=spec.seed)
-            self._nets[spec.name] = (info, renderer)
-        return self._nets[spec.name]
+    def close(self) -> None:
+        """Close the started SUMO."""
+        if self._ts is not None:
+            self._ts.close()
+            self._ts, self._started = None, None
 
-    def make(self, index: int) -> dict[str, Any]:
-        """Make, save and describe clip ``index`` (its manifest row)."""
+    def simulate(self, index: int) -> tuple[str, NetworkSpec, Any, dict[str, Any]]:
+        """Simulate clip ``index``: (clip id, network, episode, meta) ready to render.
+
+        The template is tried ``max_attempts`` times (new seeds), then a Go clip.
+        """
+        from raist.sim.labels import Unresolved, cause_and_risk
+
         cfg = self.cfg
         fam, net_seed, template = clip_plan(cfg, index)
         spec = NetworkSpec(fam, net_seed)
-        info, renderer = self.network(spec)
+        info, ts = self.sumo(spec)
         cid = clip_id(cfg, index)
         failures: list[str] = []
         tries = [template] * cfg.max_attempts + ["go"] * cfg.max_attempts
         for attempt, name in enumerate(tries):
             seed = _hash("clip", cfg.seed, index, attempt)
+
+            def body(name: str = name, seed: int = seed) -> Any:
+                try:
+                    ep = run_episode(ts, info, name, cfg, seed)
+                except NoFit as err:
+                    return f"no fit ({err})"
+                if ep is None:
+                    return "template did not happen"
+                try:
+                    cause_and_risk(ep)
+                except Unresolved as err:
+                    return str(err)
+                return ep
+
             try:
-                row = fork_call(lambda: self._attempt(cid, info, renderer, name, seed, {
-                    "family": fam, "network": spec.name, "index": index, "attempt": attempt,
-                    "template": template, "seed": cfg.seed}))
+                ep = fork_call(body)
             except ForkError as err:
                 failures.append(f"{name}: {str(err).strip().splitlines()[-1][:200]}")
                 continue
-            if isinstance(row, str):
-                failures.append(f"{name}: {row}")
+            if isinstance(ep, str):
+                failures.append(f"{name}: {ep}")
                 continue
-            row["failed_attempts"] = len(failures)
-            return row
+            meta = {"family": fam, "network": spec.name, "index": index, "attempt": attempt,
+                    "template": template, "scenario": name, "seed": cfg.seed, "sim_seed": seed,
+                    "failed_attempts": len(failures)}
+            return cid, spec, ep, meta
         raise RuntimeError(f"clip {cid}: every attempt failed: {failures[-3:]}")
-
-    def _attempt(self, cid: str, info: NetInfo, renderer: Any, name: str, seed: int,
-                 meta: dict[str, Any]) -> dict[str, Any] | str:
-        from raist.sim.capture import capture
-        from raist.sim.episode import run_episode
-        from raist.sim.labels import Unresolved, build_clip
-
-        cfg = self.cfg
-        try:
-            ep = run_episode(info, self.types, name, cfg, seed)
-        except NoFit as err:
-            return f"no fit ({err})"
-        if ep is None:
-            return "template did not happen"
-        cap = capture(ep.frames, self.K, cfg.width, cfg.height, renderer, cfg.track_range)
-        try:
-            clip = build_clip(cid, ep, cap, self.K, cfg, {**meta, "sim_seed": seed})
-        except Unresolved as err:
-            return str(err)
-        rel = f"clips/{cid}.npz"
-        save_clip(clip, self.out / rel)
-        lab = clip.labels
-        assert lab is not None
-        classes = Counter(CATEGORIES[c] for c in clip.tracks.category.tolist())
-        return {
-            "clip_id": cid, "index": meta["index"], "family": meta["family"],
-            "seed": meta["seed"], "network": meta["network"], "scenario": name,
-            "template": meta["template"], "cause": lab.cause, "goal": lab.goal,
-            "stop": bool(lab.is_stop), "stimulus": ["go", "stop", "deviate"][int(
-                lab.stimulus[lab.key_frame])],
-            "num_agents": clip.num_agents, "risk_ids": list(lab.risk_ids),
-            "risk_groups": [list(g) for g in lab.risk_groups],
-            "risk_out_of_view": len(clip.meta["risk_out_of_view"]),
-            "classes": dict(sorted(classes.items())), "path": rel,
-        }
 
 
 def main() -> int:
@@ -138,16 +237,20 @@ def main() -> int:
     c = job["config"]
     cfg = SimConfig(**{**c, "families": tuple(c["families"]),
                        "test_families": tuple(c["test_families"]), "shard": tuple(c["shard"])})
+    server = RenderServer(cfg)
     worker = Worker(cfg)
-    for index in job["indices"]:
-        try:
-            row = worker.make(int(index))
-            line = json.dumps({"ok": True, "row": row})
-        except Exception as err:  # noqa: BLE001 - reported to the parent, which stops the run
-            line = json.dumps({"ok": False, "index": index, "error": f"{type(err).__name__}: {err}"})
-        sys.stdout.write(line + "\n")
-        sys.stdout.flush()
-    return 0
+    try:
+        for index in job["indices"]:
+            try:
+                server.submit(worker.simulate(int(index)))
+            except Exception as err:  # noqa: BLE001 - reported to the parent, which stops
+                msg = {"ok": False, "index": index, "error": f"{type(err).__name__}: {err}"}
+                sys.stdout.write(json.dumps(msg) + "\n")
+                sys.stdout.flush()
+    finally:
+        worker.close()
+        status = server.close()
+    return status
 
 
 if __name__ == "__main__":
