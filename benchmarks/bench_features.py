@@ -5,10 +5,13 @@ Paper-size clips (T=20 frames of 200 x 356, N=20 tracks). Stages, timed interlea
 
 - ``s3d``: S3D cut at Mixed_3c (weights=None: random weights time the same as Kinetics ones)
   + ROIAlign + global pooling, eval, no_grad;
-- ``small``: SmallVideoCNN + ROIAlign (eval, no_grad);
+- ``small``: SmallVideoCNN (default widths 16-32-64, D=64) + ROIAlign (eval, no_grad);
+- ``small-128``: SmallVideoCNN with widths 32-64-128 (D=128);
+- ``small-train``: the default SmallVideoCNN, forward + backward in train mode (end to end);
 - ``inpaint``: cv2.inpaint (Telea) of the agents in all T frames;
 - ``resnet18``: the context ResNet-18 on the T inpainted frames;
-- ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``).
+- ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``), D=480;
+- ``context-0.5``: the same on frames resized by 0.5 (``FeatureConfig.context_scale``).
 
 It also reports the FLOPs of each network per clip (torch FlopCounterMode) and the achieved
 GFLOP/s of a 1024^2 float32 matmul loop, so that a time can be set against the machine's rate.
@@ -28,7 +31,13 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from raist.data.clip import Clip, Tracks
-from raist.features import ContextEncoder, agent_masks, get_backbone, opencv_inpainter
+from raist.features import (
+    ContextEncoder,
+    SmallVideoCNN,
+    agent_masks,
+    get_backbone,
+    opencv_inpainter,
+)
 
 
 def make_clip(T: int, H: int, W: int, N: int, seed: int = 0) -> Clip:
@@ -87,7 +96,10 @@ def main() -> None:
     clip = make_clip(T, args.height, args.width, args.agents)
     s3d = get_backbone("s3d", weights=None).freeze()
     small = get_backbone("small", weights=None).freeze()
+    small128 = SmallVideoCNN(channels=(32, 64, 128)).freeze()
+    trainable = SmallVideoCNN().train()
     context = ContextEncoder(out_dim=s3d.out_channels, weights=None)
+    context_half = ContextEncoder(out_dim=s3d.out_channels, weights=None, scale=0.5)
     inpainter = opencv_inpainter("telea")
     frames = torch.from_numpy(np.stack([clip.frames] * B))  # type: ignore[list-item]
     boxes = torch.from_numpy(np.stack([clip.tracks.boxes] * B))
@@ -102,6 +114,11 @@ def main() -> None:
 
         return run
 
+    def train_stage() -> object:
+        agent, ego = trainable.extract(trainable.preprocess(frames), boxes, present)
+        (agent.square().mean() + ego.mean()).backward()
+        return None
+
     def inpaint_stage() -> object:
         for _ in range(B):
             for rgb, mask in zip(clip.frames, masks, strict=True):  # type: ignore[arg-type]
@@ -111,13 +128,17 @@ def main() -> None:
     stages: dict[str, Callable[[], object]] = {
         "s3d": backbone_stage(s3d),
         "small": backbone_stage(small),
+        "small-128": backbone_stage(small128),
+        "small-train": train_stage,
         "inpaint": inpaint_stage,
         "resnet18": lambda: [context.encode_frames(scenes) for _ in range(B)],
         "context": lambda: [context.encode(clip) for _ in range(B)],
+        "context-0.5": lambda: [context_half.encode(clip) for _ in range(B)],
     }
     flops = {
         "s3d": count_flops(stages["s3d"]) / B,
         "small": count_flops(stages["small"]) / B,
+        "small-128": count_flops(stages["small-128"]) / B,
         "resnet18": count_flops(stages["resnet18"]) / B,
     }
     for fn in stages.values():  # warm-up
@@ -135,14 +156,14 @@ def main() -> None:
     print(f"T={T} HxW={args.height}x{args.width} N={args.agents} batch={B} "
           f"threads={torch.get_num_threads()} rounds={args.rounds} "
           f"agent mask = {mask_frac:.0%} of the frame; matmul {gflops:.1f} GFLOP/s")
-    print(f"{'stage':<10} {'s/clip':>8} {'clips/s':>8} {'GFLOP/clip':>11} {'GFLOP/s':>8} "
+    print(f"{'stage':<12} {'s/clip':>8} {'clips/s':>8} {'GFLOP/clip':>11} {'GFLOP/s':>8} "
           f"{'vs small':>9}")
     ref = statistics.median(times["small"])
     for name, ts in times.items():
         sec = statistics.median(ts)
         g = flops.get(name)
         gtxt = f"{g / 1e9:11.2f} {g / 1e9 / sec:8.1f}" if g else f"{'-':>11} {'-':>8}"
-        print(f"{name:<10} {sec:8.3f} {1 / sec:8.2f} {gtxt} {sec / ref:8.1f}x")
+        print(f"{name:<12} {sec:8.3f} {1 / sec:8.2f} {gtxt} {sec / ref:8.1f}x")
 
 
 if __name__ == "__main__":

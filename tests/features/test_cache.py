@@ -89,8 +89,9 @@ def test_changed_backbone_or_context_invalidates(tmp_path):
     assert (a.computed, b.computed, c.computed) == (1, 1, 1)
     assert len({a.backbone_key, b.backbone_key, c.backbone_key}) == 3
     assert not np.allclose(fa.agent, fb.agent) and fc.context is None
-    # the same module changed in place (e.g. trained further) gets a new key in with_features
+    # a trainable module changed in place (trained further) gets a new key in with_features
     with_ctx = _extractor(tmp_path)
+    with_ctx.backbone.unfreeze()
     key = with_ctx.backbone_key
     for p in with_ctx.backbone.parameters():
         p.data.mul_(1.5)

@@ -238,10 +238,11 @@ class FeatureExtractor:
     def with_features(self, clips: Sequence[Clip]) -> list[Clip]:
         """Copies of ``clips`` with ``.features`` filled (the inputs are not modified).
 
-        The cache key is recomputed first, so a backbone changed since the last call (e.g.
-        trained further) reads and writes its own cache folder.
+        The cache key of a trainable (not frozen) backbone is recomputed first, so a backbone
+        trained further since the last call reads and writes its own cache folder.
         """
-        self._key = None
+        if not self.backbone.frozen:
+            self._key = None
         out: list[Clip] = []
         step = max(self.batch_size * 8, 1)
         with tqdm(total=len(clips), desc=f"features ({self.backbone.name})", unit="clip",
