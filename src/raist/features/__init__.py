@@ -6,6 +6,10 @@ Typical use::
 
     extractor = build_extractor(FeatureConfig(backbone="small", weights=None), cache_dir="cache")
     clips = extractor.with_features(clips)  # copies with clip.features filled
+
+Feature sizes D (the network projects ``input_dim`` -> 256 when they differ): ``s3d`` 480,
+``small`` 64 (``SmallVideoCNN(channels=...)``: the last width); the context c^t is projected to
+the backbone's D so that ``a * c`` matches.
 """
 
 from raist.features.backbones import (
