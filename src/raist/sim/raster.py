@@ -78,8 +78,8 @@ class RoadRaster:
             for sign, op in ((1.0, cv2.add), (-1.0, cv2.subtract)):
                 part = np.clip(sign * noise, 0, 255).astype(np.uint8)
                 op(img, np.tile(part, reps)[:h, :w], dst=img)
-        self.image = img
-        self._border = tuple(float(v) for v in cfg.terrain)
+        self.image = cv2.cvtColor(img, cv2.COLOR_RGB2RGBA)  # 4 bytes a pixel: one uint32 each
+        self._border = (*(float(v) for v in cfg.terrain), 255.0)
 
     def _px(self, pts: np.ndarray) -> np.ndarray:
         """World (x, y) [P, 2] -> raster points x16 (for ``shift=4``) int32 [P, 2]."""
@@ -113,10 +113,10 @@ class RoadRaster:
             cv2.fillConvexPoly(img, self._px(quad), cfg.paint, lineType=cv2.LINE_AA, shift=4)
 
     def sample(self, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
-        """Colours at world points (bilinear; terrain outside the raster).
+        """Colours at world points (bilinear; terrain outside the raster), RGBA with alpha 255.
 
         Shape:
-            wx, wy float32 [H, W] -> uint8 [H, W, 3].
+            wx, wy float32 [H, W] -> uint8 [H, W, 4].
         """
         inv = 1.0 / self.res
         mx = (wx - np.float32(self.x0)) * np.float32(inv) - np.float32(0.5)

@@ -137,11 +137,12 @@ class Renderer:
         self._ground_z = np.broadcast_to(t, (H - self._row0, W)).astype(np.float32)
         self._ground_x = (dxg * t).astype(np.float32)  # camera x (right) of the ground point
         cfg = self.config
-        sky = np.empty((H, W, 3), np.uint8)
+        sky = np.full((H, W, 4), 255, np.uint8)  # RGBA: pixels are written as one uint32
         w = np.clip(v / max(self._row0, 1), 0.0, 1.0)[:, None]
         top, hor = np.array(cfg.sky_top, float), np.array(cfg.sky_horizon, float)
-        sky[:] = (top[None] * (1 - w) + hor[None] * w).astype(np.uint8)[:, None, :]
+        sky[:, :, :3] = (top[None] * (1 - w) + hor[None] * w).astype(np.uint8)[:, None, :]
         self._background = sky
+        self._light_template = self._light_shapes()
         depth = np.full((H, W), cfg.sky_depth, np.float32)
         depth[self._row0 :] = np.minimum(self._ground_z, cfg.sky_depth)
         self._depth_background = depth
@@ -158,14 +159,14 @@ class Renderer:
         """
         H, W, cfg = self.height, self.width, self.config
         R, c = camera_pose(scene.ego)
-        rgb = self._background.copy()
+        rgba = self._background.copy()
         if self._row0 < H:
             ch, sh = math.cos(scene.ego.heading), math.sin(scene.ego.heading)
             # ground point = c + x_cam * right + z_cam * forward; right = (sh, -ch)
             cx, cy = float(c[0]), float(c[1])
             wx = cx + self._ground_x * sh + self._ground_z * ch
             wy = cy - self._ground_x * ch + self._ground_z * sh
-            rgb[self._row0 :] = self._road.sample(wx, wy)
+            rgba[self._row0 :] = self._road.sample(wx, wy)
         depth = self._depth_background.copy()
 
         A = len(scene.agents)
@@ -186,35 +187,39 @@ class Renderer:
             pts16 = np.round(geo.uv * 16.0).astype(np.int32)  # [A, P, 4, 2]
             tables.append((geo.colour.reshape(-1, 3), np.repeat(np.arange(1, A + 1), _PA),
                            geo.plane.reshape(-1, 3)))
-            for a in range(A):
-                if geo.front[a]:
-                    uv = geo.corner_uv[a]
-                else:
-                    pts = clip_segments_near(geo.corners[a], cfg.near)
-                    if pts.shape[0] == 0:
-                        continue
+            lo, hi = geo.corner_uv.min(axis=1), geo.corner_uv.max(axis=1)  # [A, 2]
+            for n in np.flatnonzero(~geo.front).tolist():  # boxes straddling the near plane
+                pts = clip_segments_near(geo.corners[n], cfg.near)
+                if pts.shape[0]:
                     uv = project(pts, self.K)
-                lo, hi = uv.min(axis=0), uv.max(axis=0)
-                x1, y1 = max(float(lo[0]), 0.0), max(float(lo[1]), 0.0)
-                x2, y2 = min(float(hi[0]), float(W)), min(float(hi[1]), float(H))
-                if x2 <= x1 or y2 <= y1:
-                    continue
-                boxes[a] = (x1, y1, x2, y2)
-                in_view[a] = True
-                hulls[a] = uv
-                draws.append((float(geo.key[a]), a))
+                    hulls[n] = uv
+                    lo[n], hi[n] = uv.min(axis=0), uv.max(axis=0)
+                else:
+                    lo[n], hi[n] = 0.0, -1.0
+            box = np.concatenate([np.maximum(lo, 0.0), np.minimum(hi, (W, H))], axis=1)
+            ok = (box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])
+            boxes[ok] = box[ok]
+            in_view[:] = ok
+            for n in np.flatnonzero(ok).tolist():
+                if n not in hulls:
+                    hulls[n] = geo.corner_uv[n]
+                draws.append((float(geo.key[n]), n))
+            for n in [n for n in hulls if not ok[n]]:
+                del hulls[n]
         light_polys: dict[int, list[tuple[np.ndarray, int]]] = {}
         next_id = 1 + A * _PA
         for j, light in enumerate(scene.lights):
             base = (np.array([light.x, light.y, 0.0]) - c) @ R.T
             if base[2] <= cfg.near + cfg.light_head_width:
                 continue
-            polys, colours = self._light_polygons(base, light.state)
-            light_polys[j] = [(np.round(project(p, self.K) * 16.0).astype(np.int32), next_id + k)
-                              for k, p in enumerate(polys)]
-            plane = np.tile([0.0, 0.0, 1.0 / base[2]], (len(polys), 1))
-            tables.append((colours, np.zeros(len(polys), np.int32), plane))
-            next_id += len(polys)
+            verts, colours = self._light_template
+            state = light.state.lower()[:1]
+            uv = (verts + base) @ self.K[:2].T / base[2]  # [5, 8, 2], all at depth base[2]
+            pts = np.round(uv * 16.0).astype(np.int32)
+            light_polys[j] = [(pts[k], next_id + k) for k in range(len(verts))]
+            plane = np.tile([0.0, 0.0, 1.0 / base[2]], (len(verts), 1))
+            tables.append((colours.get(state, colours[""]), np.zeros(len(verts), np.int32), plane))
+            next_id += len(verts)
             draws.append((float(np.hypot(base[0], base[2])), -1 - j))
         draws.sort(key=lambda d: -d[0])
 
@@ -239,18 +244,22 @@ class Renderer:
 
         instance = np.zeros((H, W), np.int32)
         idx = np.flatnonzero(fid)
+        owners = np.zeros(0, np.int32)
         if idx.size:
             f = fid.ravel()[idx]
-            colour_t = np.clip(np.concatenate([t[0] for t in tables]), 0, 255).astype(np.uint8)
+            colour4 = np.full((next_id, 4), 255, np.uint8)
+            colour4[:, :3] = np.clip(np.concatenate([t[0] for t in tables]), 0, 255)
             owner_t = np.concatenate([t[1] for t in tables]).astype(np.int32)
-            plane_t = np.concatenate([t[2] for t in tables]).astype(np.float32)
-            rgb.reshape(-1, 3)[idx] = colour_t[f]
-            instance.ravel()[idx] = owner_t[f]
-            pl = plane_t[f]
-            inv_z = pl[:, 0] * self._uu[idx] + pl[:, 1] * self._vv[idx] + pl[:, 2]
-            depth.ravel()[idx] = 1.0 / np.maximum(inv_z, 1.0 / cfg.sky_depth)
+            plane_t = np.concatenate([t[2] for t in tables]).astype(np.float32).T.copy()
+            rgba.view(np.uint32).reshape(-1)[idx] = colour4.view(np.uint32).reshape(-1).take(f)
+            owners = owner_t.take(f)
+            instance.reshape(-1)[idx] = owners
+            inv_z = (plane_t[0].take(f) * self._uu.take(idx) + plane_t[1].take(f)
+                     * self._vv.take(idx) + plane_t[2].take(f))
+            depth.reshape(-1)[idx] = 1.0 / np.maximum(inv_z, 1.0 / cfg.sky_depth)
+        rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)
         if hulls:
-            counts = np.bincount(instance.ravel(), minlength=A + 1)
+            counts = np.bincount(owners, minlength=A + 1)
             occluders = _occluder_boxes(draws, boxes, light_polys)
             for a, uv in hulls.items():
                 if counts[a + 1] == 0:
@@ -262,30 +271,37 @@ class Renderer:
                 fraction[a] = min(1.0, counts[a + 1] / max(area, 1))
         return RenderedFrame(rgb, depth, instance, boxes, in_view, fraction, position)
 
-    def _light_polygons(self, base: np.ndarray, state: str) -> tuple[list[np.ndarray], np.ndarray]:
-        """Pole, head and three lamps of a signal as camera-facing polygons (camera frame)."""
+    def _light_shapes(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """A signal's pole, head and three lamps as camera-facing polygons around its foot.
+
+        Returns:
+            Vertices [5, 8, 3] relative to the foot (camera axes; rectangles repeat vertices)
+            and the RGB [5, 3] of the five polygons per lit state ("r", "y", "g"; "" = none).
+        """
         cfg = self.config
         top = cfg.light_pole_height
         head0 = top - cfg.light_head_height
 
         def rect(h0: float, h1: float, half: float) -> np.ndarray:
-            return base + np.array([[-half, -h0, 0.0], [half, -h0, 0.0],
-                                    [half, -h1, 0.0], [-half, -h1, 0.0]])
+            quad = np.array([[-half, -h0, 0.0], [half, -h0, 0.0], [half, -h1, 0.0],
+                             [-half, -h1, 0.0]])
+            return np.repeat(quad, 2, axis=0)
 
         polys = [rect(0.0, head0, cfg.light_pole_width / 2),
                  rect(head0, top, cfg.light_head_width / 2)]
-        colours: list[tuple[float, ...]] = [(70.0, 70.0, 75.0), (25.0, 25.0, 28.0)]
-        lit = state.lower()[:1]
         radius = cfg.light_head_width * 0.32
         step = cfg.light_head_height / 3.0
         ang = np.linspace(0.0, 2 * np.pi, 9)[:-1]
-        for i, (name, rgb) in enumerate(_LAMPS):
+        for i in range(len(_LAMPS)):
             h = top - step * (i + 0.5)
-            polys.append(base + np.stack([radius * np.cos(ang), -h - radius * np.sin(ang),
-                                          np.zeros(8)], axis=1))
-            gain = 1.0 if name == lit else 0.22
-            colours.append(tuple(v * gain for v in rgb))
-        return polys, np.array(colours)
+            polys.append(np.stack([radius * np.cos(ang), -h - radius * np.sin(ang),
+                                   np.zeros(8)], axis=1))
+        colours: dict[str, np.ndarray] = {}
+        for lit in ("r", "y", "g", ""):
+            rows: list[tuple[float, ...]] = [(70.0, 70.0, 75.0), (25.0, 25.0, 28.0)]
+            rows += [tuple(v * (1.0 if name == lit else 0.22) for v in rgb) for name, rgb in _LAMPS]
+            colours[lit] = np.array(rows)
+        return np.stack(polys), colours
 
 
 def _occluder_boxes(draws: list[tuple[float, int]], boxes: np.ndarray,

@@ -52,6 +52,8 @@ def sample_agent_color(category: int, rng: np.random.Generator) -> tuple[int, in
 #: Polygons per agent: 5 faces (front, right, rear, left, roof) + 2 bands on each side face.
 POLYGONS_PER_AGENT = 5 + 4 * 2
 _FACES = np.array(BOX_FACES[:5])
+#: Bottom corners (a, b, b, a) of the four side faces: the base of their bands.
+_BAND_BASE = np.array([[f[0], f[1], f[1], f[0]] for f in BOX_FACES[:4]])
 _BAND_Z = np.array([[b[0], b[1]] for name in CATEGORIES for b in _BANDS[name]]).reshape(-1, 2, 2)
 _BAND_RGB = np.array([[(-1, -1, -1) if b[2] is None else b[2] for b in _BANDS[name]]
                       for name in CATEGORIES], dtype=np.float64)  # [C, 2, 3], -1 = body shade
@@ -82,10 +84,9 @@ class AgentGeometry:
         cw[:, 4:, :2] = cw[:, :4, :2]
         cw[:, 4:, 2] = Hh[:, None]
         self.corners = cc = ((cw.reshape(-1, 3) - c) @ R.T).reshape(A, 8, 3)
-        self.centre = cc.mean(axis=1)
+        self.centre = 0.5 * (cc[:, 0] + cc[:, 6])  # opposite corners
         self.front = (cc[:, :, 2] >= near).all(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self.corner_uv = (cc @ K[:2].T) / cc[:, :, 2:3]  # valid where front
+        self.corner_uv = _project(cc, K)  # valid where front
         # painter key: ground distance from the camera to the nearest footprint point
         dx, dy = c[0] - x, c[1] - y
         px, py = dx * ch + dy * sh, -dx * sh + dy * ch
@@ -98,17 +99,16 @@ class AgentGeometry:
         visible = d < -1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
             plane = (normal @ Kinv) / d[..., None]
-        zero = np.zeros(A)
-        nw = np.stack([np.stack([ch, sh, zero], 1), np.stack([sh, -ch, zero], 1),
-                       np.stack([-ch, -sh, zero], 1), np.stack([-sh, ch, zero], 1),
-                       np.tile([0.0, 0.0, 1.0], (A, 1))], axis=1)  # world normals [A, 5, 3]
-        shade = ambient + (1 - ambient) * np.clip(nw @ sun, 0.0, None)  # [A, 5]
+        # world normals: front (ch, sh, 0), right (sh, -ch, 0), rear, left, roof (0, 0, 1)
+        f_sun, r_sun = ch * sun[0] + sh * sun[1], sh * sun[0] - ch * sun[1]
+        cos_sun = np.stack([f_sun, r_sun, -f_sun, -r_sun, np.full(A, sun[2])], axis=1)
+        shade = ambient + (1 - ambient) * np.clip(cos_sun, 0.0, None)  # [A, 5]
 
-        z = _BAND_Z[cat]  # [A, 2, 2] (band, z0/z1)
-        ba, bb, tb, ta = (quads[:, :4, k][:, :, None] for k in range(4))  # [A, 4, 1, 3]
-        z0, z1 = z[:, None, :, 0, None], z[:, None, :, 1, None]  # [A, 1, 2, 1]
-        band = np.stack([ba + z0 * (ta - ba), bb + z0 * (tb - bb),
-                         bb + z1 * (tb - bb), ba + z1 * (ta - ba)], axis=3)  # [A, 4, 2, 4, 3]
+        # bands: the side faces' bottom edges lifted to z0 and z1 (camera y is down)
+        base = cc[:, _BAND_BASE]  # [A, 4, 4, 3]
+        lift = _BAND_Z[cat][:, :, [0, 0, 1, 1]] * Hh[:, None, None]  # [A, 2, 4]
+        band = np.repeat(base[:, :, None], 2, axis=2)  # [A, 4, 2, 4, 3]
+        band[..., 1] -= lift[:, None]
         self.polys = np.concatenate([quads, band.reshape(A, 8, 4, 3)], axis=1)
         self.valid = np.concatenate([visible, np.repeat(visible[:, :4], 2, axis=1)], axis=1)
         self.plane = np.concatenate([plane, np.repeat(plane[:, :4], 2, axis=1)], axis=1)
@@ -117,8 +117,15 @@ class AgentGeometry:
         face_col = body[:, None] * shade[..., None]  # [A, 5, 3]
         band_col = brgb[:, None] * shade[:, :4, None, None]  # [A, 4, 2, 3]
         self.colour = np.concatenate([face_col, band_col.reshape(A, 8, 3)], axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self.uv = (self.polys @ K[:2].T) / self.polys[..., 2:3]
-        self.uv = np.where(self.front[:, None, None, None], self.uv, 0.0)
+        self.uv = _project(self.polys, K)
+        self.uv[~self.front] = 0.0
 
 
+def _project(pts: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pinhole projection of camera points [..., 3] -> pixels [..., 2] (inf/NaN where z = 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_z = 1.0 / pts[..., 2]
+        out = np.empty(pts.shape[:-1] + (2,))
+        out[..., 0] = (K[0, 0] * pts[..., 0] + K[0, 1] * pts[..., 1]) * inv_z + K[0, 2]
+        out[..., 1] = K[1, 1] * pts[..., 1] * inv_z + K[1, 2]
+    return out
