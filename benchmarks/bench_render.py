@@ -104,16 +104,20 @@ def main() -> None:
         scenes = make_scenes(drive, walk, n, 20, rng)
         for s in scenes[:3]:
             renderer.render(s)
-        times = []
+        wall, cpu = [], []
         for k in range(args.frames):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             renderer.render(scenes[k % len(scenes)])
-            times.append(time.perf_counter() - t)
-        results[n] = np.array(times) * 1e3
-        print(f"{n:3d} agents: median {np.median(results[n]):.2f} ms/frame, "
-              f"p90 {np.percentile(results[n], 90):.2f} ms")
+            wall.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+        results[n] = np.array(cpu) * 1e3
+        cover = np.mean([(renderer.render(s).instance > 0).mean() for s in scenes])
+        print(f"{n:3d} agents: CPU median {np.median(results[n]):.2f} ms/frame, wall median "
+              f"{np.median(wall) * 1e3:.2f} ms (p90 {np.percentile(wall, 90) * 1e3:.2f}); "
+              f"agents cover {cover:.0%} of the pixels")
     ratio = np.median(results[30]) / np.median(results[0])
-    print(f"ratio 30 agents / 0 agents (medians): {ratio:.2f}")
+    print(f"ratio 30 agents / 0 agents (CPU medians): {ratio:.2f}; a 20-frame clip with 30 "
+          f"agents: {20 * np.median(results[30]):.0f} ms CPU")
     if args.png is not None:
         scene = make_scenes(drive, walk, 30, 1, np.random.default_rng(5))[0]
         fr = renderer.render(scene)
