@@ -179,3 +179,40 @@ def test_bad_input():
     with pytest.raises(ValueError, match=r"\[P, 2\]"):
         Renderer(bad, K, W, H, config=RenderConfig())
     assert math.isfinite(CAMERA_HEIGHT)
+
+
+def test_pedestrian_beside_a_long_bus_is_in_front_of_it(renderer):
+    # bus on the right from 5 to 17 m ahead, its left side 1 m right of the camera; a pedestrian
+    # 10 m ahead, 0.6 m right: nearer than the bus side behind it, though the bus's nearest
+    # point (5 m) is nearer than the pedestrian's
+    bus = agent(1, "bus", 11.0, right=1.0 + 2.55 / 2)
+    ped = agent(2, "person", 10.0, right=0.6)
+    fr = renderer.render(FrameScene(EGO, [bus, ped]))
+    assert fr.visible_fraction[1] > 0.95
+    u = int(178 + 178 * 0.85 / 9.75)  # a column through the right part of the pedestrian
+    v = int(100 + 178 * 0.5 / 9.75)  # a row at 1 m height
+    assert fr.instance[v, u] == 2
+    assert fr.depth[v, u] == pytest.approx(9.75, rel=1e-3)
+    assert fr.instance[v, u + 8] == 1  # the bus beside it
+    # the bus hides a pedestrian standing behind its far end instead
+    hidden = agent(2, "person", 20.0, right=1.6)
+    fr = renderer.render(FrameScene(EGO, [bus, hidden]))
+    assert fr.visible_fraction[1] < 0.5
+
+
+def test_painter_order_cases():
+    from raist.sim.solids import painter_order
+
+    def square(x, z, h=0.5):
+        return np.array([[x - h, z - h], [x + h, z - h], [x + h, z + h], [x - h, z + h]])
+
+    everywhere = np.array([[0, 0, 100, 100]] * 3, float)
+    # three squares on one ray: farthest first, whatever the keys say
+    feet = np.stack([square(0, 10), square(0, 30), square(0, 20)])
+    assert painter_order(feet, everywhere, np.array([0.0, 0.0, 0.0])) == [1, 2, 0]
+    # boxes apart on screen: only the keys decide
+    apart = np.array([[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10]], float)
+    assert painter_order(feet, apart, np.array([1.0, 3.0, 2.0])) == [1, 2, 0]
+    # intersecting footprints (no strict order) still give every index once
+    feet = np.stack([square(0, 10, 3), square(0.5, 10.5, 3), square(-0.5, 11, 3)])
+    assert sorted(painter_order(feet, everywhere, np.array([5.0, 6.0, 7.0]))) == [0, 1, 2]

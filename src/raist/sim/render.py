@@ -29,7 +29,13 @@ from raist.sim.camera import (
     project,
 )
 from raist.sim.scene import CAMERA_HEIGHT, FrameScene, RoadGeometry
-from raist.sim.solids import CLASS_DIMENSIONS, POLYGONS_PER_AGENT, AgentGeometry, sample_agent_color
+from raist.sim.solids import (
+    CLASS_DIMENSIONS,
+    POLYGONS_PER_AGENT,
+    AgentGeometry,
+    painter_order,
+    sample_agent_color,
+)
 
 __all__ = ["CLASS_DIMENSIONS", "RenderConfig", "RenderedFrame", "Renderer", "sample_agent_color"]
 
@@ -207,6 +213,7 @@ class Renderer:
             for n in [n for n in hulls if not ok[n]]:
                 del hulls[n]
         light_polys: dict[int, list[tuple[np.ndarray, int]]] = {}
+        light_feet: dict[int, np.ndarray] = {}
         next_id = 1 + A * _PA
         for j, light in enumerate(scene.lights):
             base = (np.array([light.x, light.y, 0.0]) - c) @ R.T
@@ -217,11 +224,13 @@ class Renderer:
             uv = (verts + base) @ self.K[:2].T / base[2]  # [5, 8, 2], all at depth base[2]
             pts = np.round(uv * 16.0).astype(np.int32)
             light_polys[j] = [(pts[k], next_id + k) for k in range(len(verts))]
+            light_feet[j] = base
             plane = np.tile([0.0, 0.0, 1.0 / base[2]], (len(verts), 1))
             tables.append((colours.get(state, colours[""]), np.zeros(len(verts), np.int32), plane))
             next_id += len(verts)
             draws.append((float(np.hypot(base[0], base[2])), -1 - j))
-        draws.sort(key=lambda d: -d[0])
+        draws = self._order(draws, geo.corners if A else None, boxes, light_polys,
+                            light_feet)
 
         valid = geo.valid.tolist() if A else []
         for _, item in draws:
@@ -270,6 +279,29 @@ class Renderer:
                 area = _silhouette_pixels(uv, boxes[a], W, H)
                 fraction[a] = min(1.0, counts[a + 1] / max(area, 1))
         return RenderedFrame(rgb, depth, instance, boxes, in_view, fraction, position)
+
+    def _order(self, draws: list[tuple[float, int]], corners: np.ndarray | None,
+               boxes: np.ndarray, light_polys: dict[int, list[tuple[np.ndarray, int]]],
+               light_feet: dict[int, np.ndarray]) -> list[tuple[float, int]]:
+        """``draws`` (key, item) sorted far to near with ``painter_order``."""
+        if len(draws) < 2:
+            return draws
+        feet, rects = [], []
+        half = self.config.light_head_width / 2.0
+        square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+        for _, item in draws:
+            if item >= 0:
+                assert corners is not None
+                feet.append(corners[item, :4][:, [0, 2]])
+                rects.append(boxes[item])
+            else:
+                base = light_feet[-1 - item]
+                feet.append(square + base[[0, 2]])
+                pts = np.concatenate([p for p, _ in light_polys[-1 - item]]) / 16.0
+                rects.append(np.concatenate([pts.min(axis=0), pts.max(axis=0)]))
+        keys = np.array([d[0] for d in draws])
+        order = painter_order(np.stack(feet), np.stack(rects).astype(np.float64), keys)
+        return [draws[k] for k in order]
 
     def _light_shapes(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """A signal's pole, head and three lamps as camera-facing polygons around its foot.

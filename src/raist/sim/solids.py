@@ -7,6 +7,8 @@ give the class its look (car and bus windows and wheels, a pedestrian's legs and
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 
 from raist.data.vocab import CATEGORIES
@@ -129,3 +131,88 @@ def _project(pts: np.ndarray, K: np.ndarray) -> np.ndarray:
         out[..., 0] = (K[0, 0] * pts[..., 0] + K[0, 1] * pts[..., 1]) * inv_z + K[0, 2]
         out[..., 1] = K[1, 1] * pts[..., 1] * inv_z + K[1, 2]
     return out
+
+
+def painter_order(footprints: np.ndarray, boxes: np.ndarray, keys: np.ndarray) -> list[int]:
+    """Far-to-near drawing order of upright solids standing on the road.
+
+    Two solids can only hide one another where their image boxes overlap. For each such pair the
+    bearing interval (seen from the camera, in the ground plane) shared by both footprints is
+    found, a ray is cast along its middle bearing, and the solid it meets first is nearer: exact
+    for disjoint convex footprints, whose depth order from a point is acyclic. The pairwise
+    relations are sorted topologically; ``keys`` (e.g. nearest-footprint distance) break ties
+    and cycles (footprints that intersect), larger keys drawn first.
+
+    Args:
+        footprints: camera-frame (x, z) corners of each footprint, in order around it [m].
+        boxes: image boxes x1, y1, x2, y2 [px].
+        keys: fallback distances [m].
+
+    Returns:
+        Indices into the inputs, farthest first.
+
+    Shape:
+        footprints [D, 4, 2], boxes [D, 4], keys [D] -> D indices.
+    """
+    D = footprints.shape[0]
+    if D < 2:
+        return list(range(D))
+    b = boxes
+    overlap = ((b[:, None, 0] < b[None, :, 2]) & (b[None, :, 0] < b[:, None, 2])
+               & (b[:, None, 1] < b[None, :, 3]) & (b[None, :, 1] < b[:, None, 3]))
+    i, j = np.nonzero(np.triu(overlap, k=1))
+    ahead = np.asarray((footprints[:, :, 1] > 1e-6).all(axis=1))
+    keep = ahead[i] & ahead[j]
+    i, j = i[keep], j[keep]
+    before: list[list[int]] = [[] for _ in range(D)]  # before[n]: solids drawn after n
+    indegree = np.zeros(D, np.int64)
+    if i.size:
+        ang = np.arctan2(footprints[:, :, 0], footprints[:, :, 1])  # bearing [D, 4]
+        lo = np.maximum(ang.min(axis=1)[i], ang.min(axis=1)[j])
+        hi = np.minimum(ang.max(axis=1)[i], ang.max(axis=1)[j])
+        m = 0.5 * (lo + hi)
+        ray = np.stack([np.sin(m), np.cos(m)], axis=1)  # [P, 2]
+        ti, tj = _ray_hit(footprints[i], ray), _ray_hit(footprints[j], ray)
+        sure = (lo < hi) & np.isfinite(ti) & np.isfinite(tj)
+        first = np.asarray(ti < tj)[sure].tolist()
+        for a, c, front in zip(i[sure].tolist(), j[sure].tolist(), first, strict=True):
+            far, near = (c, a) if front else (a, c)
+            before[far].append(near)
+            indegree[near] += 1
+    heap = [(-float(keys[n]), n) for n in range(D) if indegree[n] == 0]
+    heapq.heapify(heap)
+    order: list[int] = []
+    done = np.zeros(D, bool)
+    while len(order) < D:
+        if not heap:  # a cycle: release the farthest remaining solid
+            rest = np.flatnonzero(~done)
+            n = int(rest[np.argmax(keys[rest])])
+            indegree[n] = 0
+            heap.append((-float(keys[n]), n))
+        _, n = heapq.heappop(heap)
+        if done[n]:
+            continue
+        done[n] = True
+        order.append(n)
+        for k in before[n]:
+            indegree[k] -= 1
+            if indegree[k] == 0 and not done[k]:
+                heapq.heappush(heap, (-float(keys[k]), k))
+    return order
+
+
+def _ray_hit(poly: np.ndarray, ray: np.ndarray) -> np.ndarray:
+    """Distance along rays from the origin to the first crossing of each polygon's boundary.
+
+    Shape:
+        poly [P, 4, 2], ray [P, 2] (unit) -> [P] (inf where the ray misses).
+    """
+    p0 = poly
+    e = np.roll(poly, -1, axis=1) - poly  # edges [P, 4, 2]
+    dx, dy = ray[:, None, 0], ray[:, None, 1]
+    denom = dx * e[..., 1] - dy * e[..., 0]  # d x e
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (p0[..., 0] * e[..., 1] - p0[..., 1] * e[..., 0]) / denom  # (p0 x e) / (d x e)
+        s = (p0[..., 0] * dy - p0[..., 1] * dx) / denom  # (p0 x d) / (d x e)
+    hit = (np.abs(denom) > 1e-12) & (s >= 0.0) & (s <= 1.0) & (t > 0.0)
+    return np.where(hit, t, np.inf).min(axis=1)
