@@ -2,10 +2,10 @@
 
 From the state at the fork frame F, each agent near the ego is removed in its own forked copy of
 the simulation and the world is run to the key frame K plus a horizon. An agent is a risk object
-when, without it, the ego *goes*: it reaches ``go_speed`` while driving at least ``go_gain``
-farther than in the unchanged world, at or after K (for a Deviate key frame: it keeps its lane and speed). Where
-no single removal frees the ego, sets are tried (the pedestrians, the crossing vehicles, growing
-prefixes of the queue ahead, then everyone) and shrunk greedily to minimal sets.
+when, without it, the ego *goes*: at or after K it reaches ``go_speed`` while driving at least
+``go_gain`` farther than in the unchanged world (for a Deviate key frame: it keeps its lane and
+its speed). Where no single removal frees the ego, sets are tried (the pedestrians, the crossing
+vehicles, growing prefixes of the queue ahead, then everyone) and shrunk greedily to minimal sets.
 """
 
 from __future__ import annotations

@@ -249,7 +249,7 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
         seed: seed of the template's and the background's random choices.
 
     Raises:
-        NoFit: when the network has no place for the template.
+        NoFitError: when the network has no place for the template.
     """
     rng = np.random.default_rng(seed)
     sc = plan(name, info, rng)

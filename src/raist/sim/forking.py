@@ -61,4 +61,4 @@ def fork_call(fn: Callable[[], R]) -> R:
     ok, value = pickle.loads(data)
     if not ok:
         raise ForkError(f"forked child failed:\n{value}")
-    return value  # type: ignore[no-any-return]
+    return value

@@ -14,7 +14,7 @@ from raist.sim.episode import AgentSample, Episode, stimulus
 from raist.sim.netinfo import turn_angle
 
 
-class Unresolved(Exception):
+class UnresolvedError(Exception):
     """A Stop with no identifiable cause (the attempt is discarded)."""
 
 
@@ -35,7 +35,8 @@ def goal(ep: Episode) -> str:
         return "left_turn"
     if angle < -math.radians(35):
         return "right_turn"
-    if sc.e_in in info.crossed.get(sc.junction, ()) or sc.e_out in info.crossed.get(sc.junction, ()):
+    zebras = info.crossed.get(sc.junction, set())
+    if sc.e_in in zebras or sc.e_out in zebras:
         return "crosswalk_passing"
     return "intersection_passing"
 
@@ -58,7 +59,7 @@ def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, 
     """Cause, single risk objects and minimal risk groups (SUMO ids).
 
     Raises:
-        Unresolved: a Stop with neither a risk object nor a light or sign to explain it.
+        UnresolvedError: a Stop with neither a risk object nor a light or sign to explain it.
     """
     if ep.key_kind == "go":
         return None, [], []
@@ -77,7 +78,7 @@ def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, 
     info, sc = ep.scenario.info, ep.scenario
     if info.node_type.get(sc.junction) in ("allway_stop", "priority_stop") and sc.name == "sign":
         return "sign", [], []
-    raise Unresolved(f"stop in template {sc.name} with no risk object, light or sign")
+    raise UnresolvedError(f"stop in template {sc.name} with no risk object, light or sign")
 
 
 def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimConfig,

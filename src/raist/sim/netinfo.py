@@ -72,7 +72,7 @@ class NetInfo:
         for e in net.getEdges(withInternal=True):
             fn = e.getFunction()
             if fn == "crossing":
-                node = e.getFromNode().getID() if e.getFromNode() else e.getID()[1:].rsplit("_", 1)[0]
+                node = e.getID()[1:].rsplit("_", 1)[0]  # ":<node>_c<k>"
                 crossed.setdefault(node, set()).update(c.getID() for c in e.getCrossingEdges())
                 continue
             if fn:

@@ -90,7 +90,8 @@ def plain_xml(spec: NetworkSpec) -> tuple[str, str, str]:
         The three file texts.
     """
     fam = family(spec.family)
-    rng = np.random.default_rng([spec.seed, int(hashlib.sha1(spec.family.encode()).hexdigest()[:8], 16)])
+    tag = int(hashlib.sha1(spec.family.encode()).hexdigest()[:8], 16)
+    rng = np.random.default_rng([spec.seed, tag])
     nx = int(rng.integers(fam.nx[0], fam.nx[1] + 1))
     ny = int(rng.integers(fam.ny[0], fam.ny[1] + 1))
     xs = np.concatenate([[0.0], np.cumsum(rng.uniform(*fam.block, size=nx - 1))])

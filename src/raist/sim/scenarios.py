@@ -20,7 +20,7 @@ from raist.sim.traffic import random_color
 EGO = "ego"
 
 
-class NoFit(Exception):
+class NoFitError(Exception):
     """The network has no place for this template (the caller tries another attempt)."""
 
 
@@ -77,7 +77,7 @@ class Scenario:
             self.e_prev = prev[int(rng.integers(len(prev)))].id if prev else None
             self.e_next = nxt[int(rng.integers(len(nxt)))].id if nxt else None
             return
-        raise NoFit(f"no junction of kind {kinds} fits template {self.name}")
+        raise NoFitError(f"no junction of kind {kinds} fits template {self.name}")
 
     def depart(self, distance_to: float) -> tuple[str, float]:
         """Ego start edge and position ``self.approach`` before a point ``distance_to`` on e_in."""
@@ -155,7 +155,7 @@ class Scenario:
                 ts.trafficlight.setPhase(tls, idx)
                 ts.trafficlight.setPhaseDuration(tls, 1000.0)
                 return
-        raise NoFit(f"traffic light {tls} has no phase red for the ego")
+        raise NoFitError(f"traffic light {tls} has no phase red for the ego")
 
     def _park(self, ts: Any) -> None:
         e_in = self.info.edges[self.e_in]
@@ -179,7 +179,8 @@ class Scenario:
                 pos = self.obstacle_pos + k * float(self.rng.uniform(7.0, 9.5))
                 if pos > e_in.length - 3.0:
                     break
-                ts.vehicle.add(vid, "queue_route", typeID="car" if self.rng.random() < 0.8 else "truck",
+                typ = "car" if self.rng.random() < 0.8 else "truck"
+                ts.vehicle.add(vid, "queue_route", typeID=typ,
                                departPos=f"{pos:.2f}", departSpeed=f"{slow:.2f}",
                                departLane=str(e_in.first_lane + lane))
                 ts.vehicle.setMaxSpeed(vid, slow)
@@ -226,7 +227,7 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
     """Plan template ``name`` on network ``info``.
 
     Raises:
-        NoFit: when the network has no junction for it.
+        NoFitError: when the network has no junction for it.
     """
     sc = Scenario(name, info, rng)
     sc.approach = float(rng.uniform(85.0, 110.0))
@@ -237,14 +238,15 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
         outs = [o for o in info.outgoing(sc.junction)
                 if o.dst != f_in.src and abs(turn_angle(f_in, o)) < math.radians(30)]
         if not outs:
-            raise NoFit("no straight exit for the foe")
+            raise NoFitError("no straight exit for the foe")
         lead = float(rng.uniform(3.0, 4.0))  # ego's nominal time from the trigger to J [s]
         sc.params.update(foe_in=f_in.id, foe_out=outs[0].id, foes=int(rng.choice([1, 1, 2, 3])),
                          foe_lead=lead + float(rng.uniform(0.0, 1.0)),
                          trigger=info.edges[sc.e_in].speed * lead)
     elif name == "crossing_pedestrian":
         sc.pick_route(("priority", "traffic_light"),
-                      lambda e, n: info.node_type[n] == "priority" and e.id in info.crossed.get(n, ()))
+                      lambda e, n: info.node_type[n] == "priority"
+                      and e.id in info.crossed.get(n, ()))
         sc.params["persons"] = int(rng.choice([1, 1, 1, 2, 3]))
         sc.params["trigger"] = info.edges[sc.e_in].speed * float(rng.uniform(3.0, 4.5))
     elif name == "parked_vehicle":

@@ -27,7 +27,7 @@ from raist.sim.episode import run_episode, start_sumo
 from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.network import FAMILIES, NetworkSpec, build_network
-from raist.sim.scenarios import NoFit
+from raist.sim.scenarios import NoFitError
 from raist.sim.traffic import types_file
 
 
@@ -191,7 +191,7 @@ class Worker:
 
         The template is tried ``max_attempts`` times (new seeds), then a Go clip.
         """
-        from raist.sim.labels import Unresolved, cause_and_risk
+        from raist.sim.labels import UnresolvedError, cause_and_risk
 
         cfg = self.cfg
         fam, net_seed, template = clip_plan(cfg, index)
@@ -206,13 +206,13 @@ class Worker:
             def body(name: str = name, seed: int = seed) -> Any:
                 try:
                     ep = run_episode(ts, info, name, cfg, seed)
-                except NoFit as err:
+                except NoFitError as err:
                     return f"no fit ({err})"
                 if ep is None:
                     return "template did not happen"
                 try:
                     cause_and_risk(ep)
-                except Unresolved as err:
+                except UnresolvedError as err:
                     return str(err)
                 return ep
 

@@ -1,0 +1,115 @@
+"""Dataset runs: determinism, resume after a kill, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from raist.cli import main
+from raist.data.store import ClipStore
+from raist.sim.config import SimConfig, parse_mix
+from raist.sim.generate import SimulationError, generate_dataset
+
+SRC = str(Path(__file__).resolve().parents[2] / "src")
+
+
+def _cfg(out: Path, clips: int, render: bool = False) -> SimConfig:
+    return SimConfig(out=str(out), clips=clips, seed=3, families=("grid_small",),
+                     networks_per_family=1, render=render)
+
+
+def test_same_seed_gives_byte_identical_dataset(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    sa = generate_dataset(_cfg(a, 2, render=True), progress=False)
+    generate_dataset(_cfg(b, 2, render=True), progress=False)
+    assert (a / "manifest.jsonl").read_bytes() == (b / "manifest.jsonl").read_bytes()
+    names = sorted(p.name for p in (a / "clips").glob("*.npz"))
+    assert len(names) == 2 == sa["clips"]
+    for name in names:
+        assert (a / "clips" / name).read_bytes() == (b / "clips" / name).read_bytes()
+    clip = ClipStore(a).load(ClipStore(a).ids()[0])
+    assert clip.frames is not None and clip.frames.shape == (20, 200, 356, 3)
+    assert clip.instance is not None and clip.instance.max() <= clip.num_agents
+
+
+def test_killed_run_resumes_without_duplicates_or_loss(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-c", "import sys; from raist.cli import main; sys.exit(main())",
+           "simulate", "--out", str(run), "--clips", "6", "--seed", "3",
+           "--family", "grid_small", "--no-render"]
+    env = {**os.environ, "PYTHONPATH": SRC}
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    manifest = run / "manifest.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if manifest.is_file() and manifest.read_text().count("\n") >= 2:
+            break
+        time.sleep(0.05)
+    killed = proc.poll() is None
+    if killed:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert killed, "the run finished before it could be killed; make it longer"
+    before = manifest.read_text().count("\n")
+    assert 2 <= before < 6
+    assert main(["simulate", "--out", str(run), "--clips", "6", "--seed", "3",
+                 "--family", "grid_small", "--no-render"]) == 0
+    rows = [json.loads(line) for line in manifest.read_text().splitlines()]
+    assert [r["index"] for r in rows] == list(range(6))
+    # the resumed run equals an uninterrupted run of the same settings
+    fresh = tmp_path / "fresh"
+    assert main(["simulate", "--out", str(fresh), "--clips", "6", "--seed", "3",
+                 "--family", "grid_small", "--no-render"]) == 0
+    assert manifest.read_bytes() == (fresh / "manifest.jsonl").read_bytes()
+    assert len(list((run / "clips").glob("*.npz"))) == 6
+    store = ClipStore(run)  # leftover temporary files of the kill are not clips
+    assert len(store) == 6 and len(set(store.ids())) == 6
+
+
+def test_unknown_family_is_a_clear_error(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--clips", "1",
+                 "--family", "moon_base"]) == 2
+    err = capsys.readouterr().err
+    assert "moon_base" in err and "grid_small" in err
+
+
+@pytest.mark.parametrize(("mix", "words"), [
+    ("crossing_vehicle=2,teleport=1", ["teleport", "known"]),
+    ("go=fast", ["fast", "not a number"]),
+    ("go", ["name=weight"]),
+    ("go=0", ["not all 0"]),
+])
+def test_bad_mix_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str], mix: str,
+                                  words: list[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--clips", "1", "--mix", mix]) == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err
+
+
+def test_unwritable_folder_is_a_clear_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(SimulationError, match="writable --out"):
+        generate_dataset(_cfg(blocker / "data", 1), progress=False)
+
+
+def test_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
+    generate_dataset(_cfg(tmp_path, 1), progress=False)
+    other = _cfg(tmp_path, 1)
+    other.seed = 4
+    with pytest.raises(SimulationError, match="seed"):
+        generate_dataset(other, progress=False)
+
+
+def test_parse_mix() -> None:
+    assert parse_mix("go=2, sign=0.5") == {"go": 2.0, "sign": 0.5}
