@@ -59,6 +59,19 @@ def timed(fn: Callable[[], object], iters: int) -> float:
     return (time.perf_counter() - start) / iters
 
 
+PRODUCT_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::mkldnn_convolution")
+
+
+def product_share(fn: Callable[[], object]) -> float:
+    """Fraction of one call's self CPU time spent in matrix products and convolutions."""
+    with torch.profiler.profile() as prof:
+        fn()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    products = sum(e.self_cpu_time_total for e in events if e.key in PRODUCT_OPS)
+    return products / max(total, 1e-9)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=32)
@@ -105,6 +118,8 @@ def main() -> None:
         fwd.append(timed(forward, args.iters))
         model.train()
         bwd.append(timed(train_step, args.iters))
+    model.eval()
+    share = product_share(forward)
     peak_g = statistics.median(peak)
     fwd_s, bwd_s = statistics.median(fwd), statistics.median(bwd)
     fwd_g = analytic * B / fwd_s / 1e9
@@ -117,6 +132,8 @@ def main() -> None:
           f"{min(peak):.1f}-{max(peak):.1f})")
     print(f"forward (eval, no_grad): {B / fwd_s:.1f} clips/s, {fwd_s * 1e3:.1f} ms/batch, "
           f"{fwd_g:.1f} GFLOP/s = {fwd_g / peak_g:.2f} of matmul")
+    print(f"forward profile: {share:.0%} of self CPU time in matmul/bmm/conv, "
+          f"{1 - share:.0%} in element-wise and copy ops")
     print(f"forward+backward (train): {B / bwd_s:.1f} clips/s, {bwd_s * 1e3:.1f} ms/batch, "
           f"~{bwd_g:.1f} GFLOP/s (3x forward FLOPs) = {bwd_g / peak_g:.2f} of matmul")
 

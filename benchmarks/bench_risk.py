@@ -58,7 +58,10 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--dim", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     M, N, T, D = args.clips, args.agents, args.frames, args.dim
     rng = np.random.default_rng(0)
     clips = [make_clip(f"c{i}", N, T, D, rng) for i in range(M)]

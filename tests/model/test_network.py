@@ -142,6 +142,7 @@ def _bad(**changes):
         ({"vulnerable": torch.zeros(2, 4, dtype=torch.bool)}, "vulnerable"),
         ({"vulnerable": torch.zeros(2, 5)}, "vulnerable"),
         ({"context": torch.zeros(2, 8, 4)}, "context"),
+        ({"position": torch.zeros(2, 3, 5, 5, dtype=torch.long)}, "position"),
     ],
 )
 def test_bad_shapes_name_the_field(changes, field):

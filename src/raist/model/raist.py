@@ -162,6 +162,9 @@ class RAIST(nn.Module):
             )
         if B < 1 or T < 1 or V < 1:
             raise _shape_error("appearance", "B, T, V >= 1 (V includes the ego node)", appearance)
+        for name, value in (("appearance", appearance), ("position", position)):
+            if not value.is_floating_point():
+                raise _shape_error(name, "a floating-point tensor", value, "convert with .float()")
         if tuple(position.shape) != (B, 3, T, V):
             raise _shape_error("position", f"(B, 3, T, V) = {(B, 3, T, V)}", position)
         if tuple(mask.shape) != (B, T, V) or mask.dtype != torch.bool:
