@@ -64,8 +64,10 @@ class RoadRaster:
         for poly in road.crossings:
             self._zebra(img, np.asarray(poly, np.float64))
         lw = max(1, round(cfg.marking_width / self.res))
-        dashes = [self._px(d) for line in road.lane_markings
-                  for d in _dashes(np.asarray(line, np.float64), cfg.dash_length, cfg.dash_gap)]
+        dashes: list[np.ndarray] = []
+        for line in road.lane_markings:
+            parts = _dashes(np.asarray(line, np.float64), cfg.dash_length, cfg.dash_gap)
+            dashes.extend(self._px(parts.reshape(-1, 2)).reshape(parts.shape))
         if dashes:
             cv2.polylines(img, dashes, False, cfg.paint, lw, cv2.LINE_AA, shift=4)
         sw = max(1, round(cfg.stop_line_width / self.res))
@@ -104,13 +106,12 @@ class RoadRaster:
         usable = max(a - 2.0 * cfg.stripe_inset, 0.0)
         n = int(usable // (2.0 * cfg.stripe_width)) + 1
         start = -a / 2.0 + cfg.stripe_inset + (usable - (2 * n - 1) * cfg.stripe_width) / 2.0
-        for k in range(n):
-            s0 = start + 2 * k * cfg.stripe_width
-            s1 = s0 + cfg.stripe_width
-            a0, a1 = centre + e1 * s0, centre + e1 * s1
-            quad = np.stack([a0 - e2 * half_short, a1 - e2 * half_short,
-                             a1 + e2 * half_short, a0 + e2 * half_short])
-            cv2.fillConvexPoly(img, self._px(quad), cfg.paint, lineType=cv2.LINE_AA, shift=4)
+        s0 = start + 2 * cfg.stripe_width * np.arange(n)[:, None]  # [n, 1] stripe starts
+        a0, a1 = centre + e1 * s0, centre + e1 * (s0 + cfg.stripe_width)  # [n, 2]
+        quads = np.stack([a0 - e2 * half_short, a1 - e2 * half_short,
+                          a1 + e2 * half_short, a0 + e2 * half_short], axis=1)  # [n, 4, 2]
+        pts = self._px(quads.reshape(-1, 2)).reshape(n, 4, 2)
+        cv2.fillPoly(img, list(pts), cfg.paint, lineType=cv2.LINE_AA, shift=4)  # disjoint
 
     def sample(self, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
         """Colours at world points (bilinear; terrain outside the raster), RGBA with alpha 255.
@@ -139,14 +140,17 @@ def _bounds(road: RoadGeometry) -> tuple[float, float, float, float]:
         float(allp[:, 1].max())
 
 
-def _dashes(line: np.ndarray, dash: float, gap: float) -> list[np.ndarray]:
-    """Split a polyline [P, 2] into straight painted dashes (the whole line if ``dash`` <= 0)."""
+def _dashes(line: np.ndarray, dash: float, gap: float) -> np.ndarray:
+    """Straight painted dashes of a polyline.
+
+    Shape:
+        line [P, 2] -> [D, 2, 2] dashes (the line itself, [1, P, 2], when ``dash`` <= 0).
+    """
     if dash <= 0 or line.shape[0] < 2:
-        return [line]
+        return line[None]
     seg = np.diff(line, axis=0)
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
     starts = np.arange(0.0, cum[-1], dash + gap)
     ends = np.minimum(starts + dash, cum[-1])
     s = np.stack([starts, ends], axis=1)  # [D, 2]
-    pts = np.stack([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])], axis=2)
-    return list(pts)  # D arrays [2, 2]
+    return np.stack([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])], axis=2)
