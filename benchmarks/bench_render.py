@@ -92,12 +92,12 @@ def main() -> None:
         geo = road_geometry(net)
         drive, walk = lane_points(net)
     K = default_intrinsics()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     renderer = Renderer(geo, K, seed=0)
-    init_s = time.perf_counter() - t0
+    init_s, init_cpu = time.perf_counter() - t0, time.process_time() - c0
     print(f"network {args.family}-{args.seed}: bounds {geo.bounds}, raster "
           f"{renderer._road.image.shape[1]}x{renderer._road.image.shape[0]} px; "
-          f"Renderer() {init_s * 1e3:.0f} ms")
+          f"Renderer() {init_cpu * 1e3:.0f} ms CPU, {init_s * 1e3:.0f} ms wall")
     rng = np.random.default_rng(0)
     results = {}
     for n in (0, 10, 30):
