@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from raist.data.batch import collate
 from raist.data.clip import Clip, Features, Labels, Tracks
 from raist.model import RAIST
-from raist.risk import identify_risk, removal_scores, removal_scores_looped
+from raist.risk import RiskPrediction, identify_risk, removal_scores, removal_scores_looped
 from tests.conftest import make_clip
 from tests.model.helpers import tiny_config
 
@@ -88,22 +88,25 @@ def test_clip_without_agents_fires_by_p_stop_but_names_no_object():
     (quiet,) = identify_risk(model, [empty], delta=1.01)
     assert fired.fired and not quiet.fired
     assert fired.risk_id is None and fired.risk_box is None
-    assert fired.scores == {} and fired.groups == []
+    assert fired.scores == {} and fired.groups == ()
     assert np.isfinite(fired.p_stop)
     assert removal_scores(model, collate([empty])).shape == (0,)
 
 
-def test_to_json_round_trips():
+def test_prediction_round_trips_through_json():
     model = _model()
     clip = make_clip("j", num_agents=4, seed=2)
     (res,) = identify_risk(model, [clip], delta=0.0)
-    data = res.to_json()
+    data = res.to_dict()
     assert json.loads(json.dumps(data)) == data
-    assert set(data) == {"clip_id", "p_stop", "fired", "scores", "risk_id", "risk_box",
-                         "groups", "key_frame"}
+    assert set(data) == {"clip_id", "method", "p_stop", "fired", "scores", "risk_id",
+                         "risk_box", "groups", "key_frame"}
+    assert data["method"] == "raist"
     assert data["scores"] == {str(k): v for k, v in res.scores.items()}
-    assert data["risk_box"] == res.risk_box and len(data["risk_box"]) == 4
+    assert data["risk_box"] == list(res.risk_box) and len(data["risk_box"]) == 4
     assert data["key_frame"] == clip.key_frame
+    back = RiskPrediction.from_dict(json.loads(json.dumps(data)))
+    assert back.scores == res.scores and back.groups == res.groups
 
 
 def test_risk_box_falls_back_to_nearest_present_frame():
@@ -112,7 +115,7 @@ def test_risk_box_falls_back_to_nearest_present_frame():
     clip.tracks.present[0] = [True, True, False, False, False]
     (res,) = identify_risk(model, [clip], delta=0.0)
     assert res.risk_id == 10 and res.key_frame == 4
-    assert res.risk_box == clip.tracks.boxes[0, 1].tolist()
+    assert list(res.risk_box) == clip.tracks.boxes[0, 1].tolist()
 
 
 # ------------------------------------------------------------------ a learned risk object

@@ -16,8 +16,6 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
@@ -26,54 +24,10 @@ from torch import Tensor, nn
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.model import RAIST
+from raist.risk.predictions import RiskGroup, RiskPrediction
 
-
-@dataclass
-class GroupScore:
-    """The Go probability after removing a set of tracks at once."""
-
-    track_ids: tuple[int, ...]
-    score: float
-
-
-@dataclass
-class RiskResult:
-    """Risk identification of one clip.
-
-    Attributes:
-        clip_id: the clip.
-        p_stop: P(Stop) of the full clip.
-        fired: ``p_stop >= delta``: the clip is a Stop whose cause is looked for.
-        scores: s_i = P(Go | clip without track i), for every track id.
-        risk_id: argmax s_i when fired (None when not fired or the clip has no agents).
-        risk_box: the risk object's box x1, y1, x2, y2 [px] at the key frame (the nearest frame
-            where it is present when it is absent there).
-        groups: the groups tried (fired clips only).
-        key_frame: the frame the behaviour and the box refer to.
-    """
-
-    clip_id: str
-    p_stop: float
-    fired: bool
-    scores: dict[int, float]
-    risk_id: int | None
-    risk_box: list[float] | None
-    groups: list[GroupScore] = field(default_factory=list)
-    key_frame: int = -1
-
-    def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict (track ids as string keys of ``scores``)."""
-        return {
-            "clip_id": self.clip_id,
-            "p_stop": float(self.p_stop),
-            "fired": bool(self.fired),
-            "scores": {str(k): float(v) for k, v in self.scores.items()},
-            "risk_id": None if self.risk_id is None else int(self.risk_id),
-            "risk_box": None if self.risk_box is None else [float(x) for x in self.risk_box],
-            "groups": [{"track_ids": [int(i) for i in g.track_ids], "score": float(g.score)}
-                       for g in self.groups],
-            "key_frame": int(self.key_frame),
-        }
+#: ``RiskPrediction.method`` of the network's identifications.
+METHOD = "raist"
 
 
 @contextmanager
@@ -156,11 +110,12 @@ def removal_scores_looped(model: RAIST, clip: Clip) -> Tensor:
     return torch.stack(scores) if scores else torch.zeros(0)
 
 
-def _box_at(clip: Clip, row: int, frame: int) -> list[float]:
+def _box_at(clip: Clip, row: int, frame: int) -> tuple[float, float, float, float]:
     """The box of track ``row`` at ``frame``, or at the nearest frame where it is present."""
     present = np.flatnonzero(clip.tracks.present[row])
     nearest = int(present[np.argmin(np.abs(present - frame))])
-    return [float(x) for x in clip.tracks.boxes[row, nearest]]
+    x1, y1, x2, y2 = (float(x) for x in clip.tracks.boxes[row, nearest])
+    return (x1, y1, x2, y2)
 
 
 def _group_removals(
@@ -183,7 +138,7 @@ def identify_risk(
     group_sizes: Sequence[int] = (2, 3),
     group_candidates: int = 4,
     batch_size: int = 64,
-) -> list[RiskResult]:
+) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
     Stage 1 runs the clips in batches of ``batch_size`` and keeps P(Stop) and the last layer's
@@ -202,7 +157,10 @@ def identify_risk(
         batch_size: rows per forward pass.
 
     Returns:
-        One ``RiskResult`` per clip, in order.
+        One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
+        ``p_stop >= delta``, ``scores`` = s_i = P(Go | clip without track i) for every track
+        of every clip, ``risk_id`` = argmax s_i and its ``risk_box`` at the key frame (the
+        nearest frame where it is present) when fired, and the ``groups`` tried.
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -234,20 +192,21 @@ def identify_risk(
         fired = p_stop[c] >= delta
         ids = clip.tracks.track_ids.tolist()
         scores: dict[int, float] = {}
-        tried: list[GroupScore] = []
+        tried: list[RiskGroup] = []
         for (jc, nodes, is_group), s in zip(jobs, go, strict=True):
             if jc != c:
                 continue
             if is_group:
-                tried.append(GroupScore(tuple(ids[n - 1] for n in nodes), s))
+                tried.append(RiskGroup(tuple(ids[n - 1] for n in nodes), s))
             else:
                 scores[ids[nodes[0] - 1]] = s
         risk_id = risk_box = None
         if fired and scores:
             risk_id = max(scores, key=lambda k: scores[k])
             risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
-        results.append(RiskResult(clip.clip_id, p_stop[c], fired, scores, risk_id, risk_box,
-                                  tried, clip.key_frame))
+        results.append(RiskPrediction(
+            clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop[c], scores=scores,
+            risk_id=risk_id, risk_box=risk_box, groups=tuple(tried), key_frame=clip.key_frame))
     return results
 
 
