@@ -97,9 +97,9 @@ def run_demo(
     done = _stage("identify risk objects on the test split", log)
     model, _ = load_model(result.best_model)
     test = splits["test"]
-    raist_preds = [r.to_prediction("raist") for r in identify_risk(
+    raist_preds = identify_risk(
         model, test, delta=risk.delta, groups=risk.groups, group_sizes=risk.group_sizes,
-        group_candidates=risk.group_candidates, batch_size=risk.batch_size)]
+        group_candidates=risk.group_candidates, batch_size=risk.batch_size)
     preds = (raist_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))
     write_predictions(out / "predictions.jsonl", preds)
