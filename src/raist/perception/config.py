@@ -41,12 +41,14 @@ class TrackerConfig:
 
     max_age: int = 3  # frames a lost track is kept [frames]; Deep SORT's 1 s at 3 fps
     n_init: int = 2  # consecutive matches before a track is confirmed [frames]
-    max_iou_distance: float = 0.7  # gate on 1 - IoU for IoU matching [0, 1]
+    max_iou_distance: float = 0.9  # gate on 1 - IoU for IoU matching [0, 1] (Deep SORT: 0.7)
     max_cosine_distance: float = 0.2  # gate on appearance cosine distance [0, 2]
     nn_budget: int | None = 100  # appearance descriptors kept per track; None = all
     embedder: str = "auto"  # "mobilenet" (learned), "histogram" (colour, offline) or "auto"
     embedder_weights: str | None = None  # path of the MobileNetV2 embedder weights (.pt)
-    min_iou: float = 0.3  # IoU tracker: least IoU to continue a track [0, 1]
+    position_noise_scale: float = 3.0  # x Deep SORT's Kalman position noise (tuned at 30 fps)
+    velocity_noise_scale: float = 10.0  # x Deep SORT's Kalman velocity noise (3 fps: larger)
+    min_iou: float = 0.1  # IoU tracker: least IoU to continue a track [0, 1]
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,7 @@ from raist.perception.video import (
     read_video,
 )
 
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "_", text).strip("_") or "video"
 

@@ -13,6 +13,13 @@ embedders:
 
 ``"auto"`` uses MobileNetV2 when its weights are present and the histogram otherwise.
 
+Deep SORT's published settings are tuned for 30 fps. At 3 fps boxes move ~10x farther between
+frames, so raist scales the Kalman process noise (``TrackerConfig.position_noise_scale`` 3,
+``velocity_noise_scale`` 10) and loosens the IoU gate (``max_iou_distance`` 0.9 instead of 0.7).
+On 30 rendered SUMO clips (65 agents at least 10 px wide, visible in >= 3 frames, true boxes as
+detections) this raised the mean fraction of an agent's frames held by a single track from
+0.70 to 0.84.
+
 A track's boxes are the *detections* it was matched with (not the Kalman prediction), so a track
 is present in a frame exactly when one of that frame's detections was assigned to it. Frames a
 track spent as tentative (before ``n_init`` matches) are kept once it is confirmed; tracks that
@@ -277,6 +284,10 @@ class DeepSortTracker:
                       max_iou_distance=cfg.max_iou_distance,
                       max_cosine_distance=cfg.max_cosine_distance, nn_budget=cfg.nn_budget,
                       embedder=None)
+        # The filter's process noise is relative to the box height and tuned for 30 fps video;
+        # at 3 fps boxes move ~10x farther between frames.
+        ds.tracker.kf._std_weight_position *= cfg.position_noise_scale
+        ds.tracker.kf._std_weight_velocity *= cfg.velocity_noise_scale
         history: dict[int, dict[int, tuple[np.ndarray, float, int]]] = {}
         confirmed: set[int] = set()
         pairs = zip(frames, detections, strict=True)
