@@ -9,19 +9,25 @@ import pytest
 from raist.sim.config import SimConfig
 from raist.sim.episode import Episode, run_episode, start_sumo
 from raist.sim.forking import fork_call
-from raist.sim.labels import cause_and_risk
+from raist.sim.labels import UnresolvedError, cause_and_risk
 from raist.sim.netinfo import NetInfo
 
 
 def _episode(info: NetInfo, types: str, name: str, cfg: SimConfig) -> Episode:
-    """First seed for which the template happens (deterministic: same seed, same episode)."""
+    """First seed for which the template happens and its Stop has a cause (as the worker does;
+    deterministic: same seed, same episode)."""
     ts = start_sumo(info.path, types, cfg, 7)
     try:
         for seed in range(20):
             ep = fork_call(lambda seed=seed: run_episode(ts, info, name, cfg, seed))
-            if ep is not None:
-                ep.scenario.info = info
-                return ep
+            if ep is None:
+                continue
+            ep.scenario.info = info
+            try:
+                cause_and_risk(ep)
+            except UnresolvedError:
+                continue
+            return ep
     finally:
         ts.close()
     raise AssertionError(f"template {name} never happened")

@@ -45,7 +45,7 @@ class SimConfig:
     render: bool = True  # render RGB / depth / instance frames (else boxes by projection only)
     num_frames: int = 20  # T, frames per clip
     frame_rate: float = 3.0  # ego recording rate [Hz]
-    steps_per_frame: int = 3  # SUMO steps per frame (step length = 1 / (rate * this)) [-]
+    steps_per_frame: int = 1  # SUMO steps per frame (step length = 1 / (rate * this)) [-]
     width: int = 356  # image width [px]
     height: int = 200  # image height [px]
     hfov_deg: float = 90.0  # horizontal field of view [deg]

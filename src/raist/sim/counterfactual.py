@@ -2,10 +2,11 @@
 
 From the state at the fork frame F, each agent near the ego is removed in its own forked copy of
 the simulation and the world is run to the key frame K plus a horizon. An agent is a risk object
-when, without it, the ego *goes*: at or after K it reaches ``go_speed`` while driving at least
-``go_gain`` farther than in the unchanged world (for a Deviate key frame: it keeps its lane and
-its speed). Where no single removal frees the ego, sets are tried (the pedestrians, the crossing
-vehicles, growing prefixes of the queue ahead, then everyone) and shrunk greedily to minimal sets.
+when, without it, the ego *goes*: at or after K it reaches ``go_speed``, it still moves at the
+end of the horizon and it has driven at least ``go_gain`` farther than in the unchanged world
+(for a Deviate key frame: it keeps its lane and its speed). Where no single removal frees the
+ego, sets are tried (the pedestrians, the crossing vehicles, growing prefixes of the queue
+ahead, then everyone) and shrunk greedily to minimal sets.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
     lane0 = trace[fork].lane
     best, gain = 0.0, 0.0
     last = key if kind == "deviate" else min(len(trace) - 1, key + horizon)
+    went, ego = False, None
     for k in range(fork + 1, last + 1):
         step, ego = advance(ts, sc, step, cfg.steps_per_frame)
         if ego is None:  # left the network: it certainly went
@@ -69,9 +71,12 @@ def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
             if k == key:
                 freed = ego.lane == lane0 and ego.speed >= cfg.go_speed
                 return Branch(removed, freed, best, gain, k - fork)
-        elif k >= key and ego.speed >= cfg.go_speed and gain >= cfg.go_gain:
-            return Branch(removed, True, best, gain, k - fork)
-    return Branch(removed, False, best, gain, last - fork)
+        elif k >= key and ego.speed >= cfg.go_speed:
+            went = True
+    # free: it went at or after K, is still moving at the end (not just rolling up to the
+    # next halt, e.g. a stop line behind a removed leader) and got clearly farther
+    freed = went and ego is not None and ego.speed >= cfg.stop_speed and gain >= cfg.go_gain
+    return Branch(removed, freed, best, gain, last - fork)
 
 
 def candidates(frame: FrameRecord, sc: Scenario, cfg: SimConfig) -> list[str]:

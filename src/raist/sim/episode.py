@@ -55,6 +55,7 @@ class AgentSample:
     parked: bool  # a vehicle halted at a stop
     color: tuple[int, int, int]
     person: bool
+    road: str = ""  # SUMO edge id
 
 
 @dataclass
@@ -135,14 +136,15 @@ def record_agents(ts: Any, ego: EgoSample, radius: float) -> list[AgentSample]:
         r, g, b, _ = ts.vehicle.getColor(vid)
         out.append(AgentSample(vid, typ, x - half * math.cos(h), y - half * math.sin(h), h,
                                ts.vehicle.getSpeed(vid), bool(ts.vehicle.isStopped(vid)),
-                               (r, g, b), False))
+                               (r, g, b), False, ts.vehicle.getRoadID(vid)))
     for pid in ts.person.getIDList():
         x, y = ts.person.getPosition(pid)
         if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 5.0) ** 2:
             continue
         r, g, b, _ = ts.person.getColor(pid)
         out.append(AgentSample(pid, "ped", x, y, heading_from_sumo_angle(ts.person.getAngle(pid)),
-                               ts.person.getSpeed(pid), False, (r, g, b), True))
+                               ts.person.getSpeed(pid), False, (r, g, b), True,
+                               ts.person.getRoadID(pid)))
     return out
 
 
@@ -183,11 +185,25 @@ def _key_condition(sc: Scenario, cfg: SimConfig, prev: EgoSample | None, ego: Eg
     if ego.speed >= cfg.stop_speed or not sc.key_ready(ego.road, ego.pos,
                                                          ego.road.startswith(":")):
         return None
-    if sc.name in ("parked_vehicle", "congestion"):  # held by the obstacle, not a junction
-        leader = ts.vehicle.getLeader(EGO, 25.0)
-        if not leader or leader[0] not in sc.protagonists or leader[1] > 20.0:
-            return None
+    if sc.name in ("parked_vehicle", "congestion") and not _held_by(ts, sc.protagonists):
+        return None  # held by a junction or something else, not by the obstacle
     return "stop"
+
+
+def _held_by(ts: Any, protagonists: list[str], reach: float = 45.0) -> bool:
+    """Is the ego queued (directly or behind up to three others) behind a protagonist?"""
+    vid, total = EGO, 0.0
+    for _ in range(4):
+        leader = ts.vehicle.getLeader(vid, reach)
+        if not leader:
+            return False
+        total += max(0.0, leader[1])
+        if total > reach:
+            return False
+        if leader[0] in protagonists:
+            return True
+        vid = leader[0]
+    return False
 
 
 def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int

@@ -41,12 +41,20 @@ def goal(ep: Episode) -> str:
     return "intersection_passing"
 
 
-def agent_cause(a: AgentSample, ego: Any) -> str:
-    """Cause named by one risk agent at the fork frame."""
+def agent_cause(a: AgentSample, ego: Any, route_ahead: list[str]) -> str:
+    """Cause named by one risk agent at the fork frame.
+
+    ``route_ahead`` holds the ego's route edges from its edge at the fork on; edges are
+    directional, so a vehicle on one of them drives the ego's way.
+    """
     if a.person:
         return "crossing_pedestrian"
     if a.parked:
         return "parked_vehicle"
+    if a.road in route_ahead:
+        return "congestion"
+    if a.road and not a.road.startswith(":"):
+        return "crossing_vehicle"
     dh = abs((a.heading - ego.heading + math.pi) % (2 * math.pi) - math.pi)
     c, s = math.cos(ego.heading), math.sin(ego.heading)
     lateral = abs(-(a.x - ego.x) * s + (a.y - ego.y) * c)
@@ -69,7 +77,10 @@ def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, 
     at_fork = {a.sid: a for a in fork_frame.agents}
     named = risk.singles or [s for g in risk.groups for s in g]
     if named:
-        causes = [agent_cause(at_fork[s], fork_frame.ego) for s in named if s in at_fork]
+        route = ep.scenario.route
+        road = fork_frame.ego.road
+        ahead = route[route.index(road):] if road in route else route
+        causes = [agent_cause(at_fork[s], fork_frame.ego, ahead) for s in named if s in at_fork]
         order = ("crossing_pedestrian", "parked_vehicle", "crossing_vehicle", "congestion")
         cause = min(causes, key=order.index) if causes else "congestion"
         return cause, list(risk.singles), list(risk.groups)

@@ -160,8 +160,12 @@ class Scenario:
     def _park(self, ts: Any) -> None:
         e_in = self.info.edges[self.e_in]
         cls = "truck" if self.rng.random() < 0.3 else "car"
-        ts.route.add("parked_route", [self.e_in, self.e_out])
-        lane = e_in.first_lane
+        ts.route.add("parked_route", [self.e_in])
+        # the rightmost lane that leads to the ego's exit: the ego must use or leave it
+        lanes = [k for k in range(e_in.first_lane, e_in.first_lane + e_in.lanes)
+                 if any(link[0].startswith(self.e_out + "_")
+                        for link in ts.lane.getLinks(f"{self.e_in}_{k}"))]
+        lane = lanes[0] if lanes else e_in.first_lane
         ts.vehicle.add("parked", "parked_route", typeID=cls, departPos=f"{self.obstacle_pos:.2f}",
                        departSpeed="0", departLane=str(lane))
         ts.vehicle.setStop("parked", self.e_in, pos=min(e_in.length - 0.5, self.obstacle_pos + 0.5),
@@ -172,7 +176,7 @@ class Scenario:
     def _queue(self, ts: Any) -> None:
         e_in = self.info.edges[self.e_in]
         n, slow = int(self.params["queue"]), float(self.params["slow"])
-        ts.route.add("queue_route", self.route[self.route.index(self.e_in):])
+        ts.route.add("queue_route", [self.e_in])  # any lane may hold a queue; it ends on e_in
         for lane in range(e_in.lanes):
             for k in range(n if lane == 0 else max(1, n - 1)):
                 vid = f"queue{lane}_{k}"
@@ -234,11 +238,12 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
     if name == "crossing_vehicle":
         sc.pick_route(("priority",), lambda e, n: _is_minor_with_major_through(info, e, n))
         ins = [o for o in info.incoming(sc.junction) if o.priority > info.edges[sc.e_in].priority]
-        f_in = ins[int(rng.integers(len(ins)))]
-        outs = [o for o in info.outgoing(sc.junction)
-                if o.dst != f_in.src and abs(turn_angle(f_in, o)) < math.radians(30)]
-        if not outs:
-            raise NoFitError("no straight exit for the foe")
+        pairs = [(f, o) for f in ins for o in info.outgoing(sc.junction)
+                 if o.dst != f.src and abs(turn_angle(f, o)) < math.radians(30)]
+        if not pairs:
+            raise NoFitError("no straight way through the junction for the foe")
+        f_in, out = pairs[int(rng.integers(len(pairs)))]
+        outs = [out]
         lead = float(rng.uniform(3.0, 4.0))  # ego's nominal time from the trigger to J [s]
         sc.params.update(foe_in=f_in.id, foe_out=outs[0].id, foes=int(rng.choice([1, 1, 2, 3])),
                          foe_lead=lead + float(rng.uniform(0.0, 1.0)),
@@ -249,13 +254,12 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
                       and e.id in info.crossed.get(n, ()))
         sc.params["persons"] = int(rng.choice([1, 1, 1, 2, 3]))
         sc.params["trigger"] = info.edges[sc.e_in].speed * float(rng.uniform(3.0, 4.5))
-    elif name == "parked_vehicle":
-        sc.pick_route(tuple(sorted(set(info.node_type.values()))), lambda e, n: e.length > 45.0)
+    elif name == "parked_vehicle":  # not before a light: its red would hide the parked car
+        sc.pick_route(("allway_stop", "priority", "priority_stop"), lambda e, n: e.length > 45.0)
         e_in = info.edges[sc.e_in]
-        sc.obstacle_pos = float(rng.uniform(0.35, 0.6)) * e_in.length
-        sc.ego_lane = e_in.first_lane
+        sc.obstacle_pos = max(10.0, e_in.length - float(rng.uniform(15.0, 30.0)))
     elif name == "congestion":
-        sc.pick_route(tuple(sorted(set(info.node_type.values()))), lambda e, n: e.length > 45.0)
+        sc.pick_route(("allway_stop", "priority", "priority_stop"), lambda e, n: e.length > 45.0)
         e_in = info.edges[sc.e_in]
         sc.obstacle_pos = float(rng.uniform(0.2, 0.45)) * e_in.length
         sc.params.update(queue=int(rng.choice([1, 1, 2, 3, 4])), slow=float(rng.uniform(0.3, 1.5)))

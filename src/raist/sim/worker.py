@@ -5,14 +5,41 @@ from stdin. The worker imports only numpy, SUMO and raist.sim (never torch), bec
 attempt is a forked copy of it (see ``raist.sim.forking``).
 """
 
+# ruff: noqa: E402  (raist.data must be registered before the imports below)
 from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+
+
+def _torch_free_data_package() -> None:
+    """Register ``raist.data`` without running its ``__init__`` (which imports torch).
+
+    Simulation workers fork for every branch; torch would make each fork slow (hundreds of MB
+    of page tables) and risks hangs in forked children. The worker only needs the torch-free
+    submodules ``raist.data.clip`` and ``raist.data.vocab``.
+    """
+    if "raist.data" in sys.modules:
+        return
+    spec = importlib.util.find_spec("raist.data")
+    if spec is None or spec.submodule_search_locations is None:
+        return
+    pkg = types.ModuleType("raist.data")
+    pkg.__path__ = list(spec.submodule_search_locations)
+    pkg.__spec__ = spec
+    pkg.__package__ = "raist.data"
+    sys.modules["raist.data"] = pkg
+
+
+if __name__ == "__main__":
+    _torch_free_data_package()
 
 import hashlib
 import json
 import os
 import pickle
 import struct
-import sys
 from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Any
@@ -226,7 +253,7 @@ class Worker:
                 continue
             meta = {"family": fam, "network": spec.name, "index": index, "attempt": attempt,
                     "template": template, "scenario": name, "seed": cfg.seed, "sim_seed": seed,
-                    "failed_attempts": len(failures)}
+                    "failed_attempts": len(failures), "failures": failures}
             return cid, spec, ep, meta
         raise RuntimeError(f"clip {cid}: every attempt failed: {failures[-3:]}")
 
@@ -239,8 +266,12 @@ def main() -> int:
                        "test_families": tuple(c["test_families"]), "shard": tuple(c["shard"])})
     server = RenderServer(cfg)
     worker = Worker(cfg)
+    indices = [int(i) for i in job["indices"]]
+    # within chunks of 16 clips, group clips by network: a started SUMO is reused
+    chunks = [indices[k:k + 16] for k in range(0, len(indices), 16)]
+    order = [i for c in chunks for i in sorted(c, key=lambda i: (clip_plan(cfg, i)[:2], i))]
     try:
-        for index in job["indices"]:
+        for index in order:
             try:
                 server.submit(worker.simulate(int(index)))
             except Exception as err:  # noqa: BLE001 - reported to the parent, which stops
