@@ -7,6 +7,7 @@ function that builds configs from the parsed flags and calls into the package.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -435,7 +436,8 @@ def _add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
                    help="network family to use (repeatable; default: all)")
     p.add_argument("--test-family", action="append", default=None,
                    help="family held out as the test split (repeatable)")
-    p.add_argument("--workers", type=int, default=1, help="simulation processes (default: 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="simulation processes (default: one per CPU core)")
     p.add_argument("--shard", default="0/1", help="i/n: make only clips with index %% n == i")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=True,
                    help="render RGB, depth and instance frames (default: on)")
@@ -455,7 +457,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
         cfg = SimConfig(out=args.out, clips=args.clips, seed=args.seed,
                         families=tuple(args.family or ()),
                         test_families=tuple(args.test_family or ()),
-                        workers=args.workers, shard=shard, render=args.render)
+                        workers=args.workers or len(os.sched_getaffinity(0)), shard=shard,
+                        render=args.render)
         if args.mix is not None:
             cfg.mix = parse_mix(args.mix)
         summary = generate_dataset(cfg)
