@@ -111,5 +111,18 @@ def test_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
         generate_dataset(other, progress=False)
 
 
+def test_shards_split_the_clips_without_overlap(tmp_path: Path) -> None:
+    for i in range(2):
+        cfg = _cfg(tmp_path, 3)
+        cfg.shard = (i, 2)
+        generate_dataset(cfg, progress=False)
+    store = ClipStore(tmp_path)
+    assert [e["index"] for e in store.entries()] == [0, 1, 2]
+    assert sorted(p.name for p in tmp_path.glob("manifest*.jsonl")) == [
+        "manifest.shard-0-of-2.jsonl", "manifest.shard-1-of-2.jsonl"]
+    split = json.loads((tmp_path / "splits.json").read_text())
+    assert sorted(split["train"] + split["val"] + split["test"]) == store.ids()
+
+
 def test_parse_mix() -> None:
     assert parse_mix("go=2, sign=0.5") == {"go": 2.0, "sign": 0.5}

@@ -76,6 +76,15 @@ def test_red_light_has_no_risk_object(small_net: NetInfo, types: str,
     assert (cause, singles, groups) == ("red_light", [], [])
 
 
+def test_stop_sign_has_no_risk_object(small_net: NetInfo, types: str,
+                                      empty_cfg: SimConfig) -> None:
+    ep = _episode(small_net, types, "sign", empty_cfg)
+    assert small_net.node_type[ep.scenario.junction] in ("allway_stop", "priority_stop")
+    assert ep.frames[-1].ego.speed < empty_cfg.stop_speed
+    assert ep.risk is not None and not any(b.freed for b in ep.risk.branches)
+    assert cause_and_risk(ep) == ("sign", [], [])
+
+
 def test_go_clip_moves_and_needs_no_counterfactual(small_net: NetInfo, types: str,
                                                    empty_cfg: SimConfig) -> None:
     ep = _episode(small_net, types, "go", empty_cfg)
