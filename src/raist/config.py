@@ -9,7 +9,7 @@ from raist.data.vocab import CAUSE_CLASSES, GOALS
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The RAIST network (paper Sec. III-C); each flag switches one contribution off for ablations."""
+    """The RAIST network (paper Sec. III-C); each flag switches one contribution off."""
 
     input_dim: int = 256  # size of the appearance features a_i^t coming from the backbone
     hidden_dim: int = 256  # D: embedding size of the graph layers (paper: 256)
@@ -43,6 +43,8 @@ class TrainConfig:
     goal_weight: float = 1.0  # weight of the tactical-behaviour loss
     cause_weight: float = 1.0  # weight of the cause loss
     class_weighting: bool = True  # weight each class by inverse training frequency
+    counterfactual_training: bool = False  # add the simulator's verified interventions as
+    # training clips: without a risk object (or group) -> Go; without another agent -> Stop
     seed: int = 0  # seed of initialisation, shuffling and splits
     num_workers: int = 0  # DataLoader worker processes
     accelerator: str = "auto"  # Lightning accelerator: "cpu", "gpu", "auto"

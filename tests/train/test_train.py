@@ -89,3 +89,21 @@ def test_fit_writes_run_and_resumes(tmp_path):
 def test_fit_rejects_empty_split(tmp_path):
     with pytest.raises(ValueError, match="both splits"):
         fit(_clips(2), [], tmp_path, TINY, FAST)
+
+
+def test_counterfactual_clips_follow_the_simulated_interventions():
+    from raist.train.module import counterfactual_clips
+
+    clip = make_clip("s", num_agents=4, seed=3)  # Stop, risk object 10
+    clip.labels.risk_groups = ((11, 12),)
+    go_clip = _clips(1)[0]  # a Go clip gives nothing
+    extra = counterfactual_clips([clip, go_clip], seed=0)
+    by_id = {c.clip_id: c for c in extra}
+    assert set(by_id) == {"s~without-10", "s~without-11-12", "s~without-13"}
+    freed = by_id["s~without-10"]
+    assert not freed.labels.is_stop and freed.labels.cause is None
+    assert freed.tracks.track_ids.tolist() == [11, 12, 13]
+    assert not by_id["s~without-11-12"].labels.is_stop
+    still = by_id["s~without-13"]
+    assert still.labels.is_stop and still.labels.risk_ids == (10,)
+    assert clip.labels.is_stop and clip.num_agents == 4  # the original is untouched

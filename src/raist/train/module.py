@@ -16,7 +16,7 @@ from torch.utils.data import DataLoader, Dataset
 from raist.config import ModelConfig, TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
-from raist.data.vocab import CAUSE_CLASSES, GOALS
+from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
 
 
 def class_weights(clips: Sequence[Clip], model_config: ModelConfig) -> dict[str, list[float]]:
@@ -46,6 +46,44 @@ def collate_labels(clips: Sequence[Clip]) -> dict[str, np.ndarray]:
         goal.append(GOALS.index(clip.labels.goal))
         cause.append(CAUSE_CLASSES.index(clip.labels.cause) if clip.labels.cause else 0)
     return {"stop": np.array(stop), "goal": np.array(goal), "cause": np.array(cause)}
+
+
+def counterfactual_clips(clips: Sequence[Clip], seed: int = 0) -> list[Clip]:
+    """Interventions whose outcome the simulator verified, as extra labelled training clips.
+
+    For every Stop clip with causal risk labels (``risk_ids`` / ``risk_groups``, found by
+    re-simulating the world without each agent): the clip without each risk object, and
+    without each risk group, is a Go clip (the counterfactual branch let the ego go); the clip
+    without one other agent, drawn with ``seed``, is still a Stop clip (no single removal of a
+    non-risk agent freed the ego). Only use this on data whose risk labels are counterfactual.
+
+    Returns:
+        The new clips (ids ``<clip>~without-<ids>``), not including the originals.
+    """
+    rng = np.random.default_rng(seed)
+    go = STIMULI.index("go")
+    out: list[Clip] = []
+    for clip in clips:
+        lab = clip.labels
+        if lab is None or not lab.is_stop or not (lab.risk_ids or lab.risk_groups):
+            continue
+        removals = [(r,) for r in lab.risk_ids] + [tuple(g) for g in lab.risk_groups]
+        for ids in removals:
+            stimulus = lab.stimulus.copy()
+            stimulus[lab.key_frame:] = go
+            freed = clip.without_tracks(ids)
+            freed.labels = dataclasses.replace(lab, stimulus=stimulus, cause=None, risk_ids=(),
+                                               risk_groups=())
+            freed.clip_id = f"{clip.clip_id}~without-{'-'.join(map(str, ids))}"
+            out.append(freed)
+        causal = {i for ids in removals for i in ids}
+        others = [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
+        if others:
+            other = int(rng.choice(others))
+            still = clip.without_tracks([other])
+            still.clip_id = f"{clip.clip_id}~without-{other}"
+            out.append(still)
+    return out
 
 
 class ClipDataset(Dataset[Clip]):

@@ -16,7 +16,12 @@ from raist.config import ModelConfig, TrainConfig
 from raist.data.clip import Clip
 from raist.io import write_json
 from raist.train.checkpoint import save_model
-from raist.train.module import ClipDataModule, class_weights, module_from_configs
+from raist.train.module import (
+    ClipDataModule,
+    class_weights,
+    counterfactual_clips,
+    module_from_configs,
+)
 
 
 @dataclasses.dataclass
@@ -75,6 +80,10 @@ def fit(
     L.seed_everything(train_config.seed, workers=True, verbose=False)
     record = dict(record or {})
     record.update(n_train=len(train_clips), n_val=len(val_clips))
+    if train_config.counterfactual_training:
+        extra = counterfactual_clips(train_clips, seed=train_config.seed)
+        record["n_counterfactual"] = len(extra)
+        train_clips = [*train_clips, *extra]
     module = module_from_configs(model_config, train_config,
                                  class_weights(train_clips, model_config), record)
     data = ClipDataModule(train_clips, val_clips, train_config)

@@ -1,0 +1,132 @@
+"""``raist identify``: a trained model + a dataset split (or a video) -> risk predictions.
+
+The checkpoint's record names the features the network was trained on (backbone, weights,
+context); the same extractor is rebuilt here, so a model only ever sees features of its kind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from raist.config import RiskConfig
+from raist.data.clip import Clip
+from raist.features.cache import FeatureExtractor, build_extractor
+from raist.features.config import FeatureConfig
+from raist.features.weights import WeightsUnavailableError
+from raist.risk.intervention import identify_risk
+from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.train.checkpoint import CheckpointError, load_model
+
+
+class IdentifyError(Exception):
+    """A user-facing failure of identification (bad checkpoint, data, weights)."""
+
+
+def feature_extractor_for(
+    record: dict[str, Any],
+    cache_dir: str | os.PathLike[str] | None,
+    *,
+    feature_weights: str | None = None,
+) -> FeatureExtractor:
+    """The feature extractor a checkpoint was trained with.
+
+    Raises:
+        IdentifyError: the record has no feature settings or their weights are unavailable.
+    """
+    settings = record.get("features")
+    if not isinstance(settings, dict):
+        raise IdentifyError("the checkpoint does not record its feature settings; "
+                            "train it with raist train")
+    if feature_weights is not None:
+        settings = {**settings, "weights": None if feature_weights == "none" else feature_weights}
+    try:
+        return build_extractor(FeatureConfig(**settings), cache_dir, progress=False)
+    except (WeightsUnavailableError, TypeError, ValueError) as err:
+        raise IdentifyError(f"cannot rebuild the checkpoint's features: {err}") from None
+
+
+def identify_clips(
+    ckpt: str | os.PathLike[str],
+    clips: list[Clip],
+    extractor: FeatureExtractor | None = None,
+    risk: RiskConfig | None = None,
+    *,
+    cache_dir: str | os.PathLike[str] | None = None,
+    feature_weights: str | None = None,
+) -> list[RiskPrediction]:
+    """Features (when missing) and two-stage risk identification of ``clips``."""
+    risk = risk or RiskConfig()
+    try:
+        model, record = load_model(ckpt)
+    except CheckpointError as err:
+        raise IdentifyError(str(err)) from None
+    if any(c.features is None for c in clips):
+        extractor = extractor or feature_extractor_for(record, cache_dir,
+                                                       feature_weights=feature_weights)
+        clips = extractor.with_features(clips)
+    return identify_risk(model, clips, delta=risk.delta, groups=risk.groups,
+                         group_sizes=risk.group_sizes, group_candidates=risk.group_candidates,
+                         batch_size=risk.batch_size)
+
+
+def identify_dataset(
+    ckpt: str | os.PathLike[str],
+    data: str | os.PathLike[str],
+    split: str,
+    out: str | os.PathLike[str],
+    *,
+    delta: float = 0.5,
+    groups: bool = True,
+    cache_dir: str | os.PathLike[str] | None = None,
+    feature_weights: str | None = None,
+) -> str:
+    """Identify risk objects on a dataset split and write the predictions as JSON lines.
+
+    Returns:
+        A one-line summary.
+    """
+    from raist.data.store import ClipStore
+    from raist.features.dataset import default_cache_dir, load_with_features
+
+    try:
+        model, record = load_model(ckpt)
+        store = ClipStore(data)
+        ids = store.ids(split)
+    except (CheckpointError, FileNotFoundError, ValueError, KeyError) as err:
+        raise IdentifyError(err.args[0] if err.args else str(err)) from None
+    if not ids:
+        raise IdentifyError(f"split {split!r} of {data} holds no clips")
+    extractor = feature_extractor_for(record, cache_dir or default_cache_dir(data),
+                                      feature_weights=feature_weights)
+    clips = load_with_features(store, ids, extractor, desc=split)
+    preds = identify_risk(model, clips, delta=delta, groups=groups)
+    n = write_predictions(out, preds)
+    fired = sum(p.fired for p in preds)
+    return f"{n} clips of {data} [{split}], {fired} fired (P(stop) >= {delta}) -> {out}"
+
+
+def annotate_video_clips(
+    clips: list[Clip], preds: list[RiskPrediction], out: str | os.PathLike[str],
+    *, delta: float, meta: dict[str, Any] | None = None,
+) -> Path:
+    """One annotated mp4 over consecutive clips: per-clip risk scores, P(stop) per frame."""
+    import numpy as np
+
+    from raist.viz.video import write_annotated_video
+
+    frames, boxes, ids, scores, chosen, p_stop = [], [], [], [], [], []
+    for clip, pred in zip(clips, preds, strict=True):
+        if clip.frames is None:
+            raise IdentifyError(f"clip {clip.clip_id!r} has no frames to draw")
+        for t in range(clip.num_frames):
+            rows = np.flatnonzero(clip.tracks.present[:, t])
+            frames.append(clip.frames[t])
+            boxes.append(clip.tracks.boxes[rows, t])
+            ids.append(clip.tracks.track_ids[rows])
+            scores.append(pred.scores)
+            chosen.append(pred.risk_id)
+            p_stop.append(pred.p_stop if pred.p_stop is not None else float("nan"))
+    return write_annotated_video(np.stack(frames), boxes, ids, scores, chosen,
+                                 np.asarray(p_stop), out, threshold=delta, meta=meta)
