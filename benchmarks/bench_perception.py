@@ -1,15 +1,20 @@
 """Per-stage CPU throughput of the perception front end at 200 x 356 (frames/s).
 
 Stages: decoding + resampling (a synthetic 1280 x 720, 30 fps H.264 video to 3 fps at 200 x 356),
-Faster R-CNN detection (MobileNetV3-FPN and ResNet-50-FPN v2, random weights: the cost does not
-depend on the weights; at torchvision's default input size, short side 800, and at the native
-short side 200), tracking (Deep SORT with the histogram and the MobileNetV2 embedder, the IoU
-tracker; 12 agents per frame), and depth (randomly initialised DPT: a small config and the
-DPT-Large config at 384 x 384). Each figure is the median of ``--rounds`` (``--heavy-rounds``
-for detection and depth) timed rounds after one warm-up; compare ratios within one run on a
-shared machine.
+Faster R-CNN detection (MobileNetV3-FPN and ResNet-50-FPN v2 with random weights: the cost hardly
+depends on the weights, the box head always scores 1000 proposals; at torchvision's default input
+size, short side 800, and at the native short side 200), tracking (Deep SORT with the histogram
+and the MobileNetV2 embedder, the IoU tracker; 12 agents per frame), and depth (randomly
+initialised DPT: a small config and ``DPTConfig()``'s ViT-Base-sized defaults, at 384 x 384).
+Each figure is the median of ``--rounds`` (``--heavy-rounds`` for detection and depth) timed
+rounds after one warm-up; compare ratios within one run on a shared machine.
 
     .venv/bin/python benchmarks/bench_perception.py
+
+With ``--sim-data DIR`` (a dataset from the simulator, frames and depth included) it measures
+quality instead: tracking on the true visible boxes (mean fraction of an agent's visible frames
+held by one track, agents >= 10 px wide and visible in >= 3 frames) and the error of Eq. 1 with
+the rendered depth against the simulator's agent centres.
 """
 
 from __future__ import annotations
@@ -74,14 +79,73 @@ def scene(F: int, agents: int) -> tuple[np.ndarray, list[Detections]]:
     return frames, dets
 
 
+def sim_quality(root: Path, max_clips: int) -> None:
+    from raist.data.clip import load_clip
+    from raist.perception.lift import lift_tracks
+    from raist.perception.track import box_iou
+
+    files = sorted((root / "clips").glob("*.npz"))[:max_clips]
+    clips = [c for c in (load_clip(f) for f in files) if c.frames is not None]
+    trackers = {
+        "Deep SORT, raist defaults": DeepSortTracker(TrackerConfig(embedder="histogram")),
+        "Deep SORT, published 30 fps settings": DeepSortTracker(TrackerConfig(
+            embedder="histogram", max_iou_distance=0.7, position_noise_scale=1.0,
+            velocity_noise_scale=1.0)),
+        "IoU tracker (min IoU 0.1)": IouTracker(),
+    }
+    scores: dict[str, list[float]] = {k: [] for k in trackers}
+    errors = []
+    for c in clips:
+        tr = c.tracks
+        vis = tr.present & ((tr.visibility if tr.visibility is not None else 1.0) > 0.3)
+        dets = []
+        for t in range(c.num_frames):
+            r = np.flatnonzero(vis[:, t])
+            dets.append(Detections(tr.boxes[r, t], np.full(r.size, 0.9, np.float32),
+                                   tr.category[r]))
+        width = np.where(vis, tr.boxes[..., 2] - tr.boxes[..., 0], np.nan)
+        agents = [n for n in range(c.num_agents)
+                  if vis[n].sum() >= 3 and np.nanmedian(width[n]) >= 10]
+        for name, trk in trackers.items():
+            ts = trk.track(c.frames, dets)
+            for n in agents:
+                best = 0
+                for r in range(ts.num_tracks):
+                    hits = sum(1 for t in np.flatnonzero(vis[n] & ts.present[r])
+                               if box_iou(tr.boxes[n, t], ts.boxes[r, t])[0, 0] > 0.5)
+                    best = max(best, hits)
+                scores[name].append(best / vis[n].sum())
+        if c.depth is not None:
+            pos, ok = lift_tracks(tr.boxes, vis, c.depth, c.intrinsics)
+            errors.append(np.abs(pos[ok] - tr.position[ok]))
+    print(f"{len(clips)} clips from {root}\n")
+    print("| tracker | agents | mean fraction held by one track | agents held whole |")
+    print("|---|---|---|---|")
+    for name, vals in scores.items():
+        v = np.array(vals)
+        print(f"| {name} | {v.size} | {v.mean():.3f} | {(v == 1).mean():.3f} |")
+    if errors:
+        e = np.concatenate(errors)
+        med, p90 = np.median(e, 0), np.percentile(e, 90, 0)
+        print(f"\nEq. 1 with rendered depth vs agent centres, {len(e)} boxes: median |dx|, |dy|, "
+              f"|dz| = {med[0]:.2f}, {med[1]:.2f}, {med[2]:.2f} m; 90th percentile "
+              f"{p90[0]:.2f}, {p90[1]:.2f}, {p90[2]:.2f} m")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--heavy-rounds", type=int, default=1, help="rounds for detection and depth")
     ap.add_argument("--seconds", type=float, default=5.0, help="length of the decode video [s]")
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
+    ap.add_argument("--sim-data", type=Path, default=None,
+                    help="measure tracking / lifting quality on this simulated dataset instead")
+    ap.add_argument("--max-clips", type=int, default=30)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.sim_data is not None:
+        sim_quality(args.sim_data, args.max_clips)
+        return
     torch.manual_seed(0)
     rows: list[tuple[str, str, float]] = []
     print(f"torch threads: {torch.get_num_threads()}\n")
@@ -135,13 +199,13 @@ def main() -> None:
     small = DPTConfig(hidden_size=256, num_hidden_layers=4, num_attention_heads=4,
                       intermediate_size=1024, neck_hidden_sizes=[32, 64, 128, 256],
                       fusion_hidden_size=64, backbone_out_indices=[0, 1, 2, 3])
-    for name, dcfg, n in (("small (256-d, 4 layers)", small, 2),
-                          ("DPT-Large config (1024-d, 24 layers)", DPTConfig(), 1)):
+    for name, dcfg, n in (("small config", small, 2), ("DPTConfig() defaults", DPTConfig(), 1)):
         model = DPTForDepthEstimation(dcfg)
         depth = TransformersDepth(model, DepthConfig(batch_size=1))
         t = timed(lambda depth=depth, n=n: depth.estimate(frames[:n]), args.heavy_rounds)
         params = sum(p.numel() for p in model.parameters()) / 1e6
-        add(f"DPT {name}, {params:.0f} M params, 384x384", "frames/s", n / t)
+        add(f"DPT {name} ({dcfg.hidden_size}-d, {dcfg.num_hidden_layers} layers, "
+            f"{params:.0f} M params), 384x384", "frames/s", n / t)
 
 
 if __name__ == "__main__":
