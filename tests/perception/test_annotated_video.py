@@ -61,3 +61,20 @@ def test_per_frame_lists_and_iterator(tmp_path: Path) -> None:
         write_annotated_video(np.zeros((3, 40, 60, 3), np.uint8), boxes, ids, {}, None,
                               [0.1], tmp_path / "b.mp4", progress=False)
     assert not (tmp_path / "b.mp4").exists()
+
+
+def test_per_frame_scores_chosen_and_unknown_p_stop(tmp_path: Path) -> None:
+    frames = np.zeros((4, 40, 60, 3), np.uint8)
+    boxes = np.tile(np.array([[[5, 5, 20, 30]], [[30, 5, 50, 30]]], np.float64), (1, 4, 1))
+    scores = [{1: 0.9, 2: 0.1}] * 2 + [{1: 0.2, 2: 0.7}] * 2
+    js = write_annotated_video(frames, boxes, np.array([1, 2]), scores, [1, 1, 2, None],
+                               np.array([0.8, 0.9, np.nan, 0.3]), tmp_path / "c.mp4",
+                               progress=False)
+    info = json.loads(js.read_text())
+    assert info["chosen_risk_id"] is None and info["risk_scores"] is None
+    assert [f["chosen_risk_id"] for f in info["frames"]] == [1, 1, 2, None]
+    assert info["frames"][2]["risk_scores"] == {"1": 0.2, "2": 0.7}
+    assert info["p_stop"] == [0.8, 0.9, None, 0.3]
+    with pytest.raises(ValueError, match="chosen_risk_id: expected one id or 4"):
+        write_annotated_video(frames, boxes, np.array([1, 2]), scores, [1], None,
+                              tmp_path / "d.mp4", progress=False)

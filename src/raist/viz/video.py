@@ -54,6 +54,28 @@ def _per_frame(boxes: Any, track_ids: Any, T: int
             for i, b in zip(track_ids, boxes, strict=True)]
 
 
+def _per_frame_risk(risk_scores: Any, chosen: Any, T: int
+                    ) -> tuple[list[dict[int, float]], list[int | None]]:
+    """Risk scores and chosen id per frame, from one value or T values each."""
+    if isinstance(risk_scores, Mapping):
+        scores = [{int(k): float(v) for k, v in risk_scores.items()}] * T
+    else:
+        seq = list(risk_scores)
+        if len(seq) != T:
+            raise ValueError(f"risk_scores: expected a mapping or {T} per-frame mappings, "
+                             f"got {len(seq)}")
+        scores = [{int(k): float(v) for k, v in m.items()} for m in seq]
+    if chosen is None or isinstance(chosen, int | np.integer):
+        ids = [None if chosen is None else int(chosen)] * T
+    else:
+        seq = list(chosen)
+        if len(seq) != T:
+            raise ValueError(f"chosen_risk_id: expected one id or {T} per-frame ids, "
+                             f"got {len(seq)}")
+        ids = [None if c is None else int(c) for c in seq]
+    return scores, ids
+
+
 def _draw_frame(img: np.ndarray, ids: np.ndarray, boxes: np.ndarray,
                 scores: Mapping[int, float], chosen: int | None, scale: int) -> np.ndarray:
     out = cv2.resize(img, (img.shape[1] * scale, img.shape[0] * scale),
@@ -93,11 +115,16 @@ def _draw_strip(width: int, p_stop: np.ndarray | None, t: int, threshold: float)
     for x in range(left, right, 8):
         cv2.line(strip, (x, ty), (min(x + 4, right), ty), (120, 120, 120), 1)
     cv2.rectangle(strip, (left, top), (right, bottom), (90, 90, 90), 1)
-    pts = np.array([xy(k, p_stop[k]) for k in range(t + 1)], np.int32)
+    known = [k for k in range(t + 1) if np.isfinite(p_stop[k])]
+    pts = np.array([xy(k, p_stop[k]) for k in known], np.int32).reshape(-1, 2)
     if len(pts) > 1:
         cv2.polylines(strip, [pts], False, (255, 210, 60), 2, cv2.LINE_AA)
-    cv2.circle(strip, tuple(int(v) for v in pts[-1]), 3, (255, 80, 60), -1)
     value = float(p_stop[t])
+    if not np.isfinite(value):
+        cv2.putText(strip, "P(stop) n/a", (6, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (220, 220, 220), 1, cv2.LINE_AA)
+        return strip
+    cv2.circle(strip, tuple(int(v) for v in pts[-1]), 3, (255, 80, 60), -1)
     colour = (255, 90, 70) if value >= threshold else (120, 220, 120)
     cv2.putText(strip, f"P(stop) {value:.2f}", (6, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour,
                 1, cv2.LINE_AA)
@@ -110,8 +137,8 @@ def write_annotated_video(
     frames: np.ndarray | Iterable[np.ndarray],
     boxes: np.ndarray | Sequence[np.ndarray],
     track_ids: np.ndarray | Sequence[np.ndarray],
-    risk_scores: Mapping[int, float],
-    chosen_risk_id: int | None,
+    risk_scores: Mapping[int, float] | Sequence[Mapping[int, float]],
+    chosen_risk_id: int | None | Sequence[int | None],
     p_stop: Sequence[float] | np.ndarray | None,
     out_path: str | os.PathLike[str],
     *,
@@ -129,9 +156,11 @@ def write_annotated_video(
         boxes: float [N, T, 4] (x1, y1, x2, y2 px; NaN where absent) with ``track_ids`` [N],
             or a sequence of T arrays [M_t, 4] with ``track_ids`` a sequence of T arrays [M_t].
         track_ids: see ``boxes``.
-        risk_scores: s_i per track id (P(Go) once the track is removed), in [0, 1].
-        chosen_risk_id: the identified risk object, or None (no Stop / nothing chosen).
-        p_stop: P(stop) per frame [T], or None.
+        risk_scores: s_i per track id (P(Go) once the track is removed), in [0, 1]; one
+            mapping for all frames or a sequence of T mappings (e.g. consecutive clips).
+        chosen_risk_id: the identified risk object, or None (no Stop / nothing chosen); one
+            value or a sequence of T values.
+        p_stop: P(stop) per frame [T] (NaN where unknown), or None.
         out_path: the ``.mp4`` to write (atomically).
         fps: frame rate of the output [frames/s].
         threshold: the Stop decision threshold delta drawn in the strip.
@@ -152,8 +181,7 @@ def write_annotated_video(
     ps = None if p_stop is None else np.asarray(p_stop, np.float64).reshape(-1)
     if ps is not None and ps.shape[0] != T:
         raise ValueError(f"p_stop: expected {T} values (one per frame), got {ps.shape[0]}")
-    scores = {int(k): float(v) for k, v in risk_scores.items()}
-    chosen = None if chosen_risk_id is None else int(chosen_risk_id)
+    scores_t, chosen_t = _per_frame_risk(risk_scores, chosen_risk_id, T)
     written = 0
     with atomic_write(out, "wb") as handle, av.open(handle, "w", format="mp4") as container:
         stream = None
@@ -163,7 +191,7 @@ def write_annotated_video(
                 break
             ids, bx = per_frame[t]
             canvas = np.concatenate([
-                _draw_frame(np.asarray(img, np.uint8), ids, bx, scores, chosen, scale),
+                _draw_frame(np.asarray(img, np.uint8), ids, bx, scores_t[t], chosen_t[t], scale),
                 _draw_strip(img.shape[1] * scale, ps, t, threshold)], axis=0)
             canvas = canvas[: canvas.shape[0] // 2 * 2, : canvas.shape[1] // 2 * 2]
             if stream is None:
@@ -181,15 +209,20 @@ def write_annotated_video(
             container.mux(packet)
     if written != T:
         raise ValueError(f"frames: expected {T} frames, got {written}")
+    constant = all(c == chosen_t[0] for c in chosen_t) and all(
+        sc == scores_t[0] for sc in scores_t)
     summary = {
         "video": out.name,
         "fps": fps,
         "num_frames": T,
         "threshold": threshold,
-        "p_stop": None if ps is None else [round(float(v), 6) for v in ps],
-        "chosen_risk_id": chosen,
-        "risk_scores": {str(k): v for k, v in sorted(scores.items())},
-        "frames": [{"t": t, "track_ids": ids.tolist(), "boxes": np.round(bx, 2).tolist()}
+        "p_stop": None if ps is None else [None if not np.isfinite(v) else round(float(v), 6)
+                                           for v in ps],
+        "chosen_risk_id": chosen_t[0] if constant else None,
+        "risk_scores": {str(k): v for k, v in sorted(scores_t[0].items())} if constant else None,
+        "frames": [{"t": t, "track_ids": ids.tolist(), "boxes": np.round(bx, 2).tolist(),
+                    "chosen_risk_id": chosen_t[t],
+                    "risk_scores": {str(k): v for k, v in sorted(scores_t[t].items())}}
                    for t, (ids, bx) in enumerate(per_frame)],
         **(dict(meta) if meta else {}),
     }
