@@ -16,6 +16,7 @@ from raist import __version__
 
 if TYPE_CHECKING:
     from raist.data.clip import Clip
+    from raist.perception.config import ExtractConfig
 
 
 class CommandError(Exception):
@@ -317,6 +318,16 @@ def _add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--video", required=True, help="input video (any container FFmpeg reads)")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--split", default="test", help="split name recorded per clip (default: test)")
+    _add_front_end_flags(p)
+    p.add_argument("--frames", action=argparse.BooleanOptionalAction, default=True,
+                   help="store the frames in the clips")
+    p.add_argument("--store-depth", action=argparse.BooleanOptionalAction, default=False,
+                   help="store the depth maps in the clips")
+    p.set_defaults(func=_run_extract)
+
+
+def _add_front_end_flags(p: argparse.ArgumentParser) -> None:
+    """Flags of the video front end (decoding, detector, tracker, depth, camera)."""
     p.add_argument("--fps", type=float, default=3.0, help="sampling rate [frames/s] (default: 3)")
     p.add_argument("--height", type=int, default=200, help="frame height [px] (default: 200)")
     p.add_argument("--width", type=int, default=356, help="frame width [px] (default: 356)")
@@ -350,16 +361,10 @@ def _add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     cam.add_argument("--intrinsics", default=None, help="K as JSON or a 3x3 text file")
     cam.add_argument("--hfov", type=float, default=90.0,
                      help="horizontal field of view for the default K [deg] (default: 90)")
-    p.add_argument("--frames", action=argparse.BooleanOptionalAction, default=True,
-                   help="store the frames in the clips")
-    p.add_argument("--store-depth", action=argparse.BooleanOptionalAction, default=False,
-                   help="store the depth maps in the clips")
-    p.set_defaults(func=_run_extract)
 
 
-def _run_extract(args: argparse.Namespace) -> int:
-    import numpy as np
-
+def _front_end_config(args: argparse.Namespace) -> ExtractConfig:
+    """The ``ExtractConfig`` of the flags added by ``_add_front_end_flags``."""
     from raist.perception.config import (
         DepthConfig,
         DetectorConfig,
@@ -367,14 +372,8 @@ def _run_extract(args: argparse.Namespace) -> int:
         TrackerConfig,
         VideoConfig,
     )
-    from raist.perception.depth import GivenDepth, TransformersDepth, tiny_dpt
-    from raist.perception.detect import FasterRCNNDetector
-    from raist.perception.errors import PerceptionError
-    from raist.perception.extract import clips_from_video, resolve_intrinsics, write_dataset
-    from raist.perception.track import tracker_from_name
-    from raist.perception.video import read_video
 
-    cfg = ExtractConfig(
+    return ExtractConfig(
         video=VideoConfig(fps=args.fps, height=args.height, width=args.width,
                           clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
                           max_seconds=args.max_seconds),
@@ -382,27 +381,28 @@ def _run_extract(args: argparse.Namespace) -> int:
                                 min_size=args.min_size),
         tracker=TrackerConfig(embedder=args.embedder, embedder_weights=args.embedder_weights),
         depth=DepthConfig(output=args.depth_output),
-        include_frames=args.frames,
-        include_depth=args.store_depth,
+        include_frames=getattr(args, "frames", True),
+        include_depth=getattr(args, "store_depth", False),
     )
-    if not (args.depth_weights or args.depth_maps or args.random_weights):
-        raise CommandError("no depth source: pass --depth-weights DIR (a transformers DPT / "
-                           "Depth Anything folder) or --depth-maps FILE.npy")
+
+
+def _run_extract(args: argparse.Namespace) -> int:
+    from raist.perception.errors import PerceptionError
+    from raist.perception.extract import (
+        build_front_end,
+        clips_from_video,
+        resolve_intrinsics,
+        write_dataset,
+    )
+    from raist.perception.video import read_video
+
+    cfg = _front_end_config(args)
     try:
-        weights = None if args.random_weights else (args.detector_weights or "default")
-        detector = FasterRCNNDetector(cfg.detector, weights=weights,
-                                      allow_download=args.download, progress=True)
-        tracker = tracker_from_name(args.tracker, cfg.tracker)
-        if args.depth_maps:
-            try:
-                depth: GivenDepth | TransformersDepth = GivenDepth(np.load(args.depth_maps))
-            except (OSError, ValueError) as err:
-                raise CommandError(f"--depth-maps {args.depth_maps}: {err}") from None
-        elif args.depth_weights:
-            depth = TransformersDepth.from_pretrained(args.depth_weights, cfg.depth)
-        else:
-            small = DepthConfig(input_height=64, input_width=64, output=args.depth_output)
-            depth = TransformersDepth(tiny_dpt(), small, progress=True)
+        front = build_front_end(cfg, detector_weights=args.detector_weights,
+                                allow_download=args.download, random_weights=args.random_weights,
+                                tracker=args.tracker, depth_weights=args.depth_weights,
+                                depth_maps=args.depth_maps)
+        detector, tracker, depth = front.detector, front.tracker, front.depth
         video = read_video(args.video, cfg.video)
         K = resolve_intrinsics(video, cfg, intrinsics_file=args.intrinsics)
         clips = clips_from_video(video, cfg, detector, tracker, depth, K)

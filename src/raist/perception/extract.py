@@ -17,10 +17,12 @@ On disk (``write_dataset``), the dataset layout shared with the simulator::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +33,10 @@ from raist.data.clip import Clip, Tracks, save_clip
 from raist.data.store import DATASET_FORMAT_VERSION
 from raist.io import atomic_write, write_json
 from raist.perception.config import ExtractConfig
-from raist.perception.depth import DepthSource
-from raist.perception.detect import Detector
+from raist.perception.depth import DepthSource, GivenDepth, TransformersDepth, tiny_dpt
+from raist.perception.detect import Detector, FasterRCNNDetector
 from raist.perception.lift import lift_tracks
-from raist.perception.track import Tracker
+from raist.perception.track import Tracker, tracker_from_name
 from raist.perception.video import (
     DecodedVideo,
     clip_windows,
@@ -149,6 +151,68 @@ def extract_clips(
     video = read_video(video_path, config.video, progress=progress)
     K = resolve_intrinsics(video, config, intrinsics=intrinsics, intrinsics_file=intrinsics_file)
     return clips_from_video(video, config, detector, tracker, depth, K, progress=progress)
+
+
+@dataclass
+class FrontEnd:
+    """The three models of the front end, built by ``build_front_end``."""
+
+    detector: Detector
+    tracker: Tracker
+    depth: DepthSource
+
+
+def build_front_end(
+    config: ExtractConfig,
+    *,
+    detector_weights: str | os.PathLike[str] | None = None,
+    allow_download: bool = False,
+    random_weights: bool = False,
+    tracker: str = "deepsort",
+    depth_weights: str | os.PathLike[str] | None = None,
+    depth_maps: str | os.PathLike[str] | np.ndarray | None = None,
+    progress: bool = True,
+) -> FrontEnd:
+    """Detector, tracker and depth source from paths, as ``raist extract`` builds them.
+
+    Args:
+        config: the front-end settings (``config.detector.arch`` picks the detector).
+        detector_weights: a state dict path; None = torchvision's COCO weights from the cache.
+        allow_download: let torchvision download the COCO weights when they are not cached.
+        random_weights: random detector and tiny random depth network (plumbing checks only).
+        tracker: ``"deepsort"`` or ``"iou"``.
+        depth_weights: a ``transformers`` depth-model folder.
+        depth_maps: depth [F, H, W] in metres per resampled frame (array or ``.npy`` path).
+        progress: show tqdm bars in the models.
+
+    Raises:
+        WeightsNotFoundError: detector or depth weights missing.
+        ValueError: no depth source, or unreadable depth maps.
+    """
+    depth: DepthSource
+    if depth_maps is not None:
+        if isinstance(depth_maps, np.ndarray):
+            maps = depth_maps
+        else:
+            try:
+                maps = np.load(depth_maps)
+            except (OSError, ValueError) as err:
+                raise ValueError(f"depth maps {depth_maps}: {err}; expected a .npy float "
+                                 "array [F, H, W]") from err
+        depth = GivenDepth(np.asarray(maps, np.float32))
+    elif depth_weights is not None:
+        depth = TransformersDepth.from_pretrained(depth_weights, config.depth, progress=progress)
+    elif random_weights:
+        small = dataclasses.replace(config.depth, input_height=64, input_width=64)
+        depth = TransformersDepth(tiny_dpt(), small, progress=progress)
+    else:
+        raise ValueError("no depth source: pass --depth-weights DIR (a transformers DPT / "
+                         "Depth Anything folder) or --depth-maps FILE.npy")
+    weights = None if random_weights else (detector_weights or "default")
+    detector = FasterRCNNDetector(config.detector, weights=weights,
+                                  allow_download=allow_download, progress=progress)
+    trk = tracker_from_name(tracker, config.tracker)
+    return FrontEnd(detector, trk, depth)
 
 
 def manifest_entry(clip: Clip, rel_path: str, split: str = "test", index: int = 0
