@@ -5,13 +5,15 @@ Usage:
 
 Runs the full pipeline (SUMO episodes, counterfactual branches, rendering, labels, .npz files)
 into a fresh temporary folder, once with rendering and once without, and prints clips per
-minute, the wall time, the CPU load of the machine during the run, and per-cause counts.
+minute, the wall time, the CPU seconds the run used (its processes and everything they forked)
+with the throughput those imply on idle cores, the machine's load, and per-cause counts.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -20,13 +22,20 @@ from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 
 
-def run(clips: int, workers: int, render: bool, seed: int) -> tuple[float, dict[str, object]]:
+def _cpu() -> float:
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers and everything they forked
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def run(clips: int, workers: int, render: bool,
+        seed: int) -> tuple[float, float, dict[str, object]]:
     out = tempfile.mkdtemp(prefix="bench_sim_")
     try:
         cfg = SimConfig(out=out, clips=clips, seed=seed, workers=workers, render=render)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         summary = generate_dataset(cfg, progress=False)
-        return time.perf_counter() - t0, summary
+        return time.perf_counter() - t0, _cpu() - c0, summary
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -43,10 +52,12 @@ def main() -> None:
     print(f"cores: {os.cpu_count()}, load average before: {os.getloadavg()}")
     for render in modes:
         load0 = os.getloadavg()[0]
-        wall, s = run(args.clips, args.workers, render, args.seed)
+        wall, cpu, s = run(args.clips, args.workers, render, args.seed)
         print(f"render={render}: {args.clips} clips in {wall:.1f} s = "
               f"{args.clips / wall * 60:.0f} clips/min with {args.workers} workers "
-              f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f})")
+              f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f}); CPU {cpu:.1f} s = "
+              f"{cpu / args.clips:.3f} CPU s per clip, i.e. "
+              f"{args.clips / cpu * 60 * args.workers:.0f} clips/min on {args.workers} idle cores")
         print(f"  stop clips {s['stop_clips']}, per cause {s['per_cause']}")
         print(f"  with risk labels {s['stop_clips_with_risk']}, risk objects "
               f"{s['risk_objects']}, groups {s['risk_groups']}")

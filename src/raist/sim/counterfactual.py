@@ -79,8 +79,18 @@ def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
     return Branch(removed, freed, best, gain, last - fork)
 
 
+#: Pedestrians farther than this from the ego at F are not removal candidates [m].
+PERSON_RANGE = 30.0
+#: Agents farther than this that move away from the ego are not removal candidates [m].
+RECEDING_RANGE = 15.0
+
+
 def candidates(frame: FrameRecord, sc: Scenario, cfg: SimConfig) -> list[str]:
-    """Agents near the ego at F, nearest first: not behind it, plus the template's protagonists."""
+    """Agents near the ego at F, nearest first, plus the template's protagonists.
+
+    Near: within ``cf_range`` (pedestrians: ``PERSON_RANGE``), not behind the ego and, beyond
+    ``RECEDING_RANGE``, not moving away from it (their distance to the ego not growing).
+    """
     ego = frame.ego
     c, s = math.cos(ego.heading), math.sin(ego.heading)
     scored = []
@@ -88,7 +98,11 @@ def candidates(frame: FrameRecord, sc: Scenario, cfg: SimConfig) -> list[str]:
         dx, dy = a.x - ego.x, a.y - ego.y
         d = math.hypot(dx, dy)
         ahead = dx * c + dy * s
-        if a.sid in sc.protagonists or (d <= cfg.cf_range and ahead > -3.0):
+        rvx = a.speed * math.cos(a.heading) - ego.speed * c
+        rvy = a.speed * math.sin(a.heading) - ego.speed * s
+        receding = d > RECEDING_RANGE and (dx * rvx + dy * rvy) / max(d, 1e-6) > 0.5
+        near = d <= (PERSON_RANGE if a.person else cfg.cf_range)
+        if a.sid in sc.protagonists or (near and ahead > -3.0 and not receding):
             scored.append((0 if a.sid in sc.protagonists else 1, d, a.sid))
     scored.sort()
     return [sid for _, _, sid in scored[: cfg.cf_max_candidates]]

@@ -7,11 +7,13 @@
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from raist.io import atomic_write
 from raist.sim.scene import RoadGeometry
 
 
@@ -60,6 +62,25 @@ class NetInfo:
         """Nodes of SUMO type ``kind`` with at least three incident roads, sorted."""
         return sorted(n for n, t in self.node_type.items()
                       if t == kind and len(self.incoming(n)) >= 3)
+
+    @staticmethod
+    def load_cached(path: str | Path) -> NetInfo:
+        """``load`` through a pickle beside the net file (``<net>.info.pkl``, written once).
+
+        Parsing a net file with sumolib takes a few hundred ms; every worker process needs
+        each network, so the parsed form is cached (atomically) next to the net file.
+        """
+        net = Path(path)
+        cache = net.with_name(net.name + ".info.pkl")
+        if cache.is_file() and cache.stat().st_mtime_ns >= net.stat().st_mtime_ns:
+            with open(cache, "rb") as handle:
+                info: NetInfo = pickle.load(handle)
+            info.path = str(net)
+            return info
+        info = NetInfo.load(net)
+        with atomic_write(cache) as handle:
+            pickle.dump(info, handle, protocol=pickle.HIGHEST_PROTOCOL)
+        return info
 
     @staticmethod
     def load(path: str | Path) -> NetInfo:

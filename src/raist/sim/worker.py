@@ -143,7 +143,7 @@ class RenderServer:
             cid, spec, ep, meta = job
             try:
                 if spec.name not in nets:
-                    info = NetInfo.load(build_network(spec, out / "networks"))
+                    info = NetInfo.load_cached(build_network(spec, out / "networks"))
                     renderer = None
                     if cfg.render:
                         from raist.sim.render import Renderer
@@ -198,7 +198,7 @@ class Worker:
     def sumo(self, spec: NetworkSpec) -> tuple[NetInfo, Any]:
         """NetInfo of a network and libsumo started on it (at time 0)."""
         if spec.name not in self._infos:
-            self._infos[spec.name] = NetInfo.load(build_network(spec, self.net_dir))
+            self._infos[spec.name] = NetInfo.load_cached(build_network(spec, self.net_dir))
         info = self._infos[spec.name]
         if self._started != spec.name:
             if self._ts is not None:
