@@ -1,0 +1,46 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from raist.data.vocab import GOALS, STIMULI
+from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
+from raist.perception.depth import GivenDepth
+from raist.perception.detect import GivenDetector
+from raist.perception.extract import FrontEnd
+from raist.perception.sessions import session_clips
+from raist.perception.track import DeepSortTracker
+from tests.data.test_hdd import SESSION, _write_session
+from tests.perception.synth import three_agents
+
+
+def test_session_clips_labels_and_positions(tmp_path: Path) -> None:
+    _write_session(tmp_path)  # 36 frames at 10 fps, labels from test_hdd's ELAN fixture
+    scene = three_agents(fps=10.0, seconds=3.6)
+    cam = tmp_path / "camera" / SESSION
+    depth = []
+    for i in range(36):
+        img, d = scene.render(i)
+        Image.fromarray(img).save(cam / f"{i:06d}.jpg", quality=95)
+        depth.append(d)
+    idx = np.rint(np.arange(11) / 3 * 10).astype(int)  # frames nearest to the 3 fps ticks
+    front = FrontEnd(GivenDetector([scene.detections(i) for i in idx]),
+                     DeepSortTracker(TrackerConfig(embedder="histogram")),
+                     GivenDepth(np.stack(depth)[idx]))
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=5))
+    clips = session_clips(tmp_path, SESSION, cfg, front, intrinsics=scene.K.astype(np.float32),
+                          progress=False)
+    assert [c.clip_id for c in clips] == [f"{SESSION}_000000", f"{SESSION}_000005"]
+    a, b = clips
+    go, stop = STIMULI.index("go"), STIMULI.index("stop")
+    assert a.labels is not None and b.labels is not None
+    assert a.labels.stimulus.tolist() == [go, go, go, stop, stop]
+    assert a.labels.goal == "cruising" and a.labels.cause == "congestion"
+    assert b.labels.stimulus.tolist() == [stop] * 4 + [STIMULI.index("deviate")]
+    assert b.labels.goal == GOALS[GOALS.index("right_lane_change")]
+    assert b.labels.cause == "parked_vehicle" and b.labels.key_frame == 4
+    np.testing.assert_allclose(a.ego_speed, 10 * np.arange(5) / 3, atol=1e-4)
+    np.testing.assert_allclose(b.tracks.position, scene.centres[:, idx[5:10]], atol=1e-3)
+    assert a.meta["session"] == SESSION and a.frames is not None
