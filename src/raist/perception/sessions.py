@@ -66,7 +66,8 @@ def session_clips(
         VideoError: a session shorter than one clip.
     """
     vc = config.video
-    session = load_session(root, session_id, fps=vc.fps, layout=layout, label_map=label_map)
+    session = load_session(Path(root), session_id, fps=vc.fps, layout=layout,
+                           label_map=label_map)
     frames, size = read_frames(session.frame_paths, vc.height, vc.width, progress=progress)
     video = DecodedVideo(frames=frames, times=session.times, source_times=session.times,
                          source_size=size, source_fps=float("nan"),
