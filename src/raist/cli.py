@@ -416,8 +416,10 @@ def _run_extract(args: argparse.Namespace) -> int:
             "intrinsics": K.tolist()}
     manifest = write_dataset(clips, args.out, info, split=args.split)
     agents = sum(c.num_agents for c in clips)
-    print(f"raist extract: {len(clips)} clips, {agents} tracks in all, depth in {depth.units} "
-          f"units -> {manifest}")
+    embedder = getattr(tracker, "embedder_name", None)
+    print(f"raist extract: {len(clips)} clips, {agents} tracks in all, tracker {args.tracker}"
+          + (f" ({embedder} embedder)" if embedder else "")
+          + f", depth in {depth.units} units -> {manifest}")
     return 0
 
 
