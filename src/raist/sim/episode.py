@@ -134,9 +134,12 @@ def record_agents(ts: Any, ego: EgoSample, radius: float) -> list[AgentSample]:
         h = heading_from_sumo_angle(ts.vehicle.getAngle(vid))
         half = TYPE_SIZE.get(typ, (4.5, 1.8, 1.5))[0] / 2
         r, g, b, _ = ts.vehicle.getColor(vid)
+        speed = ts.vehicle.getSpeed(vid)
+        # parked: halted at a stop, or creeping into a long stop just ahead
+        parked = bool(ts.vehicle.isStopped(vid)) or (
+            speed < 3.0 and any(st.duration > 60.0 for st in ts.vehicle.getStops(vid, 1)))
         out.append(AgentSample(vid, typ, x - half * math.cos(h), y - half * math.sin(h), h,
-                               ts.vehicle.getSpeed(vid), bool(ts.vehicle.isStopped(vid)),
-                               (r, g, b), False, ts.vehicle.getRoadID(vid)))
+                               speed, parked, (r, g, b), False, ts.vehicle.getRoadID(vid)))
     for pid in ts.person.getIDList():
         x, y = ts.person.getPosition(pid)
         if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 5.0) ** 2:

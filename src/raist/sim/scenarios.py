@@ -108,14 +108,29 @@ class Scenario:
         ts.vehicle.setColor(EGO, (200, 30, 30, 255))
         if self.name == "red_light":
             self._hold_red(ts)
-        elif self.name == "parked_vehicle":
+        elif self.name == "parked_vehicle" and not self.params.get("deviate"):
             self._park(ts)
         elif self.name == "congestion":
             self._queue(ts)
 
     def on_step(self, ts: Any, step: int, road: str, pos: float) -> None:
-        """Fire the trigger when the ego comes within the trigger distance of J."""
-        if self.trigger_step >= 0 or self.name not in ("crossing_pedestrian", "crossing_vehicle"):
+        """Fire the trigger when the ego comes within the trigger distance of J.
+
+        The Deviate variant of ``parked_vehicle`` parks its car on the ego's lane, ahead of it,
+        when the ego enters the multi-lane approach edge.
+        """
+        if self.trigger_step >= 0:
+            return
+        if self.params.get("deviate"):
+            e_in = self.info.edges[self.e_in]
+            if road == self.e_in:
+                self.trigger_step = step
+                ahead = pos + float(self.rng.uniform(40.0, 55.0))
+                if ahead < e_in.length - 12.0:
+                    self.obstacle_pos = ahead
+                    self._park(ts, lane=int(ts.vehicle.getLaneIndex(EGO)))
+            return
+        if self.name not in ("crossing_pedestrian", "crossing_vehicle"):
             return
         d = self.dist_to(road, pos, self.info.edges[self.e_in].length)
         if d is None or d > self.params["trigger"]:
@@ -157,15 +172,15 @@ class Scenario:
                 return
         raise NoFitError(f"traffic light {tls} has no phase red for the ego")
 
-    def _park(self, ts: Any) -> None:
+    def _park(self, ts: Any, lane: int | None = None) -> None:
         e_in = self.info.edges[self.e_in]
         cls = "truck" if self.rng.random() < 0.3 else "car"
         ts.route.add("parked_route", [self.e_in])
-        # the rightmost lane that leads to the ego's exit: the ego must use or leave it
-        lanes = [k for k in range(e_in.first_lane, e_in.first_lane + e_in.lanes)
-                 if any(link[0].startswith(self.e_out + "_")
-                        for link in ts.lane.getLinks(f"{self.e_in}_{k}"))]
-        lane = lanes[0] if lanes else e_in.first_lane
+        if lane is None:  # the rightmost lane that leads to the ego's exit: the ego needs it
+            lanes = [k for k in range(e_in.first_lane, e_in.first_lane + e_in.lanes)
+                     if any(link[0].startswith(self.e_out + "_")
+                            for link in ts.lane.getLinks(f"{self.e_in}_{k}"))]
+            lane = lanes[0] if lanes else e_in.first_lane
         ts.vehicle.add("parked", "parked_route", typeID=cls, departPos=f"{self.obstacle_pos:.2f}",
                        departSpeed="0", departLane=str(lane))
         ts.vehicle.setStop("parked", self.e_in, pos=min(e_in.length - 0.5, self.obstacle_pos + 0.5),
@@ -255,9 +270,17 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
         sc.params["persons"] = int(rng.choice([1, 1, 1, 2, 3]))
         sc.params["trigger"] = info.edges[sc.e_in].speed * float(rng.uniform(3.0, 4.5))
     elif name == "parked_vehicle":  # not before a light: its red would hide the parked car
-        sc.pick_route(("allway_stop", "priority", "priority_stop"), lambda e, n: e.length > 45.0)
-        e_in = info.edges[sc.e_in]
-        sc.obstacle_pos = max(10.0, e_in.length - float(rng.uniform(15.0, 30.0)))
+        kinds = ("allway_stop", "priority", "priority_stop")
+        wide = [n for k in kinds for n in info.junctions(k)
+                if any(e.lanes >= 2 and e.length > 70.0 for e in info.incoming(n))]
+        if wide and rng.random() < 0.5:  # Deviate: a car parked on the lane ahead of the ego
+            sc.params["deviate"] = True
+            sc.pick_route(kinds, lambda e, n: e.lanes >= 2 and e.length > 70.0)
+            sc.approach = info.edges[sc.e_in].length + float(rng.uniform(50.0, 70.0))
+        else:  # Stop: parked on the lane the ego needs, before the junction
+            sc.pick_route(kinds, lambda e, n: e.length > 45.0)
+            e_in = info.edges[sc.e_in]
+            sc.obstacle_pos = max(10.0, e_in.length - float(rng.uniform(15.0, 30.0)))
     elif name == "congestion":
         sc.pick_route(("allway_stop", "priority", "priority_stop"), lambda e, n: e.length > 45.0)
         e_in = info.edges[sc.e_in]
