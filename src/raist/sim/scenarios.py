@@ -270,7 +270,7 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
         sc.params["persons"] = int(rng.choice([1, 1, 1, 2, 3]))
         sc.params["trigger"] = info.edges[sc.e_in].speed * float(rng.uniform(3.0, 4.5))
     elif name == "parked_vehicle":  # not before a light: its red would hide the parked car
-        kinds = ("allway_stop", "priority", "priority_stop")
+        kinds: tuple[str, ...] = ("allway_stop", "priority", "priority_stop")
         wide = [n for k in kinds for n in info.junctions(k)
                 if any(e.lanes >= 2 and e.length > 70.0 for e in info.incoming(n))]
         if wide and rng.random() < 0.5:  # Deviate: a car parked on the lane ahead of the ego
