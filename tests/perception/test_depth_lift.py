@@ -88,6 +88,11 @@ def test_tiny_dpt_plumbing_and_save_load(tmp_path: Path) -> None:
 def test_missing_depth_weights(tmp_path: Path) -> None:
     with pytest.raises(WeightsNotFoundError, match="no config.json"):
         TransformersDepth.from_pretrained(tmp_path / "none")
+    tiny_dpt().save_pretrained(tmp_path / "corrupt")
+    for f in (tmp_path / "corrupt").glob("*.safetensors"):
+        f.write_bytes(b"garbage")
+    with pytest.raises(WeightsNotFoundError, match="cannot load depth model"):
+        TransformersDepth.from_pretrained(tmp_path / "corrupt")
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "config.json").write_text('{"model_type": "dpt"}')
     with pytest.raises(WeightsNotFoundError, match="cannot load depth model"):

@@ -60,8 +60,23 @@ def test_missing_weights_clear_errors(tmp_path: Path, monkeypatch: pytest.Monkey
     torch.save({"nothing": torch.zeros(1)}, bad)
     with pytest.raises(WeightsNotFoundError, match="does not fit"):
         build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights=bad)
+    bad.write_bytes(b"garbage")
+    with pytest.raises(WeightsNotFoundError, match="does not fit"):
+        build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights=bad)
     with pytest.raises(ValueError, match="arch"):
         build_faster_rcnn(DetectorConfig(arch="yolo"))
+
+
+def test_corrupt_cached_weights_clear_error(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    from torchvision.models.detection import FasterRCNN_MobileNet_V3_Large_FPN_Weights as W
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(W.DEFAULT.url).name
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(b"not a checkpoint")
+    with pytest.raises(WeightsNotFoundError, match="cannot get Faster R-CNN"):
+        build_faster_rcnn(DetectorConfig(arch="mobilenet"), weights="default")
 
 
 def test_weights_file_roundtrip(tmp_path: Path) -> None:

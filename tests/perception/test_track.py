@@ -121,6 +121,9 @@ def test_histogram_embedder() -> None:
 def test_mobilenet_embedder_missing_weights(tmp_path: Path) -> None:
     with pytest.raises(WeightsNotFoundError, match="--embedder-weights"):
         MobileNetEmbedder(tmp_path / "none.pt")
+    (tmp_path / "bad.pt").write_bytes(b"garbage")
+    with pytest.raises(WeightsNotFoundError, match="not a MobileNetV2"):
+        MobileNetEmbedder(tmp_path / "bad.pt")
     cfg = TrackerConfig(embedder="auto", embedder_weights=str(tmp_path / "none.pt"))
     assert isinstance(make_embedder(cfg), HistogramEmbedder)
 

@@ -123,12 +123,13 @@ class TransformersDepth:
                 "e.g. Intel/dpt-hybrid-midas or depth-anything/Depth-Anything-V2-Small-hf")
         if not (p / "config.json").is_file():
             raise WeightsNotFoundError(f"depth weights folder {p} has no config.json; {hint}")
+        from safetensors import SafetensorError
         from transformers import AutoModelForDepthEstimation
 
         try:
             model = AutoModelForDepthEstimation.from_pretrained(str(p), local_files_only=True)
-        except (OSError, ValueError, KeyError) as err:
-            first = str(err).strip().splitlines()[0]
+        except (OSError, ValueError, KeyError, RuntimeError, SafetensorError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
             raise WeightsNotFoundError(
                 f"cannot load depth model from {p}: {first}; {hint}") from err
         mean, std = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)

@@ -14,6 +14,7 @@ a path loads a state dict saved with ``torch.save(model.state_dict(), path)``.
 from __future__ import annotations
 
 import os
+import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,7 +136,7 @@ def build_faster_rcnn(
             )
         try:
             return build(weights=default, weights_backbone=None, **kwargs)
-        except (OSError, RuntimeError) as err:
+        except (OSError, RuntimeError, ValueError, EOFError, pickle.UnpicklingError) as err:
             raise WeightsNotFoundError(
                 f"cannot get Faster R-CNN ({config.arch}) weights {default.url} ({err}); "
                 "pass --detector-weights PATH"
@@ -152,8 +153,9 @@ def build_faster_rcnn(
         if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
             state = state["model"]
         model.load_state_dict(state)
-    except (RuntimeError, OSError, KeyError, TypeError) as err:
-        first = str(err).strip().splitlines()[0]
+    except (RuntimeError, OSError, KeyError, TypeError, ValueError, EOFError,
+            pickle.UnpicklingError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
         raise WeightsNotFoundError(
             f"detector weights file {path} does not fit Faster R-CNN {config.arch}: {first}; "
             "check --detector matches the weights"
@@ -232,13 +234,3 @@ class GivenDetector:
                              f"detections, {frames.shape[0]} frames were given")
         return self.detections[: frames.shape[0]]
 
-
-def detector_from_name(name: str, config: DetectorConfig, *, weights: str | None,
-                       allow_download: bool = False) -> FasterRCNNDetector:
-    """The CLI's detector table: ``"mobilenet"`` or ``"resnet50"`` with the given weights."""
-    if name not in ARCHS:
-        raise ValueError(f"--detector must be one of {ARCHS}, got {name!r}")
-    from dataclasses import replace
-
-    return FasterRCNNDetector(replace(config, arch=name), weights=weights or "default",
-                              allow_download=allow_download, progress=True)

@@ -29,6 +29,7 @@ are never confirmed are dropped.
 from __future__ import annotations
 
 import os
+import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -228,7 +229,14 @@ class MobileNetEmbedder:
                 "does not ship them); pass --embedder-weights PATH or use --embedder histogram"
             )
         self.model = MobileNetV2_bottle(input_size=224, width_mult=1.0)
-        self.model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        try:
+            self.model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        except (RuntimeError, OSError, KeyError, TypeError, ValueError, EOFError,
+                pickle.UnpicklingError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise WeightsNotFoundError(
+                f"Deep SORT embedder weights {path} are not a MobileNetV2 bottleneck state dict "
+                f"({first}); use --embedder histogram or give the right file") from err
         self.device = torch.device(device)
         self.model.eval().to(self.device)
         self.mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
