@@ -139,3 +139,40 @@ def test_mobilenet_embedder_with_saved_weights(tmp_path: Path) -> None:
     assert isinstance(emb, MobileNetEmbedder)
     out = emb(np.zeros((50, 60, 3), np.uint8), np.array([[0, 0, 20, 30], [5, 5, 40, 45]]))
     assert out.shape == (2, 1280) and np.isfinite(out).all()
+
+
+@pytest.mark.parametrize("tracker", [DeepSortTracker(TrackerConfig(embedder="histogram")),
+                                     IouTracker()])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_noisy_detections(tracker: DeepSortTracker | IouTracker, seed: int) -> None:
+    """Jittered boxes (sigma 5 % of the box size), 10 % missed, a false positive per frame."""
+    scene = three_agents(fps=3.0, seconds=5.0)  # 15 frames, no occlusion
+    F = scene.num_frames
+    frames = np.stack([scene.render(f)[0] for f in range(F)])
+    rng = np.random.default_rng(seed)
+    dets, detected = [], np.zeros((3, F), bool)
+    for f in range(F):
+        d = scene.detections(f)
+        keep = rng.random(len(d)) > 0.1
+        detected[:, f] = keep
+        size = np.repeat(d.boxes[:, 2:] - d.boxes[:, :2], 2, axis=1)[keep][:, [0, 2, 1, 3]]
+        boxes = d.boxes[keep] + (rng.normal(0, 1, size.shape) * 0.05 * size).astype(np.float32)
+        x, y = rng.uniform(0, 330), rng.uniform(0, 180)
+        fp = np.array([[x, y, x + 12, y + 12]], np.float32)
+        dets.append(Detections(np.concatenate([boxes, fp]),
+                               np.concatenate([d.scores[keep], [0.6]]).astype(np.float32),
+                               np.concatenate([d.category[keep], [0]])))
+    ts = tracker.track(frames, dets)
+    gt = np.stack([scene.boxes(f) for f in range(F)], axis=1)
+    for n in range(3):
+        held = np.zeros(ts.num_tracks)
+        ious = []
+        for r in range(ts.num_tracks):
+            for f in np.flatnonzero(detected[n] & ts.present[r]):
+                iou = box_iou(gt[n, f], ts.boxes[r, f])[0, 0]
+                if iou > 0.5:
+                    held[r] += 1
+                    ious.append(iou)
+        # one track holds nearly all the frames the agent was detected in
+        assert held.max() / detected[n].sum() >= 0.9, (n, held, detected[n].sum())
+        assert np.mean(ious) > 0.8

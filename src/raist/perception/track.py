@@ -173,26 +173,39 @@ class IouTracker:
 # --------------------------------------------------------------------------- embedders
 
 
-def _crops(frame: np.ndarray, boxes: np.ndarray) -> list[np.ndarray]:
+def _crops(frame: np.ndarray, boxes: np.ndarray, shrink: float = 0.0) -> list[np.ndarray]:
+    """Pixels inside each box, after moving every side inwards by ``shrink`` of the box size.
+
+    Only pixels wholly inside the (shrunk) box are kept; at least the pixel holding the box
+    centre is returned, so tiny boxes give pure foreground.
+    """
     H, W = frame.shape[:2]
     out = []
-    for x1, y1, x2, y2 in np.asarray(boxes):
-        c0, r0 = int(max(0, np.floor(x1))), int(max(0, np.floor(y1)))
-        c1, r1 = int(min(W, np.ceil(x2))), int(min(H, np.ceil(y2)))
-        crop = frame[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
-        out.append(crop if crop.size else np.zeros((1, 1, 3), np.uint8))
+    for x1, y1, x2, y2 in np.asarray(boxes, np.float64):
+        dx, dy = (x2 - x1) * shrink, (y2 - y1) * shrink
+        cu = int(np.clip((x1 + x2) / 2, 0, W - 1))
+        cv = int(np.clip((y1 + y2) / 2, 0, H - 1))
+        c0, c1 = int(np.ceil(x1 + dx)), int(np.floor(x2 - dx))
+        r0, r1 = int(np.ceil(y1 + dy)), int(np.floor(y2 - dy))
+        c0, c1 = max(0, min(c0, cu)), min(W, max(c1, cu + 1))
+        r0, r1 = max(0, min(r0, cv)), min(H, max(r1, cv + 1))
+        out.append(frame[r0:r1, c0:c1])
     return out
 
 
 class HistogramEmbedder:
-    """Non-learned appearance descriptor: joint HSV histograms of the two box halves (256-d)."""
+    """Non-learned appearance descriptor: joint HSV histograms of the two box halves (256-d).
+
+    The box is shrunk by 10 % on every side first (pixels wholly inside only), so small boxes
+    are described by their foreground rather than by background at their border.
+    """
 
     dim = 256
 
     def __call__(self, frame: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         """**Shape**: ``frame`` uint8 [H, W, 3] RGB, ``boxes`` [M, 4] -> float32 [M, 256]."""
         feats = []
-        for crop in _crops(frame, boxes):
+        for crop in _crops(frame, boxes, shrink=0.1):
             hsv = cv2.cvtColor(np.ascontiguousarray(crop), cv2.COLOR_RGB2HSV)
             half = max(1, hsv.shape[0] // 2)
             parts = [hsv[:half], hsv[half:] if hsv.shape[0] > 1 else hsv]
