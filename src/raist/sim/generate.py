@@ -97,8 +97,8 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
     env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
     procs: list[subprocess.Popen[bytes]] = []
     sel = selectors.DefaultSelector()
-    for w in range(workers if todo else 0):
-        job = {"config": cfg.to_dict(), "indices": todo[w::workers]}
+    for indices in _partition(cfg, todo, workers) if todo else []:
+        job = {"config": cfg.to_dict(), "indices": indices}
         p = subprocess.Popen([sys.executable, "-m", "raist.sim.worker"], stdin=subprocess.PIPE,
                              stdout=subprocess.PIPE, env=env)
         assert p.stdin is not None and p.stdout is not None
@@ -147,6 +147,24 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
     write_json(out / "splits.json", make_splits(all_rows, test_families=cfg.test_families,
                                                 val_fraction=cfg.val_fraction, seed=cfg.seed))
     return summarize(rows)
+
+
+def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]:
+    """Clip indices per worker, each list in index order.
+
+    Whole networks go to one worker (balanced by clip count), so each worker starts fewer
+    simulations and builds fewer renderers.
+    """
+    from raist.sim.worker import clip_plan
+
+    by_net: dict[tuple[str, int], list[int]] = {}
+    for i in todo:
+        fam, net_seed, _ = clip_plan(cfg, i)
+        by_net.setdefault((fam, net_seed), []).append(i)
+    loads: list[list[int]] = [[] for _ in range(workers)]
+    for key in sorted(by_net, key=lambda n: (-len(by_net[n]), n)):
+        min(loads, key=len).extend(by_net[key])
+    return [sorted(part) for part in loads if part]
 
 
 def _all_rows(out: Path) -> list[dict[str, Any]]:

@@ -151,7 +151,7 @@ class RenderServer:
                         renderer = Renderer(info.geometry, K, cfg.width, cfg.height,
                                             seed=spec.seed)
                     nets[spec.name] = (info, renderer)
-                    while len(nets) > 2:  # renderers are large: keep the last two
+                    while len(nets) > 3:  # renderers are large: keep the last three
                         nets.popitem(last=False)
                 nets.move_to_end(spec.name)
                 info, renderer = nets[spec.name]
@@ -267,8 +267,9 @@ def main() -> int:
     server = RenderServer(cfg)
     worker = Worker(cfg)
     indices = [int(i) for i in job["indices"]]
-    # within chunks of 16 clips, group clips by network: a started SUMO is reused
-    chunks = [indices[k:k + 16] for k in range(0, len(indices), 16)]
+    # within chunks of 48 clips, group clips by network: a started SUMO and a renderer are
+    # reused (a larger chunk saves more switches but, after a kill, redoes more clips)
+    chunks = [indices[k:k + 48] for k in range(0, len(indices), 48)]
     order = [i for c in chunks for i in sorted(c, key=lambda i: (clip_plan(cfg, i)[:2], i))]
     try:
         for index in order:
