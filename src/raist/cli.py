@@ -174,6 +174,7 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
     p.add_argument("--feature-weights", default=None,
                    help="override the backbone weights recorded in the checkpoint")
+    _add_front_end_flags(p.add_argument_group("video front end (with --video)"))
     p.set_defaults(func=_run_identify)
 
 
@@ -182,7 +183,19 @@ def _run_identify(args: argparse.Namespace) -> int:
 
     try:
         if args.video:
-            summary = identify_video(args.ckpt, args.video, args.out, delta=args.delta,
+            from raist.perception.errors import PerceptionError
+            from raist.perception.extract import build_front_end
+
+            cfg = _front_end_config(args)
+            try:
+                front = build_front_end(
+                    cfg, detector_weights=args.detector_weights, allow_download=args.download,
+                    random_weights=args.random_weights, tracker=args.tracker,
+                    depth_weights=args.depth_weights, depth_maps=args.depth_maps)
+            except (PerceptionError, ValueError) as err:
+                raise CommandError(str(err)) from None
+            summary = identify_video(args.ckpt, args.video, args.out, cfg, front,
+                                     intrinsics_file=args.intrinsics, delta=args.delta,
                                      groups=args.groups, feature_weights=args.feature_weights)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
@@ -326,7 +339,7 @@ def _add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.set_defaults(func=_run_extract)
 
 
-def _add_front_end_flags(p: argparse.ArgumentParser) -> None:
+def _add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """Flags of the video front end (decoding, detector, tracker, depth, camera)."""
     p.add_argument("--fps", type=float, default=3.0, help="sampling rate [frames/s] (default: 3)")
     p.add_argument("--height", type=int, default=200, help="frame height [px] (default: 200)")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raist.config import RiskConfig
 from raist.data.clip import Clip
@@ -18,6 +18,10 @@ from raist.features.weights import WeightsUnavailableError
 from raist.risk.intervention import identify_risk
 from raist.risk.predictions import RiskPrediction, write_predictions
 from raist.train.checkpoint import CheckpointError, load_model
+
+if TYPE_CHECKING:
+    from raist.perception.config import ExtractConfig
+    from raist.perception.extract import FrontEnd
 
 
 class IdentifyError(Exception):
@@ -105,6 +109,47 @@ def identify_dataset(
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     return f"{n} clips of {data} [{split}], {fired} fired (P(stop) >= {delta}) -> {out}"
+
+
+def identify_video(
+    ckpt: str | os.PathLike[str],
+    video: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: ExtractConfig,
+    front: FrontEnd,
+    *,
+    intrinsics_file: str | os.PathLike[str] | None = None,
+    delta: float = 0.5,
+    groups: bool = True,
+    feature_weights: str | None = None,
+) -> str:
+    """Video -> clips (detect, track, depth, 3-D) -> risk identification -> annotated mp4.
+
+    Writes ``out`` (the mp4), a JSON of the same stem (per-frame boxes, scores and P(stop)) and
+    ``<stem>.predictions.jsonl`` (one prediction per clip).
+
+    Returns:
+        A one-line summary.
+    """
+    from raist.perception.errors import PerceptionError
+    from raist.perception.extract import extract_clips
+
+    if Path(out).suffix.lower() != ".mp4":
+        raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
+    try:
+        clips = extract_clips(video, config, front.detector, front.tracker, front.depth,
+                              intrinsics_file=intrinsics_file)
+    except (PerceptionError, ValueError) as err:
+        raise IdentifyError(str(err)) from None
+    preds = identify_clips(ckpt, clips, risk=RiskConfig(delta=delta, groups=groups),
+                           feature_weights=feature_weights)
+    stem = Path(out).with_suffix("")
+    write_predictions(f"{stem}.predictions.jsonl", preds)
+    json_path = annotate_video_clips(clips, preds, out, delta=delta,
+                                     meta={"video": str(video), "checkpoint": str(ckpt)})
+    fired = [p for p in preds if p.fired]
+    return (f"{len(clips)} clips of {video}, {len(fired)} Stop (P(stop) >= {delta}) -> {out}, "
+            f"{json_path}")
 
 
 def annotate_video_clips(

@@ -1,0 +1,86 @@
+"""raist identify: checkpoint + dataset split -> predictions; checkpoint + video -> annotated mp4."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+import torch
+
+from raist.cli import main
+from raist.config import ModelConfig
+from raist.features.config import FeatureConfig
+from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
+from raist.perception.depth import GivenDepth
+from raist.perception.detect import GivenDetector
+from raist.perception.extract import FrontEnd, write_dataset
+from raist.perception.track import IouTracker
+from raist.perception.video import read_video
+from raist.risk.identify import IdentifyError, identify_video
+from raist.risk.predictions import read_predictions
+from raist.train.checkpoint import save_model
+from tests.perception.synth import render_video, three_agents
+
+FEATURES = FeatureConfig(backbone="small", weights=None, context=False, context_weights=None)
+
+
+def _checkpoint(path: Path) -> Path:
+    from raist.model import RAIST
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(input_dim=64, hidden_dim=16, num_layers=2, distance_threshold=30.0)
+    save_model(path, RAIST(cfg).state_dict(), cfg, {"features": FEATURES.as_dict()})
+    return path
+
+
+@pytest.fixture
+def scene(tmp_path: Path):  # type: ignore[no-untyped-def]
+    scene = three_agents()
+    _, depth = render_video(scene, tmp_path / "scene.mp4")
+    video = read_video(tmp_path / "scene.mp4", VideoConfig(), progress=False)
+    idx = np.rint(video.source_times * scene.fps).astype(int)
+    front = FrontEnd(GivenDetector([scene.detections(i) for i in idx]),
+                     IouTracker(TrackerConfig()), GivenDepth(depth[idx]))
+    return tmp_path / "scene.mp4", front
+
+
+def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    video, front = scene
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    cfg = ExtractConfig(video=VideoConfig(clip_len=6, stride=6))
+    summary = identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, delta=0.0)
+    assert "2 clips" in summary
+    preds = read_predictions(tmp_path / "out.predictions.jsonl")
+    assert len(preds) == 2 and all(p.fired and len(p.scores) == 3 for p in preds)
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        assert sum(1 for _ in container.decode(video=0)) == 12
+    meta = json.loads((tmp_path / "out.json").read_text())
+    assert meta["checkpoint"] == str(ckpt)
+    with pytest.raises(IdentifyError, match="mp4"):
+        identify_video(ckpt, video, tmp_path / "out.avi", cfg, front)
+
+
+def test_cli_identify_on_a_dataset(scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    from raist.perception.extract import extract_clips
+
+    video, front = scene
+    clips = extract_clips(video, ExtractConfig(video=VideoConfig(clip_len=6, stride=6)),
+                          front.detector, front.tracker, front.depth, progress=False)
+    write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    out = tmp_path / "pred.jsonl"
+    assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
+                 "--out", str(out), "--delta", "0"]) == 0
+    preds = read_predictions(out)
+    assert [p.clip_id for p in preds] == [c.clip_id for c in clips]
+    assert all(p.method == "raist" and p.risk_id in {int(i) for i in c.tracks.track_ids}
+               for p, c in zip(preds, clips, strict=True))
+    # the features were cached beside the dataset and are reused
+    assert any((tmp_path / "ds" / "features").rglob("*.npz"))
+    # a missing checkpoint is one clear line
+    assert main(["identify", "--ckpt", str(tmp_path / "none.pt"), "--data",
+                 str(tmp_path / "ds"), "--out", str(out)]) == 2
+    assert "does not exist" in capsys.readouterr().err
