@@ -1,4 +1,4 @@
-"""raist identify: checkpoint + dataset split -> predictions; checkpoint + video -> annotated mp4."""
+"""raist identify: checkpoint + dataset -> predictions; checkpoint + video -> annotated mp4."""
 
 from __future__ import annotations
 
@@ -63,7 +63,9 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
         identify_video(ckpt, video, tmp_path / "out.avi", cfg, front)
 
 
-def test_cli_identify_on_a_dataset(scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]
+    scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from raist.perception.extract import extract_clips
 
     video, front = scene
