@@ -168,7 +168,9 @@ def _add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     src.add_argument("--video", help="a dashcam video: writes an annotated video to --out")
     p.add_argument("--split", default="test", help="split of --data (default: test)")
     p.add_argument("--out", required=True, help="PRED.jsonl (with --data) or OUT.mp4 (--video)")
-    p.add_argument("--delta", type=float, default=r.delta, help="Stop threshold (default: 0.5)")
+    p.add_argument("--delta", type=float, default=None,
+                   help="Stop threshold (default: the one chosen on validation by raist train, "
+                        f"else {r.delta})")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")

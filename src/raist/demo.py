@@ -95,10 +95,12 @@ def run_demo(
     shutil.copyfile(out / "run" / "loss_curves.png", out / "loss_curves.png")
 
     done = _stage("identify risk objects on the test split", log)
-    model, _ = load_model(result.best_model)
+    model, record = load_model(result.best_model)
     test = splits["test"]
+    delta = float(record.get("delta", risk.delta))  # chosen on the validation split
+    log(f"   delta = {delta:.2f} (best validation F1)")
     raist_preds = identify_risk(
-        model, test, delta=risk.delta, groups=risk.groups, group_sizes=risk.group_sizes,
+        model, test, delta=delta, groups=risk.groups, group_sizes=risk.group_sizes,
         group_candidates=risk.group_candidates, batch_size=risk.batch_size)
     preds = (raist_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))

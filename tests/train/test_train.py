@@ -75,6 +75,7 @@ def test_fit_writes_run_and_resumes(tmp_path):
     assert lightning_ckpt["model_config"] == TINY
     model, record = load_model(run / "best.pt")
     assert record["n_train"] == 8 and np.isfinite(record["best_val_loss"])
+    assert 0.0 < record["delta"] < 1.0  # chosen on the validation clips
     # resume: two more epochs continue from last.ckpt
     more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
     assert more.epochs_run == 4

@@ -51,6 +51,13 @@ def feature_extractor_for(
         raise IdentifyError(f"cannot rebuild the checkpoint's features: {err}") from None
 
 
+def recorded_delta(record: dict[str, Any], delta: float | None) -> float:
+    """``delta`` if given, else the threshold ``raist train`` chose on validation, else 0.5."""
+    if delta is not None:
+        return delta
+    return float(record.get("delta", RiskConfig().delta))
+
+
 def identify_clips(
     ckpt: str | os.PathLike[str],
     clips: list[Clip],
@@ -81,12 +88,14 @@ def identify_dataset(
     split: str,
     out: str | os.PathLike[str],
     *,
-    delta: float = 0.5,
+    delta: float | None = None,
     groups: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,
     feature_weights: str | None = None,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
+
+    ``delta`` None uses the checkpoint's validated threshold (``recorded_delta``).
 
     Returns:
         A one-line summary.
@@ -105,6 +114,7 @@ def identify_dataset(
     extractor = feature_extractor_for(record, cache_dir or default_cache_dir(data),
                                       feature_weights=feature_weights)
     clips = load_with_features(store, ids, extractor, desc=split)
+    delta = recorded_delta(record, delta)
     preds = identify_risk(model, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
@@ -119,7 +129,7 @@ def identify_video(
     front: FrontEnd,
     *,
     intrinsics_file: str | os.PathLike[str] | None = None,
-    delta: float = 0.5,
+    delta: float | None = None,
     groups: bool = True,
     feature_weights: str | None = None,
 ) -> str:
@@ -140,6 +150,10 @@ def identify_video(
         clips = extract_clips(video, config, front.detector, front.tracker, front.depth,
                               intrinsics_file=intrinsics_file)
     except (PerceptionError, ValueError) as err:
+        raise IdentifyError(str(err)) from None
+    try:
+        delta = recorded_delta(load_model(ckpt)[1], delta)
+    except CheckpointError as err:
         raise IdentifyError(str(err)) from None
     preds = identify_clips(ckpt, clips, risk=RiskConfig(delta=delta, groups=groups),
                            feature_weights=feature_weights)

@@ -44,6 +44,21 @@ def _devices(value: str) -> Any:
     return int(value)
 
 
+def _choose_delta(
+    weights: dict[str, torch.Tensor], config: ModelConfig, val_clips: Sequence[Clip]
+) -> dict[str, float]:
+    """The Stop threshold delta with the best validation F1, for ``raist identify``."""
+    from raist.model import RAIST
+    from raist.risk.intervention import identify_risk
+    from raist.risk.threshold import choose_delta
+
+    model = RAIST(config)
+    model.load_state_dict(weights)
+    preds = identify_risk(model.eval(), val_clips, delta=0.0, groups=False)
+    delta, f1 = choose_delta(val_clips, preds)
+    return {"delta": delta, "val_f1_at_delta": f1}
+
+
 def fit(
     train_clips: Sequence[Clip],
     val_clips: Sequence[Clip],
@@ -58,7 +73,8 @@ def fit(
 
     Run folder: ``checkpoints/`` (``last.ckpt``, ``best-*.ckpt``), ``logs/fit-K/metrics.csv``
     (one per call),
-    ``best.pt`` (see ``raist.train.checkpoint``), ``loss_curves.png``, ``train.json``.
+    ``best.pt`` (see ``raist.train.checkpoint``; its record holds the Stop threshold delta with
+    the best validation F1 of risk identification), ``loss_curves.png``, ``train.json``.
     A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
 
     Raises:
@@ -137,6 +153,7 @@ def fit(
                    if k.startswith("model.")}
         record.update(best_val_loss=best_loss, best_epoch=int(state.get("epoch", -1)),
                       train_config=dataclasses.asdict(train_config))
+        record.update(_choose_delta(weights, model_config, val_clips))
         save_model(result.best_model, weights, model_config, record)
         logs = sorted((out / "logs").glob("fit-*/metrics.csv"))
         if logs:
