@@ -27,11 +27,16 @@ def _cfg(out: Path, clips: int, render: bool = False) -> SimConfig:
 
 def test_same_seed_gives_byte_identical_dataset(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    sa = generate_dataset(_cfg(a, 2, render=True), progress=False)
-    generate_dataset(_cfg(b, 2, render=True), progress=False)
+    ca, cb = _cfg(a, 3, render=True), _cfg(b, 3, render=True)
+    ca.networks_per_family = cb.networks_per_family = 2
+    cb.workers = 2  # and independent of the number of workers
+    sa = generate_dataset(ca, progress=False)
+    generate_dataset(cb, progress=False)
+    assert len({e["network"] for e in ClipStore(a).entries()}) == 2
     assert (a / "manifest.jsonl").read_bytes() == (b / "manifest.jsonl").read_bytes()
+    assert (a / "splits.json").read_bytes() == (b / "splits.json").read_bytes()
     names = sorted(p.name for p in (a / "clips").glob("*.npz"))
-    assert len(names) == 2 == sa["clips"]
+    assert len(names) == 3 == sa["clips"]
     for name in names:
         assert (a / "clips" / name).read_bytes() == (b / "clips" / name).read_bytes()
     clip = ClipStore(a).load(ClipStore(a).ids()[0])
