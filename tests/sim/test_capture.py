@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from raist.sim.camera import default_intrinsics
 from raist.sim.capture import capture
@@ -65,3 +66,13 @@ def test_rendered_boxes_agree_with_the_instance_map() -> None:
             assert x1 - 1 <= xs.min() and xs.max() <= x2 + 1
             assert y1 - 1 <= ys.min() and ys.max() <= y2 + 1
     assert cap.instance.max() <= cap.tracks.num_agents
+
+
+def test_boxes_shrink_with_distance() -> None:
+    frames = [FrameRecord(_ego(0.0), [_car("near", 10.0, 0.0), _car("far", 30.0, 3.5)], [])]
+    cap = capture(frames, K, 356, 200, None, 60.0)
+    h = {sid: float(cap.tracks.boxes[n, 0, 3] - cap.tracks.boxes[n, 0, 1])
+         for n, sid in enumerate(cap.sumo_ids)}
+    # pinhole: box height ~ fy * 1.5 m / depth (front face at 10 - 2.25 - 0.5 and 30 - 2.75 m)
+    assert h["near"] > 2.5 * h["far"]
+    assert h["near"] == pytest.approx(K[1, 1] * 1.5 / (10.0 - 0.5 - 2.25), rel=0.1)

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 
-from raist.sim.netinfo import NetInfo
+from raist.sim.netinfo import NetInfo, turn_angle
 from raist.sim.network import FAMILIES, JUNCTION_KINDS, NetworkSpec, build_network, plain_xml
 
 
@@ -45,3 +46,12 @@ def test_built_networks_are_cached(tmp_path: Path) -> None:
     mtime = path.stat().st_mtime_ns
     assert build_network(spec, tmp_path) == path and path.stat().st_mtime_ns == mtime
     assert sorted(p.name for p in tmp_path.iterdir()) == ["grid_small-5.net.xml"]
+
+
+def test_turn_angles_on_the_grid(tmp_path: Path) -> None:
+    info = NetInfo.load(build_network(NetworkSpec("grid_small", 0), tmp_path))
+    east, north, south = (info.edges["n0_1-n1_1"], info.edges["n1_1-n1_2"],
+                          info.edges["n1_1-n1_0"])
+    assert turn_angle(east, north) == pytest.approx(math.pi / 2, abs=0.05)  # left
+    assert turn_angle(east, south) == pytest.approx(-math.pi / 2, abs=0.05)  # right
+    assert turn_angle(east, info.edges["n1_1-n2_1"]) == pytest.approx(0.0, abs=0.05)
