@@ -19,6 +19,9 @@ class ModelConfig:
     fourier_seed: int = 0  # seed of the fixed random matrix B
     distance_threshold: float = 3.0  # mu: edges only between nodes at most this far apart
     # [position units: relative depth in the paper; metres on the simulated benchmark]
+    position_scale: float = 1.0  # positions are multiplied by this before theta_m, so that the
+    # Fourier mapping (sigma = 10, tuned for inputs of order 1) sees inputs of order 1
+    # [1 / position unit]; e.g. 0.02 for metric positions up to ~50 m
     temporal_kernel: int = 3  # tau: frames spanned by the temporal convolution (paper: 3)
     num_layers: int = 3  # ST-GCN layers (paper: 3)
     num_goals: int = len(GOALS)  # classes of the tactical-behaviour head

@@ -98,3 +98,16 @@ def test_vulnerable_temporal_weights_only_act_on_vulnerable_nodes():
                 layer.temporal.convs[1].weight.mul_(2.0)  # the vulnerable nodes' conv
         after, _ = model.encode(**case)
         assert (not torch.equal(before, after)) == should_change
+
+
+def test_position_scale_makes_units_interchangeable():
+    # positions in metres with scale 1/10 and mu in metres == positions in decametres
+    metres = tiny_model(seed=3, position_scale=0.1, distance_threshold=30.0).eval()
+    decametres = tiny_model(seed=3, position_scale=1.0, distance_threshold=3.0).eval()
+    inputs = random_inputs(spread=20.0)
+    scaled = dict(inputs, position=inputs["position"] / 10.0)
+    with torch.no_grad():
+        a = metres.forward_tensors(**inputs, return_adjacency=True)
+        b = decametres.forward_tensors(**scaled, return_adjacency=True)
+    torch.testing.assert_close(a.adjacency, b.adjacency, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(a.stop_logits, b.stop_logits, atol=1e-5, rtol=1e-5)

@@ -98,7 +98,7 @@ class EdgeFunction(nn.Module):
         Shape:
             position (B, 3, T, V), vulnerable (B, V) -> (B, T, V, d).
         """
-        pos = position.permute(0, 2, 3, 1)  # (B, T, V, 3)
+        pos = position.permute(0, 2, 3, 1) * self.config.position_scale  # (B, T, V, 3)
         theta = self.theta(pos)  # (B, T, V, classes * d)
         if self.num_classes == 1:
             return theta
