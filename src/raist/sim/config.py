@@ -58,6 +58,7 @@ class SimConfig:
     cf_horizon: float = 2.0  # branches run this long past the key frame [s]
     background_vehicles: int = 30  # background vehicles per clip [-]
     background_persons: int = 14  # background pedestrians per clip [-]
+    background_near: bool = True  # background origins prefer the template's junction
     max_attempts: int = 6  # scenario attempts per clip before falling back to a Go clip [-]
     val_fraction: float = 0.15  # share of non-test clips in the validation split [-]
 

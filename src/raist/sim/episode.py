@@ -274,7 +274,8 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     sc = plan(name, info, rng)
     sc.setup(ts)
     if not sc.params.get("empty"):
-        add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons)
+        near = info.node_xy[sc.junction] if cfg.background_near else None
+        add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons, near)
     T, spf = cfg.num_frames, cfg.steps_per_frame
     go_key = int(rng.integers(T - 1, T + 25))
     found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))

@@ -85,8 +85,12 @@ def random_color(rng: np.random.Generator) -> tuple[int, int, int]:
     return (int(base[0]), int(base[1]), int(base[2]))
 
 
+#: Scale of the preference for background origins near the scenario's junction [m].
+NEAR_SCALE = 150.0
+
+
 def add_background(ts: object, info: NetInfo, rng: np.random.Generator, num_vehicles: int,
-                   num_persons: int) -> None:
+                   num_persons: int, near: tuple[float, float] | None = None) -> None:
     """Insert random-route background vehicles and pedestrians at random positions.
 
     Args:
@@ -95,14 +99,27 @@ def add_background(ts: object, info: NetInfo, rng: np.random.Generator, num_vehi
         rng: seeded generator.
         num_vehicles: vehicles to insert.
         num_persons: pedestrians to insert.
+        near: a point (the scenario's junction) that origins prefer, with weight
+            exp(-distance / ``NEAR_SCALE``) per edge; None = uniform.
     """
     edges = sorted(info.edges)
+    if near is None:
+        p_edge = np.full(len(edges), 1.0 / len(edges))
+    else:
+        xy = info.node_xy
+        mids = np.asarray([[(xy[info.edges[e].src][i] + xy[info.edges[e].dst][i]) / 2
+                            for i in (0, 1)] for e in edges])
+        w = np.exp(-np.linalg.norm(mids - np.asarray(near), axis=1) / NEAR_SCALE)
+        p_edge = w / w.sum()
     weights = np.asarray([c.weight for c in VEHICLE_CLASSES])
     weights = weights / weights.sum()
     for k in range(num_vehicles):
         cls = VEHICLE_CLASSES[int(rng.choice(len(VEHICLE_CLASSES), p=weights))]
         for _ in range(5):
-            a, b = rng.choice(edges, size=2, replace=False)
+            a = rng.choice(edges, p=p_edge)
+            b = rng.choice(edges)
+            if a == b:
+                continue
             route = ts.simulation.findRoute(str(a), str(b), vType=cls.type_id)  # type: ignore[attr-defined]
             if len(route.edges) >= 2:
                 break
@@ -115,7 +132,7 @@ def add_background(ts: object, info: NetInfo, rng: np.random.Generator, num_vehi
                        departSpeed="max", departLane="random")
         ts.vehicle.setColor(vid, (*random_color(rng), 255))  # type: ignore[attr-defined]
     for k in range(num_persons):
-        a = str(rng.choice(edges))
+        a = str(rng.choice(edges, p=p_edge))
         e = info.edges[a]
         rev = info.reverse(a)
         pid = f"bp{k}"
