@@ -47,7 +47,7 @@ def test_same_seed_gives_byte_identical_dataset(tmp_path: Path) -> None:
 def test_killed_run_resumes_without_duplicates_or_loss(tmp_path: Path) -> None:
     run = tmp_path / "run"
     cmd = [sys.executable, "-c", "import sys; from raist.cli import main; sys.exit(main())",
-           "simulate", "--out", str(run), "--clips", "6", "--seed", "3",
+           "simulate", "--out", str(run), "--clips", "8", "--seed", "3",
            "--family", "grid_small", "--no-render"]
     env = {**os.environ, "PYTHONPATH": SRC}
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
@@ -55,7 +55,7 @@ def test_killed_run_resumes_without_duplicates_or_loss(tmp_path: Path) -> None:
     manifest = run / "manifest.jsonl"
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        if manifest.is_file() and manifest.read_text().count("\n") >= 2:
+        if manifest.is_file() and manifest.read_text().count("\n") >= 1:
             break
         time.sleep(0.05)
     killed = proc.poll() is None
@@ -64,19 +64,19 @@ def test_killed_run_resumes_without_duplicates_or_loss(tmp_path: Path) -> None:
     proc.wait()
     assert killed, "the run finished before it could be killed; make it longer"
     before = manifest.read_text().count("\n")
-    assert 2 <= before < 6
-    assert main(["simulate", "--out", str(run), "--clips", "6", "--seed", "3",
+    assert 1 <= before < 8
+    assert main(["simulate", "--out", str(run), "--clips", "8", "--seed", "3",
                  "--family", "grid_small", "--no-render"]) == 0
     rows = [json.loads(line) for line in manifest.read_text().splitlines()]
-    assert [r["index"] for r in rows] == list(range(6))
+    assert [r["index"] for r in rows] == list(range(8))
     # the resumed run equals an uninterrupted run of the same settings
     fresh = tmp_path / "fresh"
-    assert main(["simulate", "--out", str(fresh), "--clips", "6", "--seed", "3",
+    assert main(["simulate", "--out", str(fresh), "--clips", "8", "--seed", "3",
                  "--family", "grid_small", "--no-render"]) == 0
     assert manifest.read_bytes() == (fresh / "manifest.jsonl").read_bytes()
-    assert len(list((run / "clips").glob("*.npz"))) == 6
+    assert len(list((run / "clips").glob("*.npz"))) == 8
     store = ClipStore(run)  # leftover temporary files of the kill are not clips
-    assert len(store) == 6 and len(set(store.ids())) == 6
+    assert len(store) == 8 and len(set(store.ids())) == 8
 
 
 def test_unknown_family_is_a_clear_error(tmp_path: Path,
