@@ -5,41 +5,14 @@ from stdin. The worker imports only numpy, SUMO and raist.sim (never torch), bec
 attempt is a forked copy of it (see ``raist.sim.forking``).
 """
 
-# ruff: noqa: E402  (raist.data must be registered before the imports below)
 from __future__ import annotations
-
-import importlib.util
-import sys
-import types
-
-
-def _torch_free_data_package() -> None:
-    """Register ``raist.data`` without running its ``__init__`` (which imports torch).
-
-    Simulation workers fork for every branch; torch would make each fork slow (hundreds of MB
-    of page tables) and risks hangs in forked children. The worker only needs the torch-free
-    submodules ``raist.data.clip`` and ``raist.data.vocab``.
-    """
-    if "raist.data" in sys.modules:
-        return
-    spec = importlib.util.find_spec("raist.data")
-    if spec is None or spec.submodule_search_locations is None:
-        return
-    pkg = types.ModuleType("raist.data")
-    pkg.__path__ = list(spec.submodule_search_locations)
-    pkg.__spec__ = spec
-    pkg.__package__ = "raist.data"
-    sys.modules["raist.data"] = pkg
-
-
-if __name__ == "__main__":
-    _torch_free_data_package()
 
 import hashlib
 import json
 import os
 import pickle
 import struct
+import sys
 from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Any
