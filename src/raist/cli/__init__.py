@@ -1,0 +1,58 @@
+"""The ``raist`` command: subcommands only; it fills the config dataclasses and calls the library.
+
+Each subcommand has an ``add_<name>`` function that declares its flags and a ``run_<name>``
+function that builds configs from the parsed flags and calls into the package; heavy imports
+happen inside the ``run_`` functions, so ``raist --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from raist import __version__
+from raist.cli.errors import CommandError
+from raist.cli.evaluate import add_baseline, add_evaluate
+from raist.cli.run import add_demo, add_identify, add_train
+from raist.cli.sim import add_show, add_simulate
+from raist.cli.video import add_extract
+
+__all__ = ["CommandError", "build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="raist",
+        description="Risk-aware driving-scene understanding with spatio-temporal traffic graphs.",
+    )
+    parser.add_argument("--version", action="version", version=f"raist {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_demo(sub)
+    add_train(sub)
+    add_identify(sub)
+    add_simulate(sub)
+    add_evaluate(sub)
+    add_baseline(sub)
+    add_extract(sub)
+    add_show(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``raist`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as err:
+        print(f"raist {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"raist {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""``raist demo``, ``raist train`` and ``raist identify``."""
+
+from __future__ import annotations
+
+import argparse
+
+from raist.cli.errors import CommandError
+from raist.cli.video import add_front_end_flags, front_end_config
+
+
+def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist demo``."""
+    p = sub.add_parser("demo", help="simulate, train, identify and evaluate on a small benchmark")
+    p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
+                   help="tiny version (about a minute), as the tests run it")
+    p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 360)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 30)")
+    p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
+    p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
+    p.set_defaults(func=_run_demo)
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from raist.config import DemoConfig
+    from raist.demo import QUICK, run_demo, summarize_beats
+
+    cfg = QUICK if args.quick else DemoConfig()
+    overrides = {k: getattr(args, k) for k in ("clips", "epochs", "seed", "workers")
+                 if getattr(args, k) is not None}
+    cfg = dataclasses.replace(cfg, **overrides)
+    command = "raist demo" + (" --quick" if args.quick else "") + "".join(
+        f" --{k} {v}" for k, v in overrides.items()) + (
+        f" --out {args.out}" if args.out != "runs/demo" else "")
+    try:
+        results = run_demo(cfg, args.out, command=command)
+    except (ValueError, OSError, KeyError) as err:
+        raise CommandError(str(err)) from None
+    beats = summarize_beats(results)
+    if beats:
+        wins = [c for c, ok in beats.items() if ok]
+        print(f"RAIST beats random and range on mAcc for {len(wins)}/{len(beats)} causes"
+              + (f" ({', '.join(wins)})" if wins else ""))
+    return 0
+
+
+# --------------------------------------------------------------------------- train / identify
+
+
+def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist train``."""
+    from raist.config import ModelConfig, TrainConfig
+    from raist.features.config import FeatureConfig
+
+    m, t, f = ModelConfig(), TrainConfig(), FeatureConfig()
+    p = sub.add_parser("train", help="train RAIST on a dataset (Stop/Go, behaviour, cause)")
+    p.add_argument("--data", required=True, help="dataset folder (raist simulate / extract)")
+    p.add_argument("--out", required=True, help="run folder (a rerun resumes it)")
+    p.add_argument("--train-split", default="train", help="training split (default: train)")
+    p.add_argument("--val-split", default="val", help="validation split (default: val)")
+    g = p.add_argument_group("features")
+    g.add_argument("--backbone", default=f.backbone, choices=["s3d", "small"],
+                   help=f"video backbone (default: {f.backbone})")
+    g.add_argument("--backbone-weights", default=f.weights,
+                   help="'kinetics' (torchvision cache), a .pth path, or 'none' "
+                        f"(default: {f.weights})")
+    g.add_argument("--context", action=argparse.BooleanOptionalAction, default=True,
+                   help="static-scene context: inpainting + ResNet-18 (default: on)")
+    g.add_argument("--context-weights", default=f.context_weights,
+                   help=f"'imagenet', a .pth path, or 'none' (default: {f.context_weights})")
+    g.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
+    g.add_argument("--feature-device", default="cpu", help="device of feature extraction")
+    g = p.add_argument_group("model")
+    g.add_argument("--hidden-dim", type=int, default=m.hidden_dim, help="D (default: 256)")
+    g.add_argument("--layers", type=int, default=m.num_layers, help="ST-GCN layers (default: 3)")
+    g.add_argument("--distance-threshold", type=float, default=m.distance_threshold,
+                   help="mu, in position units (paper: 3 in relative depth)")
+    g.add_argument("--temporal-kernel", type=int, default=m.temporal_kernel, help="tau")
+    for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate"):
+        g.add_argument(f"--{name.replace('_', '-')}", dest=name,
+                       action=argparse.BooleanOptionalAction, default=True,
+                       help=f"{name.replace('_', ' ')} (default: on; off for ablations)")
+    g = p.add_argument_group("training")
+    g.add_argument("--epochs", type=int, default=t.epochs, help=f"(default: {t.epochs})")
+    g.add_argument("--batch-size", type=int, default=t.batch_size,
+                   help=f"(default: {t.batch_size})")
+    g.add_argument("--lr", type=float, default=t.learning_rate, help="Adam learning rate")
+    g.add_argument("--class-weighting", action=argparse.BooleanOptionalAction, default=True,
+                   help="inverse-frequency class weights (default: on)")
+    g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
+    g.add_argument("--accelerator", default=t.accelerator, help="Lightning accelerator")
+    g.add_argument("--devices", default=t.devices, help="Lightning devices, e.g. 4 or 0,1")
+    g.add_argument("--strategy", default=t.strategy, help="Lightning strategy, e.g. ddp")
+    g.add_argument("--precision", default=t.precision, help="Lightning precision")
+    g.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="continue from OUT/checkpoints/last.ckpt when present (default: on)")
+    p.set_defaults(func=_run_train)
+
+
+def _none(value: str | None) -> str | None:
+    return None if value in (None, "none", "None", "") else value
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from raist.config import ModelConfig, TrainConfig
+    from raist.data.store import ClipStore
+    from raist.features.cache import build_extractor
+    from raist.features.config import FeatureConfig
+    from raist.features.dataset import default_cache_dir, load_with_features
+    from raist.features.weights import WeightsUnavailableError
+    from raist.train.run import fit
+
+    feature_cfg = FeatureConfig(
+        backbone=args.backbone, weights=_none(args.backbone_weights), context=args.context,
+        context_weights=_none(args.context_weights), seed=args.seed, device=args.feature_device)
+    model_cfg = ModelConfig(
+        hidden_dim=args.hidden_dim, num_layers=args.layers,
+        distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
+        temporal_conv=args.temporal_conv, context=args.context,
+        vulnerability_weights=args.vulnerability_weights,
+        fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)
+    train_cfg = TrainConfig(
+        epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+        class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
+        devices=args.devices, strategy=args.strategy, precision=args.precision)
+    try:
+        store = ClipStore(args.data)
+        extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
+                                    progress=False)
+        train = load_with_features(store, store.ids(args.train_split), extractor, desc="train")
+        val = load_with_features(store, store.ids(args.val_split), extractor, desc="val")
+        record = {"data": str(args.data), "features": feature_cfg.as_dict()}
+        result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
+                     resume=args.resume)
+    except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
+        raise CommandError(err.args[0] if err.args else str(err)) from None
+    print(f"raist train: best validation loss {result.best_val_loss:.4f}; "
+          f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
+    return 0
+
+
+def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist identify``."""
+    from raist.config import RiskConfig
+
+    r = RiskConfig()
+    p = sub.add_parser("identify", help="find the risk object of each Stop clip (causal test)")
+    p.add_argument("--ckpt", required=True, help="model file (RUN/best.pt) or Lightning .ckpt")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", help="dataset folder")
+    src.add_argument("--video", help="a dashcam video: writes an annotated video to --out")
+    p.add_argument("--split", default="test", help="split of --data (default: test)")
+    p.add_argument("--out", required=True, help="PRED.jsonl (with --data) or OUT.mp4 (--video)")
+    p.add_argument("--delta", type=float, default=None,
+                   help="Stop threshold (default: the one chosen on validation by raist train, "
+                        f"else {r.delta})")
+    p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
+                   help="also try risk groups (default: on)")
+    p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
+    p.add_argument("--feature-weights", default=None,
+                   help="override the backbone weights recorded in the checkpoint")
+    add_front_end_flags(p.add_argument_group("video front end (with --video)"))
+    p.set_defaults(func=_run_identify)
+
+
+def _run_identify(args: argparse.Namespace) -> int:
+    from raist.risk.identify import IdentifyError, identify_dataset, identify_video
+
+    try:
+        if args.video:
+            from raist.perception.errors import PerceptionError
+            from raist.perception.extract import build_front_end
+
+            cfg = front_end_config(args)
+            try:
+                front = build_front_end(
+                    cfg, detector_weights=args.detector_weights, allow_download=args.download,
+                    random_weights=args.random_weights, tracker=args.tracker,
+                    depth_weights=args.depth_weights, depth_maps=args.depth_maps)
+            except (PerceptionError, ValueError) as err:
+                raise CommandError(str(err)) from None
+            summary = identify_video(args.ckpt, args.video, args.out, cfg, front,
+                                     intrinsics_file=args.intrinsics, delta=args.delta,
+                                     groups=args.groups, feature_weights=args.feature_weights)
+        else:
+            summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
+                                       delta=args.delta, groups=args.groups,
+                                       cache_dir=args.cache_dir,
+                                       feature_weights=args.feature_weights)
+    except IdentifyError as err:
+        raise CommandError(str(err)) from None
+    print(f"raist identify: {summary}")
+    return 0

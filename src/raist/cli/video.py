@@ -1,0 +1,122 @@
+"""``raist extract`` and the video front-end flags shared with ``raist identify --video``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+from raist.cli.errors import CommandError
+
+if TYPE_CHECKING:
+    from raist.perception.config import ExtractConfig
+
+
+def add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist extract``."""
+    p = sub.add_parser("extract", help="video -> detect, track, depth, 3-D -> clips on disk")
+    p.add_argument("--video", required=True, help="input video (any container FFmpeg reads)")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--split", default="test", help="split name recorded per clip (default: test)")
+    add_front_end_flags(p)
+    p.add_argument("--frames", action=argparse.BooleanOptionalAction, default=True,
+                   help="store the frames in the clips")
+    p.add_argument("--store-depth", action=argparse.BooleanOptionalAction, default=False,
+                   help="store the depth maps in the clips")
+    p.set_defaults(func=_run_extract)
+
+
+def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """Flags of the video front end (decoding, detector, tracker, depth, camera)."""
+    p.add_argument("--fps", type=float, default=3.0, help="sampling rate [frames/s] (default: 3)")
+    p.add_argument("--height", type=int, default=200, help="frame height [px] (default: 200)")
+    p.add_argument("--width", type=int, default=356, help="frame width [px] (default: 356)")
+    p.add_argument("--clip-len", type=int, default=20, help="frames per clip T (default: 20)")
+    p.add_argument("--stride", type=int, default=20, help="frames between clips (default: 20)")
+    p.add_argument("--max-seconds", type=float, default=None, help="decode at most this many s")
+    p.add_argument("--detector", choices=["mobilenet", "resnet50"], default="resnet50",
+                   help="Faster R-CNN backbone (default: resnet50)")
+    p.add_argument("--detector-weights", default=None,
+                   help="state dict of the detector (default: torchvision's COCO weights cache)")
+    p.add_argument("--download", action=argparse.BooleanOptionalAction, default=False,
+                   help="let torchvision download the detector weights when not cached")
+    p.add_argument("--score-threshold", type=float, default=0.5, help="detection score cut")
+    p.add_argument("--min-size", type=int, default=None,
+                   help="short side the detector resizes frames to [px] (default: torchvision's)")
+    p.add_argument("--tracker", choices=["deepsort", "iou"], default="deepsort",
+                   help="tracker (default: deepsort)")
+    p.add_argument("--embedder", choices=["auto", "mobilenet", "histogram"], default="auto",
+                   help="Deep SORT appearance embedder (default: auto)")
+    p.add_argument("--embedder-weights", default=None, help="MobileNetV2 embedder weights (.pt)")
+    depth = p.add_mutually_exclusive_group()
+    depth.add_argument("--depth-weights", default=None,
+                       help="folder of a transformers depth model (DPT / MiDaS / Depth Anything)")
+    depth.add_argument("--depth-maps", default=None,
+                       help=".npy float [F, H, W] depth [m] per resampled frame (e.g. rendered)")
+    p.add_argument("--depth-output", choices=["inverse", "metric"], default="inverse",
+                   help="what the depth model predicts (default: inverse = relative, MiDaS)")
+    p.add_argument("--random-weights", action=argparse.BooleanOptionalAction, default=False,
+                   help="random detector and depth networks: checks the plumbing only")
+    cam = p.add_mutually_exclusive_group()
+    cam.add_argument("--intrinsics", default=None, help="K as JSON or a 3x3 text file")
+    cam.add_argument("--hfov", type=float, default=90.0,
+                     help="horizontal field of view for the default K [deg] (default: 90)")
+
+
+def front_end_config(args: argparse.Namespace) -> ExtractConfig:
+    """The ``ExtractConfig`` of the flags added by ``add_front_end_flags``."""
+    from raist.perception.config import (
+        DepthConfig,
+        DetectorConfig,
+        ExtractConfig,
+        TrackerConfig,
+        VideoConfig,
+    )
+
+    return ExtractConfig(
+        video=VideoConfig(fps=args.fps, height=args.height, width=args.width,
+                          clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
+                          max_seconds=args.max_seconds),
+        detector=DetectorConfig(arch=args.detector, score_threshold=args.score_threshold,
+                                min_size=args.min_size),
+        tracker=TrackerConfig(embedder=args.embedder, embedder_weights=args.embedder_weights),
+        depth=DepthConfig(output=args.depth_output),
+        include_frames=getattr(args, "frames", True),
+        include_depth=getattr(args, "store_depth", False),
+    )
+
+
+def _run_extract(args: argparse.Namespace) -> int:
+    from raist.perception.errors import PerceptionError
+    from raist.perception.extract import (
+        build_front_end,
+        clips_from_video,
+        resolve_intrinsics,
+        write_dataset,
+    )
+    from raist.perception.video import read_video
+
+    cfg = front_end_config(args)
+    try:
+        front = build_front_end(cfg, detector_weights=args.detector_weights,
+                                allow_download=args.download, random_weights=args.random_weights,
+                                tracker=args.tracker, depth_weights=args.depth_weights,
+                                depth_maps=args.depth_maps)
+        detector, tracker, depth = front.detector, front.tracker, front.depth
+        video = read_video(args.video, cfg.video)
+        K = resolve_intrinsics(video, cfg, intrinsics_file=args.intrinsics)
+        clips = clips_from_video(video, cfg, detector, tracker, depth, K)
+    except (PerceptionError, ValueError) as err:
+        raise CommandError(str(err)) from None
+    info = {"source": "video", "source_video": str(args.video), "fps": args.fps,
+            "height": args.height, "width": args.width, "clip_len": args.clip_len,
+            "stride": args.stride, "detector": args.detector, "tracker": args.tracker,
+            "embedder": getattr(tracker, "embedder_name", None), "depth_units": depth.units,
+            "random_weights": args.random_weights, "split": args.split,
+            "intrinsics": K.tolist()}
+    manifest = write_dataset(clips, args.out, info, split=args.split)
+    agents = sum(c.num_agents for c in clips)
+    embedder = getattr(tracker, "embedder_name", None)
+    print(f"raist extract: {len(clips)} clips, {agents} tracks in all, tracker {args.tracker}"
+          + (f" ({embedder} embedder)" if embedder else "")
+          + f", depth in {depth.units} units -> {manifest}")
+    return 0
