@@ -111,3 +111,27 @@ def test_position_scale_makes_units_interchangeable():
         b = decametres.forward_tensors(**scaled, return_adjacency=True)
     torch.testing.assert_close(a.adjacency, b.adjacency, atol=1e-6, rtol=1e-5)
     torch.testing.assert_close(a.stop_logits, b.stop_logits, atol=1e-5, rtol=1e-5)
+
+
+def test_position_features_let_a_node_know_where_it_is():
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from raist.model import flops_per_clip
+
+    inputs = random_inputs()
+    moved = dict(inputs, position=inputs["position"].clone())
+    moved["position"][:, 2, :, 3] += 0.5  # node 3 moves 0.5 forward
+    aware = tiny_model(seed=1, position_features=True).eval()
+    captured = []
+    aware.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
+    with torch.no_grad():
+        aware.forward_tensors(**inputs)
+        aware.forward_tensors(**moved)
+        with FlopCounterMode(display=False) as counter:
+            aware.forward_tensors(**inputs)
+    before, after = captured[0], captured[1]  # (B, T, V, D): the nodes' projected inputs
+    assert not torch.allclose(before[:, :, 3], after[:, :, 3])  # node 3 sees its own move
+    torch.testing.assert_close(before[:, :, [0, 1, 2, 4]], after[:, :, [0, 1, 2, 4]])
+    assert counter.get_total_flops() == flops_per_clip(aware.config, 5, 5) * 2
+    # off (the paper's network): the input is the appearance alone, no projection here
+    assert tiny_model(seed=1).input_proj is None

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from raist.config import ModelConfig
 from raist.data.batch import Batch
+from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
 
 
@@ -51,9 +52,16 @@ class RAIST(nn.Module):
         super().__init__()
         self.config = config
         dim = config.hidden_dim
+        pos_dim = 2 * config.fourier_features if config.position_features else 0
         self.input_proj = (
-            nn.Linear(config.input_dim, dim) if config.input_dim != dim else None
+            nn.Linear(config.input_dim + pos_dim, dim)
+            if config.input_dim != dim or config.position_features else None
         )
+        self.node_theta = nn.Linear(3, config.pos_embed_dim) if config.position_features else None
+        self.node_fourier: Tensor
+        self.register_buffer("node_fourier", graph.fourier_matrix(
+            config.fourier_features, config.pos_embed_dim, config.fourier_sigma,
+            config.fourier_seed + 1) if config.position_features else torch.zeros(0))
         self.layers = nn.ModuleList(STGCNLayer(config) for _ in range(config.num_layers))
         self.dropout = nn.Dropout(config.dropout)
         self.stop_head = nn.Linear(dim, 2)
@@ -135,7 +143,12 @@ class RAIST(nn.Module):
             factor = torch.where(ego_col, 1.0, context[..., None])  # (B, D_in, T, V)
             x = x * factor  # a * c on the agents, the ego's global feature unchanged
         if self.input_proj is not None:
-            x = self.input_proj(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # (B, D, T, V)
+            x = x.permute(0, 2, 3, 1)  # (B, T, V, D_in)
+            if self.node_theta is not None:
+                pos = position.permute(0, 2, 3, 1) * self.config.position_scale  # (B, T, V, 3)
+                enc = graph.fourier_features(self.node_theta(pos), self.node_fourier)  # (.., 2k)
+                x = torch.cat([x, enc], dim=-1)  # (B, T, V, D_in + 2k)
+            x = self.input_proj(x).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
         adjacency: list[Tensor] = []
         for layer in self.layers:
@@ -209,7 +222,10 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     T, V = num_frames, num_nodes
     D, d, k = config.hidden_dim, config.pos_embed_dim, config.fourier_features
     nodes = T * V
-    macs = nodes * config.input_dim * D if config.input_dim != D else 0
+    if config.position_features:  # theta, 2 pi B theta, then the projection of [a, gamma]
+        macs = nodes * (3 * d + d * k + (config.input_dim + 2 * k) * D)
+    else:
+        macs = nodes * config.input_dim * D if config.input_dim != D else 0
     classes = 2 if config.vulnerability_weights else 1
     per_layer = 2 * nodes * D * D  # phi, omega
     per_layer += T * V * V * D  # f_a
