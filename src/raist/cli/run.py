@@ -78,6 +78,11 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--distance-threshold", type=float, default=m.distance_threshold,
                    help="mu, in position units (paper: 3 in relative depth)")
     g.add_argument("--temporal-kernel", type=int, default=m.temporal_kernel, help="tau")
+    g.add_argument("--position-scale", type=float, default=m.position_scale,
+                   help="positions x this before the Fourier mapping (e.g. 0.05 for metres)")
+    g.add_argument("--position-features", action=argparse.BooleanOptionalAction,
+                   default=m.position_features,
+                   help="also give each node its own encoded position (default: off, as the paper)")
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate"):
         g.add_argument(f"--{name.replace('_', '-')}", dest=name,
                        action=argparse.BooleanOptionalAction, default=True,
@@ -89,6 +94,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--lr", type=float, default=t.learning_rate, help="Adam learning rate")
     g.add_argument("--class-weighting", action=argparse.BooleanOptionalAction, default=True,
                    help="inverse-frequency class weights (default: on)")
+    g.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
+                   default=t.counterfactual_training,
+                   help="add the simulator's verified removals as training clips (default: off)")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
     g.add_argument("--accelerator", default=t.accelerator, help="Lightning accelerator")
     g.add_argument("--devices", default=t.devices, help="Lightning devices, e.g. 4 or 0,1")
@@ -118,12 +126,14 @@ def _run_train(args: argparse.Namespace) -> int:
     model_cfg = ModelConfig(
         hidden_dim=args.hidden_dim, num_layers=args.layers,
         distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
+        position_scale=args.position_scale, position_features=args.position_features,
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
+        counterfactual_training=args.counterfactual_training,
         devices=args.devices, strategy=args.strategy, precision=args.precision)
     try:
         store = ClipStore(args.data)

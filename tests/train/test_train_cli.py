@@ -1,0 +1,64 @@
+"""raist train on a small dataset in the ClipStore layout, then raist identify with its model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from raist.cli import main
+from raist.data import store
+from raist.data.clip import Labels, save_clip
+from raist.risk.predictions import read_predictions
+from raist.train.checkpoint import read_checkpoint
+from tests.conftest import make_clip
+
+
+def _dataset(root: Path) -> None:
+    rows, splits = [], {"train": [], "val": [], "test": []}
+    rng = np.random.default_rng(0)
+    for i in range(14):
+        clip = make_clip(f"c{i}", num_agents=2 + i % 2, seed=i, context=False)
+        clip.features = None
+        clip.frames = rng.integers(0, 255, (clip.num_frames, 32, 48, 3), dtype=np.uint8)
+        if i % 2 == 0:
+            clip.labels = Labels(np.zeros(clip.num_frames, np.int64))
+        save_clip(clip, root / "clips" / f"{clip.clip_id}.npz")
+        rows.append(json.dumps({"clip_id": clip.clip_id, "path": f"clips/{clip.clip_id}.npz",
+                                "index": i}))
+        splits["train" if i < 8 else "val" if i < 11 else "test"].append(clip.clip_id)
+    (root / "dataset.json").write_text(json.dumps({"format_version": store.DATASET_FORMAT_VERSION}))
+    (root / "manifest.jsonl").write_text("\n".join(rows) + "\n")
+    (root / "splits.json").write_text(json.dumps(splits))
+
+
+def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, run = tmp_path / "data", tmp_path / "run"
+    _dataset(data)
+    args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+            "--backbone-weights", "none", "--no-context", "--hidden-dim", "8", "--layers", "1",
+            "--epochs", "2", "--batch-size", "4", "--distance-threshold", "20",
+            "--position-scale", "0.05", "--position-features", "--counterfactual-training",
+            "--accelerator", "cpu", "--devices", "1"]
+    assert main(args) == 0
+    assert "best validation loss" in capsys.readouterr().out
+    ckpt = read_checkpoint(run / "best.pt")
+    cfg, record = ckpt["model_config"], ckpt["record"]
+    assert cfg.position_features and cfg.position_scale == 0.05 and cfg.input_dim == 64
+    assert record["features"]["backbone"] == "small" and record["n_counterfactual"] > 0
+    assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+                 "--out", str(tmp_path / "p.jsonl")]) == 0
+    preds = read_predictions(tmp_path / "p.jsonl")
+    assert [p.clip_id for p in preds] == ["c11", "c12", "c13"]
+    assert all(p.fired == (p.p_stop >= record["delta"]) for p in preds)
+
+
+def test_train_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "r")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    _dataset(tmp_path / "d")
+    assert main(["train", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "r"),
+                 "--backbone", "s3d", "--backbone-weights", str(tmp_path / "missing.pth")]) == 2
+    assert "missing.pth" in capsys.readouterr().err
