@@ -48,6 +48,8 @@ class TrainConfig:
     goal_weight: float = 1.0  # weight of the tactical-behaviour loss
     cause_weight: float = 1.0  # weight of the cause loss
     class_weighting: bool = True  # weight each class by inverse training frequency
+    monitor: str = "val/loss"  # validation metric that picks the best checkpoint (lower is
+    # better): "val/loss" (all tasks) or "val/stop_loss" (the task risk identification uses)
     counterfactual_training: bool = False  # add the simulator's verified interventions as
     # training clips: without a risk object (or group) -> Go; without another agent -> Stop
     seed: int = 0  # seed of initialisation, shuffling and splits
@@ -74,14 +76,30 @@ class RiskConfig:
 class DemoConfig:
     """``raist demo``: simulate, train, identify and evaluate on a held-out network family."""
 
-    clips: int = 360  # simulated clips in all splits
+    clips: int = 600  # simulated clips in all splits
     seed: int = 1  # master seed of simulation, training and the random baseline
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes
-    epochs: int = 30  # training epochs
+    epochs: int = 25  # training epochs
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
     distance_threshold: float = 20.0  # mu [m] on the simulated (metric) data
-    backbone: str = "small"  # video backbone (trained-from-scratch 3-D CNN, frozen at init)
-    context: bool = True  # static-scene context (inpainting + ResNet-18)
+    position_scale: float = 0.05  # metres -> units of 20 m before the Fourier mapping
+    position_features: bool = True  # nodes also carry their own encoded position
+    counterfactual_training: bool = True  # train on the simulator's verified removals too
+    dropout: float = 0.3  # before the heads
+    weight_decay: float = 1e-4  # Adam L2 penalty
+    monitor: str = "val/stop_loss"  # picks the best checkpoint
+    backbone: str = "small"  # video backbone (the small 3-D CNN, frozen at its seeded init)
+    context: bool = False  # static-scene context (inpainting + ResNet-18); off: CPU budget
     examples: int = 4  # test clips drawn with risk scores and interaction edges
+
+    @property
+    def variant(self) -> str:
+        """Short name of the network variant, used for the run folder."""
+        parts = ["raist"]
+        if self.position_features:
+            parts.append("posfeat")
+        if self.counterfactual_training:
+            parts.append("cf")
+        return "-".join(parts)

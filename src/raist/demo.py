@@ -36,7 +36,7 @@ from raist.viz.interactions import draw_interactions
 from raist.viz.plots import plot_macc_vs_iou
 
 #: Settings of ``raist demo --quick`` (seconds; what the tests run).
-QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1, context=False)
+QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1)
 
 
 def feature_config(cfg: DemoConfig) -> FeatureConfig:
@@ -85,14 +85,18 @@ def run_demo(
 
     done = _stage(f"train RAIST ({cfg.epochs} epochs)", log)
     model_cfg = ModelConfig(hidden_dim=cfg.hidden_dim, distance_threshold=cfg.distance_threshold,
-                            context=cfg.context)
+                            position_scale=cfg.position_scale,
+                            position_features=cfg.position_features, context=cfg.context,
+                            dropout=cfg.dropout)
     train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
+                            weight_decay=cfg.weight_decay, monitor=cfg.monitor,
+                            counterfactual_training=cfg.counterfactual_training,
                             accelerator="cpu", devices="1")
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
-    result = fit(splits["train"], splits["val"], out / "run", model_cfg, train_cfg,
-                 record=record)
+    run_dir = out / f"run-{cfg.variant}"
+    result = fit(splits["train"], splits["val"], run_dir, model_cfg, train_cfg, record=record)
     timings["train"] = done()
-    shutil.copyfile(out / "run" / "loss_curves.png", out / "loss_curves.png")
+    shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
 
     done = _stage("identify risk objects on the test split", log)
     model, record = load_model(result.best_model)
@@ -110,8 +114,10 @@ def run_demo(
     done = _stage("evaluate", log)
     results = evaluate_predictions(test, preds)
     table = format_table(results)
-    write_json(out / "results.json", results)
-    write_text(out / "results.md", _results_markdown(table, cfg, command, len(test)))
+    markdown = _results_markdown(table, cfg, command, len(test))
+    for suffix in ("", f"-{cfg.variant}"):  # the latest run, and one file per variant
+        write_json(out / f"results{suffix}.json", results)
+        write_text(out / f"results{suffix}.md", markdown)
     plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
                      out / "macc_vs_iou.png")
     draw_examples(model, test, raist_preds, out / "examples", cfg.examples, store)
@@ -129,9 +135,11 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
         f"training. mAcc (%) over IoU thresholds 0.50:0.05:0.95 (a clip where a method does not "
         f"fire counts as wrong).\n\n{table}\n\nMade by `{command}` "
-        f"({cfg.clips} clips, seed {cfg.seed}, {cfg.epochs} epochs, D={cfg.hidden_dim}, "
-        f"mu={cfg.distance_threshold} m, backbone {cfg.backbone}"
-        f"{' + context' if cfg.context else ''}).\n"
+        f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
+        f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
+        f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
+        f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}; backbone "
+        f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
 
 

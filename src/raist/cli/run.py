@@ -18,6 +18,10 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 30)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
+    p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
+                   help="nodes carry their own encoded position (default: on)")
+    p.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
+                   default=None, help="train on the simulator's verified removals (default: on)")
     p.set_defaults(func=_run_demo)
 
 
@@ -28,11 +32,14 @@ def _run_demo(args: argparse.Namespace) -> int:
     from raist.demo import QUICK, run_demo, summarize_beats
 
     cfg = QUICK if args.quick else DemoConfig()
-    overrides = {k: getattr(args, k) for k in ("clips", "epochs", "seed", "workers")
-                 if getattr(args, k) is not None}
+    names = ("clips", "epochs", "seed", "workers", "position_features",
+             "counterfactual_training")
+    overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
+    flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
+             if v is False else f"--{k} {v}" for k, v in overrides.items()]
     command = "raist demo" + (" --quick" if args.quick else "") + "".join(
-        f" --{k} {v}" for k, v in overrides.items()) + (
+        f" {f}" for f in flags) + (
         f" --out {args.out}" if args.out != "runs/demo" else "")
     try:
         results = run_demo(cfg, args.out, command=command)

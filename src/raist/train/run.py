@@ -105,7 +105,7 @@ def fit(
     data = ClipDataModule(train_clips, val_clips, train_config)
     ckpt_dir = out / "checkpoints"
     best_cb = L.pytorch.callbacks.ModelCheckpoint(
-        dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor="val/loss", mode="min",
+        dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor=train_config.monitor, mode="min",
         save_top_k=1, save_last=True,
     )
     # one log folder per fit call, so a resumed run keeps the earlier epochs' metrics
