@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 import torch
-from bench_risk import make_clip
 
+from bench_risk import make_clip
 from raist.config import ModelConfig, TrainConfig
 from raist.data.batch import collate
 from raist.model import RAIST, flops_per_clip

@@ -99,9 +99,9 @@ def run_demo(
     shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
 
     done = _stage("identify risk objects on the test split", log)
-    model, record = load_model(result.best_model)
+    model, model_record = load_model(result.best_model)
     test = splits["test"]
-    delta = float(record.get("delta", risk.delta))  # chosen on the validation split
+    delta = float(model_record.get("delta", risk.delta))  # chosen on the validation split
     log(f"   delta = {delta:.2f} (best validation F1)")
     raist_preds = identify_risk(
         model, test, delta=delta, groups=risk.groups, group_sizes=risk.group_sizes,

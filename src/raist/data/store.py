@@ -9,6 +9,7 @@ finished clip; sharded runs write ``manifest.shard-<i>-of-<n>.jsonl``), ``splits
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,7 @@ class ClipStore:
         ValueError: the folder is not a raist dataset or has an unsupported version.
     """
 
-    def __init__(self, root: str | Path) -> None:
+    def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(

@@ -12,12 +12,15 @@ import dataclasses
 import io
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from raist.config import ModelConfig
 from raist.io import atomic_write
+
+if TYPE_CHECKING:
+    from raist.model import RAIST
 
 MODEL_FORMAT = "raist-model"
 MODEL_FORMAT_VERSION = 1
@@ -87,7 +90,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return {"model_config": ModelConfig(**cfg), "state_dict": state, "record": record}
 
 
-def load_model(path: str | os.PathLike[str]) -> tuple[torch.nn.Module, dict[str, Any]]:
+def load_model(path: str | os.PathLike[str]) -> tuple[RAIST, dict[str, Any]]:
     """Build the network from a checkpoint, in eval mode on the CPU.
 
     Returns:

@@ -108,13 +108,13 @@ class ClipDataModule(L.LightningDataModule):
         self.val_set = ClipDataset(val)
         self.config = config
 
-    def train_dataloader(self) -> DataLoader[Batch]:
+    def train_dataloader(self) -> DataLoader[Clip]:
         """Shuffled, seeded."""
         gen = torch.Generator().manual_seed(self.config.seed)
         return DataLoader(self.train_set, batch_size=self.config.batch_size, shuffle=True,
                           collate_fn=collate, num_workers=self.config.num_workers, generator=gen)
 
-    def val_dataloader(self) -> DataLoader[Batch]:
+    def val_dataloader(self) -> DataLoader[Clip]:
         """In order."""
         return DataLoader(self.val_set, batch_size=self.config.batch_size, shuffle=False,
                           collate_fn=collate, num_workers=self.config.num_workers)
@@ -150,15 +150,19 @@ class RaistModule(L.LightningModule):
         """The plain network's output."""
         return self.model(batch)
 
+    def _weight(self, task: str) -> Tensor | None:
+        weight = getattr(self, f"{task}_class_weight")
+        return weight if isinstance(weight, Tensor) else None
+
     def losses(self, batch: Batch) -> dict[str, Tensor]:
         """Cross-entropy per task and their weighted sum (``"loss"``)."""
         if batch.stop is None or batch.goal is None or batch.cause is None:
             raise ValueError("training batches need labels; got clips without labels")
         out = self.model(batch)
         cfg = self.train_config
-        stop = F.cross_entropy(out.stop_logits, batch.stop, weight=self.stop_class_weight)
-        goal = F.cross_entropy(out.goal_logits, batch.goal, weight=self.goal_class_weight)
-        cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self.cause_class_weight)
+        stop = F.cross_entropy(out.stop_logits, batch.stop, weight=self._weight("stop"))
+        goal = F.cross_entropy(out.goal_logits, batch.goal, weight=self._weight("goal"))
+        cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self._weight("cause"))
         total = cfg.stop_weight * stop + cfg.goal_weight * goal + cfg.cause_weight * cause
         acc = (out.stop_logits.argmax(-1) == batch.stop).float().mean()
         return {"loss": total, "stop_loss": stop, "goal_loss": goal, "cause_loss": cause,
