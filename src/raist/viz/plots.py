@@ -101,4 +101,5 @@ def plot_macc_vs_iou(
     for ax in list(axes.flat)[len(causes):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
     _save(fig, out)
