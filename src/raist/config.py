@@ -76,7 +76,7 @@ class RiskConfig:
 class DemoConfig:
     """``raist demo``: simulate, train, identify and evaluate on a held-out network family."""
 
-    clips: int = 600  # simulated clips in all splits
+    clips: int = 1000  # simulated clips in all splits
     seed: int = 1  # master seed of simulation, training and the random baseline
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes

@@ -14,8 +14,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
                    help="tiny version (about a minute), as the tests run it")
-    p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 360)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 30)")
+    p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 1000)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 25)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
