@@ -41,12 +41,14 @@ def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str])
             "--backbone-weights", "none", "--no-context", "--hidden-dim", "8", "--layers", "1",
             "--epochs", "2", "--batch-size", "4", "--distance-threshold", "20",
             "--position-scale", "0.05", "--position-features", "--counterfactual-training",
+            "--monitor", "val/stop_loss", "--dropout", "0.2", "--weight-decay", "1e-4",
             "--accelerator", "cpu", "--devices", "1"]
     assert main(args) == 0
     assert "best validation loss" in capsys.readouterr().out
     ckpt = read_checkpoint(run / "best.pt")
     cfg, record = ckpt["model_config"], ckpt["record"]
     assert cfg.position_features and cfg.position_scale == 0.05 and cfg.input_dim == 64
+    assert cfg.dropout == 0.2 and record["train_config"]["monitor"] == "val/stop_loss"
     assert record["features"]["backbone"] == "small" and record["n_counterfactual"] > 0
     assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
                  "--out", str(tmp_path / "p.jsonl")]) == 0

@@ -99,6 +99,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--batch-size", type=int, default=t.batch_size,
                    help=f"(default: {t.batch_size})")
     g.add_argument("--lr", type=float, default=t.learning_rate, help="Adam learning rate")
+    g.add_argument("--weight-decay", type=float, default=t.weight_decay, help="Adam L2 penalty")
+    g.add_argument("--dropout", type=float, default=m.dropout, help="dropout before the heads")
+    g.add_argument("--monitor", default=t.monitor, choices=["val/loss", "val/stop_loss"],
+                   help=f"validation loss that picks the best checkpoint (default: {t.monitor})")
     g.add_argument("--class-weighting", action=argparse.BooleanOptionalAction, default=True,
                    help="inverse-frequency class weights (default: on)")
     g.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
@@ -134,13 +138,15 @@ def _run_train(args: argparse.Namespace) -> int:
         hidden_dim=args.hidden_dim, num_layers=args.layers,
         distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
         position_scale=args.position_scale, position_features=args.position_features,
+        dropout=args.dropout,
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
-        counterfactual_training=args.counterfactual_training,
+        counterfactual_training=args.counterfactual_training, weight_decay=args.weight_decay,
+        monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision)
     try:
         store = ClipStore(args.data)
