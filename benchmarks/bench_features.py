@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from common import matmul_gflops
 from raist.data.clip import Clip, Tracks
 from raist.features import (
     ContextEncoder,
@@ -60,16 +61,6 @@ def make_clip(T: int, H: int, W: int, N: int, seed: int = 0) -> Clip:
                     np.zeros((N, T, 3), np.float32))
     K = np.array([[300.0, 0, W / 2], [0, 300.0, H / 2], [0, 0, 1]], np.float32)
     return Clip("bench", K, tracks, np.zeros(T, np.float32), frames=frames)
-
-
-def matmul_gflops(size: int = 1024, iters: int = 10) -> float:
-    """Achieved GFLOP/s of a float32 square matmul loop."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
-    a @ b
-    start = time.perf_counter()
-    for _ in range(iters):
-        a @ b
-    return 2 * size**3 * iters / (time.perf_counter() - start) / 1e9
 
 
 def count_flops(fn: Callable[[], object]) -> int:

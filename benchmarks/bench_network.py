@@ -17,6 +17,7 @@ from collections.abc import Callable
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from common import matmul_gflops
 from raist.config import ModelConfig
 from raist.model import RAIST, flops_per_clip
 
@@ -39,16 +40,6 @@ def make_inputs(B: int, N: int, T: int, D: int, seed: int = 0) -> dict[str, torc
         vulnerable=vulnerable,
         context=torch.randn(B, D, T, generator=gen),
     )
-
-
-def matmul_gflops(size: int = 1024, iters: int = 10) -> float:
-    """Achieved GFLOP/s of a float32 square matmul loop."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
-    a @ b
-    start = time.perf_counter()
-    for _ in range(iters):
-        a @ b
-    return 2 * size**3 * iters / (time.perf_counter() - start) / 1e9
 
 
 def timed(fn: Callable[[], object], iters: int) -> float:

@@ -17,6 +17,7 @@ import time
 import numpy as np
 import torch
 
+from common import matmul_gflops
 from raist.config import ModelConfig
 from raist.data.batch import collate
 from raist.data.clip import Clip, Features, Labels, Tracks
@@ -39,16 +40,6 @@ def make_clip(clip_id: str, N: int, T: int, D: int, rng: np.random.Generator) ->
     K = np.array([[178, 0, 178], [0, 178, 100], [0, 0, 1]], np.float32)
     return Clip(clip_id, K, tracks, np.full(T, 5.0, np.float32),
                 Labels(np.ones(T, np.int64), cause="congestion"), feats)
-
-
-def matmul_gflops(size: int = 1024, iters: int = 10) -> float:
-    """Achieved GFLOP/s of a float32 square matmul loop."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
-    a @ b
-    start = time.perf_counter()
-    for _ in range(iters):
-        a @ b
-    return 2 * size**3 * iters / (time.perf_counter() - start) / 1e9
 
 
 def main() -> None:
