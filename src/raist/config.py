@@ -102,4 +102,6 @@ class DemoConfig:
             parts.append("posfeat")
         if self.counterfactual_training:
             parts.append("cf")
+        if self.distance_threshold != DemoConfig.distance_threshold:
+            parts.append(f"mu{self.distance_threshold:g}")
         return "-".join(parts)

@@ -20,6 +20,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
                    help="nodes carry their own encoded position (default: on)")
+    p.add_argument("--distance-threshold", type=float, default=None,
+                   help="mu [m]: the graph's distance gate (default: 20)")
     p.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
                    default=None, help="train on the simulator's verified removals (default: on)")
     p.set_defaults(func=_run_demo)
@@ -33,11 +35,11 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     cfg = QUICK if args.quick else DemoConfig()
     names = ("clips", "epochs", "seed", "workers", "position_features",
-             "counterfactual_training")
+             "counterfactual_training", "distance_threshold")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
-             if v is False else f"--{k} {v}" for k, v in overrides.items()]
+             if v is False else f"--{k.replace('_', '-')} {v}" for k, v in overrides.items()]
     command = "raist demo" + (" --quick" if args.quick else "") + "".join(
         f" {f}" for f in flags) + (
         f" --out {args.out}" if args.out != "runs/demo" else "")
