@@ -83,7 +83,7 @@ class DemoConfig:
     epochs: int = 25  # training epochs
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
-    distance_threshold: float = 20.0  # mu [m] on the simulated (metric) data
+    distance_threshold: float = 40.0  # mu [m], chosen on validation F1 among 10, 20, 40, 60
     position_scale: float = 0.05  # metres -> units of 20 m before the Fourier mapping
     position_features: bool = True  # nodes also carry their own encoded position
     counterfactual_training: bool = True  # train on the simulator's verified removals too

@@ -21,7 +21,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
                    help="nodes carry their own encoded position (default: on)")
     p.add_argument("--distance-threshold", type=float, default=None,
-                   help="mu [m]: the graph's distance gate (default: 20)")
+                   help="mu [m]: the graph's distance gate (default: 40)")
     p.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
                    default=None, help="train on the simulator's verified removals (default: on)")
     p.set_defaults(func=_run_demo)
