@@ -58,28 +58,12 @@ def recorded_delta(record: dict[str, Any], delta: float | None) -> float:
     return float(record.get("delta", RiskConfig().delta))
 
 
-def identify_clips(
-    ckpt: str | os.PathLike[str],
-    clips: list[Clip],
-    extractor: FeatureExtractor | None = None,
-    risk: RiskConfig | None = None,
-    *,
-    cache_dir: str | os.PathLike[str] | None = None,
-    feature_weights: str | None = None,
-) -> list[RiskPrediction]:
-    """Features (when missing) and two-stage risk identification of ``clips``."""
-    risk = risk or RiskConfig()
+def _load(ckpt: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
+    """The network and its record, or an ``IdentifyError`` naming what is wrong."""
     try:
-        model, record = load_model(ckpt)
+        return load_model(ckpt)
     except CheckpointError as err:
         raise IdentifyError(str(err)) from None
-    if any(c.features is None for c in clips):
-        extractor = extractor or feature_extractor_for(record, cache_dir,
-                                                       feature_weights=feature_weights)
-        clips = extractor.with_features(clips)
-    return identify_risk(model, clips, delta=risk.delta, groups=risk.groups,
-                         group_sizes=risk.group_sizes, group_candidates=risk.group_candidates,
-                         batch_size=risk.batch_size)
 
 
 def identify_dataset(
@@ -103,11 +87,11 @@ def identify_dataset(
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
 
+    model, record = _load(ckpt)
     try:
-        model, record = load_model(ckpt)
         store = ClipStore(data)
         ids = store.ids(split)
-    except (CheckpointError, FileNotFoundError, ValueError, KeyError) as err:
+    except (FileNotFoundError, ValueError, KeyError) as err:
         raise IdentifyError(err.args[0] if err.args else str(err)) from None
     if not ids:
         raise IdentifyError(f"split {split!r} of {data} holds no clips")
@@ -146,17 +130,15 @@ def identify_video(
 
     if Path(out).suffix.lower() != ".mp4":
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
+    model, record = _load(ckpt)  # before decoding, so a bad checkpoint fails at once
+    extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
+    delta = recorded_delta(record, delta)
     try:
         clips = extract_clips(video, config, front.detector, front.tracker, front.depth,
                               intrinsics_file=intrinsics_file)
     except (PerceptionError, ValueError) as err:
         raise IdentifyError(str(err)) from None
-    try:
-        delta = recorded_delta(load_model(ckpt)[1], delta)
-    except CheckpointError as err:
-        raise IdentifyError(str(err)) from None
-    preds = identify_clips(ckpt, clips, risk=RiskConfig(delta=delta, groups=groups),
-                           feature_weights=feature_weights)
+    preds = identify_risk(model, extractor.with_features(clips), delta=delta, groups=groups)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta,
