@@ -34,6 +34,11 @@ class ModelConfig:
     distance_gate: bool = True  # off: every pair of valid nodes may interact
     position_features: bool = False  # on: each node's input also carries gamma(theta(p_i)), so
     # a node knows where it is (in the paper positions enter only through the edge weights)
+    motion_features: bool = False  # on: each node's input also carries its scaled position and
+    # its frame-to-frame displacement relative to the ego (zero where a neighbour frame is absent)
+    readout: str = "mean"  # pooling of the last layer into the heads: "mean" over all valid
+    # (node, frame) entries (ST-GCN's global pooling), "max" over nodes then mean over frames,
+    # or "ego" (the ego node's features, mean over frames)
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,8 @@ class TrainConfig:
     # better): "val/loss" (all tasks) or "val/stop_loss" (the task risk identification uses)
     counterfactual_training: bool = False  # add the simulator's verified interventions as
     # training clips: without a risk object (or group) -> Go; without another agent -> Stop
+    counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch,
+    # the agent redrawn every epoch
     seed: int = 0  # seed of initialisation, shuffling and splits
     num_workers: int = 0  # DataLoader worker processes
     accelerator: str = "auto"  # Lightning accelerator: "cpu", "gpu", "auto"

@@ -54,6 +54,8 @@ def test_small_model_overfits_16_clips():
         {"fourier_mapping": False},
         {"vulnerability_weights": False},
         {"temporal_conv": False, "num_layers": 3},
+        {"motion_features": True},
+        {"motion_features": True, "position_features": True, "readout": "max"},
     ],
 )
 def test_flops_per_clip_matches_torch_counter(overrides):

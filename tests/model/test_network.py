@@ -49,9 +49,10 @@ def test_permuting_agents_permutes_nodes_and_keeps_logits(train):
                                _logits(model.forward_tensors(**inp)), atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("readout", ["mean", "max", "ego"])
 @pytest.mark.parametrize("train", [False, True])
-def test_removing_a_track_equals_masking_its_node(train):
-    model = tiny_model(distance_threshold=30.0)
+def test_removing_a_track_equals_masking_its_node(train, readout):
+    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True)
     clips = [make_clip("a", num_agents=4, seed=1), make_clip("b", num_agents=3, seed=2)]
     for i in range(3):
         full = collate(clips)
@@ -70,8 +71,9 @@ def test_removing_a_track_equals_masking_its_node(train):
         assert not torch.allclose(_logits(full_out), _logits(ref), atol=1e-4)
 
 
-def test_batched_equals_per_clip_with_padding():
-    model = tiny_model(distance_threshold=30.0).eval()
+@pytest.mark.parametrize("readout", ["mean", "max", "ego"])
+def test_batched_equals_per_clip_with_padding(readout):
+    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True).eval()
     clips = [make_clip(f"c{n}", num_agents=n, seed=n) for n in (0, 1, 4, 2)]
     batched = model(collate(clips, num_nodes=7))
     for b, clip in enumerate(clips):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from raist.model.layers import EdgeFunction
@@ -135,3 +136,48 @@ def test_position_features_let_a_node_know_where_it_is():
     assert counter.get_total_flops() == flops_per_clip(aware.config, 5, 5) * 2
     # off (the paper's network): the input is the appearance alone, no projection here
     assert tiny_model(seed=1).input_proj is None
+
+
+def test_motion_features_carry_each_nodes_own_position_and_step():
+    from raist.model.raist import motion_features
+
+    position = torch.zeros(1, 3, 3, 2)  # node 1 at x = 1, 3, 6; absent at frame 1
+    position[0, 0, :, 1] = torch.tensor([1.0, 3.0, 6.0])
+    mask = torch.tensor([[[True, True], [True, False], [True, True]]])
+    got = motion_features(position, mask, scale=0.5)  # (1, T, V, 6)
+    torch.testing.assert_close(got[0, :, 1, 0], torch.tensor([0.5, 1.5, 3.0]))
+    assert torch.count_nonzero(got[0, :, 1, 3:]) == 0  # no frame with a present predecessor
+    mask[0, 1, 1] = True
+    step = motion_features(position, mask, scale=0.5)[0, :, 1, 3]
+    torch.testing.assert_close(step, torch.tensor([0.0, 1.0, 1.5]))
+    assert torch.count_nonzero(motion_features(position, mask, 0.5)[0, :, 0]) == 0  # ego
+
+    inputs = random_inputs()
+    moved = dict(inputs, position=inputs["position"].clone())
+    moved["position"][:, 0, 2:, 3] += 0.5  # node 3 steps sideways at frame 2
+    model = tiny_model(seed=1, motion_features=True).eval()
+    captured = []
+    model.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
+    with torch.no_grad():
+        model.forward_tensors(**inputs)
+        model.forward_tensors(**moved)
+    assert not torch.allclose(captured[0][:, :, 3], captured[1][:, :, 3])
+    torch.testing.assert_close(captured[0][:, :, [0, 1, 2, 4]], captured[1][:, :, [0, 1, 2, 4]])
+
+
+def test_readouts_pool_what_they_name():
+    inputs = random_inputs()
+    outs = {}
+    for readout in ("mean", "max", "ego"):
+        model = tiny_model(seed=2, readout=readout).eval()
+        with torch.no_grad():
+            feats, _ = model.encode(**inputs)
+            outs[readout] = (model.readout(feats, inputs["mask"]), feats)
+    pooled, feats = outs["ego"]
+    torch.testing.assert_close(pooled, feats[..., 0].mean(dim=2))
+    pooled, feats = outs["max"]
+    b = 1
+    torch.testing.assert_close(pooled[b], torch.stack(
+        [feats[b, :, s][:, inputs["mask"][b, s]].amax(dim=1) for s in range(5)], 1).mean(1))
+    with pytest.raises(ValueError, match="readout"):
+        tiny_model(readout="sum")

@@ -92,19 +92,36 @@ def test_fit_rejects_empty_split(tmp_path):
         fit(_clips(2), [], tmp_path, TINY, FAST)
 
 
-def test_counterfactual_clips_follow_the_simulated_interventions():
-    from raist.train.module import counterfactual_clips
+def test_counterfactual_dataset_follows_the_simulated_interventions():
+    from raist.train.module import CounterfactualDataset
 
     clip = make_clip("s", num_agents=4, seed=3)  # Stop, risk object 10
     clip.labels.risk_groups = ((11, 12),)
     go_clip = _clips(1)[0]  # a Go clip gives nothing
-    extra = counterfactual_clips([clip, go_clip], seed=0)
-    by_id = {c.clip_id: c for c in extra}
-    assert set(by_id) == {"s~without-10", "s~without-11-12", "s~without-13"}
-    freed = by_id["s~without-10"]
+    data = CounterfactualDataset([clip, go_clip], seed=0, others_per_clip=2)
+    assert len(data) == 2 + 2 + 2 and data.num_counterfactual == 4
+    items = data.epoch_clips()
+    assert [c.clip_id for c in items[:4]] == ["s", go_clip.clip_id, "s~without-10",
+                                              "s~without-11-12"]
+    freed = items[2]
     assert not freed.labels.is_stop and freed.labels.cause is None
     assert freed.tracks.track_ids.tolist() == [11, 12, 13]
-    assert not by_id["s~without-11-12"].labels.is_stop
-    still = by_id["s~without-13"]
-    assert still.labels.is_stop and still.labels.risk_ids == (10,)
+    assert not items[3].labels.is_stop
+    for still in items[4:]:  # only agent 13 is neither a risk object nor in a group
+        assert still.clip_id == "s~without-13"
+        assert still.labels.is_stop and still.labels.risk_ids == (10,)
     assert clip.labels.is_stop and clip.num_agents == 4  # the original is untouched
+
+
+def test_counterfactual_dataset_redraws_the_other_agent_every_epoch():
+    from raist.train.module import CounterfactualDataset
+
+    clip = make_clip("s", num_agents=6, seed=3)  # risk object 10; others 11..15
+    data = CounterfactualDataset([clip], seed=0, others_per_clip=1)
+    drawn = []
+    for epoch in range(12):
+        data.set_epoch(epoch)
+        drawn.append(data[2].clip_id)
+        assert data[2].clip_id == drawn[-1]  # reproducible within an epoch
+    assert len(set(drawn)) >= 3
+    assert all(int(d.rsplit("-", 1)[1]) in {11, 12, 13, 14, 15} for d in drawn)

@@ -41,6 +41,26 @@ def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueE
     return ValueError(msg + (f"; {fix}" if fix else ""))
 
 
+READOUTS = ("mean", "max", "ego")
+MOTION_DIM = 6  # scaled position (3) and displacement since the previous frame (3)
+
+
+def motion_features(position: Tensor, mask: Tensor, scale: float) -> Tensor:
+    """Each node's scaled position and its displacement since the previous frame.
+
+    The displacement is zero where the node is absent at either frame (and at frame 0), so a
+    node's features depend only on its own track.
+
+    Shape:
+        position (B, 3, T, V), mask (B, T, V) -> (B, T, V, 6).
+    """
+    pos = position.permute(0, 2, 3, 1) * scale  # (B, T, V, 3)
+    both = (mask[:, 1:] & mask[:, :-1])[..., None]  # (B, T-1, V, 1)
+    step = torch.where(both, pos[:, 1:] - pos[:, :-1], 0.0)  # (B, T-1, V, 3)
+    step = torch.cat([torch.zeros_like(pos[:, :1]), step], dim=1)  # (B, T, V, 3)
+    return torch.cat([pos, step], dim=-1)  # (B, T, V, 6)
+
+
 class RAIST(nn.Module):
     """The risk-aware spatio-temporal graph network.
 
@@ -52,10 +72,14 @@ class RAIST(nn.Module):
         super().__init__()
         self.config = config
         dim = config.hidden_dim
+        if config.readout not in READOUTS:
+            raise ValueError(f"ModelConfig.readout: expected one of {READOUTS}, got "
+                             f"{config.readout!r}")
         pos_dim = 2 * config.fourier_features if config.position_features else 0
+        pos_dim += MOTION_DIM if config.motion_features else 0
         self.input_proj = (
             nn.Linear(config.input_dim + pos_dim, dim)
-            if config.input_dim != dim or config.position_features else None
+            if config.input_dim != dim or pos_dim else None
         )
         self.node_theta = nn.Linear(3, config.pos_embed_dim) if config.position_features else None
         self.node_fourier: Tensor
@@ -109,15 +133,28 @@ class RAIST(nn.Module):
             (B, causes); adjacency (B, L, T, V, V).
         """
         features, adjacency = self.encode(appearance, position, mask, vulnerable, context)
-        weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
-        pooled = (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, C)
-        pooled = self.dropout(pooled)
+        pooled = self.dropout(self.readout(features, mask))
         return ModelOutput(
             stop_logits=self.stop_head(pooled),
             goal_logits=self.goal_head(pooled),
             cause_logits=self.cause_head(pooled),
             adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
         )
+
+    def readout(self, features: Tensor, mask: Tensor) -> Tensor:
+        """Pool the last layer's node features into one vector per clip (``config.readout``).
+
+        Shape:
+            features (B, D, T, V), mask (B, T, V) -> (B, D).
+        """
+        if self.config.readout == "ego":
+            return features[..., 0].mean(dim=2)  # (B, D); node 0 exists at every frame
+        if self.config.readout == "max":
+            lowest = torch.finfo(features.dtype).min
+            top = torch.where(mask[:, None], features, lowest).amax(dim=3)  # (B, D, T)
+            return top.mean(dim=2)  # the ego is valid at every frame, so top is finite
+        weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
+        return (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, D)
 
     def encode(
         self,
@@ -148,6 +185,9 @@ class RAIST(nn.Module):
                 pos = position.permute(0, 2, 3, 1) * self.config.position_scale  # (B, T, V, 3)
                 enc = graph.fourier_features(self.node_theta(pos), self.node_fourier)  # (.., 2k)
                 x = torch.cat([x, enc], dim=-1)  # (B, T, V, D_in + 2k)
+            if self.config.motion_features:
+                motion = motion_features(position, mask, self.config.position_scale)
+                x = torch.cat([x, motion], dim=-1)  # (B, T, V, .. + 6)
             x = self.input_proj(x).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
         adjacency: list[Tensor] = []
@@ -222,10 +262,11 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     T, V = num_frames, num_nodes
     D, d, k = config.hidden_dim, config.pos_embed_dim, config.fourier_features
     nodes = T * V
-    if config.position_features:  # theta, 2 pi B theta, then the projection of [a, gamma]
-        macs = nodes * (3 * d + d * k + (config.input_dim + 2 * k) * D)
-    else:
-        macs = nodes * config.input_dim * D if config.input_dim != D else 0
+    extra = (2 * k if config.position_features else 0) + (
+        MOTION_DIM if config.motion_features else 0)  # inputs appended to a_i^t
+    macs = nodes * 3 * d + nodes * d * k if config.position_features else 0  # theta, 2 pi B theta
+    if config.input_dim != D or extra:  # the projection of [a, gamma, motion]
+        macs += nodes * (config.input_dim + extra) * D
     classes = 2 if config.vulnerability_weights else 1
     per_layer = 2 * nodes * D * D  # phi, omega
     per_layer += T * V * V * D  # f_a

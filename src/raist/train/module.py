@@ -48,42 +48,102 @@ def collate_labels(clips: Sequence[Clip]) -> dict[str, np.ndarray]:
     return {"stop": np.array(stop), "goal": np.array(goal), "cause": np.array(cause)}
 
 
-def counterfactual_clips(clips: Sequence[Clip], seed: int = 0) -> list[Clip]:
-    """Interventions whose outcome the simulator verified, as extra labelled training clips.
+def _causal_removals(clip: Clip) -> list[tuple[int, ...]]:
+    """The verified freeing removals of a Stop clip: each risk object, each risk group."""
+    lab = clip.labels
+    if lab is None or not lab.is_stop or not (lab.risk_ids or lab.risk_groups):
+        return []
+    return [(r,) for r in lab.risk_ids] + [tuple(g) for g in lab.risk_groups]
 
-    For every Stop clip with causal risk labels (``risk_ids`` / ``risk_groups``, found by
-    re-simulating the world without each agent): the clip without each risk object, and
-    without each risk group, is a Go clip (the counterfactual branch let the ego go); the clip
-    without one other agent, drawn with ``seed``, is still a Stop clip (no single removal of a
-    non-risk agent freed the ego). Only use this on data whose risk labels are counterfactual.
 
-    Returns:
-        The new clips (ids ``<clip>~without-<ids>``), not including the originals.
+def _freed(clip: Clip, ids: tuple[int, ...]) -> Clip:
+    """``clip`` without the agents ``ids`` of a freeing removal: a Go clip from the key frame."""
+    lab = clip.labels
+    assert lab is not None
+    stimulus = lab.stimulus.copy()
+    stimulus[lab.key_frame:] = STIMULI.index("go")
+    freed = clip.without_tracks(ids)
+    freed.labels = dataclasses.replace(lab, stimulus=stimulus, cause=None, risk_ids=(),
+                                       risk_groups=())
+    freed.clip_id = f"{clip.clip_id}~without-{'-'.join(map(str, ids))}"
+    return freed
+
+
+def _still(clip: Clip, other: int) -> Clip:
+    """``clip`` without one non-causal agent: still a Stop clip."""
+    still = clip.without_tracks([other])
+    still.clip_id = f"{clip.clip_id}~without-{other}"
+    return still
+
+
+def _non_causal(clip: Clip, removals: Sequence[Sequence[int]]) -> list[int]:
+    causal = {i for ids in removals for i in ids}
+    return [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
+
+
+class CounterfactualDataset(Dataset[Clip]):
+    """Training clips plus the simulator's verified interventions, redrawn every epoch.
+
+    Items are, in order: the clips; each clip without each of its risk objects and risk groups
+    (Go: the simulator's counterfactual branch let the ego go); then, for every such clip,
+    ``others_per_clip`` copies without one non-causal agent (Stop: no single removal of a
+    non-risk agent freed the ego), the agent drawn from ``(seed, epoch, item)``. So over the
+    epochs the network sees most single removals of the non-causal agents, not one fixed
+    removal, while an epoch stays the same length. Only use this on data whose risk labels are
+    counterfactual. Call ``set_epoch`` before each epoch
+    (``CounterfactualEpochs`` does it); the draws are reproducible for a given epoch.
     """
-    rng = np.random.default_rng(seed)
-    go = STIMULI.index("go")
-    out: list[Clip] = []
-    for clip in clips:
-        lab = clip.labels
-        if lab is None or not lab.is_stop or not (lab.risk_ids or lab.risk_groups):
-            continue
-        removals = [(r,) for r in lab.risk_ids] + [tuple(g) for g in lab.risk_groups]
-        for ids in removals:
-            stimulus = lab.stimulus.copy()
-            stimulus[lab.key_frame:] = go
-            freed = clip.without_tracks(ids)
-            freed.labels = dataclasses.replace(lab, stimulus=stimulus, cause=None, risk_ids=(),
-                                               risk_groups=())
-            freed.clip_id = f"{clip.clip_id}~without-{'-'.join(map(str, ids))}"
-            out.append(freed)
-        causal = {i for ids in removals for i in ids}
-        others = [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
-        if others:
-            other = int(rng.choice(others))
-            still = clip.without_tracks([other])
-            still.clip_id = f"{clip.clip_id}~without-{other}"
-            out.append(still)
-    return out
+
+    def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1) -> None:
+        self.clips = list(clips)
+        self.seed = seed
+        self.epoch = 0
+        self.freed: list[tuple[int, tuple[int, ...]]] = []  # (clip index, removed ids)
+        self.others: list[tuple[int, list[int]]] = []  # (clip index, candidate ids)
+        for index, clip in enumerate(self.clips):
+            removals = _causal_removals(clip)
+            self.freed.extend((index, ids) for ids in removals)
+            candidates = _non_causal(clip, removals) if removals else []
+            if candidates:
+                self.others.extend((index, candidates) for _ in range(others_per_clip))
+
+    @property
+    def num_counterfactual(self) -> int:
+        """Intervened clips per epoch."""
+        return len(self.freed) + len(self.others)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Redraw the non-causal removals for ``epoch``."""
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.clips) + self.num_counterfactual
+
+    def epoch_clips(self) -> list[Clip]:
+        """All items of the current epoch, built (e.g. to count labels)."""
+        return [self[i] for i in range(len(self))]
+
+    def __getitem__(self, item: int) -> Clip:
+        n, m = len(self.clips), len(self.freed)
+        if item < n:
+            return self.clips[item]
+        if item < n + m:
+            index, ids = self.freed[item - n]
+            return _freed(self.clips[index], ids)
+        index, candidates = self.others[item - n - m]
+        rng = np.random.default_rng((self.seed, self.epoch, item))
+        return _still(self.clips[index], int(rng.choice(candidates)))
+
+
+class CounterfactualEpochs(L.Callback):
+    """Tells a ``CounterfactualDataset`` training set which epoch starts."""
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Set the epoch of the data module's training set."""
+        data = getattr(trainer, "datamodule", None)
+        train_set = getattr(data, "train_set", None)
+        if isinstance(train_set, CounterfactualDataset):
+            train_set.set_epoch(trainer.current_epoch)
 
 
 class ClipDataset(Dataset[Clip]):
@@ -102,9 +162,12 @@ class ClipDataset(Dataset[Clip]):
 class ClipDataModule(L.LightningDataModule):
     """Train and validation loaders that collate clips into padded batches."""
 
-    def __init__(self, train: Sequence[Clip], val: Sequence[Clip], config: TrainConfig) -> None:
+    def __init__(
+        self, train: Sequence[Clip] | Dataset[Clip], val: Sequence[Clip], config: TrainConfig
+    ) -> None:
         super().__init__()
-        self.train_set = ClipDataset(train)
+        self.train_set: Dataset[Clip] = (
+            train if isinstance(train, Dataset) else ClipDataset(train))
         self.val_set = ClipDataset(val)
         self.config = config
 

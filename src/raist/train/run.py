@@ -18,8 +18,9 @@ from raist.io import write_json
 from raist.train.checkpoint import save_model
 from raist.train.module import (
     ClipDataModule,
+    CounterfactualDataset,
+    CounterfactualEpochs,
     class_weights,
-    counterfactual_clips,
     module_from_configs,
 )
 
@@ -96,13 +97,16 @@ def fit(
     L.seed_everything(train_config.seed, workers=True, verbose=False)
     record = dict(record or {})
     record.update(n_train=len(train_clips), n_val=len(val_clips))
+    train_set: list[Clip] | CounterfactualDataset = list(train_clips)
+    labelled: list[Clip] = list(train_clips)
     if train_config.counterfactual_training:
-        extra = counterfactual_clips(train_clips, seed=train_config.seed)
-        record["n_counterfactual"] = len(extra)
-        train_clips = [*train_clips, *extra]
+        train_set = CounterfactualDataset(train_clips, seed=train_config.seed,
+                                          others_per_clip=train_config.counterfactual_others)
+        record["n_counterfactual"] = train_set.num_counterfactual
+        labelled = train_set.epoch_clips()
     module = module_from_configs(model_config, train_config,
-                                 class_weights(train_clips, model_config), record)
-    data = ClipDataModule(train_clips, val_clips, train_config)
+                                 class_weights(labelled, model_config), record)
+    data = ClipDataModule(train_set, val_clips, train_config)
     ckpt_dir = out / "checkpoints"
     best_cb = L.pytorch.callbacks.ModelCheckpoint(
         dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor=train_config.monitor, mode="min",
@@ -125,7 +129,7 @@ def fit(
         strategy=train_config.strategy,
         precision=train_config.precision,  # type: ignore[arg-type]
         logger=loggers,
-        callbacks=[best_cb],
+        callbacks=[best_cb, CounterfactualEpochs()],
         enable_progress_bar=train_config.progress_bar,
         enable_model_summary=False,
         log_every_n_steps=1,
@@ -145,7 +149,7 @@ def fit(
         best_val_loss=best_loss,
         epochs_run=int(trainer.current_epoch),
         seconds=seconds,
-        clips_per_second=len(train_clips) * max(1, trainer.current_epoch) / max(seconds, 1e-9),
+        clips_per_second=len(labelled) * max(1, trainer.current_epoch) / max(seconds, 1e-9),
     )
     if trainer.is_global_zero:
         state = torch.load(best_path, map_location="cpu", weights_only=True)
