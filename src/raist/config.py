@@ -38,7 +38,8 @@ class ModelConfig:
     # its frame-to-frame displacement relative to the ego (zero where a neighbour frame is absent)
     readout: str = "mean"  # pooling of the last layer into the heads: "mean" over all valid
     # (node, frame) entries (ST-GCN's global pooling), "max" over nodes then mean over frames,
-    # or "ego" (the ego node's features, mean over frames)
+    # "ego" (the ego node's features, mean over frames) or "last" (mean over the nodes valid
+    # at the last frame, the key frame of a clip)
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ def test_permuting_agents_permutes_nodes_and_keeps_logits(train):
                                _logits(model.forward_tensors(**inp)), atol=1e-5, rtol=1e-5)
 
 
-@pytest.mark.parametrize("readout", ["mean", "max", "ego"])
+@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last"])
 @pytest.mark.parametrize("train", [False, True])
 def test_removing_a_track_equals_masking_its_node(train, readout):
     model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True)
@@ -71,7 +71,7 @@ def test_removing_a_track_equals_masking_its_node(train, readout):
         assert not torch.allclose(_logits(full_out), _logits(ref), atol=1e-4)
 
 
-@pytest.mark.parametrize("readout", ["mean", "max", "ego"])
+@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last"])
 def test_batched_equals_per_clip_with_padding(readout):
     model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True).eval()
     clips = [make_clip(f"c{n}", num_agents=n, seed=n) for n in (0, 1, 4, 2)]

@@ -168,7 +168,7 @@ def test_motion_features_carry_each_nodes_own_position_and_step():
 def test_readouts_pool_what_they_name():
     inputs = random_inputs()
     outs = {}
-    for readout in ("mean", "max", "ego"):
+    for readout in ("mean", "max", "ego", "last"):
         model = tiny_model(seed=2, readout=readout).eval()
         with torch.no_grad():
             feats, _ = model.encode(**inputs)
@@ -179,5 +179,9 @@ def test_readouts_pool_what_they_name():
     b = 1
     torch.testing.assert_close(pooled[b], torch.stack(
         [feats[b, :, s][:, inputs["mask"][b, s]].amax(dim=1) for s in range(5)], 1).mean(1))
+    pooled, feats = outs["last"]
+    torch.testing.assert_close(pooled[b], feats[b, :, -1][:, inputs["mask"][b, -1]].mean(1))
+    pooled, feats = outs["mean"]
+    torch.testing.assert_close(pooled[b], feats[b].permute(1, 2, 0)[inputs["mask"][b]].mean(0))
     with pytest.raises(ValueError, match="readout"):
         tiny_model(readout="sum")

@@ -41,7 +41,7 @@ def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueE
     return ValueError(msg + (f"; {fix}" if fix else ""))
 
 
-READOUTS = ("mean", "max", "ego")
+READOUTS = ("mean", "max", "ego", "last")
 MOTION_DIM = 6  # scaled position (3) and displacement since the previous frame (3)
 
 
@@ -149,6 +149,9 @@ class RAIST(nn.Module):
         """
         if self.config.readout == "ego":
             return features[..., 0].mean(dim=2)  # (B, D); node 0 exists at every frame
+        if self.config.readout == "last":  # the nodes at the last frame (the key frame)
+            weight = mask[:, None, -1].to(features.dtype)  # (B, 1, V); the ego is always valid
+            return (features[:, :, -1] * weight).sum(dim=2) / weight.sum(dim=2)  # (B, D)
         if self.config.readout == "max":
             lowest = torch.finfo(features.dtype).min
             top = torch.where(mask[:, None], features, lowest).amax(dim=3)  # (B, D, T)
