@@ -6,9 +6,10 @@ risk object is the track whose removal makes Go most likely,
 
 Removing track i is done by masking its node (``mask[:, :, i] = False``), which the network
 guarantees to be exactly the same as rebuilding the clip without the track; so all removals of
-a clip are rows of one batched forward. Risk groups: the agents that interact most strongly
-with the ego node in the last layer's graph are the candidates, and every subset of the given
-sizes is removed in one manipulation (also batched).
+a clip are rows of one batched forward, and those rows reuse what the masking leaves unchanged
+from the forward of the full clip (``raist.model.reuse``). Risk groups: the agents that interact
+most strongly with the ego node in the last layer's graph are the candidates, and every subset
+of the given sizes is removed in one manipulation (also batched).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from torch import Tensor, nn
 
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
-from raist.model import RAIST
+from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
 #: ``RiskPrediction.method`` of the network's identifications.
@@ -141,11 +142,13 @@ def identify_risk(
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
-    Stage 1 runs the clips in batches of ``batch_size`` and keeps P(Stop) and the last layer's
-    G. Stage 2 scores every single-track removal of every clip and, for fired clips with
-    ``groups``, every subset of sizes ``group_sizes`` of the ``group_candidates`` agents with
-    the largest ``sum_t G_t(0, j) + G_t(j, 0)``; all these removals run as rows of batched
-    forwards of at most ``batch_size`` rows.
+    Clips go in chunks of ``batch_size``. Stage 1 runs a chunk and keeps P(Stop) and the last
+    layer's G. Stage 2 scores every single-track removal of every clip and, for fired clips
+    with ``groups``, every subset of sizes ``group_sizes`` of the ``group_candidates`` agents
+    with the largest ``sum_t G_t(0, j) + G_t(j, 0)``; all these removals run as rows of batched
+    forwards of at most ``batch_size`` rows, which reuse the removal-invariant terms of the
+    stage-1 forward (``raist.model.reuse``: the first layer's phi, omega and W^a products and
+    every layer's positional terms are computed once per clip).
 
     Args:
         model: the network (run in eval mode without gradients; its mode is restored).
@@ -154,7 +157,7 @@ def identify_risk(
         groups: also try risk groups on fired clips.
         group_sizes: sizes of the groups tried (sizes below 2 are ignored).
         group_candidates: how many of the strongest ego interactions form the groups.
-        batch_size: rows per forward pass.
+        batch_size: clips per stage-1 forward and rows per stage-2 forward.
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
@@ -164,19 +167,25 @@ def identify_risk(
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    device = _device(model)
-    p_stop: list[float] = []
-    strength: list[Tensor] = []  # per clip (V_c,) interaction with the ego node
-    with _inference(model):
-        for start in range(0, len(clips), batch_size):
-            chunk = clips[start : start + batch_size]
-            batch = collate(chunk).to(device)
-            out = model(batch, return_adjacency=True)
-            assert out.adjacency is not None
-            last = out.adjacency[:, -1]  # (b, T, V, V)
-            ego = (last[:, :, 0, :] + last[:, :, :, 0]).sum(dim=1)  # (b, V)
-            p_stop.extend(torch.softmax(out.stop_logits, dim=1)[:, 1].cpu().tolist())
-            strength.extend(ego[b].cpu() for b in range(len(chunk)))
+    results: list[RiskPrediction] = []
+    for start in range(0, len(clips), batch_size):
+        results.extend(_identify_chunk(model, clips[start : start + batch_size], delta, groups,
+                                       group_sizes, group_candidates, batch_size))
+    return results
+
+
+def _identify_chunk(
+    model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
+    group_sizes: Sequence[int], group_candidates: int, batch_size: int,
+) -> list[RiskPrediction]:
+    """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
+    batch = collate(clips).to(_device(model))
+    with _inference(model), reuse.recording(model) as terms:
+        out = model(batch, return_adjacency=True)
+    assert out.adjacency is not None
+    last = out.adjacency[:, -1]  # (b, T, V, V)
+    strength = (last[:, :, 0, :] + last[:, :, :, 0]).sum(dim=1).cpu()  # (b, V) ego interaction
+    p_stop = torch.softmax(out.stop_logits, dim=1)[:, 1].cpu().tolist()
 
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
@@ -185,7 +194,13 @@ def identify_risk(
         if groups and p_stop[c] >= delta:
             jobs.extend((c, combo, True) for combo in _group_removals(
                 strength[c], clip.num_agents, group_sizes, group_candidates))
-    go = _score_jobs(model, clips, jobs, batch_size)
+    go: list[float] = []
+    with _inference(model):
+        for start in range(0, len(jobs), batch_size):
+            part = jobs[start : start + batch_size]
+            rows = torch.tensor([c for c, _, _ in part], device=batch.mask.device)
+            with reuse.reusing(model, terms, rows):
+                go.extend(_go_probability(model, batch, rows, [n for _, n, _ in part]).tolist())
 
     results = []
     for c, clip in enumerate(clips):
@@ -208,21 +223,3 @@ def identify_risk(
             clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop[c], scores=scores,
             risk_id=risk_id, risk_box=risk_box, groups=tuple(tried), key_frame=clip.key_frame))
     return results
-
-
-def _score_jobs(
-    model: RAIST, clips: Sequence[Clip], jobs: Sequence[tuple[int, tuple[int, ...], bool]],
-    batch_size: int,
-) -> list[float]:
-    """P(Go) of each removal job, in batched forwards of at most ``batch_size`` rows."""
-    device = _device(model)
-    go: list[float] = []
-    with _inference(model):
-        for start in range(0, len(jobs), batch_size):
-            part = jobs[start : start + batch_size]
-            used = sorted({c for c, _, _ in part})
-            local = {c: i for i, c in enumerate(used)}
-            batch = collate([clips[c] for c in used]).to(device)
-            rows = torch.tensor([local[c] for c, _, _ in part], device=device)
-            go.extend(_go_probability(model, batch, rows, [n for _, n, _ in part]).cpu().tolist())
-    return go
