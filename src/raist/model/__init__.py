@@ -1,7 +1,8 @@
 """raist.model: the RAIST network (paper Sec. III-C).
 
 ``graph`` holds the pure edge functions, ``layers`` the ST-GCN layer and masked batch norm,
-``raist`` the network, its output and its analytic FLOP count.
+``raist`` the network, its output and its analytic FLOP count, ``reuse`` forwards of clips
+with nodes masked out that reuse the forward of the full clips.
 """
 
 from raist.model.layers import EdgeFunction, MaskedBatchNorm, NodeTemporalConv, STGCNLayer

@@ -10,7 +10,7 @@ back channels-last without a copy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -219,6 +219,48 @@ class NodeTemporalConv(nn.Module):
         return out.view(B, T, V, C)
 
 
+    def at_rows(self, x: Tensor, rows: Tensor, vulnerable: Tensor) -> Tensor:
+        """The convolution at some (node, frame) entries only.
+
+        Args:
+            x: the features.
+            rows: flat indices ``(b T + t) V + v`` of the entries to compute.
+            vulnerable: the nodes' classes.
+
+        Shape:
+            x (B, T, V, C), rows (M,), vulnerable (B, V) -> (M, C).
+        """
+        B, T, V, C = x.shape
+        flat = x.reshape(B * T * V, C)
+        kernel = self.convs[0].kernel_size[0]
+        shifts = torch.arange(kernel, device=x.device) - kernel // 2  # (tau,)
+        source = ((rows // V) % T)[:, None] + shifts  # (M, tau) the frame each tap reads
+        outside = (source < 0) | (source >= T)  # (M, tau): taps in the zero padding
+        taps = rows[:, None] + torch.where(outside, 0, shifts * V)  # (M, tau) rows read
+        stacked = flat.index_select(0, taps.reshape(-1)).view(-1, kernel, C)  # (M, tau, C)
+        stacked[outside] = 0.0
+        stacked = stacked.view(-1, kernel * C)  # (M, tau C)
+        if len(self.convs) == 1:
+            return _taps_linear(stacked, self.convs[0])
+        out = x.new_empty(rows.shape[0], C)
+        node_class = vulnerable.reshape(-1)[(rows // (T * V)) * V + rows % V]  # (M,)
+        for conv, picked in zip(self.convs, (~node_class, node_class), strict=True):
+            at = torch.nonzero(picked).flatten()  # (m,)
+            if at.numel():
+                out.index_copy_(0, at, _taps_linear(stacked.index_select(0, at), conv))
+        return out
+
+
+def _taps_linear(stacked: Tensor, conv: nn.Conv1d) -> Tensor:
+    """``conv`` applied to rows that hold the tau frames it reads side by side.
+
+    Shape:
+        stacked (M, tau C_in) -> (M, C_out).
+    """
+    weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)  # (C_out, tau C_in)
+    return F.linear(stacked, weight, conv.bias)
+
+
 def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
     """``conv`` along dim 1 (the frames) of channels-last features, as a product over the taps.
 
@@ -246,44 +288,41 @@ def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
 
 
 @dataclass
-class LayerTerms:
-    """The terms of one layer's graph that do not depend on which nodes are masked out.
+class LayerReference:
+    """One layer's tensors on full clips, reused by forwards of the clips with nodes masked out.
 
-    z (the positional logit) and the distance gate of a pair depend only on the two nodes'
-    positions and classes. f_a and X W^a depend on the layer's input features, which, for the
-    first layer, are computed per node from that node's own inputs. So after masking nodes out
-    of a clip (removing tracks), the terms of the full clip are still exact at every pair that
-    stays valid, and the masked pairs are cut by the edge mask.
+    Masking nodes out of a clip (removing tracks) leaves the positional logit z and the distance
+    gate of every remaining pair unchanged, and a (node, frame) entry's projections, G row, and
+    output change only where the masking reaches it through the graph and the temporal
+    convolution. ``STGCNLayer.forward`` with a reference recomputes those entries and copies
+    the rest from the reference (see there).
 
     Shapes:
+        mask: (B, T, V) the full clips' mask.
         position_logit: (B, T, V, V) z = W_p gamma(theta_i + theta_j) + b_p.
         gate: (B, T, V, V) bool, the distance gate; None without ``distance_gate``.
-        appearance_logit: (B, T, V, V) f_a, or None (computed from the layer's input).
-        messages: (B, T, V, C) X W^a, or None (computed from the layer's input).
+        inputs: (B, T, V, C) the layer's input X.
+        projected: (B, T, V, 3D) [phi(X), omega(X), X W^a].
+        outputs: (B, T, V, C) the layer's output.
     """
 
+    mask: Tensor
     position_logit: Tensor
     gate: Tensor | None
-    appearance_logit: Tensor | None = None
-    messages: Tensor | None = None
+    inputs: Tensor
+    projected: Tensor
+    outputs: Tensor
 
-    def select(self, rows: Tensor) -> LayerTerms:
-        """The terms of batch rows ``rows`` (repeats allowed).
+    def select(self, rows: Tensor) -> LayerReference:
+        """The reference of batch rows ``rows`` (repeats allowed), as new tensors.
 
         Shape:
-            rows (R,) -> every term with batch size R.
+            rows (R,) -> every tensor with batch size R.
         """
-        def pick(t: Tensor | None) -> Tensor | None:
-            return None if t is None else t.index_select(0, rows)
-
-        position_logit = pick(self.position_logit)
-        assert position_logit is not None
-        return LayerTerms(position_logit, pick(self.gate), pick(self.appearance_logit),
-                          pick(self.messages))
-
-    def positional(self) -> LayerTerms:
-        """Only the terms that depend on positions and classes (for layers after the first)."""
-        return replace(self, appearance_logit=None, messages=None)
+        gate = None if self.gate is None else self.gate.index_select(0, rows)
+        return LayerReference(*(t.index_select(0, rows) for t in (
+            self.mask, self.position_logit)), gate, *(t.index_select(0, rows) for t in (
+                self.inputs, self.projected, self.outputs)))
 
 
 class STGCNLayer(nn.Module):
@@ -307,43 +346,23 @@ class STGCNLayer(nn.Module):
         self.temporal = NodeTemporalConv(channels, kernel, config.vulnerability_weights)
         self.norm = MaskedBatchNorm(channels)
 
-    def project(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """phi(X), omega(X) and X W^a as one matrix product.
+    def project(self, x: Tensor) -> Tensor:
+        """[phi(X), omega(X), X W^a] as one matrix product.
 
         Shape:
-            x (B, T, V, C) -> (B, T, V, D) each (views of one (B, T, V, 3D) tensor).
+            x (..., C) -> (..., 3D).
         """
         phi, omega = self.edge.phi, self.edge.omega
         weight = torch.cat([phi.weight, omega.weight, self.spatial.weight])  # (3D, C)
-        out = F.linear(x, weight)  # (B, T, V, 3D); the biases are added in place below
-        q_dim, k_dim = phi.out_features, omega.out_features
-        out[..., : q_dim + k_dim] += torch.cat([phi.bias, omega.bias])
-        query = out[..., :q_dim]
-        key = out[..., q_dim : q_dim + k_dim]
-        messages = out[..., q_dim + k_dim :]
-        return query, key, messages
+        out = F.linear(x, weight)  # (..., 3D); the biases are added in place below
+        out[..., : phi.out_features + omega.out_features] += torch.cat([phi.bias, omega.bias])
+        return out
 
-    def terms(
-        self, x: Tensor, position: Tensor, vulnerable: Tensor, known: LayerTerms | None = None
-    ) -> LayerTerms:
-        """The layer's ``LayerTerms`` for input ``x``; the terms in ``known`` are not recomputed.
-
-        Shape:
-            x (B, C, T, V), position (B, 3, T, V), vulnerable (B, V) -> ``LayerTerms`` of B.
-        """
-        return self._terms(x.permute(0, 2, 3, 1).contiguous(), position, vulnerable, known)
-
-    def _terms(
-        self, x: Tensor, position: Tensor, vulnerable: Tensor, known: LayerTerms | None
-    ) -> LayerTerms:
-        """``terms`` with ``x`` channels-last (B, T, V, C)."""
-        if known is None:
-            known = LayerTerms(*self.edge.position_terms(position, vulnerable))
-        if known.appearance_logit is None or known.messages is None:
-            query, key, messages = self.project(x)  # (B, T, V, D) each
-            f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
-            known = replace(known, appearance_logit=f_a, messages=messages)
-        return known
+    def _split(self, projected: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """phi(X), omega(X), X W^a: views of ``project``'s (..., 3D) result."""
+        q_dim, k_dim = self.edge.phi.out_features, self.edge.omega.out_features
+        return (projected[..., :q_dim], projected[..., q_dim : q_dim + k_dim],
+                projected[..., q_dim + k_dim :])
 
     def forward(
         self,
@@ -351,20 +370,84 @@ class STGCNLayer(nn.Module):
         position: Tensor,
         mask: Tensor,
         vulnerable: Tensor,
-        terms: LayerTerms | None = None,
+        reference: LayerReference | None = None,
+        record: list[LayerReference] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Apply the layer; returns the new features and the G it used.
 
-        ``terms`` (optional) are this layer's ``LayerTerms`` computed before: what they hold
-        is reused instead of recomputed from ``x``, e.g. the full clip's terms for clips with
-        nodes masked out (see ``raist.model.reuse``).
+        Args:
+            x: node features.
+            position: node positions.
+            mask: (node, frame) entries present.
+            vulnerable: node classes.
+            reference: the layer's tensors on the same clips before nodes were masked out
+                (eval mode only), made for this batch by ``LayerReference.select``: the
+                entries the masking cannot reach are copied from it instead of recomputed
+                (``raist.model.reuse``), and its tensors become this forward's buffers. Row b
+                of the batch must equal the reference's row b except for ``mask``, which may
+                only drop entries.
+            record: if given, this forward's ``LayerReference`` is appended to it.
         """
+        if reference is not None:
+            return self._forward_from(reference, x, mask, vulnerable)
         x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C); a view after a layer
-        terms = self._terms(x_last, position, vulnerable, terms)
-        assert terms.appearance_logit is not None and terms.messages is not None
-        adjacency = edge_graph(terms.appearance_logit, terms.position_logit, terms.gate, mask)
+        z, gate = self.edge.position_terms(position, vulnerable)  # (B, T, V, V) each
+        projected = self.project(x_last)  # (B, T, V, 3D)
+        query, key, messages = self._split(projected)  # (B, T, V, D) each
+        adjacency = edge_graph(graph.appearance_relation(query, key), z, gate, mask)
         # rows of G are zero for absent entries, so X' is already zero there
-        spatial = torch.matmul(adjacency, terms.messages).relu_()  # (B, T, V, C)
+        spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
         out = self.temporal.channels_last(spatial, vulnerable).add_(x_last).relu_()
         out = self.norm.channels_last(out, mask)  # norm zeroes absent entries
+        if record is not None:
+            record.append(LayerReference(mask, z, gate, x_last, projected, out))
         return out.permute(0, 3, 1, 2), adjacency  # (B, C, T, V) view of (B, T, V, C)
+
+    def _forward_from(
+        self, ref: LayerReference, x: Tensor, mask: Tensor, vulnerable: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """``forward`` that recomputes only what differs from ``ref`` (see ``forward``).
+
+        An entry's projections differ only where its input or mask differ ("changed"); its
+        G row, and so X', only where it changed or has an edge (in the reference) to a changed
+        node at that frame; its output only where X' differs within the temporal kernel, or
+        its input changed. Everything else is the reference's. G and X' are computed in full
+        (they are cheap); the projections and the convolution only at the entries that differ,
+        or at all entries when most of them differ.
+        """
+        if self.training:
+            raise ValueError("STGCNLayer: a reference is for eval mode (per-entry batch norm)")
+        x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
+        B, T, V, C = x_last.shape
+        changed = (mask != ref.mask) | (x_last != ref.inputs).any(dim=-1)  # (B, T, V)
+        rows = torch.nonzero(changed.view(-1)).flatten()  # (n,) flat (b T + t) V + v
+        if 2 * rows.numel() > changed.numel():  # most entries changed: project them all
+            projected = self.project(x_last)  # (B, T, V, 3D)
+        else:
+            projected = ref.projected  # (B, T, V, 3D), a copy owned by this call
+            flat = projected.view(B * T * V, -1)
+            flat.index_copy_(0, rows, self.project(x_last.view(B * T * V, C).index_select(0, rows)))
+        query, key, messages = self._split(projected)  # (B, T, V, D) each
+        f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
+        adjacency = edge_graph(f_a, ref.position_logit, ref.gate, mask)
+        spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
+        ref_edges = graph.pair_mask(ref.mask) & (ref.position_logit > 0)  # (B, T, V, V)
+        if ref.gate is not None:
+            ref_edges = ref_edges & ref.gate
+        moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
+        reach = self.temporal.convs[0].kernel_size[0] // 2
+        touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
+        for s in range(1, min(reach, T - 1) + 1):
+            touched[:, s:] |= moved[:, :-s]
+            touched[:, :-s] |= moved[:, s:]
+        rows = torch.nonzero(touched.view(-1)).flatten()  # (m,)
+        if 2 * rows.numel() > touched.numel():  # most outputs differ: compute them all
+            out = self.temporal.channels_last(spatial, vulnerable).add_(x_last).relu_()
+            return self.norm.channels_last(out, mask).permute(0, 3, 1, 2), adjacency
+        out = ref.outputs  # (B, T, V, C), a copy owned by this call
+        if rows.numel():
+            conv = self.temporal.at_rows(spatial, rows, vulnerable)  # (m, C)
+            res = conv.add_(x_last.view(B * T * V, C).index_select(0, rows)).relu_()
+            res = self.norm.channels_last(res.view(-1, 1, 1, C), mask.view(-1)[rows].view(-1, 1, 1))
+            out.view(B * T * V, C).index_copy_(0, rows, res.view(-1, C))
+        return out.permute(0, 3, 1, 2), adjacency

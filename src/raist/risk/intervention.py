@@ -6,10 +6,10 @@ risk object is the track whose removal makes Go most likely,
 
 Removing track i is done by masking its node (``mask[:, :, i] = False``), which the network
 guarantees to be exactly the same as rebuilding the clip without the track; so all removals of
-a clip are rows of one batched forward, and those rows reuse what the masking leaves unchanged
-from the forward of the full clip (``raist.model.reuse``). Risk groups: the agents that interact
-most strongly with the ego node in the last layer's graph are the candidates, and every subset
-of the given sizes is removed in one manipulation (also batched).
+a clip are rows of one batched forward, and those rows reuse the forward of the full clip
+wherever the masking does not reach (``raist.model.reuse``). Risk groups: the agents that
+interact most strongly with the ego node in the last layer's graph are the candidates, and
+every subset of the given sizes is removed in one manipulation (also batched).
 """
 
 from __future__ import annotations
@@ -146,9 +146,11 @@ def identify_risk(
     layer's G. Stage 2 scores every single-track removal of every clip and, for fired clips
     with ``groups``, every subset of sizes ``group_sizes`` of the ``group_candidates`` agents
     with the largest ``sum_t G_t(0, j) + G_t(j, 0)``; all these removals run as rows of batched
-    forwards of at most ``batch_size`` rows, which reuse the removal-invariant terms of the
-    stage-1 forward (``raist.model.reuse``: the first layer's phi, omega and W^a products and
-    every layer's positional terms are computed once per clip).
+    forwards of at most ``batch_size`` rows. These reuse the stage-1 forward
+    (``raist.model.reuse``): each layer recomputes its products only at the (node, frame)
+    entries that the removal reaches through the graph and the temporal convolution and copies
+    the rest, so the stage-1 layer tensors of a chunk are kept for stage 2 (about 13 T V D
+    floats per clip).
 
     Args:
         model: the network (run in eval mode without gradients; its mode is restored).
