@@ -10,7 +10,7 @@ back channels-last without a copy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -215,7 +215,7 @@ class NodeTemporalConv(nn.Module):
                 continue
             index = ((b[:, None] * T + frames) * V + v[:, None]).reshape(-1)  # (n*T,)
             grouped = rows.index_select(0, index).view(-1, T, C)  # (n, T, C): node by node
-            out.index_copy_(0, index, _convolve_frames(grouped, conv).view(-1, C))
+            out.index_copy_(0, index, _convolve_frames(grouped, conv).reshape(-1, C))
         return out.view(B, T, V, C)
 
 
@@ -266,12 +266,17 @@ def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
 
     ``conv(x)[t] = b + sum_j W_j x[t + j - tau // 2]`` (zero outside the clip): one product
     ``x (C) -> [W_0 x, ..., W_{tau-1} x]`` per entry, then each tap's slice shifted along T and
-    added.
+    added. With gradients the ``nn.Conv1d`` runs on the nodes' (C, T) sequences instead.
 
     Shape:
         x (n, T, ..., C) -> (n, T, ..., C).
     """
     kernel, channels = conv.kernel_size[0], conv.out_channels
+    if torch.is_grad_enabled() and (x.requires_grad or conv.weight.requires_grad):
+        # for autograd the Conv1d itself, whose backward needs no slicing of the taps
+        seq = x.movedim(1, -1)  # (n, ..., C, T)
+        out = conv(seq.reshape(-1, *seq.shape[-2:]))  # (n ..., C, T)
+        return out.view(*seq.shape[:-2], channels, -1).movedim(-1, 1)  # (n, T, ..., C)
     mid = kernel // 2
     weight = conv.weight.permute(2, 0, 1).reshape(kernel * channels, -1)  # (tau C_out, C_in)
     taps = F.linear(x, weight)  # (n, T, ..., tau C_out)
@@ -304,6 +309,8 @@ class LayerReference:
         inputs: (B, T, V, C) the layer's input X.
         projected: (B, T, V, 3D) [phi(X), omega(X), X W^a].
         outputs: (B, T, V, C) the layer's output.
+        rows: (R,) the reference row of each row of the batch it is used for (``select``);
+            None: row b is row b.
     """
 
     mask: Tensor
@@ -312,17 +319,26 @@ class LayerReference:
     inputs: Tensor
     projected: Tensor
     outputs: Tensor
+    rows: Tensor | None = None
 
     def select(self, rows: Tensor) -> LayerReference:
-        """The reference of batch rows ``rows`` (repeats allowed), as new tensors.
+        """The reference for a batch whose row r is reference row ``rows[r]`` (repeats allowed).
 
         Shape:
-            rows (R,) -> every tensor with batch size R.
+            rows (R,).
         """
-        gate = None if self.gate is None else self.gate.index_select(0, rows)
-        return LayerReference(*(t.index_select(0, rows) for t in (
-            self.mask, self.position_logit)), gate, *(t.index_select(0, rows) for t in (
-                self.inputs, self.projected, self.outputs)))
+        return replace(self, rows=rows if self.rows is None else self.rows.index_select(0, rows))
+
+    def take(self, name: str) -> Tensor:
+        """A new tensor holding the field ``name`` for the rows of the batch.
+
+        Shape:
+            the field's shape with batch size R (or B without ``rows``).
+        """
+        value: Tensor = getattr(self, name)
+        if self.rows is None:
+            return value.clone(memory_format=torch.contiguous_format)
+        return value.index_select(0, self.rows)
 
 
 class STGCNLayer(nn.Module):
@@ -354,15 +370,20 @@ class STGCNLayer(nn.Module):
         """
         phi, omega = self.edge.phi, self.edge.omega
         weight = torch.cat([phi.weight, omega.weight, self.spatial.weight])  # (3D, C)
-        out = F.linear(x, weight)  # (..., 3D); the biases are added in place below
-        out[..., : phi.out_features + omega.out_features] += torch.cat([phi.bias, omega.bias])
+        biases = torch.cat([phi.bias, omega.bias])  # (2D,)
+        if torch.is_grad_enabled() and weight.requires_grad:
+            return F.linear(x, weight, torch.cat([biases, biases.new_zeros(weight.shape[0]
+                                                                          - biases.shape[0])]))
+        out = F.linear(x, weight)  # (..., 3D); without a bias term, whose broadcast costs a pass
+        out[..., : biases.shape[0]] += biases
         return out
 
     def _split(self, projected: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """phi(X), omega(X), X W^a: views of ``project``'s (..., 3D) result."""
         q_dim, k_dim = self.edge.phi.out_features, self.edge.omega.out_features
-        return (projected[..., :q_dim], projected[..., q_dim : q_dim + k_dim],
-                projected[..., q_dim + k_dim :])
+        query, key, messages = projected.split([q_dim, k_dim, projected.shape[-1] - q_dim - k_dim],
+                                               dim=-1)
+        return query, key, messages
 
     def forward(
         self,
@@ -381,11 +402,10 @@ class STGCNLayer(nn.Module):
             mask: (node, frame) entries present.
             vulnerable: node classes.
             reference: the layer's tensors on the same clips before nodes were masked out
-                (eval mode only), made for this batch by ``LayerReference.select``: the
+                (eval mode only; ``LayerReference.select`` maps batch rows to its rows): the
                 entries the masking cannot reach are copied from it instead of recomputed
-                (``raist.model.reuse``), and its tensors become this forward's buffers. Row b
-                of the batch must equal the reference's row b except for ``mask``, which may
-                only drop entries.
+                (``raist.model.reuse``). Each row of the batch must equal its reference row
+                except for ``mask``, which may only drop entries.
             record: if given, this forward's ``LayerReference`` is appended to it.
         """
         if reference is not None:
@@ -419,21 +439,23 @@ class STGCNLayer(nn.Module):
             raise ValueError("STGCNLayer: a reference is for eval mode (per-entry batch norm)")
         x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
         B, T, V, C = x_last.shape
-        changed = (mask != ref.mask) | (x_last != ref.inputs).any(dim=-1)  # (B, T, V)
+        ref_mask, z = ref.take("mask"), ref.take("position_logit")  # (B, T, V), (B, T, V, V)
+        gate = None if ref.gate is None else ref.take("gate")  # (B, T, V, V)
+        changed = (mask != ref_mask) | (x_last != ref.take("inputs")).any(dim=-1)  # (B, T, V)
         rows = torch.nonzero(changed.view(-1)).flatten()  # (n,) flat (b T + t) V + v
         if 2 * rows.numel() > changed.numel():  # most entries changed: project them all
             projected = self.project(x_last)  # (B, T, V, 3D)
         else:
-            projected = ref.projected  # (B, T, V, 3D), a copy owned by this call
+            projected = ref.take("projected")  # (B, T, V, 3D)
             flat = projected.view(B * T * V, -1)
             flat.index_copy_(0, rows, self.project(x_last.view(B * T * V, C).index_select(0, rows)))
         query, key, messages = self._split(projected)  # (B, T, V, D) each
         f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
-        adjacency = edge_graph(f_a, ref.position_logit, ref.gate, mask)
+        adjacency = edge_graph(f_a, z, gate, mask)
         spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
-        ref_edges = graph.pair_mask(ref.mask) & (ref.position_logit > 0)  # (B, T, V, V)
-        if ref.gate is not None:
-            ref_edges = ref_edges & ref.gate
+        ref_edges = graph.pair_mask(ref_mask) & (z > 0)  # (B, T, V, V)
+        if gate is not None:
+            ref_edges = ref_edges & gate
         moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
         reach = self.temporal.convs[0].kernel_size[0] // 2
         touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
@@ -444,7 +466,7 @@ class STGCNLayer(nn.Module):
         if 2 * rows.numel() > touched.numel():  # most outputs differ: compute them all
             out = self.temporal.channels_last(spatial, vulnerable).add_(x_last).relu_()
             return self.norm.channels_last(out, mask).permute(0, 3, 1, 2), adjacency
-        out = ref.outputs  # (B, T, V, C), a copy owned by this call
+        out = ref.take("outputs")  # (B, T, V, C)
         if rows.numel():
             conv = self.temporal.at_rows(spatial, rows, vulnerable)  # (m, C)
             res = conv.add_(x_last.view(B * T * V, C).index_select(0, rows)).relu_()
