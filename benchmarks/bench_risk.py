@@ -2,8 +2,11 @@
 
 Per clip of N agents, risk identification needs N + 1 forwards (the clip and each removal).
 The floor is ``flops_per_clip(config, T, N + 1) * (N + 1)`` divided by the matmul rate measured
-in the same run (a 1024 x 1024 float32 matmul loop). Rounds interleave the three measurements
-because the machine may be shared; only ratios within one run are meaningful.
+in the same run (a 1024 x 1024 float32 matmul loop). The batched removals of ``identify_risk``
+reuse the clip's forward (``raist.model.reuse``: the products are recomputed only at the
+entries a removal reaches), so they can run below this floor of N + 1 full forwards; the loop
+runs full forwards of the rebuilt clips. Rounds interleave the three measurements because the
+machine may be shared; only ratios within one run are meaningful.
 
     .venv/bin/python benchmarks/bench_risk.py --clips 4 --agents 20 --frames 20 --dim 256
 """

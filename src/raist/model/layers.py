@@ -275,7 +275,7 @@ def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
     if torch.is_grad_enabled() and (x.requires_grad or conv.weight.requires_grad):
         # for autograd the Conv1d itself, whose backward needs no slicing of the taps
         seq = x.movedim(1, -1)  # (n, ..., C, T)
-        out = conv(seq.reshape(-1, *seq.shape[-2:]))  # (n ..., C, T)
+        out = conv(seq.reshape(-1, *seq.shape[-2:]).contiguous())  # (n ..., C, T)
         return out.view(*seq.shape[:-2], channels, -1).movedim(-1, 1)  # (n, T, ..., C)
     mid = kernel // 2
     weight = conv.weight.permute(2, 0, 1).reshape(kernel * channels, -1)  # (tau C_out, C_in)
