@@ -53,13 +53,17 @@ def main() -> None:
     parser.add_argument("--dim", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    parser.add_argument("--mu", type=float, default=ModelConfig.distance_threshold,
+                        help="distance gate threshold (the clips' agents lie within 15 m)")
+    parser.add_argument("--no-gate", action="store_true", help="distance gate off")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     M, N, T, D = args.clips, args.agents, args.frames, args.dim
     rng = np.random.default_rng(0)
     clips = [make_clip(f"c{i}", N, T, D, rng) for i in range(M)]
-    cfg = ModelConfig(input_dim=D, hidden_dim=D)
+    cfg = ModelConfig(input_dim=D, hidden_dim=D, distance_threshold=args.mu,
+                      distance_gate=not args.no_gate)
     torch.manual_seed(0)
     model = RAIST(cfg).eval()
 
@@ -88,7 +92,8 @@ def main() -> None:
     fast_s, grouped_s, slow_s = (statistics.median(x) for x in (fast, grouped, slow))
     floor_s = flops_per_clip(cfg, T, N + 1) * (N + 1) / (peak_g * 1e9)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"{M} clips, N={N} T={T} D={D}, {args.rounds} rounds (medians)")
+          f"{M} clips, N={N} T={T} D={D}, mu={'off' if args.no_gate else args.mu}, "
+          f"{args.rounds} rounds (medians)")
     print(f"matmul 1024^2 float32: {peak_g:.1f} GFLOP/s (range {min(peak):.1f}-{max(peak):.1f})")
     print(f"FLOP floor (N + 1 forwards): {floor_s * 1e3:.1f} ms/clip")
     print(f"batched removals (identify_risk, groups off): {fast_s * 1e3:.1f} ms/clip "
