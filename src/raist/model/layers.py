@@ -176,9 +176,10 @@ class NodeTemporalConv(nn.Module):
     Each node is convolved along T on its own ("same" zero padding). The ``nn.Conv1d`` modules
     hold the weights; the convolution is computed as one matrix product per class that maps
     every (node, frame) entry to its tau taps, ``(C) -> (tau, C)``, followed by a sum of the taps
-    shifted along T. With two classes the (node, frame) rows of each class are gathered
-    node by node, so each class's product sees only its own nodes. With ``kernel == 1`` there
-    is no temporal message passing (the off switch).
+    shifted along T (with gradients the ``nn.Conv1d`` itself runs instead). With two classes the
+    (node, frame) rows of each class are gathered node by node, so each class's product sees
+    only its own nodes. With ``kernel == 1`` there is no temporal message passing (the off
+    switch).
 
     Shape:
         x (B, C, T, V), vulnerable (B, V) -> (B, C, T, V).
