@@ -2,12 +2,18 @@
 
 Layout: ``(B, C, T, V)`` = batch, channels, frames, nodes; ``mask`` is ``(B, T, V)`` bool and
 every layer returns zeros at the (node, frame) entries where ``mask`` is False, so padding and
-absent nodes never reach a valid entry.
+absent nodes never reach a valid entry. Inside, the layers work channels-last, ``(B, T, V, C)``,
+where every per-node map is one matrix product over rows; an ``STGCNLayer`` returns its
+``(B, T, V, C)`` result seen as ``(B, C, T, V)`` (a permuted view), so the next layer reads it
+back channels-last without a copy.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from raist.config import ModelConfig
@@ -48,12 +54,20 @@ class MaskedBatchNorm(nn.Module):
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:
         """Normalise ``x`` (see the class docstring)."""
-        weight = mask[:, None].to(x.dtype)  # (B, 1, T, V)
+        return self.channels_last(x.permute(0, 2, 3, 1), mask).permute(0, 3, 1, 2)
+
+    def channels_last(self, x: Tensor, mask: Tensor) -> Tensor:
+        """``forward`` on channels-last features.
+
+        Shape:
+            x (B, T, V, C), mask (B, T, V) -> (B, T, V, C).
+        """
+        weight = mask[..., None].to(x.dtype)  # (B, T, V, 1)
         if self.training:
             count = weight.sum().clamp(min=1.0)
-            mean = (x * weight).sum(dim=(0, 2, 3)) / count  # (C,)
-            centred = (x - mean[None, :, None, None]) * weight  # (B, C, T, V)
-            var = (centred * centred).sum(dim=(0, 2, 3)) / count  # (C,)
+            mean = (x * weight).sum(dim=(0, 1, 2)) / count  # (C,)
+            centred = (x - mean) * weight  # (B, T, V, C)
+            var = (centred * centred).sum(dim=(0, 1, 2)) / count  # (C,)
             with torch.no_grad():
                 unbiased = var * count / (count - 1.0).clamp(min=1.0)
                 self.running_mean.lerp_(mean.detach(), self.momentum)
@@ -62,8 +76,7 @@ class MaskedBatchNorm(nn.Module):
             mean, var = self.running_mean, self.running_var
         scale = self.weight / torch.sqrt(var + self.eps)  # (C,)
         shift = self.bias - mean * scale  # (C,)
-        out = torch.addcmul(shift[None, :, None, None], x, scale[None, :, None, None])
-        return out * weight  # (B, C, T, V)
+        return torch.addcmul(shift, x, scale).mul_(weight)  # (B, T, V, C)
 
 
 class EdgeFunction(nn.Module):
@@ -105,11 +118,27 @@ class EdgeFunction(nn.Module):
         th0, th1 = theta.chunk(2, dim=-1)  # (B, T, V, d) each
         return torch.where(vulnerable[:, None, :, None], th1, th0)  # (B, T, V, d)
 
+    def position_terms(self, position: Tensor, vulnerable: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The positional logit (f_p before its ReLU) and the distance gate of every pair.
+
+        Shape:
+            position (B, 3, T, V), vulnerable (B, V) -> (B, T, V, V) and (B, T, V, V) bool, or
+            None without ``distance_gate``.
+        """
+        theta = self.embed_position(position, vulnerable)  # (B, T, V, d)
+        fourier = self.fourier if self.config.fourier_mapping else None
+        z = graph.positional_logit(theta, self.w_p.weight[0], self.w_p.bias[0], fourier)
+        gate = None
+        if self.config.distance_gate:
+            pos = position.permute(0, 2, 3, 1)  # (B, T, V, 3)
+            gate = graph.distance_gate(pos, self.config.distance_threshold)  # (B, T, V, V)
+        return z, gate
+
     def forward(
         self, features: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor
     ) -> Tensor:
         """The row-normalised interaction graph G (see the class docstring)."""
-        x = features.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
+        x = features.permute(0, 2, 3, 1)  # (B, T, V, C)
         return self.from_channels_last(x, position, mask, vulnerable)
 
     def from_channels_last(
@@ -122,22 +151,35 @@ class EdgeFunction(nn.Module):
             -> (B, T, V, V).
         """
         f_a = graph.appearance_relation(self.phi(x), self.omega(x))  # (B, T, V, V)
-        theta = self.embed_position(position, vulnerable)  # (B, T, V, d)
-        fourier = self.fourier if self.config.fourier_mapping else None
-        z = graph.positional_logit(theta, self.w_p.weight[0], self.w_p.bias[0], fourier)
-        edges = graph.pair_mask(mask)  # (B, T, V, V)
-        if self.config.distance_gate:
-            pos = position.permute(0, 2, 3, 1)  # (B, T, V, 3)
-            edges = edges & graph.distance_gate(pos, self.config.distance_threshold)
-        return graph.interaction_graph(f_a, z, edges)  # (B, T, V, V)
+        z, gate = self.position_terms(position, vulnerable)  # (B, T, V, V) each
+        return edge_graph(f_a, z, gate, mask)
+
+
+def edge_graph(
+    appearance_logit: Tensor, position_logit: Tensor, gate: Tensor | None, mask: Tensor
+) -> Tensor:
+    """G from the pair logits: edges between valid nodes that pass the gate.
+
+    Shape:
+        appearance_logit, position_logit (B, T, V, V), gate (B, T, V, V) bool or None,
+        mask (B, T, V) -> (B, T, V, V).
+    """
+    edges = graph.pair_mask(mask)  # (B, T, V, V)
+    if gate is not None:
+        edges = edges & gate
+    return graph.interaction_graph(appearance_logit, position_logit, edges)
 
 
 class NodeTemporalConv(nn.Module):
     """Temporal convolution over tau frames, with separate weights per vulnerability class.
 
-    Each node is convolved along T on its own ("same" zero padding), so the vulnerable and the
-    non-vulnerable nodes are gathered into two stacks and each stack sees only its own weights.
-    With ``kernel == 1`` there is no temporal message passing (the off switch).
+    Each node is convolved along T on its own ("same" zero padding). The ``nn.Conv1d`` modules
+    hold the weights; the convolution is computed as one matrix product per class that maps
+    every (node, frame) entry to its tau taps, ``(C) -> (tau, C)``, followed by a sum of the taps
+    shifted along T (with gradients the ``nn.Conv1d`` itself runs instead). With two classes the
+    (node, frame) rows of each class are gathered node by node, so each class's product sees
+    only its own nodes. With ``kernel == 1`` there is no temporal message passing (the off
+    switch).
 
     Shape:
         x (B, C, T, V), vulnerable (B, V) -> (B, C, T, V).
@@ -154,34 +196,162 @@ class NodeTemporalConv(nn.Module):
 
     def forward(self, x: Tensor, vulnerable: Tensor) -> Tensor:
         """Convolve every node along its frames (see the class docstring)."""
-        B, C, T, V = x.shape
-        nodes = x.permute(0, 3, 1, 2)  # (B, V, C, T) view
+        return self.channels_last(x.permute(0, 2, 3, 1), vulnerable).permute(0, 3, 1, 2)
+
+    def channels_last(self, x: Tensor, vulnerable: Tensor) -> Tensor:
+        """``forward`` on channels-last features.
+
+        Shape:
+            x (B, T, V, C), vulnerable (B, V) -> (B, T, V, C).
+        """
         if len(self.convs) == 1:
-            out = self.convs[0](nodes.reshape(B * V, C, T))  # (B*V, C, T)
-        else:
-            sel = vulnerable.reshape(B * V)  # (B*V,)
-            order = torch.cat([torch.nonzero(~sel).flatten(), torch.nonzero(sel).flatten()])
-            n_plain = int((~sel).sum())
-            b_idx, v_idx = order // V, order % V
-            grouped = nodes[b_idx, v_idx]  # (B*V, C, T): non-vulnerable nodes first
-            parts = [conv(chunk) for conv, chunk in
-                     zip(self.convs, (grouped[:n_plain], grouped[n_plain:]), strict=True)
-                     if chunk.shape[0]]
-            inverse = torch.empty_like(order)
-            inverse[order] = torch.arange(B * V, device=order.device)
-            out = torch.cat(parts).index_select(0, inverse)  # (B*V, C, T) in node order
-        return out.view(B, V, C, T).permute(0, 2, 3, 1)  # (B, C, T, V)
+            return _convolve_frames(x, self.convs[0])  # frames are dim 1 of (B, T, V, C)
+        B, T, V, C = x.shape
+        rows = x.reshape(B * T * V, C)  # (B*T*V, C), row (b, t, v) = (b T + t) V + v
+        out = x.new_empty(B * T * V, C)
+        frames = torch.arange(T, device=x.device)  # (T,)
+        for conv, nodes in zip(self.convs, (~vulnerable, vulnerable), strict=True):
+            b, v = torch.nonzero(nodes, as_tuple=True)  # (n,) each
+            if b.numel() == 0:
+                continue
+            index = ((b[:, None] * T + frames) * V + v[:, None]).reshape(-1)  # (n*T,)
+            grouped = rows.index_select(0, index).view(-1, T, C)  # (n, T, C): node by node
+            out.index_copy_(0, index, _convolve_frames(grouped, conv).reshape(-1, C))
+        return out.view(B, T, V, C)
+
+
+    def at_rows(self, x: Tensor, rows: Tensor, vulnerable: Tensor) -> Tensor:
+        """The convolution at some (node, frame) entries only.
+
+        Args:
+            x: the features.
+            rows: flat indices ``(b T + t) V + v`` of the entries to compute.
+            vulnerable: the nodes' classes.
+
+        Shape:
+            x (B, T, V, C), rows (M,), vulnerable (B, V) -> (M, C).
+        """
+        B, T, V, C = x.shape
+        flat = x.reshape(B * T * V, C)
+        kernel = self.convs[0].kernel_size[0]
+        shifts = torch.arange(kernel, device=x.device) - kernel // 2  # (tau,)
+        source = ((rows // V) % T)[:, None] + shifts  # (M, tau) the frame each tap reads
+        outside = (source < 0) | (source >= T)  # (M, tau): taps in the zero padding
+        taps = rows[:, None] + torch.where(outside, 0, shifts * V)  # (M, tau) rows read
+        stacked = flat.index_select(0, taps.reshape(-1)).view(-1, kernel, C)  # (M, tau, C)
+        stacked[outside] = 0.0
+        stacked = stacked.view(-1, kernel * C)  # (M, tau C)
+        if len(self.convs) == 1:
+            return _taps_linear(stacked, self.convs[0])
+        out = x.new_empty(rows.shape[0], C)
+        node_class = vulnerable.reshape(-1)[(rows // (T * V)) * V + rows % V]  # (M,)
+        for conv, picked in zip(self.convs, (~node_class, node_class), strict=True):
+            at = torch.nonzero(picked).flatten()  # (m,)
+            if at.numel():
+                out.index_copy_(0, at, _taps_linear(stacked.index_select(0, at), conv))
+        return out
+
+
+def _taps_linear(stacked: Tensor, conv: nn.Conv1d) -> Tensor:
+    """``conv`` applied to rows that hold the tau frames it reads side by side.
+
+    Shape:
+        stacked (M, tau C_in) -> (M, C_out).
+    """
+    weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)  # (C_out, tau C_in)
+    return F.linear(stacked, weight, conv.bias)
+
+
+def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
+    """``conv`` along dim 1 (the frames) of channels-last features, as a product over the taps.
+
+    ``conv(x)[t] = b + sum_j W_j x[t + j - tau // 2]`` (zero outside the clip): one product
+    ``x (C) -> [W_0 x, ..., W_{tau-1} x]`` per entry, then each tap's slice shifted along T and
+    added. With gradients the ``nn.Conv1d`` runs on the nodes' (C, T) sequences instead.
+
+    Shape:
+        x (n, T, ..., C) -> (n, T, ..., C).
+    """
+    kernel, channels = conv.kernel_size[0], conv.out_channels
+    if torch.is_grad_enabled() and (x.requires_grad or conv.weight.requires_grad):
+        # for autograd the Conv1d itself, whose backward needs no slicing of the taps
+        seq = x.movedim(1, -1)  # (n, ..., C, T)
+        out = conv(seq.reshape(-1, *seq.shape[-2:]).contiguous())  # (n ..., C, T)
+        return out.view(*seq.shape[:-2], channels, -1).movedim(-1, 1)  # (n, T, ..., C)
+    mid = kernel // 2
+    weight = conv.weight.permute(2, 0, 1).reshape(kernel * channels, -1)  # (tau C_out, C_in)
+    taps = F.linear(x, weight)  # (n, T, ..., tau C_out)
+    out = taps[..., mid * channels : (mid + 1) * channels] + conv.bias  # (n, T, ..., C)
+    T = x.shape[1]
+    for j in range(kernel):
+        shift = j - mid  # tap j reads frame t + shift
+        if j == mid or abs(shift) >= T:
+            continue
+        lo, hi = max(0, -shift), T - max(0, shift)  # output frames that have frame t + shift
+        tap = taps[..., j * channels : (j + 1) * channels]
+        out[:, lo:hi] += tap[:, lo + shift : hi + shift]
+    return out
+
+
+@dataclass
+class LayerReference:
+    """One layer's tensors on full clips, reused by forwards of the clips with nodes masked out.
+
+    Masking nodes out of a clip (removing tracks) leaves the positional logit z and the distance
+    gate of every remaining pair unchanged, and a (node, frame) entry's projections, G row, and
+    output change only where the masking reaches it through the graph and the temporal
+    convolution. ``STGCNLayer.forward`` with a reference recomputes those entries and copies
+    the rest from the reference (see there).
+
+    Shapes:
+        mask: (B, T, V) the full clips' mask.
+        position_logit: (B, T, V, V) z = W_p gamma(theta_i + theta_j) + b_p.
+        gate: (B, T, V, V) bool, the distance gate; None without ``distance_gate``.
+        inputs: (B, T, V, C) the layer's input X.
+        projected: (B, T, V, 3D) [phi(X), omega(X), X W^a].
+        outputs: (B, T, V, C) the layer's output.
+        rows: (R,) the reference row of each row of the batch it is used for (``select``);
+            None: row b is row b.
+    """
+
+    mask: Tensor
+    position_logit: Tensor
+    gate: Tensor | None
+    inputs: Tensor
+    projected: Tensor
+    outputs: Tensor
+    rows: Tensor | None = None
+
+    def select(self, rows: Tensor) -> LayerReference:
+        """The reference for a batch whose row r is reference row ``rows[r]`` (repeats allowed).
+
+        Shape:
+            rows (R,).
+        """
+        return replace(self, rows=rows if self.rows is None else self.rows.index_select(0, rows))
+
+    def take(self, name: str) -> Tensor:
+        """A new tensor holding the field ``name`` for the rows of the batch.
+
+        Shape:
+            the field's shape with batch size R (or B without ``rows``).
+        """
+        value: Tensor = getattr(self, name)
+        if self.rows is None:
+            return value.clone(memory_format=torch.contiguous_format)
+        return value.index_select(0, self.rows)
 
 
 class STGCNLayer(nn.Module):
     """One ST-GCN layer (paper Eq. 6-7) with its own edge function and masked batch norm.
 
     ``G = edge(X)``; ``X' = ReLU(G X W^a)``; ``X_next = BN(ReLU(temporal_conv(X') + X))``;
-    absent entries are zero after every step.
+    absent entries are zero after every step. phi, omega and W^a all read X, so they run as one
+    product ``X -> [phi(X), omega(X), X W^a]``.
 
     Shape:
         x (B, C, T, V), position (B, 3, T, V), mask (B, T, V), vulnerable (B, V)
-        -> (B, C, T, V) and G (B, T, V, V).
+        -> (B, C, T, V) (channels-last in memory) and G (B, T, V, V).
     """
 
     def __init__(self, config: ModelConfig) -> None:
@@ -193,14 +363,114 @@ class STGCNLayer(nn.Module):
         self.temporal = NodeTemporalConv(channels, kernel, config.vulnerability_weights)
         self.norm = MaskedBatchNorm(channels)
 
+    def project(self, x: Tensor) -> Tensor:
+        """[phi(X), omega(X), X W^a] as one matrix product.
+
+        Shape:
+            x (..., C) -> (..., 3D).
+        """
+        phi, omega = self.edge.phi, self.edge.omega
+        weight = torch.cat([phi.weight, omega.weight, self.spatial.weight])  # (3D, C)
+        biases = torch.cat([phi.bias, omega.bias])  # (2D,)
+        if torch.is_grad_enabled() and weight.requires_grad:
+            return F.linear(x, weight, torch.cat([biases, biases.new_zeros(weight.shape[0]
+                                                                          - biases.shape[0])]))
+        out = F.linear(x, weight)  # (..., 3D); without a bias term, whose broadcast costs a pass
+        out[..., : biases.shape[0]] += biases
+        return out
+
+    def _split(self, projected: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """phi(X), omega(X), X W^a: views of ``project``'s (..., 3D) result."""
+        q_dim, k_dim = self.edge.phi.out_features, self.edge.omega.out_features
+        query, key, messages = projected.split([q_dim, k_dim, projected.shape[-1] - q_dim - k_dim],
+                                               dim=-1)
+        return query, key, messages
+
     def forward(
-        self, x: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor
+        self,
+        x: Tensor,
+        position: Tensor,
+        mask: Tensor,
+        vulnerable: Tensor,
+        reference: LayerReference | None = None,
+        record: list[LayerReference] | None = None,
     ) -> tuple[Tensor, Tensor]:
-        """Apply the layer; returns the new features and the G it used."""
-        x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
-        adjacency = self.edge.from_channels_last(x_last, position, mask, vulnerable)
-        xw = self.spatial(x_last)  # (B, T, V, C)
+        """Apply the layer; returns the new features and the G it used.
+
+        Args:
+            x: node features.
+            position: node positions.
+            mask: (node, frame) entries present.
+            vulnerable: node classes.
+            reference: the layer's tensors on the same clips before nodes were masked out
+                (eval mode only; ``LayerReference.select`` maps batch rows to its rows): the
+                entries the masking cannot reach are copied from it instead of recomputed
+                (``raist.model.reuse``). Each row of the batch must equal its reference row
+                except for ``mask``, which may only drop entries.
+            record: if given, this forward's ``LayerReference`` is appended to it.
+        """
+        if reference is not None:
+            return self._forward_from(reference, x, mask, vulnerable)
+        x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C); a view after a layer
+        z, gate = self.edge.position_terms(position, vulnerable)  # (B, T, V, V) each
+        projected = self.project(x_last)  # (B, T, V, 3D)
+        query, key, messages = self._split(projected)  # (B, T, V, D) each
+        adjacency = edge_graph(graph.appearance_relation(query, key), z, gate, mask)
         # rows of G are zero for absent entries, so X' is already zero there
-        spatial = torch.relu(adjacency @ xw).permute(0, 3, 1, 2)  # (B, C, T, V)
-        out = torch.relu(self.temporal(spatial, vulnerable) + x)  # (B, C, T, V)
-        return self.norm(out, mask), adjacency  # norm zeroes absent entries
+        spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
+        out = self.temporal.channels_last(spatial, vulnerable).add_(x_last).relu_()
+        out = self.norm.channels_last(out, mask)  # norm zeroes absent entries
+        if record is not None:
+            record.append(LayerReference(mask, z, gate, x_last, projected, out))
+        return out.permute(0, 3, 1, 2), adjacency  # (B, C, T, V) view of (B, T, V, C)
+
+    def _forward_from(
+        self, ref: LayerReference, x: Tensor, mask: Tensor, vulnerable: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """``forward`` that recomputes only what differs from ``ref`` (see ``forward``).
+
+        An entry's projections differ only where its input or mask differ ("changed"); its
+        G row, and so X', only where it changed or has an edge (in the reference) to a changed
+        node at that frame; its output only where X' differs within the temporal kernel, or
+        its input changed. Everything else is the reference's. G and X' are computed in full
+        (they are cheap); the projections and the convolution only at the entries that differ,
+        or at all entries when most of them differ.
+        """
+        if self.training:
+            raise ValueError("STGCNLayer: a reference is for eval mode (per-entry batch norm)")
+        x_last = x.permute(0, 2, 3, 1).contiguous()  # (B, T, V, C)
+        B, T, V, C = x_last.shape
+        ref_mask, z = ref.take("mask"), ref.take("position_logit")  # (B, T, V), (B, T, V, V)
+        gate = None if ref.gate is None else ref.take("gate")  # (B, T, V, V)
+        changed = (mask != ref_mask) | (x_last != ref.take("inputs")).any(dim=-1)  # (B, T, V)
+        rows = torch.nonzero(changed.view(-1)).flatten()  # (n,) flat (b T + t) V + v
+        if 2 * rows.numel() > changed.numel():  # most entries changed: project them all
+            projected = self.project(x_last)  # (B, T, V, 3D)
+        else:
+            projected = ref.take("projected")  # (B, T, V, 3D)
+            flat = projected.view(B * T * V, -1)
+            flat.index_copy_(0, rows, self.project(x_last.view(B * T * V, C).index_select(0, rows)))
+        query, key, messages = self._split(projected)  # (B, T, V, D) each
+        f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
+        adjacency = edge_graph(f_a, z, gate, mask)
+        spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
+        ref_edges = graph.pair_mask(ref_mask) & (z > 0)  # (B, T, V, V)
+        if gate is not None:
+            ref_edges = ref_edges & gate
+        moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
+        reach = self.temporal.convs[0].kernel_size[0] // 2
+        touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
+        for s in range(1, min(reach, T - 1) + 1):
+            touched[:, s:] |= moved[:, :-s]
+            touched[:, :-s] |= moved[:, s:]
+        rows = torch.nonzero(touched.view(-1)).flatten()  # (m,)
+        if 2 * rows.numel() > touched.numel():  # most outputs differ: compute them all
+            out = self.temporal.channels_last(spatial, vulnerable).add_(x_last).relu_()
+            return self.norm.channels_last(out, mask).permute(0, 3, 1, 2), adjacency
+        out = ref.take("outputs")  # (B, T, V, C)
+        if rows.numel():
+            conv = self.temporal.at_rows(spatial, rows, vulnerable)  # (m, C)
+            res = conv.add_(x_last.view(B * T * V, C).index_select(0, rows)).relu_()
+            res = self.norm.channels_last(res.view(-1, 1, 1, C), mask.view(-1)[rows].view(-1, 1, 1))
+            out.view(B * T * V, C).index_copy_(0, rows, res.view(-1, C))
+        return out.permute(0, 3, 1, 2), adjacency
