@@ -36,10 +36,12 @@ class ModelConfig:
     # a node knows where it is (in the paper positions enter only through the edge weights)
     motion_features: bool = False  # on: each node's input also carries its scaled position and
     # its frame-to-frame displacement relative to the ego (zero where a neighbour frame is absent)
+    category_features: bool = False  # on: each agent node's input also carries the one-hot
+    # class of its track (what a detector reports; the ego's is all zeros)
     readout: str = "mean"  # pooling of the last layer into the heads: "mean" over all valid
     # (node, frame) entries (ST-GCN's global pooling), "max" over nodes then mean over frames,
-    # "ego" (the ego node's features, mean over frames) or "last" (mean over the nodes valid
-    # at the last frame, the key frame of a clip)
+    # "ego" (the ego node's features, mean over frames), "last" (mean over the nodes valid
+    # at the last frame, the key frame of a clip) or "mean+last" (the average of the two)
 
 
 @dataclass(frozen=True)

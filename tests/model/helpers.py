@@ -39,5 +39,7 @@ def random_inputs(
     appearance = appearance * mask[:, None]
     position = position * mask[:, None]
     context = torch.randn(B, D, T, generator=gen)
+    category = torch.randint(0, 6, (B, V), generator=gen)
+    category[:, 0] = -1
     return dict(appearance=appearance, position=position, mask=mask, vulnerable=vulnerable,
-                context=context)
+                context=context, category=category)

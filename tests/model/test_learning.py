@@ -56,6 +56,7 @@ def test_small_model_overfits_16_clips():
         {"temporal_conv": False, "num_layers": 3},
         {"motion_features": True},
         {"motion_features": True, "position_features": True, "readout": "max"},
+        {"category_features": True, "readout": "mean+last"},
     ],
 )
 def test_flops_per_clip_matches_torch_counter(overrides):

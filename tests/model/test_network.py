@@ -49,10 +49,11 @@ def test_permuting_agents_permutes_nodes_and_keeps_logits(train):
                                _logits(model.forward_tensors(**inp)), atol=1e-5, rtol=1e-5)
 
 
-@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last"])
+@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last", "mean+last"])
 @pytest.mark.parametrize("train", [False, True])
 def test_removing_a_track_equals_masking_its_node(train, readout):
-    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True)
+    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True,
+                       category_features=True)
     clips = [make_clip("a", num_agents=4, seed=1), make_clip("b", num_agents=3, seed=2)]
     for i in range(3):
         full = collate(clips)
@@ -62,18 +63,19 @@ def test_removing_a_track_equals_masking_its_node(train, readout):
         model.train(train)
         torch.manual_seed(0)
         masked = model.forward_tensors(full.appearance, full.position, masked_mask,
-                                       full.vulnerable, full.context)
+                                       full.vulnerable, full.context, category=full.category)
         torch.manual_seed(0)
         ref = model(collate(removed))
         torch.testing.assert_close(_logits(masked), _logits(ref), atol=1e-5, rtol=1e-5)
         full_out = model.forward_tensors(full.appearance, full.position, full.mask,
-                                         full.vulnerable, full.context)
+                                         full.vulnerable, full.context, category=full.category)
         assert not torch.allclose(_logits(full_out), _logits(ref), atol=1e-4)
 
 
-@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last"])
+@pytest.mark.parametrize("readout", ["mean", "max", "ego", "last", "mean+last"])
 def test_batched_equals_per_clip_with_padding(readout):
-    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True).eval()
+    model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True,
+                       category_features=True).eval()
     clips = [make_clip(f"c{n}", num_agents=n, seed=n) for n in (0, 1, 4, 2)]
     batched = model(collate(clips, num_nodes=7))
     for b, clip in enumerate(clips):

@@ -168,7 +168,7 @@ def test_motion_features_carry_each_nodes_own_position_and_step():
 def test_readouts_pool_what_they_name():
     inputs = random_inputs()
     outs = {}
-    for readout in ("mean", "max", "ego", "last"):
+    for readout in ("mean", "max", "ego", "last", "mean+last"):
         model = tiny_model(seed=2, readout=readout).eval()
         with torch.no_grad():
             feats, _ = model.encode(**inputs)
@@ -183,5 +183,45 @@ def test_readouts_pool_what_they_name():
     torch.testing.assert_close(pooled[b], feats[b, :, -1][:, inputs["mask"][b, -1]].mean(1))
     pooled, feats = outs["mean"]
     torch.testing.assert_close(pooled[b], feats[b].permute(1, 2, 0)[inputs["mask"][b]].mean(0))
+    both, feats = outs["mean+last"]
+    mean = feats[b].permute(1, 2, 0)[inputs["mask"][b]].mean(0)
+    last = feats[b, :, -1][:, inputs["mask"][b, -1]].mean(1)
+    torch.testing.assert_close(both[b], 0.5 * (mean + last))
     with pytest.raises(ValueError, match="readout"):
         tiny_model(readout="sum")
+
+
+def test_category_features_let_a_node_know_its_class():
+    inputs = random_inputs()
+    other = dict(inputs, category=inputs["category"].clone())
+    other["category"][:, 3] = (other["category"][:, 3] + 1) % 6  # node 3 changes class
+    model = tiny_model(seed=1, category_features=True).eval()
+    captured = []
+    model.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
+    with torch.no_grad():
+        model.forward_tensors(**inputs)
+        model.forward_tensors(**other)
+        ego = dict(inputs, category=inputs["category"].clone())
+        ego["category"][:, 0] = 2  # the ego's entry is ignored
+        model.forward_tensors(**ego)
+    assert not torch.allclose(captured[0][:, :, 3], captured[1][:, :, 3])
+    torch.testing.assert_close(captured[0][:, :, [0, 1, 2, 4]], captured[1][:, :, [0, 1, 2, 4]])
+    torch.testing.assert_close(captured[0], captured[2])
+    # off: the class is not an input at all
+    plain = tiny_model(seed=1).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(plain.forward_tensors(**inputs).stop_logits,
+                                   plain.forward_tensors(**other).stop_logits)
+
+
+def test_category_features_need_a_valid_category():
+    model = tiny_model(category_features=True).eval()
+    inputs = random_inputs()
+    with pytest.raises(ValueError, match="category"):
+        model.forward_tensors(**dict(inputs, category=None))
+    bad = inputs["category"].clone()
+    bad[0, 1] = 6
+    with pytest.raises(ValueError, match="CATEGORIES"):
+        model.forward_tensors(**dict(inputs, category=bad))
+    with pytest.raises(ValueError, match="category"):
+        model.forward_tensors(**dict(inputs, category=inputs["category"][:, :3]))

@@ -6,6 +6,7 @@ import itertools
 import json
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -17,9 +18,9 @@ from tests.conftest import make_clip
 from tests.model.helpers import tiny_config
 
 
-def _model(seed: int = 0) -> RAIST:
+def _model(seed: int = 0, **overrides: object) -> RAIST:
     torch.manual_seed(seed)
-    return RAIST(tiny_config(distance_threshold=30.0))
+    return RAIST(tiny_config(**{"distance_threshold": 30.0, **overrides}))
 
 
 def _go(model: RAIST, clip: Clip) -> float:
@@ -39,8 +40,14 @@ def test_batched_removals_equal_the_looped_reference():
     assert fast.std() > 1e-4  # the removals really differ
 
 
-def test_identify_risk_scores_and_groups_equal_rebuilt_clips():
-    model = _model(1)
+@pytest.mark.parametrize("overrides", [
+    {},
+    {"readout": "last", "motion_features": True, "position_features": True},
+    {"readout": "mean+last", "category_features": True, "motion_features": True},
+    {"readout": "max", "distance_threshold": 4.0},
+])
+def test_identify_risk_scores_and_groups_equal_rebuilt_clips(overrides):
+    model = _model(1, **overrides)
     clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 2, 4))]
     results = identify_risk(model, clips, delta=0.0, group_sizes=(2, 3), group_candidates=4,
                             batch_size=7)

@@ -29,6 +29,7 @@ class Batch:
         position: (B, 3, T, V) float; camera frame; node 0 = origin; zeros where masked.
         mask: (B, T, V) bool; node v exists at frame t (ego always; padding never).
         vulnerable: (B, V) bool; m = 1 (person, bicycle).
+        category: (B, V) int64; index into ``vocab.CATEGORIES``, -1 for ego and padding.
         track_ids: (B, V) int64; the clip's track id per node, -1 for ego and padding.
         stop: (B,) int64 or None; 1 = Stop (stop or deviate at the key frame), 0 = Go.
         goal: (B,) int64 or None; index into ``vocab.GOALS``.
@@ -41,6 +42,7 @@ class Batch:
     position: Tensor
     mask: Tensor
     vulnerable: Tensor
+    category: Tensor
     track_ids: Tensor
     stop: Tensor | None
     goal: Tensor | None
@@ -99,6 +101,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
     position = np.zeros((B, 3, T, V), np.float32)
     mask = np.zeros((B, T, V), bool)
     vulnerable = np.zeros((B, V), bool)
+    category = np.full((B, V), -1, np.int64)
     track_ids = np.full((B, V), -1, np.int64)
     has_context = all(c.features is not None and c.features.context is not None for c in clips)
     context = np.zeros((B, D, T), np.float32) if has_context else None
@@ -126,6 +129,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         mask[b, :, 0] = True
         mask[b, :, 1 : n + 1] = present.T
         vulnerable[b, 1 : n + 1] = clip.tracks.vulnerable
+        category[b, 1 : n + 1] = clip.tracks.category
         track_ids[b, 1 : n + 1] = clip.tracks.track_ids
         if context is not None:
             assert feats.context is not None
@@ -142,6 +146,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         position=torch.from_numpy(position),
         mask=torch.from_numpy(mask),
         vulnerable=torch.from_numpy(vulnerable),
+        category=torch.from_numpy(category),
         track_ids=torch.from_numpy(track_ids),
         stop=torch.from_numpy(stop) if labelled else None,
         goal=torch.from_numpy(goal) if labelled else None,

@@ -194,6 +194,16 @@ class NodeTemporalConv(nn.Module):
             for _ in range(2 if separate else 1)
         )
 
+    @property
+    def conv_list(self) -> list[nn.Conv1d]:
+        """The convolutions: one, or one for non-vulnerable and one for vulnerable nodes."""
+        return [conv for conv in self.convs if isinstance(conv, nn.Conv1d)]
+
+    @property
+    def kernel(self) -> int:
+        """tau, frames per convolution window."""
+        return int(self.conv_list[0].kernel_size[0])
+
     def forward(self, x: Tensor, vulnerable: Tensor) -> Tensor:
         """Convolve every node along its frames (see the class docstring)."""
         return self.channels_last(x.permute(0, 2, 3, 1), vulnerable).permute(0, 3, 1, 2)
@@ -204,13 +214,14 @@ class NodeTemporalConv(nn.Module):
         Shape:
             x (B, T, V, C), vulnerable (B, V) -> (B, T, V, C).
         """
-        if len(self.convs) == 1:
-            return _convolve_frames(x, self.convs[0])  # frames are dim 1 of (B, T, V, C)
+        convs = self.conv_list
+        if len(convs) == 1:
+            return _convolve_frames(x, convs[0])  # frames are dim 1 of (B, T, V, C)
         B, T, V, C = x.shape
         rows = x.reshape(B * T * V, C)  # (B*T*V, C), row (b, t, v) = (b T + t) V + v
         out = x.new_empty(B * T * V, C)
         frames = torch.arange(T, device=x.device)  # (T,)
-        for conv, nodes in zip(self.convs, (~vulnerable, vulnerable), strict=True):
+        for conv, nodes in zip(convs, (~vulnerable, vulnerable), strict=True):
             b, v = torch.nonzero(nodes, as_tuple=True)  # (n,) each
             if b.numel() == 0:
                 continue
@@ -233,7 +244,7 @@ class NodeTemporalConv(nn.Module):
         """
         B, T, V, C = x.shape
         flat = x.reshape(B * T * V, C)
-        kernel = self.convs[0].kernel_size[0]
+        convs, kernel = self.conv_list, self.kernel
         shifts = torch.arange(kernel, device=x.device) - kernel // 2  # (tau,)
         source = ((rows // V) % T)[:, None] + shifts  # (M, tau) the frame each tap reads
         outside = (source < 0) | (source >= T)  # (M, tau): taps in the zero padding
@@ -241,11 +252,11 @@ class NodeTemporalConv(nn.Module):
         stacked = flat.index_select(0, taps.reshape(-1)).view(-1, kernel, C)  # (M, tau, C)
         stacked[outside] = 0.0
         stacked = stacked.view(-1, kernel * C)  # (M, tau C)
-        if len(self.convs) == 1:
-            return _taps_linear(stacked, self.convs[0])
+        if len(convs) == 1:
+            return _taps_linear(stacked, convs[0])
         out = x.new_empty(rows.shape[0], C)
         node_class = vulnerable.reshape(-1)[(rows // (T * V)) * V + rows % V]  # (M,)
-        for conv, picked in zip(self.convs, (~node_class, node_class), strict=True):
+        for conv, picked in zip(convs, (~node_class, node_class), strict=True):
             at = torch.nonzero(picked).flatten()  # (m,)
             if at.numel():
                 out.index_copy_(0, at, _taps_linear(stacked.index_select(0, at), conv))
@@ -281,7 +292,9 @@ def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
     mid = kernel // 2
     weight = conv.weight.permute(2, 0, 1).reshape(kernel * channels, -1)  # (tau C_out, C_in)
     taps = F.linear(x, weight)  # (n, T, ..., tau C_out)
-    out = taps[..., mid * channels : (mid + 1) * channels] + conv.bias  # (n, T, ..., C)
+    out = taps[..., mid * channels : (mid + 1) * channels]  # (n, T, ..., C)
+    if conv.bias is not None:
+        out = out + conv.bias
     T = x.shape[1]
     for j in range(kernel):
         shift = j - mid  # tap j reads frame t + shift
@@ -458,7 +471,7 @@ class STGCNLayer(nn.Module):
         if gate is not None:
             ref_edges = ref_edges & gate
         moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
-        reach = self.temporal.convs[0].kernel_size[0] // 2
+        reach = self.temporal.kernel // 2
         touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
         for s in range(1, min(reach, T - 1) + 1):
             touched[:, s:] |= moved[:, :-s]

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from raist.config import ModelConfig
 from raist.data.batch import Batch
+from raist.data.vocab import CATEGORIES
 from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
 
@@ -41,7 +42,7 @@ def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueE
     return ValueError(msg + (f"; {fix}" if fix else ""))
 
 
-READOUTS = ("mean", "max", "ego", "last")
+READOUTS = ("mean", "max", "ego", "last", "mean+last")
 MOTION_DIM = 6  # scaled position (3) and displacement since the previous frame (3)
 
 
@@ -77,6 +78,7 @@ class RAIST(nn.Module):
                              f"{config.readout!r}")
         pos_dim = 2 * config.fourier_features if config.position_features else 0
         pos_dim += MOTION_DIM if config.motion_features else 0
+        pos_dim += len(CATEGORIES) if config.category_features else 0
         self.input_proj = (
             nn.Linear(config.input_dim + pos_dim, dim)
             if config.input_dim != dim or pos_dim else None
@@ -100,6 +102,7 @@ class RAIST(nn.Module):
             batch.mask,
             batch.vulnerable,
             batch.context,
+            category=batch.category,
             return_adjacency=return_adjacency,
         )
 
@@ -111,6 +114,7 @@ class RAIST(nn.Module):
         vulnerable: Tensor,
         context: Tensor | None = None,
         *,
+        category: Tensor | None = None,
         return_adjacency: bool = False,
     ) -> ModelOutput:
         """Run the network on plain tensors.
@@ -122,6 +126,8 @@ class RAIST(nn.Module):
             vulnerable: m = 1 (person, bicycle); node 0 is treated as non-vulnerable.
             context: static-scene context c^t, multiplied into the agent nodes' appearance
                 when ``config.context`` is on.
+            category: each node's index into ``vocab.CATEGORIES`` (-1: ego, padding); needed
+                when ``config.category_features`` is on.
             return_adjacency: also return the G of every layer.
 
         Raises:
@@ -129,10 +135,11 @@ class RAIST(nn.Module):
 
         Shape:
             appearance (B, D_in, T, V), position (B, 3, T, V), mask (B, T, V) bool,
-            vulnerable (B, V) bool, context (B, D_in, T) -> logits (B, 2), (B, goals),
-            (B, causes); adjacency (B, L, T, V, V).
+            vulnerable (B, V) bool, context (B, D_in, T), category (B, V) int -> logits
+            (B, 2), (B, goals), (B, causes); adjacency (B, L, T, V, V).
         """
-        features, adjacency = self.encode(appearance, position, mask, vulnerable, context)
+        features, adjacency = self.encode(appearance, position, mask, vulnerable, context,
+                                          category=category)
         pooled = self.dropout(self.readout(features, mask))
         return ModelOutput(
             stop_logits=self.stop_head(pooled),
@@ -149,9 +156,14 @@ class RAIST(nn.Module):
         """
         if self.config.readout == "ego":
             return features[..., 0].mean(dim=2)  # (B, D); node 0 exists at every frame
-        if self.config.readout == "last":  # the nodes at the last frame (the key frame)
+        if self.config.readout in ("last", "mean+last"):  # the nodes at the last (key) frame
             weight = mask[:, None, -1].to(features.dtype)  # (B, 1, V); the ego is always valid
-            return (features[:, :, -1] * weight).sum(dim=2) / weight.sum(dim=2)  # (B, D)
+            last = (features[:, :, -1] * weight).sum(dim=2) / weight.sum(dim=2)  # (B, D)
+            if self.config.readout == "last":
+                return last
+            weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
+            mean = (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, D)
+            return 0.5 * (mean + last)
         if self.config.readout == "max":
             lowest = torch.finfo(features.dtype).min
             top = torch.where(mask[:, None], features, lowest).amax(dim=3)  # (B, D, T)
@@ -166,13 +178,15 @@ class RAIST(nn.Module):
         mask: Tensor,
         vulnerable: Tensor,
         context: Tensor | None = None,
+        *,
+        category: Tensor | None = None,
     ) -> tuple[Tensor, list[Tensor]]:
         """Node features after the last layer, and the G of every layer (before pooling).
 
         Shape:
             inputs as ``forward_tensors`` -> (B, D, T, V) and L x (B, T, V, V).
         """
-        self._check_inputs(appearance, position, mask, vulnerable, context)
+        self._check_inputs(appearance, position, mask, vulnerable, context, category)
         ego = torch.zeros_like(mask[:1, :1, :])  # (1, 1, V) bool
         ego[..., 0] = True
         position = torch.where(mask[:, None] & ~ego[:, None], position, 0.0)  # (B, 3, T, V)
@@ -191,6 +205,13 @@ class RAIST(nn.Module):
             if self.config.motion_features:
                 motion = motion_features(position, mask, self.config.position_scale)
                 x = torch.cat([x, motion], dim=-1)  # (B, T, V, .. + 6)
+            if self.config.category_features:
+                assert category is not None  # checked in _check_inputs
+                known = (category >= 0) & ~ego[:, 0]  # (B, V)
+                onehot = torch.nn.functional.one_hot(category.clamp(min=0), len(CATEGORIES))
+                onehot = (onehot * known[..., None]).to(x.dtype)  # (B, V, classes)
+                onehot = onehot[:, None].expand(-1, x.shape[1], -1, -1)  # (B, T, V, classes)
+                x = torch.cat([x, onehot], dim=-1)  # (B, T, V, .. + classes)
             x = self.input_proj(x).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
         adjacency: list[Tensor] = []
@@ -206,6 +227,7 @@ class RAIST(nn.Module):
         mask: Tensor,
         vulnerable: Tensor,
         context: Tensor | None,
+        category: Tensor | None = None,
     ) -> None:
         din = self.config.input_dim
         if appearance.dim() != 4:
@@ -227,6 +249,16 @@ class RAIST(nn.Module):
             raise _shape_error("mask", f"bool (B, T, V) = {(B, T, V)}", mask)
         if tuple(vulnerable.shape) != (B, V) or vulnerable.dtype != torch.bool:
             raise _shape_error("vulnerable", f"bool (B, V) = {(B, V)}", vulnerable)
+        if self.config.category_features:
+            if category is None:
+                raise ValueError(
+                    "RAIST input 'category': ModelConfig.category_features is on but no "
+                    "category was given; pass batch.category (raist.data.collate builds it)")
+            if tuple(category.shape) != (B, V) or category.dtype != torch.int64:
+                raise _shape_error("category", f"int64 (B, V) = {(B, V)}", category)
+            if bool((category >= len(CATEGORIES)).any()) or bool((category < -1).any()):
+                raise ValueError(f"RAIST input 'category': expected -1 or an index below "
+                                 f"{len(CATEGORIES)} (vocab.CATEGORIES)")
         if context is not None and tuple(context.shape) != (B, din, T):
             raise _shape_error("context", f"(B, D_in, T) = {(B, din, T)} or None", context)
         if not bool(mask[:, :, 0].all()):
@@ -266,7 +298,8 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     D, d, k = config.hidden_dim, config.pos_embed_dim, config.fourier_features
     nodes = T * V
     extra = (2 * k if config.position_features else 0) + (
-        MOTION_DIM if config.motion_features else 0)  # inputs appended to a_i^t
+        MOTION_DIM if config.motion_features else 0) + (
+        len(CATEGORIES) if config.category_features else 0)  # inputs appended to a_i^t
     macs = nodes * 3 * d + nodes * d * k if config.position_features else 0  # theta, 2 pi B theta
     if config.input_dim != D or extra:  # the projection of [a, gamma, motion]
         macs += nodes * (config.input_dim + extra) * D

@@ -65,6 +65,7 @@ def _go_probability(
         mask,
         batch.vulnerable.index_select(0, rows),  # (R, V)
         context,
+        category=batch.category.index_select(0, rows),  # (R, V)
     )
     return torch.softmax(out.stop_logits, dim=1)[:, 0]  # (R,)
 
