@@ -12,11 +12,12 @@ from raist.risk.predictions import read_predictions
 
 def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "demo"
+    run = "run-raist-posfeat-cf-motion-class-last"  # the demo's network variant
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| Method |" in printed and "Range" in printed
     for name in ("results.md", "results.json", "loss_curves.png", "macc_vs_iou.png",
-                 "predictions.jsonl", "run-raist-posfeat-cf/best.pt", "data/manifest.jsonl"):
+                 "predictions.jsonl", f"{run}/best.pt", "data/manifest.jsonl"):
         assert (out / name).is_file(), name
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == {"raist", "random", "range"}
@@ -31,4 +32,4 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     manifest = (out / "data" / "manifest.jsonl").read_text()
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     assert (out / "data" / "manifest.jsonl").read_text() == manifest
-    assert json.loads((out / "run-raist-posfeat-cf" / "train.json").read_text())["epochs_run"] == 1
+    assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1

@@ -87,10 +87,13 @@ def run_demo(
     model_cfg = ModelConfig(hidden_dim=cfg.hidden_dim, distance_threshold=cfg.distance_threshold,
                             position_scale=cfg.position_scale,
                             position_features=cfg.position_features, context=cfg.context,
+                            motion_features=cfg.motion_features,
+                            category_features=cfg.category_features, readout=cfg.readout,
                             dropout=cfg.dropout)
     train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
                             weight_decay=cfg.weight_decay, monitor=cfg.monitor,
                             counterfactual_training=cfg.counterfactual_training,
+                            counterfactual_others=cfg.counterfactual_others,
                             accelerator="cpu", devices="1")
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
     run_dir = out / f"run-{cfg.variant}"
@@ -130,6 +133,8 @@ def run_demo(
 
 
 def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
+    others = (f" ({cfg.counterfactual_others} other removals per clip and epoch)"
+              if cfg.counterfactual_training else "")
     return (
         f"# Risk-object identification on the simulated benchmark\n\n"
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
@@ -138,7 +143,9 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
-        f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}; backbone "
+        f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
+        f"motion features {'on' if cfg.motion_features else 'off'}, class features "
+        f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
 

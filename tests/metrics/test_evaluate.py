@@ -71,6 +71,7 @@ def test_evaluate_hand_computed(clips):
         pred("go", "m", True, 5, (0, 0, 10, 10), p_stop=0.6),  # false alarm
         pred("sign", "m", False, p_stop=0.3),
         pred("cv", "n", False),
+        pred("go", "n", True, p_stop=0.9),  # Stop predicted, but no object named
         pred("elsewhere", "n", True, 1, (0, 0, 1, 1)),
     ]
     res = evaluate_predictions(clips, preds)
@@ -95,9 +96,9 @@ def test_evaluate_hand_computed(clips):
     n = res["methods"]["n"]
     assert n["mAcc"]["crossing_vehicle"] == 0.0  # did not fire
     assert n["mAcc"]["crossing_pedestrian"] == 0.0  # no prediction
-    assert (n["n_predictions"], n["n_missing"], n["n_unknown_clips"]) == (1, 3, 1)
-    assert n["f1"] is None and n["false_alarm"] == 0.0
-    assert n["stop_accuracy"] is None
+    assert (n["n_predictions"], n["n_missing"], n["n_unknown_clips"]) == (2, 2, 1)
+    assert n["f1"] is None and n["false_alarm"] == 0.0  # the Go clip fired, naming nothing
+    assert n["stop_accuracy"] == 0.0  # one clip with P(Stop): Go, predicted Stop
 
 
 def test_fired_without_box_is_wrong(clips):

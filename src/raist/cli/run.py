@@ -24,6 +24,15 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="mu [m]: the graph's distance gate (default: 40)")
     p.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
                    default=None, help="train on the simulator's verified removals (default: on)")
+    p.add_argument("--motion-features", action=argparse.BooleanOptionalAction, default=None,
+                   help="nodes carry their scaled position and step per frame")
+    p.add_argument("--category-features", action=argparse.BooleanOptionalAction, default=None,
+                   help="agent nodes carry their one-hot class")
+    p.add_argument("--readout", default=None, choices=["mean", "max", "ego", "last",
+                                                       "mean+last"],
+                   help="pooling of the last layer into the heads")
+    p.add_argument("--counterfactual-others", type=int, default=None,
+                   help="clips without one non-risk agent per Stop clip and epoch")
     p.set_defaults(func=_run_demo)
 
 
@@ -35,7 +44,8 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     cfg = QUICK if args.quick else DemoConfig()
     names = ("clips", "epochs", "seed", "workers", "position_features",
-             "counterfactual_training", "distance_threshold")
+             "counterfactual_training", "distance_threshold", "motion_features",
+             "category_features", "readout", "counterfactual_others")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -92,6 +102,15 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--position-features", action=argparse.BooleanOptionalAction,
                    default=m.position_features,
                    help="also give each node its own encoded position (default: off, as the paper)")
+    g.add_argument("--motion-features", action=argparse.BooleanOptionalAction,
+                   default=m.motion_features,
+                   help="also give each node its scaled position and step per frame (default: off)")
+    g.add_argument("--category-features", action=argparse.BooleanOptionalAction,
+                   default=m.category_features,
+                   help="also give each agent node its one-hot class (default: off)")
+    g.add_argument("--readout", default=m.readout, choices=["mean", "max", "ego", "last",
+                                                            "mean+last"],
+                   help=f"pooling of the last layer into the heads (default: {m.readout})")
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate"):
         g.add_argument(f"--{name.replace('_', '-')}", dest=name,
                        action=argparse.BooleanOptionalAction, default=True,
@@ -110,6 +129,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
                    default=t.counterfactual_training,
                    help="add the simulator's verified removals as training clips (default: off)")
+    g.add_argument("--counterfactual-others", type=int, default=t.counterfactual_others,
+                   help="with --counterfactual-training: clips without one non-risk agent per "
+                        f"Stop clip and epoch (default: {t.counterfactual_others})")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
     g.add_argument("--accelerator", default=t.accelerator, help="Lightning accelerator")
     g.add_argument("--devices", default=t.devices, help="Lightning devices, e.g. 4 or 0,1")
@@ -140,14 +162,16 @@ def _run_train(args: argparse.Namespace) -> int:
         hidden_dim=args.hidden_dim, num_layers=args.layers,
         distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
         position_scale=args.position_scale, position_features=args.position_features,
-        dropout=args.dropout,
+        motion_features=args.motion_features, category_features=args.category_features,
+        readout=args.readout, dropout=args.dropout,
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
-        counterfactual_training=args.counterfactual_training, weight_decay=args.weight_decay,
+        counterfactual_training=args.counterfactual_training,
+        counterfactual_others=args.counterfactual_others, weight_decay=args.weight_decay,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision)
     try:

@@ -9,7 +9,9 @@ Ground truth per clip (``Clip.labels``):
 - mAcc samples are the clips whose ``labels.cause`` is one of ``AGENT_CAUSES`` and that have a risk
   object; a clip without a prediction, where the method did not fire, or without a box, is wrong;
 - (clip, agent) pairs for precision / recall / F1 and the false-alarm rate use every clip given
-  (Go clips and sign / red-light stops are the clips without a risk object);
+  (Go clips and sign / red-light stops are the clips without a risk object); a false alarm is
+  a clip without a risk object where the method fired and named an object (a fired clip
+  without agents predicts Stop but names nothing);
 - Stop/Go accuracy (P(Stop) >= 0.5) and AP use the clips whose prediction has a ``p_stop``.
 
 All reported numbers are percent.
@@ -104,7 +106,7 @@ def _evaluate_method(clips: Sequence[Clip], by_clip: dict[str, RiskPrediction]) 
             macc[lab.cause].update(box, np.stack([gt_box(clip, i) for i in ids]))
         named = [pred.risk_id] if pred is not None and fired and pred.risk_id is not None else []
         pairs.update(named, ids)
-        false_alarm.update(fired, bool(ids))
+        false_alarm.update(bool(named), bool(ids))  # an alarm names an object
         if pred is not None and pred.p_stop is not None:
             stop.update([pred.p_stop], [lab.is_stop])
     results = {cause: m.compute() for cause, m in macc.items()}
@@ -202,6 +204,6 @@ def format_table(results: dict[str, Any]) -> str:
     lines.append(
         "mAcc (%): mean accuracy over IoU thresholds 0.50:0.05:0.95 per cause (a sample counts "
         "when IoU > threshold; no detection = wrong). F1 over (clip, agent) pairs; false alarm = "
-        "clips without a risk object where the method fired."
+        "clips without a risk object where the method named one."
     )
     return "\n".join(lines) + "\n"

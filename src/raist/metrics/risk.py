@@ -8,7 +8,7 @@ ground-truth boxes (several risk objects, or the members of risk groups) the bes
 
 ``PairF1`` and ``FalseAlarmRate`` are the object-level scores RiskBench reports: precision, recall
 and F1 over (clip, agent) pairs, and the fraction of clips without a risk object where the method
-fired.
+fired (the evaluator counts a firing that names an object).
 
 All ``compute`` methods return fractions in [0, 1] (``None`` where nothing was counted); the
 evaluator turns them into percent.
