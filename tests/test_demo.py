@@ -20,13 +20,13 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
                  "predictions.jsonl", f"{run}/best.pt", "data/manifest.jsonl"):
         assert (out / name).is_file(), name
     results = json.loads((out / "results.json").read_text())
-    assert set(results["methods"]) == {"raist", "random", "range"}
+    assert set(results["methods"]) == {"raist", "raist@f1", "random", "range"}
     assert set(results["n_samples"]) == set(AGENT_CAUSES)
     for method in results["methods"].values():
         assert set(method["mAcc"]) == set(AGENT_CAUSES)
         assert "f1" in method and "false_alarm" in method
     methods = {p.method for p in read_predictions(out / "predictions.jsonl")}
-    assert methods == {"raist", "random", "range"}
+    assert methods == {"raist", "raist@f1", "random", "range"}
     assert "raist demo --quick" in (out / "results.md").read_text()
     # a rerun resumes: the simulated clips are reused and training continues from last.ckpt
     manifest = (out / "data" / "manifest.jsonl").read_text()

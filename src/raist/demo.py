@@ -28,6 +28,7 @@ from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
 from raist.risk.intervention import identify_risk
 from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.risk.threshold import with_threshold
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
@@ -36,6 +37,9 @@ from raist.viz.interactions import draw_interactions
 from raist.viz.plots import plot_macc_vs_iou
 
 #: Settings of ``raist demo --quick`` (seconds; what the tests run).
+#: Method name of RAIST's predictions at the threshold chosen for validation F1.
+F1_METHOD = "raist@f1"
+
 QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1)
 
 
@@ -104,12 +108,17 @@ def run_demo(
     done = _stage("identify risk objects on the test split", log)
     model, model_record = load_model(result.best_model)
     test = splits["test"]
-    delta = float(model_record.get("delta", risk.delta))  # chosen on the validation split
-    log(f"   delta = {delta:.2f} (best validation F1)")
-    raist_preds = identify_risk(
-        model, test, delta=delta, groups=risk.groups, group_sizes=risk.group_sizes,
+    # both thresholds were chosen on the validation split: for mean mAcc (the Table I row) and
+    # for F1 (a second row, RiskBench's view)
+    delta_macc = float(model_record.get("delta_macc", model_record.get("delta", risk.delta)))
+    delta_f1 = float(model_record.get("delta", risk.delta))
+    log(f"   delta = {delta_macc:.2f} (best validation mAcc), {delta_f1:.2f} (best validation F1)")
+    scored = identify_risk(
+        model, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
         group_candidates=risk.group_candidates, batch_size=risk.batch_size)
-    preds = (raist_preds + run_baseline(test, "random", seed=cfg.seed)
+    raist_preds = with_threshold(scored, delta_macc)
+    f1_preds = [dataclasses.replace(p, method=F1_METHOD) for p in with_threshold(scored, delta_f1)]
+    preds = (raist_preds + f1_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))
     write_predictions(out / "predictions.jsonl", preds)
     timings["identify"] = done()
@@ -139,7 +148,9 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"# Risk-object identification on the simulated benchmark\n\n"
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
         f"training. mAcc (%) over IoU thresholds 0.50:0.05:0.95 (a clip where a method does not "
-        f"fire counts as wrong).\n\n{table}\n\nMade by `{command}` "
+        f"fire counts as wrong). RAIST (ours) identifies at the Stop threshold delta chosen for "
+        f"the best mean mAcc on the validation split; the row \"delta for F1\" at the one chosen "
+        f"for the best validation F1.\n\n{table}\n\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "

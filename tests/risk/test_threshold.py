@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -32,3 +34,31 @@ def test_choose_delta_maximises_f1():
     # delta <= 0.40: the Go clip fires too (precision 1/2, F1 2/3); delta > 0.60: nothing fires
     assert delta == pytest.approx(0.45)
     assert f1 == pytest.approx(100.0)
+
+
+def test_choose_delta_for_macc_takes_the_largest_delta_at_the_best_macc():
+    stop = make_clip("stop", num_agents=2, seed=0)  # Stop, risk object 10 (congestion)
+    go = make_clip("go", num_agents=2, seed=1)
+    go.labels = Labels(np.zeros(go.num_frames, np.int64))
+    from raist.metrics.evaluate import gt_box
+
+    box = tuple(float(v) for v in gt_box(stop, 10))
+    preds = [dataclasses.replace(_pred("stop", 0.6, 10), risk_box=box), _pred("go", 0.7, 11)]
+    # mAcc is 100 while the Stop clip fires (delta <= 0.60), whatever the Go clip does
+    delta, macc = choose_delta([stop, go], preds, objective="macc")
+    assert delta == pytest.approx(0.6) and macc == pytest.approx(100.0)
+    assert choose_delta([stop, go], preds, objective="f1")[0] == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="objective"):
+        choose_delta([stop, go], preds, objective="recall")
+
+
+def test_recorded_delta_picks_the_objectives_threshold():
+    from raist.risk.identify import IdentifyError, recorded_delta
+
+    record = {"delta": 0.6, "delta_macc": 0.3}
+    assert recorded_delta(record, None) == 0.6
+    assert recorded_delta(record, None, "macc") == 0.3
+    assert recorded_delta({"delta": 0.6}, None, "macc") == 0.6  # older checkpoints
+    assert recorded_delta(record, 0.9, "macc") == 0.9
+    with pytest.raises(IdentifyError, match="delta_for"):
+        recorded_delta(record, None, "auc")

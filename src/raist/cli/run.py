@@ -205,6 +205,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--delta", type=float, default=None,
                    help="Stop threshold (default: the one chosen on validation by raist train, "
                         f"else {r.delta})")
+    p.add_argument("--delta-for", default="f1", choices=["f1", "macc"],
+                   help="without --delta: the threshold chosen on validation for the best F1 "
+                        "(default) or the best mean mAcc")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
@@ -232,10 +235,12 @@ def _run_identify(args: argparse.Namespace) -> int:
                 raise CommandError(str(err)) from None
             summary = identify_video(args.ckpt, args.video, args.out, cfg, front,
                                      intrinsics_file=args.intrinsics, delta=args.delta,
-                                     groups=args.groups, feature_weights=args.feature_weights)
+                                     delta_for=args.delta_for, groups=args.groups,
+                                     feature_weights=args.feature_weights)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
-                                       delta=args.delta, groups=args.groups,
+                                       delta=args.delta, delta_for=args.delta_for,
+                                       groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights)
     except IdentifyError as err:

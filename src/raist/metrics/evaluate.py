@@ -43,6 +43,7 @@ METHOD_TITLES: dict[str, str] = {
     "random": "Random Selection",
     "range": "Range",
     "raist": "RAIST (ours)",
+    "raist@f1": "RAIST (ours), delta for F1",
 }
 
 

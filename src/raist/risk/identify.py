@@ -51,11 +51,18 @@ def feature_extractor_for(
         raise IdentifyError(f"cannot rebuild the checkpoint's features: {err}") from None
 
 
-def recorded_delta(record: dict[str, Any], delta: float | None) -> float:
-    """``delta`` if given, else the threshold ``raist train`` chose on validation, else 0.5."""
+def recorded_delta(record: dict[str, Any], delta: float | None, delta_for: str = "f1") -> float:
+    """``delta`` if given, else the threshold ``raist train`` chose on validation, else 0.5.
+
+    ``delta_for``: the validation objective of the recorded threshold, ``"f1"`` (``delta``) or
+    ``"macc"`` (``delta_macc``; checkpoints without it fall back to ``delta``).
+    """
     if delta is not None:
         return delta
-    return float(record.get("delta", RiskConfig().delta))
+    if delta_for not in ("f1", "macc"):
+        raise IdentifyError(f"delta_for: expected 'f1' or 'macc', got {delta_for!r}")
+    key = "delta_macc" if delta_for == "macc" and "delta_macc" in record else "delta"
+    return float(record.get(key, RiskConfig().delta))
 
 
 def _load(ckpt: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
@@ -73,13 +80,15 @@ def identify_dataset(
     out: str | os.PathLike[str],
     *,
     delta: float | None = None,
+    delta_for: str = "f1",
     groups: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,
     feature_weights: str | None = None,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
 
-    ``delta`` None uses the checkpoint's validated threshold (``recorded_delta``).
+    ``delta`` None uses the checkpoint's threshold validated for ``delta_for``
+    (``recorded_delta``).
 
     Returns:
         A one-line summary.
@@ -98,7 +107,7 @@ def identify_dataset(
     extractor = feature_extractor_for(record, cache_dir or default_cache_dir(data),
                                       feature_weights=feature_weights)
     clips = load_with_features(store, ids, extractor, desc=split)
-    delta = recorded_delta(record, delta)
+    delta = recorded_delta(record, delta, delta_for)
     preds = identify_risk(model, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
@@ -114,6 +123,7 @@ def identify_video(
     *,
     intrinsics_file: str | os.PathLike[str] | None = None,
     delta: float | None = None,
+    delta_for: str = "f1",
     groups: bool = True,
     feature_weights: str | None = None,
 ) -> str:
@@ -132,7 +142,7 @@ def identify_video(
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
     model, record = _load(ckpt)  # before decoding, so a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
-    delta = recorded_delta(record, delta)
+    delta = recorded_delta(record, delta, delta_for)
     try:
         clips = extract_clips(video, config, front.detector, front.tracker, front.depth,
                               intrinsics_file=intrinsics_file)

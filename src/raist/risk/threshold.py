@@ -2,15 +2,20 @@
 
 ``identify_risk(..., delta=0.0)`` scores every clip as if it fired; ``with_threshold`` then
 re-decides which clips fire for any delta without running the network again, and
-``choose_delta`` picks the delta with the best (clip, agent) F1 on labelled clips: firing more
-finds more risk objects (mAcc never penalises firing), firing less avoids false alarms; F1
-weighs both.
+``choose_delta`` picks a delta on labelled clips for one of two objectives:
+
+- ``"f1"``: the best (clip, agent) F1. Firing more finds more risk objects, firing less avoids
+  false alarms; F1 weighs both (RiskBench's view).
+- ``"macc"``: the best mean over causes of mAcc (the paper's Table I). mAcc never penalises
+  firing, so among the deltas that reach the best mAcc the largest is taken: the one with the
+  fewest false alarms at that mAcc.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -46,22 +51,38 @@ def with_threshold(predictions: Sequence[RiskPrediction], delta: float) -> list[
     return out
 
 
+#: What ``choose_delta`` can maximise.
+DELTA_OBJECTIVES: tuple[str, ...] = ("f1", "macc")
+
+
+def mean_macc(method_result: dict[str, Any]) -> float:
+    """Mean over the causes with samples of a method's mAcc (percent; 0 without samples)."""
+    values = [v for v in method_result["mAcc"].values() if v is not None]
+    return float(np.mean(values)) if values else 0.0
+
+
 def choose_delta(
     clips: Sequence[Clip],
     predictions: Sequence[RiskPrediction],
     grid: Sequence[float] = DELTA_GRID,
+    objective: str = "f1",
 ) -> tuple[float, float]:
-    """The delta in ``grid`` with the highest (clip, agent) F1 (the smallest on ties).
+    """The delta in ``grid`` that maximises ``objective`` on ``clips`` (see the module docstring).
+
+    Ties go to the smallest delta for ``"f1"`` and to the largest for ``"macc"``.
 
     Returns:
-        ``(delta, f1 in percent)``.
+        ``(delta, the objective's value in percent)``.
     """
     from raist.metrics.evaluate import evaluate_predictions
 
-    best = (grid[0], -1.0)
+    if objective not in DELTA_OBJECTIVES:
+        raise ValueError(f"delta objective: expected one of {DELTA_OBJECTIVES}, got {objective!r}")
+    best = (float(grid[0]), -1.0)
     for delta in grid:
         res = evaluate_predictions(clips, with_threshold(predictions, delta))
-        f1 = next(iter(res["methods"].values()))["f1"] or 0.0
-        if f1 > best[1]:
-            best = (float(delta), float(f1))
+        method = next(iter(res["methods"].values()))
+        value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
+        if value > best[1] or (objective == "macc" and value == best[1]):
+            best = (float(delta), value)
     return best

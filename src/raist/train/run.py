@@ -48,7 +48,11 @@ def _devices(value: str) -> Any:
 def _choose_delta(
     weights: dict[str, torch.Tensor], config: ModelConfig, val_clips: Sequence[Clip]
 ) -> dict[str, float]:
-    """The Stop threshold delta with the best validation F1, for ``raist identify``."""
+    """Stop thresholds chosen on validation, for the best F1 and for the best mean mAcc.
+
+    ``delta`` (best F1) is what ``raist identify`` uses by default; ``delta_macc`` is the one
+    for the paper's Table I metric.
+    """
     from raist.model import RAIST
     from raist.risk.intervention import identify_risk
     from raist.risk.threshold import choose_delta
@@ -56,8 +60,10 @@ def _choose_delta(
     model = RAIST(config)
     model.load_state_dict(weights)
     preds = identify_risk(model.eval(), val_clips, delta=0.0, groups=False)
-    delta, f1 = choose_delta(val_clips, preds)
-    return {"delta": delta, "val_f1_at_delta": f1}
+    delta, f1 = choose_delta(val_clips, preds, objective="f1")
+    delta_macc, macc = choose_delta(val_clips, preds, objective="macc")
+    return {"delta": delta, "val_f1_at_delta": f1, "delta_macc": delta_macc,
+            "val_macc_at_delta_macc": macc}
 
 
 def fit(
