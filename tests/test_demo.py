@@ -12,7 +12,7 @@ from raist.risk.predictions import read_predictions
 
 def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "demo"
-    run = "run-raist-posfeat-cf-motion-class-last"  # the demo's network variant
+    run = "run-raist-posfeat-cf"  # the demo's network variant
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| Method |" in printed and "Range" in printed

@@ -97,10 +97,11 @@ class DemoConfig:
     position_scale: float = 0.05  # metres -> units of 20 m before the Fourier mapping
     position_features: bool = True  # nodes also carry their own encoded position
     counterfactual_training: bool = True  # train on the simulator's verified removals too
-    counterfactual_others: int = 2  # clips without one non-risk agent per Stop clip and epoch
-    motion_features: bool = True  # nodes carry their scaled position and step per frame
-    category_features: bool = True  # agent nodes carry their one-hot class
-    readout: str = "last"  # pooling of the last layer into the heads: the key frame's nodes
+    counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch
+    motion_features: bool = False  # nodes carry their scaled position and step per frame
+    category_features: bool = False  # agent nodes carry their one-hot class
+    readout: str = "mean"  # pooling of the last layer into the heads
+    # (the defaults: the best validation mean mAcc among the variants in docs/results.md)
     dropout: float = 0.3  # before the heads
     weight_decay: float = 1e-4  # Adam L2 penalty
     monitor: str = "val/stop_loss"  # picks the best checkpoint
@@ -122,7 +123,7 @@ class DemoConfig:
             parts.append("class")
         if self.readout != "mean":
             parts.append(self.readout.replace("+", ""))
-        if self.counterfactual_training and self.counterfactual_others != 2:
+        if self.counterfactual_training and self.counterfactual_others != 1:
             parts.append(f"o{self.counterfactual_others}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
