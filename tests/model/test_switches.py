@@ -123,19 +123,28 @@ def test_position_features_let_a_node_know_where_it_is():
     moved = dict(inputs, position=inputs["position"].clone())
     moved["position"][:, 2, :, 3] += 0.5  # node 3 moves 0.5 forward
     aware = tiny_model(seed=1, position_features=True).eval()
-    captured = []
-    aware.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
-    with torch.no_grad():
+    _only_node_3_changes(*_projected_inputs(aware, inputs, moved))  # node 3 sees its own move
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
         aware.forward_tensors(**inputs)
-        aware.forward_tensors(**moved)
-        with FlopCounterMode(display=False) as counter:
-            aware.forward_tensors(**inputs)
-    before, after = captured[0], captured[1]  # (B, T, V, D): the nodes' projected inputs
-    assert not torch.allclose(before[:, :, 3], after[:, :, 3])  # node 3 sees its own move
-    torch.testing.assert_close(before[:, :, [0, 1, 2, 4]], after[:, :, [0, 1, 2, 4]])
     assert counter.get_total_flops() == flops_per_clip(aware.config, 5, 5) * 2
     # off (the paper's network): the input is the appearance alone, no projection here
     assert tiny_model(seed=1).input_proj is None
+
+
+def _projected_inputs(model, *inputs):  # type: ignore[no-untyped-def]
+    """The nodes' projected inputs (B, T, V, D) of ``model`` for each set of inputs."""
+    captured = []
+    handle = model.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
+    with torch.no_grad():
+        for inp in inputs:
+            model.forward_tensors(**inp)
+    handle.remove()
+    return captured
+
+
+def _only_node_3_changes(before, after):  # type: ignore[no-untyped-def]
+    assert not torch.allclose(before[:, :, 3], after[:, :, 3])
+    torch.testing.assert_close(before[:, :, [0, 1, 2, 4]], after[:, :, [0, 1, 2, 4]])
 
 
 def test_motion_features_carry_each_nodes_own_position_and_step():
@@ -155,14 +164,8 @@ def test_motion_features_carry_each_nodes_own_position_and_step():
     inputs = random_inputs()
     moved = dict(inputs, position=inputs["position"].clone())
     moved["position"][:, 0, 2:, 3] += 0.5  # node 3 steps sideways at frame 2
-    model = tiny_model(seed=1, motion_features=True).eval()
-    captured = []
-    model.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
-    with torch.no_grad():
-        model.forward_tensors(**inputs)
-        model.forward_tensors(**moved)
-    assert not torch.allclose(captured[0][:, :, 3], captured[1][:, :, 3])
-    torch.testing.assert_close(captured[0][:, :, [0, 1, 2, 4]], captured[1][:, :, [0, 1, 2, 4]])
+    _only_node_3_changes(*_projected_inputs(tiny_model(seed=1, motion_features=True).eval(),
+                                            inputs, moved))
 
 
 def test_readouts_pool_what_they_name():
@@ -195,18 +198,12 @@ def test_category_features_let_a_node_know_its_class():
     inputs = random_inputs()
     other = dict(inputs, category=inputs["category"].clone())
     other["category"][:, 3] = (other["category"][:, 3] + 1) % 6  # node 3 changes class
+    ego = dict(inputs, category=inputs["category"].clone())
+    ego["category"][:, 0] = 2  # the ego's entry is ignored
     model = tiny_model(seed=1, category_features=True).eval()
-    captured = []
-    model.input_proj.register_forward_hook(lambda m, i, o: captured.append(o.detach()))
-    with torch.no_grad():
-        model.forward_tensors(**inputs)
-        model.forward_tensors(**other)
-        ego = dict(inputs, category=inputs["category"].clone())
-        ego["category"][:, 0] = 2  # the ego's entry is ignored
-        model.forward_tensors(**ego)
-    assert not torch.allclose(captured[0][:, :, 3], captured[1][:, :, 3])
-    torch.testing.assert_close(captured[0][:, :, [0, 1, 2, 4]], captured[1][:, :, [0, 1, 2, 4]])
-    torch.testing.assert_close(captured[0], captured[2])
+    before, after, with_ego = _projected_inputs(model, inputs, other, ego)
+    _only_node_3_changes(before, after)
+    torch.testing.assert_close(before, with_ego)
     # off: the class is not an input at all
     plain = tiny_model(seed=1).eval()
     with torch.no_grad():
