@@ -62,6 +62,16 @@ def motion_features(position: Tensor, mask: Tensor, scale: float) -> Tensor:
     return torch.cat([pos, step], dim=-1)  # (B, T, V, 6)
 
 
+def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
+    """Mean of ``features`` over the valid (frame, node) entries.
+
+    Shape:
+        features (B, D, T, V), mask (B, T, V) -> (B, D).
+    """
+    weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
+    return (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))
+
+
 class RAIST(nn.Module):
     """The risk-aware spatio-temporal graph network.
 
@@ -156,20 +166,16 @@ class RAIST(nn.Module):
         """
         if self.config.readout == "ego":
             return features[..., 0].mean(dim=2)  # (B, D); node 0 exists at every frame
-        if self.config.readout in ("last", "mean+last"):  # the nodes at the last (key) frame
-            weight = mask[:, None, -1].to(features.dtype)  # (B, 1, V); the ego is always valid
-            last = (features[:, :, -1] * weight).sum(dim=2) / weight.sum(dim=2)  # (B, D)
-            if self.config.readout == "last":
-                return last
-            weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
-            mean = (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, D)
-            return 0.5 * (mean + last)
         if self.config.readout == "max":
             lowest = torch.finfo(features.dtype).min
             top = torch.where(mask[:, None], features, lowest).amax(dim=3)  # (B, D, T)
             return top.mean(dim=2)  # the ego is valid at every frame, so top is finite
-        weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
-        return (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))  # (B, D)
+        mean = _masked_mean(features, mask)  # (B, D), over every valid (node, frame)
+        if self.config.readout == "mean":
+            return mean
+        # the nodes at the last frame (the key frame); the ego is always valid there
+        last = _masked_mean(features[:, :, -1:], mask[:, -1:])  # (B, D)
+        return last if self.config.readout == "last" else 0.5 * (mean + last)
 
     def encode(
         self,
