@@ -96,3 +96,20 @@ def render_video(scene: Scene, path: Path) -> tuple[np.ndarray, np.ndarray]:
     frames, depths = zip(*(scene.render(f) for f in range(scene.num_frames)), strict=True)
     write_video(path, np.stack(frames), scene.fps)
     return np.stack(frames), np.stack(depths)
+
+
+def sampled_scene(out_dir: Path) -> tuple[Scene, Path, np.ndarray, np.ndarray]:
+    """``three_agents`` rendered to ``out_dir/scene.mp4`` and decoded at 3 fps.
+
+    Returns:
+        The scene, the video path, the scene frame of each decoded frame and its depth map.
+    """
+    from raist.perception.config import VideoConfig
+    from raist.perception.video import read_video
+
+    scene = three_agents()
+    path = out_dir / "scene.mp4"
+    _, depth = render_video(scene, path)
+    video = read_video(path, VideoConfig(), progress=False)
+    idx = np.rint(video.source_times * scene.fps).astype(int)
+    return scene, path, idx, depth[idx]

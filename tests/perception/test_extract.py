@@ -14,17 +14,12 @@ from raist.perception.depth import GivenDepth
 from raist.perception.detect import GivenDetector
 from raist.perception.extract import extract_clips, write_dataset
 from raist.perception.track import DeepSortTracker
-from raist.perception.video import read_video
-from tests.perception.synth import render_video, three_agents
+from tests.perception.synth import sampled_scene
 
 
 @pytest.fixture
 def scene_video(tmp_path: Path):  # type: ignore[no-untyped-def]
-    scene = three_agents()
-    _, depth = render_video(scene, tmp_path / "scene.mp4")
-    v = read_video(tmp_path / "scene.mp4", VideoConfig(), progress=False)
-    idx = np.rint(v.source_times * scene.fps).astype(int)
-    return scene, tmp_path / "scene.mp4", idx, depth[idx]
+    return sampled_scene(tmp_path)
 
 
 def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

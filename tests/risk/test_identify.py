@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import av
-import numpy as np
 import pytest
 import torch
 
@@ -18,11 +17,10 @@ from raist.perception.depth import GivenDepth
 from raist.perception.detect import GivenDetector
 from raist.perception.extract import FrontEnd, write_dataset
 from raist.perception.track import IouTracker
-from raist.perception.video import read_video
 from raist.risk.identify import IdentifyError, identify_video
 from raist.risk.predictions import read_predictions
 from raist.train.checkpoint import save_model
-from tests.perception.synth import render_video, three_agents
+from tests.perception.synth import sampled_scene
 
 FEATURES = FeatureConfig(backbone="small", weights=None, context=False, context_weights=None)
 
@@ -38,13 +36,10 @@ def _checkpoint(path: Path) -> Path:
 
 @pytest.fixture
 def scene(tmp_path: Path):  # type: ignore[no-untyped-def]
-    scene = three_agents()
-    _, depth = render_video(scene, tmp_path / "scene.mp4")
-    video = read_video(tmp_path / "scene.mp4", VideoConfig(), progress=False)
-    idx = np.rint(video.source_times * scene.fps).astype(int)
+    scene, path, idx, depth = sampled_scene(tmp_path)
     front = FrontEnd(GivenDetector([scene.detections(i) for i in idx]),
-                     IouTracker(TrackerConfig()), GivenDepth(depth[idx]))
-    return tmp_path / "scene.mp4", front
+                     IouTracker(TrackerConfig()), GivenDepth(depth))
+    return path, front
 
 
 def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
