@@ -31,11 +31,13 @@ def test_collate_pads_and_places_ego_at_node_zero():
     assert not batch.vulnerable[:, 0].any()
     assert batch.stop.tolist() == [1, 1]
     assert batch.cause.tolist() == [CAUSE_CLASSES.index("congestion")] * 2
+    # risk objects (risk_ids = (10,)) marked at their nodes
+    assert batch.risk.tolist() == [[False, True, False, False], [False, True, False, False]]
 
 
 def test_collate_without_context_or_labels():
     batch = collate([make_clip(context=False, labels=False)])
-    assert batch.context is None and batch.stop is None
+    assert batch.context is None and batch.stop is None and batch.risk is None
 
 
 def test_collate_errors():

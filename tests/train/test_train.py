@@ -125,3 +125,76 @@ def test_counterfactual_dataset_redraws_the_other_agent_every_epoch():
         assert data[2].clip_id == drawn[-1]  # reproducible within an epoch
     assert len(set(drawn)) >= 3
     assert all(int(d.rsplit("-", 1)[1]) in {11, 12, 13, 14, 15} for d in drawn)
+
+
+def _removal_logit(model, batch, row, node):
+    """Stop-minus-Go logit of clip ``row`` without node ``node``, one clip at a time."""
+    mask = batch.mask[row : row + 1].clone()
+    mask[:, :, node] = False
+    with torch.no_grad():
+            out = model.forward_tensors(
+            batch.appearance[row : row + 1], batch.position[row : row + 1], mask,
+            batch.vulnerable[row : row + 1], batch.context[row : row + 1],
+            category=batch.category[row : row + 1])
+    return float(out.stop_logits[0, 1] - out.stop_logits[0, 0])
+
+
+def test_removal_ranking_loss_is_the_softmax_over_single_removals():
+    from raist.model import RAIST
+    from raist.train.module import removal_ranking_loss
+
+    stop_risk = make_clip("a", num_agents=4, seed=3)  # Stop; tracks 10..13 = nodes 1..4
+    stop_risk.labels = dataclasses.replace(stop_risk.labels, risk_ids=(12,))  # node 3
+    go = _clips(1)[0]  # Go: never ranked
+    two = make_clip("b", num_agents=2, seed=4)  # Stop, risk object node 1
+    batch = collate([stop_risk, go, two])
+    torch.manual_seed(0)
+    model = RAIST(dataclasses.replace(TINY, context=True)).eval()
+    with torch.no_grad():
+        loss = removal_ranking_loss(model, batch, candidates=8)
+
+    def listwise(row, nodes, risk_node):
+        freeing = torch.tensor([-_removal_logit(model, batch, row, n) for n in nodes])
+        return float(freeing.logsumexp(0) - freeing[nodes.index(risk_node)])
+
+    expected = (listwise(0, [1, 2, 3, 4], 3) + listwise(2, [1, 2], 1)) / 2
+    assert loss is not None and float(loss) == pytest.approx(expected, rel=1e-5)
+    # fewer candidates: the risk object is always among them, the loss only shrinks
+    with torch.no_grad():
+        small = removal_ranking_loss(model, batch, candidates=2)
+    assert small is not None and float(small) <= float(loss) + 1e-6
+    # no Stop clip with a present risk object: nothing to rank
+    assert removal_ranking_loss(model, collate([go]), candidates=8) is None
+
+
+def test_removal_ranking_trains_and_is_logged(tmp_path):
+    cfg = dataclasses.replace(FAST, removal_ranking=1.0, ranking_candidates=3)
+    result = fit(_clips(8), _clips(4, seed=50), tmp_path / "run", TINY, cfg)
+    from raist.viz.plots import read_epoch_metrics
+
+    metrics = read_epoch_metrics(tmp_path / "run" / "logs" / "fit-0" / "metrics.csv")
+    assert sorted(metrics["train/ranking_loss"]) == [0, 1]
+    assert all(np.isfinite(v) and v >= 0 for v in metrics["train/ranking_loss"].values())
+    assert result.epochs_run == 2
+
+
+def test_last_checkpoint_holds_the_last_epoch_when_the_best_is_older(tmp_path):
+    # validate on the training clips with Stop and Go swapped: the better the network learns,
+    # the worse its validation Stop loss, so the best checkpoint stays at epoch 0
+    train = _clips(8)
+    flipped = []
+    for c in _clips(8):
+        stim = 1 - c.labels.stimulus
+        c.labels = dataclasses.replace(c.labels, stimulus=stim, cause=None, risk_ids=())
+        flipped.append(c)
+    cfg = dataclasses.replace(FAST, epochs=3, learning_rate=1e-2, monitor="val/stop_loss")
+    fit(train, flipped, tmp_path / "run", TINY, cfg)
+    ckpt = tmp_path / "run" / "checkpoints"
+    assert [p.name for p in ckpt.glob("best-*.ckpt")] == ["best-epoch=000.ckpt"]
+    def last_epoch():
+        return torch.load(ckpt / "last.ckpt", map_location="cpu", weights_only=True)["epoch"]
+
+    assert last_epoch() == 2
+    more = fit(train, flipped, tmp_path / "run", TINY, dataclasses.replace(cfg, epochs=4))
+    assert more.epochs_run == 4
+    assert last_epoch() == 3

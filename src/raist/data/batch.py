@@ -35,6 +35,8 @@ class Batch:
         goal: (B,) int64 or None; index into ``vocab.GOALS``.
         cause: (B,) int64 or None; index into ``vocab.CAUSE_CLASSES`` (0 = none).
         clip_ids: the B clip ids.
+        risk: (B, V) bool or None; the node is one of the clip's risk objects
+            (``labels.risk_ids``); None without labels.
     """
 
     appearance: Tensor
@@ -48,6 +50,7 @@ class Batch:
     goal: Tensor | None
     cause: Tensor | None
     clip_ids: list[str]
+    risk: Tensor | None = None
 
     @property
     def size(self) -> int:
@@ -109,6 +112,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
     stop = np.zeros(B, np.int64)
     goal = np.zeros(B, np.int64)
     cause = np.zeros(B, np.int64)
+    risk = np.zeros((B, V), bool)
     for b, clip in enumerate(clips):
         feats = clip.features
         assert feats is not None
@@ -140,6 +144,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
             stop[b] = int(lab.is_stop)
             goal[b] = GOALS.index(lab.goal)
             cause[b] = CAUSE_CLASSES.index(lab.cause) if lab.cause else 0
+            risk[b, 1 : n + 1] = np.isin(clip.tracks.track_ids, list(lab.risk_ids))
     return Batch(
         appearance=torch.from_numpy(appearance),
         context=None if context is None else torch.from_numpy(context),
@@ -152,4 +157,5 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         goal=torch.from_numpy(goal) if labelled else None,
         cause=torch.from_numpy(cause) if labelled else None,
         clip_ids=[c.clip_id for c in clips],
+        risk=torch.from_numpy(risk) if labelled else None,
     )

@@ -81,6 +81,48 @@ def _non_causal(clip: Clip, removals: Sequence[Sequence[int]]) -> list[int]:
     return [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
 
 
+def removal_ranking_loss(model: torch.nn.Module, batch: Batch, candidates: int) -> Tensor | None:
+    """Listwise loss that ranks a Stop clip's risk object first among its single removals.
+
+    For every Stop clip of ``batch`` with a labelled risk object present, up to ``candidates``
+    agents are removed one at a time (by masking the node, which equals removing the track):
+    all of its risk objects first, then other agents in random order (torch's global
+    generator). With ``z_i`` the Stop-minus-Go logit of the clip without agent i, the loss is
+    ``-log(sum_{i in risk} e^{-z_i} / sum_i e^{-z_i})``: the softmax over candidates of how
+    much each removal frees the ego, which is what risk identification takes the argmax of.
+
+    Returns:
+        The mean over those clips, or None when the batch has none.
+    """
+    if batch.risk is None or batch.stop is None:
+        return None
+    valid = batch.node_valid.clone()  # (B, V)
+    valid[:, 0] = False  # the ego is never removed
+    risk = batch.risk & valid  # (B, V)
+    rows = ((batch.stop == 1) & risk.any(dim=1)).nonzero()[:, 0]  # (S,)
+    if rows.numel() == 0:
+        return None
+    prio = torch.rand(rows.numel(), valid.shape[1], device=valid.device)  # (S, V) in [0, 1)
+    prio = (prio + 2.0 * risk[rows]).masked_fill(~valid[rows], -1.0)  # risk first, absent last
+    top = prio.topk(min(candidates, valid.shape[1] - 1), dim=1)  # (S, k)
+    chosen = top.values >= 0  # (S, k): a real candidate
+    clip_of = rows[:, None].expand_as(top.indices)[chosen]  # (M,)
+    node = top.indices[chosen]  # (M,)
+    mask = batch.mask.index_select(0, clip_of).clone()  # (M, T, V)
+    mask[torch.arange(node.numel(), device=mask.device), :, node] = False
+    out = model.forward_tensors(
+        batch.appearance.index_select(0, clip_of), batch.position.index_select(0, clip_of),
+        mask, batch.vulnerable.index_select(0, clip_of),
+        None if batch.context is None else batch.context.index_select(0, clip_of),
+        category=batch.category.index_select(0, clip_of))
+    freeing = -(out.stop_logits[:, 1] - out.stop_logits[:, 0])  # (M,) higher = frees more
+    lowest = torch.finfo(freeing.dtype).min
+    score = freeing.new_full(chosen.shape, lowest).masked_scatter(chosen, freeing)  # (S, k)
+    is_risk = torch.zeros_like(chosen).masked_scatter(chosen, risk[clip_of, node])  # (S, k)
+    loss = score.logsumexp(dim=1) - score.masked_fill(~is_risk, lowest).logsumexp(dim=1)
+    return loss.mean()
+
+
 class CounterfactualDataset(Dataset[Clip]):
     """Training clips plus the simulator's verified interventions, redrawn every epoch.
 
@@ -217,8 +259,12 @@ class RaistModule(L.LightningModule):
         weight = getattr(self, f"{task}_class_weight")
         return weight if isinstance(weight, Tensor) else None
 
-    def losses(self, batch: Batch) -> dict[str, Tensor]:
-        """Cross-entropy per task and their weighted sum (``"loss"``)."""
+    def losses(self, batch: Batch, *, ranking: bool = False) -> dict[str, Tensor]:
+        """Cross-entropy per task and their weighted sum (``"loss"``).
+
+        With ``ranking`` and ``TrainConfig.removal_ranking`` > 0, the weighted
+        ``removal_ranking_loss`` is added too (``"ranking_loss"``).
+        """
         if batch.stop is None or batch.goal is None or batch.cause is None:
             raise ValueError("training batches need labels; got clips without labels")
         out = self.model(batch)
@@ -228,12 +274,18 @@ class RaistModule(L.LightningModule):
         cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self._weight("cause"))
         total = cfg.stop_weight * stop + cfg.goal_weight * goal + cfg.cause_weight * cause
         acc = (out.stop_logits.argmax(-1) == batch.stop).float().mean()
-        return {"loss": total, "stop_loss": stop, "goal_loss": goal, "cause_loss": cause,
-                "stop_acc": acc}
+        losses = {"loss": total, "stop_loss": stop, "goal_loss": goal, "cause_loss": cause,
+                  "stop_acc": acc}
+        if ranking and cfg.removal_ranking > 0:
+            rank = removal_ranking_loss(self.model, batch, cfg.ranking_candidates)
+            if rank is not None:
+                losses["ranking_loss"] = rank
+                losses["loss"] = total + cfg.removal_ranking * rank
+        return losses
 
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
         """One optimisation step; logs ``train/*`` per epoch."""
-        losses = self.losses(batch)
+        losses = self.losses(batch, ranking=True)
         self.log_dict({f"train/{k}": v for k, v in losses.items()}, on_step=False,
                       on_epoch=True, batch_size=batch.size, sync_dist=True)
         return losses["loss"]

@@ -116,7 +116,12 @@ def fit(
     ckpt_dir = out / "checkpoints"
     best_cb = L.pytorch.callbacks.ModelCheckpoint(
         dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor=train_config.monitor, mode="min",
-        save_top_k=1, save_last=True,
+        save_top_k=1,
+    )
+    # every epoch, so a resumed run goes on from where it stopped; Lightning's save_last only
+    # writes when the best checkpoint does
+    last_cb = L.pytorch.callbacks.ModelCheckpoint(
+        dirpath=ckpt_dir, filename="last", save_top_k=1, enable_version_counter=False,
     )
     # one log folder per fit call, so a resumed run keeps the earlier epochs' metrics
     version = f"fit-{len(list((out / 'logs').glob('fit-*')))}"
@@ -135,7 +140,7 @@ def fit(
         strategy=train_config.strategy,
         precision=train_config.precision,  # type: ignore[arg-type]
         logger=loggers,
-        callbacks=[best_cb, CounterfactualEpochs()],
+        callbacks=[best_cb, last_cb, CounterfactualEpochs()],
         enable_progress_bar=train_config.progress_bar,
         enable_model_summary=False,
         log_every_n_steps=1,
