@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import lightning as L
 import numpy as np
@@ -17,6 +17,9 @@ from raist.config import ModelConfig, TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
+
+if TYPE_CHECKING:
+    from raist.model import RAIST
 
 
 def class_weights(clips: Sequence[Clip], model_config: ModelConfig) -> dict[str, list[float]]:
@@ -81,7 +84,7 @@ def _non_causal(clip: Clip, removals: Sequence[Sequence[int]]) -> list[int]:
     return [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
 
 
-def removal_ranking_loss(model: torch.nn.Module, batch: Batch, candidates: int) -> Tensor | None:
+def removal_ranking_loss(model: RAIST, batch: Batch, candidates: int) -> Tensor | None:
     """Listwise loss that ranks a Stop clip's risk object first among its single removals.
 
     For every Stop clip of ``batch`` with a labelled risk object present, up to ``candidates``
