@@ -62,6 +62,8 @@ class TrainConfig:
     # training clips: without a risk object (or group) -> Go; without another agent -> Stop
     counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch,
     # the agent redrawn every epoch
+    late_entry: float = 0.0  # augmentation: probability that a training track is hidden before a
+    # random frame (an agent that enters the view late), redrawn every epoch
     removal_ranking: float = 0.0  # weight of the removal-ranking loss: on Stop clips with a
     # labelled risk object, removing it must lower the Stop logit more than removing another
     ranking_candidates: int = 6  # removals ranked per clip: its risk objects, then random others

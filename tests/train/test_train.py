@@ -198,3 +198,39 @@ def test_last_checkpoint_holds_the_last_epoch_when_the_best_is_older(tmp_path):
     more = fit(train, flipped, tmp_path / "run", TINY, dataclasses.replace(cfg, epochs=4))
     assert more.epochs_run == 4
     assert last_epoch() == 3
+
+
+def test_late_entries_hide_the_start_of_tracks_and_keep_their_last_frame():
+    from raist.train.module import late_entries
+
+    clip = make_clip("a", num_agents=4, num_frames=6, seed=5)
+    clip.tracks.present[:] = True
+    clip.tracks.present[3, 1:] = False  # one present frame: never changed
+    rng = np.random.default_rng(0)
+    late = late_entries(clip, rng, prob=1.0)
+    first = late.tracks.present.argmax(axis=1)
+    assert (first[:3] >= 1).all()  # every track with two or more frames now starts later
+    for n in range(3):  # ...and is present from its new start to the end
+        row = late.tracks.present[n]
+        assert row[first[n]:].all() and not row[: first[n]].any()
+    np.testing.assert_array_equal(late.tracks.present[3], clip.tracks.present[3])
+    assert clip.tracks.present.all(axis=1)[:3].all()  # the input is not modified
+    assert late.labels == clip.labels
+    assert late_entries(clip, rng, prob=0.0) is clip
+
+
+def test_late_entry_dataset_redraws_per_epoch_and_wraps_the_counterfactual_set():
+    from raist.train.module import CounterfactualDataset, LateEntryDataset
+
+    clips = _clips(6)
+    for c in clips:
+        c.tracks.present[:] = True
+    data = LateEntryDataset(CounterfactualDataset(clips, seed=0), prob=0.5, seed=0)
+    assert len(data) == len(data.base)
+    epoch0 = [data[i].tracks.present.copy() for i in range(len(data))]
+    assert [data[i].tracks.present.tolist() for i in range(len(data))] == [
+        p.tolist() for p in epoch0]  # the same epoch draws the same
+    data.set_epoch(1)
+    assert data.base.epoch == 1
+    epoch1 = [data[i].tracks.present for i in range(len(data))]
+    assert any((a != b).any() for a, b in zip(epoch0, epoch1, strict=True))

@@ -136,7 +136,7 @@ class CounterfactualDataset(Dataset[Clip]):
     epochs the network sees most single removals of the non-causal agents, not one fixed
     removal, while an epoch stays the same length. Only use this on data whose risk labels are
     counterfactual. Call ``set_epoch`` before each epoch
-    (``CounterfactualEpochs`` does it); the draws are reproducible for a given epoch.
+    (``TrainingEpochs`` does it); the draws are reproducible for a given epoch.
     """
 
     def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1) -> None:
@@ -180,14 +180,62 @@ class CounterfactualDataset(Dataset[Clip]):
         return _still(self.clips[index], int(rng.choice(candidates)))
 
 
-class CounterfactualEpochs(L.Callback):
-    """Tells a ``CounterfactualDataset`` training set which epoch starts."""
+def late_entries(clip: Clip, rng: np.random.Generator, prob: float) -> Clip:
+    """``clip`` with some tracks that start later, as when an agent enters the view late.
+
+    Each track with two or more present frames is, with probability ``prob``, hidden before a
+    frame drawn uniformly among its present frames after the first; its last present frame
+    always stays. Labels are unchanged: the agents and what they cause are the same, only
+    seen for fewer frames. Returns ``clip`` itself when no track changes.
+    """
+    present = clip.tracks.present.copy()  # (N, T)
+    changed = False
+    for n in range(present.shape[0]):
+        frames = np.flatnonzero(present[n])
+        if len(frames) < 2 or rng.random() >= prob:
+            continue
+        present[n, : frames[rng.integers(1, len(frames))]] = False
+        changed = True
+    if not changed:
+        return clip
+    return dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, present=present))
+
+
+class LateEntryDataset(Dataset[Clip]):
+    """A training set whose items get ``late_entries``, redrawn every epoch.
+
+    The draws come from ``(seed, epoch, item)``; ``set_epoch`` is passed on to the wrapped set
+    when it has one (a ``CounterfactualDataset``).
+    """
+
+    def __init__(self, base: Sequence[Clip] | Dataset[Clip], prob: float, seed: int = 0) -> None:
+        self.base = base
+        self.prob = prob
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Redraw the late entries (and the wrapped set's draws) for ``epoch``."""
+        self.epoch = epoch
+        if isinstance(self.base, CounterfactualDataset):
+            self.base.set_epoch(epoch)
+
+    def __len__(self) -> int:
+        return len(self.base)  # type: ignore[arg-type]
+
+    def __getitem__(self, item: int) -> Clip:
+        rng = np.random.default_rng((self.seed, self.epoch, item, 1))
+        return late_entries(self.base[item], rng, self.prob)
+
+
+class TrainingEpochs(L.Callback):
+    """Tells an epoch-dependent training set (counterfactual, late entries) which epoch starts."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Set the epoch of the data module's training set."""
         data = getattr(trainer, "datamodule", None)
         train_set = getattr(data, "train_set", None)
-        if isinstance(train_set, CounterfactualDataset):
+        if isinstance(train_set, (CounterfactualDataset, LateEntryDataset)):
             train_set.set_epoch(trainer.current_epoch)
 
 

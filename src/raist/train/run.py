@@ -19,7 +19,8 @@ from raist.train.checkpoint import save_model
 from raist.train.module import (
     ClipDataModule,
     CounterfactualDataset,
-    CounterfactualEpochs,
+    LateEntryDataset,
+    TrainingEpochs,
     class_weights,
     module_from_configs,
 )
@@ -103,13 +104,15 @@ def fit(
     L.seed_everything(train_config.seed, workers=True, verbose=False)
     record = dict(record or {})
     record.update(n_train=len(train_clips), n_val=len(val_clips))
-    train_set: list[Clip] | CounterfactualDataset = list(train_clips)
+    train_set: list[Clip] | CounterfactualDataset | LateEntryDataset = list(train_clips)
     labelled: list[Clip] = list(train_clips)
     if train_config.counterfactual_training:
         train_set = CounterfactualDataset(train_clips, seed=train_config.seed,
                                           others_per_clip=train_config.counterfactual_others)
         record["n_counterfactual"] = train_set.num_counterfactual
         labelled = train_set.epoch_clips()
+    if train_config.late_entry > 0:
+        train_set = LateEntryDataset(train_set, train_config.late_entry, seed=train_config.seed)
     module = module_from_configs(model_config, train_config,
                                  class_weights(labelled, model_config), record)
     data = ClipDataModule(train_set, val_clips, train_config)
@@ -140,7 +143,7 @@ def fit(
         strategy=train_config.strategy,
         precision=train_config.precision,  # type: ignore[arg-type]
         logger=loggers,
-        callbacks=[best_cb, last_cb, CounterfactualEpochs()],
+        callbacks=[best_cb, last_cb, TrainingEpochs()],
         enable_progress_bar=train_config.progress_bar,
         enable_model_summary=False,
         log_every_n_steps=1,
