@@ -33,3 +33,11 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     assert (out / "data" / "manifest.jsonl").read_text() == manifest
     assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1
+
+
+def test_variant_names_the_training_switches():
+    from raist.config import DemoConfig
+
+    cfg = DemoConfig(counterfactual_others=2, late_entry=0.3, removal_ranking=0.5)
+    assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
+    assert DemoConfig().variant == "raist-posfeat-cf"

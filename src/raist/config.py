@@ -103,6 +103,8 @@ class DemoConfig:
     position_features: bool = True  # nodes also carry their own encoded position
     counterfactual_training: bool = True  # train on the simulator's verified removals too
     counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch
+    late_entry: float = 0.0  # probability that a training track is hidden before a random frame
+    removal_ranking: float = 0.0  # weight of the removal-ranking loss
     motion_features: bool = False  # nodes carry their scaled position and step per frame
     category_features: bool = False  # agent nodes carry their one-hot class
     readout: str = "mean"  # pooling of the last layer into the heads
@@ -130,6 +132,10 @@ class DemoConfig:
             parts.append(self.readout.replace("+", ""))
         if self.counterfactual_training and self.counterfactual_others != 1:
             parts.append(f"o{self.counterfactual_others}")
+        if self.late_entry > 0:
+            parts.append(f"late{self.late_entry:g}")
+        if self.removal_ranking > 0:
+            parts.append(f"rank{self.removal_ranking:g}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
         return "-".join(parts)

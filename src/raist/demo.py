@@ -98,6 +98,7 @@ def run_demo(
                             weight_decay=cfg.weight_decay, monitor=cfg.monitor,
                             counterfactual_training=cfg.counterfactual_training,
                             counterfactual_others=cfg.counterfactual_others,
+                            late_entry=cfg.late_entry, removal_ranking=cfg.removal_ranking,
                             accelerator="cpu", devices="1")
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
     run_dir = out / f"run-{cfg.variant}"
@@ -156,7 +157,8 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
         f"motion features {'on' if cfg.motion_features else 'off'}, class features "
-        f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}; backbone "
+        f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}, late entries "
+        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
 

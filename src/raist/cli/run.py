@@ -33,6 +33,10 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="pooling of the last layer into the heads")
     p.add_argument("--counterfactual-others", type=int, default=None,
                    help="clips without one non-risk agent per Stop clip and epoch")
+    p.add_argument("--late-entry", type=float, default=None,
+                   help="probability that a training track is hidden before a random frame")
+    p.add_argument("--removal-ranking", type=float, default=None,
+                   help="weight of the removal-ranking loss")
     p.set_defaults(func=_run_demo)
 
 
@@ -45,7 +49,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     cfg = QUICK if args.quick else DemoConfig()
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
-             "category_features", "readout", "counterfactual_others")
+             "category_features", "readout", "counterfactual_others", "late_entry",
+             "removal_ranking")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -132,6 +137,14 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--counterfactual-others", type=int, default=t.counterfactual_others,
                    help="with --counterfactual-training: clips without one non-risk agent per "
                         f"Stop clip and epoch (default: {t.counterfactual_others})")
+    g.add_argument("--late-entry", type=float, default=t.late_entry,
+                   help="augmentation: probability that a training track is hidden before a "
+                        f"random frame, redrawn every epoch (default: {t.late_entry})")
+    g.add_argument("--removal-ranking", type=float, default=t.removal_ranking,
+                   help="weight of the loss that ranks a Stop clip's risk object first among "
+                        f"its single removals (default: {t.removal_ranking}, off)")
+    g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
+                   help=f"removals ranked per clip (default: {t.ranking_candidates})")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
     g.add_argument("--accelerator", default=t.accelerator, help="Lightning accelerator")
     g.add_argument("--devices", default=t.devices, help="Lightning devices, e.g. 4 or 0,1")
@@ -172,6 +185,8 @@ def _run_train(args: argparse.Namespace) -> int:
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
         counterfactual_training=args.counterfactual_training,
         counterfactual_others=args.counterfactual_others, weight_decay=args.weight_decay,
+        late_entry=args.late_entry, removal_ranking=args.removal_ranking,
+        ranking_candidates=args.ranking_candidates,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision)
     try:
