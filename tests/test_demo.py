@@ -41,3 +41,4 @@ def test_variant_names_the_training_switches():
     cfg = DemoConfig(counterfactual_others=2, late_entry=0.3, removal_ranking=0.5)
     assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
     assert DemoConfig().variant == "raist-posfeat-cf"
+    assert DemoConfig(train_seed=2).variant == "raist-posfeat-cf-s2"

@@ -93,6 +93,8 @@ class DemoConfig:
 
     clips: int = 1000  # simulated clips in all splits
     seed: int = 1  # master seed of simulation, training and the random baseline
+    train_seed: int | None = None  # seed of the network's initialisation and shuffling only
+    # (None: ``seed``), to measure seed variation on one dataset
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes
     epochs: int = 25  # training epochs
@@ -136,6 +138,8 @@ class DemoConfig:
             parts.append(f"late{self.late_entry:g}")
         if self.removal_ranking > 0:
             parts.append(f"rank{self.removal_ranking:g}")
+        if self.train_seed is not None:
+            parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
         return "-".join(parts)

@@ -94,7 +94,8 @@ def run_demo(
                             motion_features=cfg.motion_features,
                             category_features=cfg.category_features, readout=cfg.readout,
                             dropout=cfg.dropout)
-    train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
+    seed = cfg.seed if cfg.train_seed is None else cfg.train_seed
+    train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=seed,
                             weight_decay=cfg.weight_decay, monitor=cfg.monitor,
                             counterfactual_training=cfg.counterfactual_training,
                             counterfactual_others=cfg.counterfactual_others,
@@ -153,6 +154,7 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"the best mean mAcc on the validation split; the row \"delta for F1\" at the one chosen "
         f"for the best validation F1.\n\n{table}\n\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
+        f"training seed {cfg.seed if cfg.train_seed is None else cfg.train_seed}, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "

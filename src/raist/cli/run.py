@@ -33,6 +33,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="pooling of the last layer into the heads")
     p.add_argument("--counterfactual-others", type=int, default=None,
                    help="clips without one non-risk agent per Stop clip and epoch")
+    p.add_argument("--train-seed", type=int, default=None,
+                   help="seed of the network's initialisation and shuffling (default: --seed)")
     p.add_argument("--late-entry", type=float, default=None,
                    help="probability that a training track is hidden before a random frame")
     p.add_argument("--removal-ranking", type=float, default=None,
@@ -50,7 +52,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking")
+             "removal_ranking", "train_seed")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
