@@ -36,10 +36,10 @@ from raist.train.run import fit
 from raist.viz.interactions import draw_interactions
 from raist.viz.plots import plot_macc_vs_iou
 
-#: Settings of ``raist demo --quick`` (seconds; what the tests run).
 #: Method name of RAIST's predictions at the threshold chosen for validation F1.
 F1_METHOD = "raist@f1"
 
+#: Settings of ``raist demo --quick`` (seconds; what the tests run).
 QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1)
 
 
