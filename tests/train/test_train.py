@@ -92,6 +92,18 @@ def test_fit_rejects_empty_split(tmp_path):
         fit(_clips(2), [], tmp_path, TINY, FAST)
 
 
+@pytest.mark.parametrize("change, match", [
+    ({"late_entry": 1.5}, "late-entry"),
+    ({"removal_ranking": -1.0}, "removal-ranking"),
+    ({"removal_ranking": 1.0, "ranking_candidates": 1}, "ranking-candidates"),
+    ({"counterfactual_others": -1}, "counterfactual-others"),
+])
+def test_fit_rejects_out_of_range_settings(tmp_path, change, match):
+    with pytest.raises(ValueError, match=match):
+        fit(_clips(4), _clips(2, seed=9), tmp_path, TINY, dataclasses.replace(FAST, **change))
+    assert not (tmp_path / "checkpoints").exists()  # rejected before anything is written
+
+
 def test_counterfactual_dataset_follows_the_simulated_interventions():
     from raist.train.module import CounterfactualDataset
 

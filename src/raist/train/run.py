@@ -67,6 +67,22 @@ def _choose_delta(
             "val_macc_at_delta_macc": macc}
 
 
+def _check_train_config(cfg: TrainConfig) -> None:
+    """Reject training settings that would silently do nothing or break."""
+    if not 0.0 <= cfg.late_entry <= 1.0:
+        raise ValueError(f"TrainConfig.late_entry (--late-entry) is a probability in [0, 1], "
+                         f"got {cfg.late_entry}")
+    if cfg.removal_ranking < 0:
+        raise ValueError(f"TrainConfig.removal_ranking (--removal-ranking) is a loss weight "
+                         f">= 0, got {cfg.removal_ranking}")
+    if cfg.removal_ranking > 0 and cfg.ranking_candidates < 2:
+        raise ValueError(f"TrainConfig.ranking_candidates (--ranking-candidates) must be >= 2 "
+                         f"to rank anything, got {cfg.ranking_candidates}")
+    if cfg.counterfactual_others < 0:
+        raise ValueError(f"TrainConfig.counterfactual_others (--counterfactual-others) must be "
+                         f">= 0, got {cfg.counterfactual_others}")
+
+
 def fit(
     train_clips: Sequence[Clip],
     val_clips: Sequence[Clip],
@@ -86,8 +102,10 @@ def fit(
     A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
 
     Raises:
-        ValueError: when a split is empty or clips lack features or labels.
+        ValueError: when a split is empty, clips lack features or labels, or a training
+            setting is out of range.
     """
+    _check_train_config(train_config)
     if not train_clips or not val_clips:
         raise ValueError(
             f"training needs clips in both splits, got {len(train_clips)} train and "
