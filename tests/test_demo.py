@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from raist.cli import main
 from raist.data.vocab import AGENT_CAUSES
 from raist.risk.predictions import read_predictions
@@ -33,6 +35,12 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     assert (out / "data" / "manifest.jsonl").read_text() == manifest
     assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1
+    # an ensemble of two reuses that network and trains a second one with the next seed
+    assert main(["demo", "--quick", "--ensemble", "2", "--out", str(out)]) == 0
+    assert (out / f"{run}-s2" / "best.pt").is_file()
+    report = (out / f"results-{run}-e2.md").read_text()
+    assert "the mean of 2 networks with training seeds 1, 2" in report
+    assert "raist demo --quick --ensemble 2" in report
 
 
 def test_variant_names_the_training_switches():
@@ -42,3 +50,16 @@ def test_variant_names_the_training_switches():
     assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
     assert DemoConfig().variant == "raist-posfeat-cf"
     assert DemoConfig(train_seed=2).variant == "raist-posfeat-cf-s2"
+    assert DemoConfig(ensemble=3).variant == "raist-posfeat-cf-e3"
+
+
+def test_ensemble_members_take_consecutive_training_seeds():
+    from raist.config import DemoConfig
+    from raist.demo import member_configs
+
+    variants = [m.variant for m in member_configs(DemoConfig(ensemble=3))]
+    assert variants == ["raist-posfeat-cf", "raist-posfeat-cf-s2", "raist-posfeat-cf-s3"]
+    seeded = member_configs(DemoConfig(ensemble=2, train_seed=5))
+    assert [m.train_seed for m in seeded] == [5, 6]
+    with pytest.raises(ValueError, match="--ensemble"):
+        member_configs(DemoConfig(ensemble=0))

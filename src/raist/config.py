@@ -95,6 +95,7 @@ class DemoConfig:
     seed: int = 1  # master seed of simulation, training and the random baseline
     train_seed: int | None = None  # seed of the network's initialisation and shuffling only
     # (None: ``seed``), to measure seed variation on one dataset
+    ensemble: int = 1  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes
     epochs: int = 25  # training epochs
@@ -142,4 +143,6 @@ class DemoConfig:
             parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
+        if self.ensemble > 1:
+            parts.append(f"e{self.ensemble}")
         return "-".join(parts)

@@ -26,9 +26,9 @@ from raist.features.dataset import load_with_features
 from raist.io import write_json, write_text
 from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
-from raist.risk.intervention import identify_risk
+from raist.risk.ensemble import identify_risk_ensemble
 from raist.risk.predictions import RiskPrediction, write_predictions
-from raist.risk.threshold import with_threshold
+from raist.risk.threshold import choose_delta, with_threshold
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
@@ -87,36 +87,32 @@ def run_demo(
     timings["features"] = done()
     log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
 
-    done = _stage(f"train RAIST ({cfg.epochs} epochs)", log)
-    model_cfg = ModelConfig(hidden_dim=cfg.hidden_dim, distance_threshold=cfg.distance_threshold,
-                            position_scale=cfg.position_scale,
-                            position_features=cfg.position_features, context=cfg.context,
-                            motion_features=cfg.motion_features,
-                            category_features=cfg.category_features, readout=cfg.readout,
-                            dropout=cfg.dropout)
-    seed = cfg.seed if cfg.train_seed is None else cfg.train_seed
-    train_cfg = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=seed,
-                            weight_decay=cfg.weight_decay, monitor=cfg.monitor,
-                            counterfactual_training=cfg.counterfactual_training,
-                            counterfactual_others=cfg.counterfactual_others,
-                            late_entry=cfg.late_entry, removal_ranking=cfg.removal_ranking,
-                            accelerator="cpu", devices="1")
+    members = member_configs(cfg)
+    done = _stage(f"train RAIST ({cfg.epochs} epochs"
+                  + (f", {len(members)} networks)" if len(members) > 1 else ")"), log)
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
-    run_dir = out / f"run-{cfg.variant}"
-    result = fit(splits["train"], splits["val"], run_dir, model_cfg, train_cfg, record=record)
+    models = []
+    for k, member in enumerate(members):
+        if len(members) > 1:
+            log(f"   network {k + 1}/{len(members)} (training seed {train_config(member).seed})")
+        run_dir = out / f"run-{member.variant}"
+        result = fit(splits["train"], splits["val"], run_dir, model_config(member),
+                     train_config(member), record=record)
+        models.append(load_model(result.best_model)[0])
+        if k == 0:
+            shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
     timings["train"] = done()
-    shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
 
     done = _stage("identify risk objects on the test split", log)
-    model, model_record = load_model(result.best_model)
-    test = splits["test"]
-    # both thresholds were chosen on the validation split: for mean mAcc (the Table I row) and
+    # both thresholds are chosen on the validation split: for mean mAcc (the Table I row) and
     # for F1 (a second row, RiskBench's view)
-    delta_macc = float(model_record.get("delta_macc", model_record.get("delta", risk.delta)))
-    delta_f1 = float(model_record.get("delta", risk.delta))
+    val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False)
+    delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
+    delta_macc, _ = choose_delta(splits["val"], val_scored, objective="macc")
     log(f"   delta = {delta_macc:.2f} (best validation mAcc), {delta_f1:.2f} (best validation F1)")
-    scored = identify_risk(
-        model, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
+    test = splits["test"]
+    scored = identify_risk_ensemble(
+        models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
         group_candidates=risk.group_candidates, batch_size=risk.batch_size)
     raist_preds = with_threshold(scored, delta_macc)
     f1_preds = [dataclasses.replace(p, method=F1_METHOD) for p in with_threshold(scored, delta_f1)]
@@ -134,13 +130,49 @@ def run_demo(
         write_text(out / f"results{suffix}.md", markdown)
     plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
                      out / "macc_vs_iou.png")
-    draw_examples(model, test, raist_preds, out / "examples", cfg.examples, store)
+    draw_examples(models[0], test, raist_preds, out / "examples", cfg.examples, store)
     timings["evaluate"] = done()
     log(table)
     log(f"results in {out}: results.md, results.json, loss_curves.png, macc_vs_iou.png, "
         "examples/")
     results["timings"] = timings
     return results
+
+
+def member_configs(cfg: DemoConfig) -> list[DemoConfig]:
+    """One single-network config per ensemble member: training seeds base, base + 1, ...
+
+    The first member keeps ``cfg``'s training seed (so its run folder is the single network's);
+    the others get ``--train-seed`` base + k, the run folders ``raist demo --train-seed`` uses.
+    """
+    if cfg.ensemble < 1:
+        raise ValueError(f"DemoConfig.ensemble (--ensemble) is a number of networks >= 1, "
+                         f"got {cfg.ensemble}")
+    base = cfg.seed if cfg.train_seed is None else cfg.train_seed
+    first = dataclasses.replace(cfg, ensemble=1)
+    return [first] + [dataclasses.replace(first, train_seed=base + k)
+                      for k in range(1, cfg.ensemble)]
+
+
+def model_config(cfg: DemoConfig) -> ModelConfig:
+    """The network of the demo."""
+    return ModelConfig(hidden_dim=cfg.hidden_dim, distance_threshold=cfg.distance_threshold,
+                       position_scale=cfg.position_scale,
+                       position_features=cfg.position_features, context=cfg.context,
+                       motion_features=cfg.motion_features,
+                       category_features=cfg.category_features, readout=cfg.readout,
+                       dropout=cfg.dropout)
+
+
+def train_config(cfg: DemoConfig) -> TrainConfig:
+    """The training of one demo network (on the CPU, one device)."""
+    seed = cfg.seed if cfg.train_seed is None else cfg.train_seed
+    return TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, seed=seed,
+                       weight_decay=cfg.weight_decay, monitor=cfg.monitor,
+                       counterfactual_training=cfg.counterfactual_training,
+                       counterfactual_others=cfg.counterfactual_others,
+                       late_entry=cfg.late_entry, removal_ranking=cfg.removal_ranking,
+                       accelerator="cpu", devices="1")
 
 
 def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
@@ -154,7 +186,7 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"the best mean mAcc on the validation split; the row \"delta for F1\" at the one chosen "
         f"for the best validation F1.\n\n{table}\n\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
-        f"training seed {cfg.seed if cfg.train_seed is None else cfg.train_seed}, "
+        f"{_seeds(cfg)}, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
@@ -163,6 +195,14 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
+
+
+def _seeds(cfg: DemoConfig) -> str:
+    seeds = [m.seed if m.train_seed is None else m.train_seed for m in member_configs(cfg)]
+    if len(seeds) == 1:
+        return f"training seed {seeds[0]}"
+    return (f"the mean of {len(seeds)} networks with training seeds "
+            f"{', '.join(str(s) for s in seeds)}")
 
 
 def draw_examples(

@@ -77,6 +77,28 @@ def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]
                for p, c in zip(preds, clips, strict=True))
     # the features were cached beside the dataset and are reused
     assert any((tmp_path / "ds" / "features").rglob("*.npz"))
+    # two networks: their mean
+    other = tmp_path / "m2.pt"
+    from raist.model import RAIST
+
+    torch.manual_seed(1)
+    cfg = ModelConfig(input_dim=64, hidden_dim=16, num_layers=2, distance_threshold=30.0)
+    save_model(other, RAIST(cfg).state_dict(), cfg, {"features": FEATURES.as_dict()})
+    assert main(["identify", "--ckpt", str(other), "--data", str(tmp_path / "ds"),
+                 "--out", str(tmp_path / "p2.jsonl"), "--delta", "0"]) == 0
+    assert main(["identify", "--ckpt", str(ckpt), "--ckpt", str(other), "--data",
+                 str(tmp_path / "ds"), "--out", str(tmp_path / "e.jsonl"), "--delta", "0"]) == 0
+    mean = read_predictions(tmp_path / "e.jsonl")
+    for a, b, m in zip(preds, read_predictions(tmp_path / "p2.jsonl"), mean, strict=True):
+        assert m.p_stop == pytest.approx((a.p_stop + b.p_stop) / 2)
+        assert m.scores == pytest.approx({k: (a.scores[k] + b.scores[k]) / 2 for k in a.scores})
+    # members trained on other features cannot be averaged
+    s3d = tmp_path / "m3.pt"
+    save_model(s3d, RAIST(cfg).state_dict(), cfg,
+               {"features": {**FEATURES.as_dict(), "backbone": "s3d"}})
+    assert main(["identify", "--ckpt", str(ckpt), "--ckpt", str(s3d), "--data",
+                 str(tmp_path / "ds"), "--out", str(out), "--delta", "0"]) == 2
+    assert "other features" in capsys.readouterr().err
     # a missing checkpoint is one clear line
     assert main(["identify", "--ckpt", str(tmp_path / "none.pt"), "--data",
                  str(tmp_path / "ds"), "--out", str(out)]) == 2

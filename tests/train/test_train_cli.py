@@ -55,6 +55,16 @@ def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     preds = read_predictions(tmp_path / "p.jsonl")
     assert [p.clip_id for p in preds] == ["c11", "c12", "c13"]
     assert all(p.fired == (p.p_stop >= record["delta"]) for p in preds)
+    # the same network twice is an ensemble equal to it; its threshold is chosen on val
+    capsys.readouterr()
+    twice = ["identify", "--ckpt", str(run / "best.pt"), "--ckpt", str(run / "best.pt"),
+             "--data", str(data), "--out", str(tmp_path / "e.jsonl")]
+    assert main(twice) == 2
+    assert "--choose-delta-on" in capsys.readouterr().err
+    assert main([*twice, "--choose-delta-on", "val"]) == 0
+    assert "mean of 2 networks" in capsys.readouterr().out
+    for one, two in zip(preds, read_predictions(tmp_path / "e.jsonl"), strict=True):
+        assert two.scores == pytest.approx(one.scores) and two.p_stop == pytest.approx(one.p_stop)
 
 
 def test_train_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

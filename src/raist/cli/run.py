@@ -37,6 +37,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="seed of the network's initialisation and shuffling (default: --seed)")
     p.add_argument("--late-entry", type=float, default=None,
                    help="probability that a training track is hidden before a random frame")
+    p.add_argument("--ensemble", type=int, default=None,
+                   help="train this many networks (training seeds base, base + 1, ...) and "
+                        "identify with their mean (default: 1)")
     p.add_argument("--removal-ranking", type=float, default=None,
                    help="weight of the removal-ranking loss")
     p.set_defaults(func=_run_demo)
@@ -52,7 +55,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed")
+             "removal_ranking", "train_seed", "ensemble")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -213,7 +216,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 
     r = RiskConfig()
     p = sub.add_parser("identify", help="find the risk object of each Stop clip (causal test)")
-    p.add_argument("--ckpt", required=True, help="model file (RUN/best.pt) or Lightning .ckpt")
+    p.add_argument("--ckpt", required=True, action="append",
+                   help="model file (RUN/best.pt) or Lightning .ckpt; repeat it for an "
+                        "ensemble (the networks' mean P(stop) and risk scores)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--data", help="dataset folder")
     src.add_argument("--video", help="a dashcam video: writes an annotated video to --out")
@@ -225,6 +230,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--delta-for", default="f1", choices=["f1", "macc"],
                    help="without --delta: the threshold chosen on validation for the best F1 "
                         "(default) or the best mean mAcc")
+    p.add_argument("--choose-delta-on", default=None, metavar="SPLIT",
+                   help="with --data and without --delta: choose the threshold for --delta-for "
+                        "on this labelled split (e.g. val); needed for an ensemble")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
@@ -257,6 +265,7 @@ def _run_identify(args: argparse.Namespace) -> int:
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,
+                                       choose_delta_on=args.choose_delta_on,
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights)

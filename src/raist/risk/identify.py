@@ -7,6 +7,7 @@ context); the same extractor is rebuilt here, so a model only ever sees features
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -15,13 +16,16 @@ from raist.data.clip import Clip
 from raist.features.cache import FeatureExtractor, build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
-from raist.risk.intervention import identify_risk
+from raist.risk.ensemble import identify_risk_ensemble
 from raist.risk.predictions import RiskPrediction, write_predictions
 from raist.train.checkpoint import CheckpointError, load_model
 
 if TYPE_CHECKING:
     from raist.perception.config import ExtractConfig
     from raist.perception.extract import FrontEnd
+
+
+PathLike = str | os.PathLike[str]
 
 
 class IdentifyError(Exception):
@@ -65,7 +69,7 @@ def recorded_delta(record: dict[str, Any], delta: float | None, delta_for: str =
     return float(record.get(key, RiskConfig().delta))
 
 
-def _load(ckpt: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
+def _load(ckpt: PathLike) -> tuple[Any, dict[str, Any]]:
     """The network and its record, or an ``IdentifyError`` naming what is wrong."""
     try:
         return load_model(ckpt)
@@ -73,55 +77,101 @@ def _load(ckpt: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
         raise IdentifyError(str(err)) from None
 
 
+def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[list[Any], dict[str, Any]]:
+    """One or several checkpoints (an ensemble): the networks and the first one's record.
+
+    Raises:
+        IdentifyError: no checkpoint, one cannot be loaded, or they were trained on different
+            features (an ensemble's members must all read the same features).
+    """
+    paths = [ckpts] if isinstance(ckpts, (str, os.PathLike)) else list(ckpts)
+    if not paths:
+        raise IdentifyError("no checkpoint given: pass --ckpt RUN/best.pt (once per network)")
+    loaded = [_load(p) for p in paths]
+    first = loaded[0][1].get("features")
+    for path, (_, record) in zip(paths[1:], loaded[1:], strict=True):
+        if record.get("features") != first:
+            raise IdentifyError(
+                f"{path} was trained on other features than {paths[0]} "
+                f"({record.get('features')} vs {first}); an ensemble needs one kind of features")
+    return [m for m, _ in loaded], loaded[0][1]
+
+
+def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
+                   members: int) -> float:
+    """``recorded_delta`` for one network; an ensemble needs its own threshold."""
+    if members > 1 and delta is None:
+        raise IdentifyError(
+            f"{members} checkpoints: the thresholds recorded in each do not apply to their mean; "
+            "give --delta, or --choose-delta-on SPLIT to choose it on a labelled split (e.g. val)")
+    return recorded_delta(record, delta, delta_for)
+
+
 def identify_dataset(
-    ckpt: str | os.PathLike[str],
-    data: str | os.PathLike[str],
+    ckpt: PathLike | Sequence[PathLike],
+    data: PathLike,
     split: str,
-    out: str | os.PathLike[str],
+    out: PathLike,
     *,
     delta: float | None = None,
     delta_for: str = "f1",
+    choose_delta_on: str | None = None,
     groups: bool = True,
-    cache_dir: str | os.PathLike[str] | None = None,
+    cache_dir: PathLike | None = None,
     feature_weights: str | None = None,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
 
-    ``delta`` None uses the checkpoint's threshold validated for ``delta_for``
-    (``recorded_delta``).
+    ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
+    ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
+    best for ``delta_for`` on that labelled split of ``data``; else the one checkpoint's
+    recorded threshold (``recorded_delta``).
 
     Returns:
         A one-line summary.
     """
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
+    from raist.risk.threshold import choose_delta
 
-    model, record = _load(ckpt)
+    models, record = load_members(ckpt)
     try:
         store = ClipStore(data)
         ids = store.ids(split)
+        tune_ids = store.ids(choose_delta_on) if choose_delta_on is not None else []
     except (FileNotFoundError, ValueError, KeyError) as err:
         raise IdentifyError(err.args[0] if err.args else str(err)) from None
     if not ids:
         raise IdentifyError(f"split {split!r} of {data} holds no clips")
     extractor = feature_extractor_for(record, cache_dir or default_cache_dir(data),
                                       feature_weights=feature_weights)
+    if choose_delta_on is not None and delta is None:
+        if not tune_ids:
+            raise IdentifyError(f"--choose-delta-on {choose_delta_on}: that split of {data} "
+                                "holds no clips")
+        tune = load_with_features(store, tune_ids, extractor, desc=choose_delta_on)
+        if not any(c.labels is not None for c in tune):
+            raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
+        scored = identify_risk_ensemble(models, tune, delta=0.0, groups=False)
+        delta, _ = choose_delta(tune, scored, objective=delta_for)
+    delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
-    delta = recorded_delta(record, delta, delta_for)
-    preds = identify_risk(model, clips, delta=delta, groups=groups)
+    preds = identify_risk_ensemble(models, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
-    return f"{n} clips of {data} [{split}], {fired} fired (P(stop) >= {delta}) -> {out}"
+    networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
+    return (f"{n} clips of {data} [{split}]{networks}, {fired} fired (P(stop) >= {delta}) "
+            f"-> {out}")
 
 
 def identify_video(
-    ckpt: str | os.PathLike[str],
-    video: str | os.PathLike[str],
-    out: str | os.PathLike[str],
+    ckpt: PathLike | Sequence[PathLike],
+    video: PathLike,
+    out: PathLike,
     config: ExtractConfig,
     front: FrontEnd,
     *,
-    intrinsics_file: str | os.PathLike[str] | None = None,
+    intrinsics_file: PathLike | None = None,
     delta: float | None = None,
     delta_for: str = "f1",
     groups: bool = True,
@@ -140,22 +190,30 @@ def identify_video(
 
     if Path(out).suffix.lower() != ".mp4":
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
-    model, record = _load(ckpt)  # before decoding, so a bad checkpoint fails at once
+    models, record = load_members(ckpt)  # before decoding, so a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
-    delta = recorded_delta(record, delta, delta_for)
+    delta = ensemble_delta(record, delta, delta_for, len(models))
     try:
         clips = extract_clips(video, config, front.detector, front.tracker, front.depth,
                               intrinsics_file=intrinsics_file)
     except (PerceptionError, ValueError) as err:
         raise IdentifyError(str(err)) from None
-    preds = identify_risk(model, extractor.with_features(clips), delta=delta, groups=groups)
+    preds = identify_risk_ensemble(models, extractor.with_features(clips), delta=delta,
+                                   groups=groups)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta,
-                                     meta={"video": str(video), "checkpoint": str(ckpt)})
+                                     meta={"video": str(video), "checkpoint": _names(ckpt)})
     fired = [p for p in preds if p.fired]
     return (f"{len(clips)} clips of {video}, {len(fired)} Stop (P(stop) >= {delta}) -> {out}, "
             f"{json_path}")
+
+
+def _names(ckpts: PathLike | Sequence[PathLike]) -> str | list[str]:
+    if isinstance(ckpts, (str, os.PathLike)):
+        return str(ckpts)
+    names = [str(c) for c in ckpts]
+    return names[0] if len(names) == 1 else names
 
 
 def annotate_video_clips(

@@ -1,0 +1,77 @@
+"""Ensemble identification: the members' mean, decided by the two-stage rule."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from raist.model import RAIST
+from raist.risk import identify_risk
+from raist.risk.ensemble import average_predictions, identify_risk_ensemble
+from raist.risk.predictions import RiskGroup, RiskPrediction
+from tests.conftest import make_clip
+from tests.model.helpers import tiny_config
+
+
+def _model(seed: int) -> RAIST:
+    torch.manual_seed(seed)
+    return RAIST(tiny_config(distance_threshold=30.0))
+
+
+def _pred(clip_id: str, p_stop: float, scores: dict[int, float],
+          groups: tuple[RiskGroup, ...] = ()) -> RiskPrediction:
+    return RiskPrediction(clip_id=clip_id, method="raist", fired=True, p_stop=p_stop,
+                          scores=scores, risk_id=max(scores, key=lambda k: scores[k]),
+                          groups=groups)
+
+
+def test_average_of_two_members_by_hand():
+    clip = make_clip("a", num_agents=3, seed=0)
+    t1, t2, t3 = clip.tracks.track_ids.tolist()
+    # member 1 names t1, member 2 names t3; the mean names t2 (0.5, 0.6, 0.45)
+    one = _pred("a", 0.8, {t1: 0.9, t2: 0.6, t3: 0.1}, (RiskGroup((t1, t2), 0.7),))
+    two = _pred("a", 0.2, {t1: 0.1, t2: 0.6, t3: 0.8},
+                (RiskGroup((t1, t2), 0.3), RiskGroup((t2, t3), 0.5)))
+    (fired,) = average_predictions([clip], [[one], [two]], delta=0.5)
+    assert fired.p_stop == pytest.approx(0.5)
+    assert fired.scores == pytest.approx({t1: 0.5, t2: 0.6, t3: 0.45})
+    assert fired.fired and fired.risk_id == t2 and fired.risk_box is not None
+    assert {g.track_ids: g.score for g in fired.groups} == pytest.approx(
+        {(t1, t2): 0.5, (t2, t3): 0.5})
+    (quiet,) = average_predictions([clip], [[one], [two]], delta=0.55)
+    assert not quiet.fired and quiet.risk_id is None and quiet.risk_box is None
+
+
+def test_the_mean_of_one_member_is_identify_risk():
+    model = _model(1)
+    clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 2, 4))]
+    single = identify_risk(model, clips, delta=0.0)
+    ens = average_predictions(clips, [single], delta=0.0)
+    for a, b in zip(single, ens, strict=True):
+        assert (a.p_stop, a.fired, a.scores, a.risk_id, a.risk_box, a.groups) == (
+            b.p_stop, b.fired, b.scores, b.risk_id, b.risk_box, b.groups)
+
+
+def test_ensemble_scores_are_the_members_mean():
+    models = [_model(1), _model(2), _model(3)]
+    clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 3))]
+    members = [identify_risk(m, clips, delta=0.0, groups=False) for m in models]
+    ens = identify_risk_ensemble(models, clips, delta=0.0, groups=False)
+    for c, pred in enumerate(ens):
+        row = [m[c] for m in members]
+        assert pred.p_stop == pytest.approx(sum(p.p_stop for p in row) / 3)
+        for tid, s in pred.scores.items():
+            assert s == pytest.approx(sum(p.scores[tid] for p in row) / 3)
+        assert pred.risk_id == max(pred.scores, key=lambda k: pred.scores[k])
+    assert any(m[0].scores != ens[0].scores for m in members)  # the members really differ
+
+
+def test_members_that_disagree_on_the_clips_are_rejected():
+    clips = [make_clip("a", num_agents=2, seed=0), make_clip("b", num_agents=2, seed=1)]
+    preds = identify_risk(_model(1), clips, delta=0.0)
+    with pytest.raises(ValueError, match="member 1 has 1 predictions for 2 clips"):
+        average_predictions(clips, [preds, preds[:1]])
+    with pytest.raises(ValueError, match="predicts clip 'b' where 'a' was expected"):
+        average_predictions(clips, [preds, preds[::-1]])
+    with pytest.raises(ValueError, match="no member predictions"):
+        average_predictions(clips, [])
