@@ -62,6 +62,8 @@ class TrainConfig:
     # training clips: without a risk object (or group) -> Go; without another agent -> Stop
     counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch,
     # the agent redrawn every epoch
+    others_near: float = 0.0  # > 0: draw those agents with weight exp(-distance / this)
+    # to the ego at the key frame (hard negatives: the nearest agents); 0: uniformly
     late_entry: float = 0.0  # augmentation: probability that a training track is hidden before a
     # random frame (an agent that enters the view late), redrawn every epoch
     removal_ranking: float = 0.0  # weight of the removal-ranking loss: on Stop clips with a
@@ -106,6 +108,7 @@ class DemoConfig:
     position_features: bool = True  # nodes also carry their own encoded position
     counterfactual_training: bool = True  # train on the simulator's verified removals too
     counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch
+    others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
     late_entry: float = 0.0  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
     motion_features: bool = False  # nodes carry their scaled position and step per frame
@@ -135,6 +138,8 @@ class DemoConfig:
             parts.append(self.readout.replace("+", ""))
         if self.counterfactual_training and self.counterfactual_others != 1:
             parts.append(f"o{self.counterfactual_others}")
+        if self.counterfactual_training and self.others_near > 0:
+            parts.append(f"near{self.others_near:g}")
         if self.late_entry > 0:
             parts.append(f"late{self.late_entry:g}")
         if self.removal_ranking > 0:

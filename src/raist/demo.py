@@ -171,12 +171,15 @@ def train_config(cfg: DemoConfig) -> TrainConfig:
                        weight_decay=cfg.weight_decay, monitor=cfg.monitor,
                        counterfactual_training=cfg.counterfactual_training,
                        counterfactual_others=cfg.counterfactual_others,
-                       late_entry=cfg.late_entry, removal_ranking=cfg.removal_ranking,
+                       others_near=cfg.others_near, late_entry=cfg.late_entry,
+                       removal_ranking=cfg.removal_ranking,
                        accelerator="cpu", devices="1")
 
 
 def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
-    others = (f" ({cfg.counterfactual_others} other removals per clip and epoch)"
+    near = (f", the nearest drawn first (scale {cfg.others_near:g} m)"
+            if cfg.others_near > 0 else "")
+    others = (f" ({cfg.counterfactual_others} other removals per clip and epoch{near})"
               if cfg.counterfactual_training else "")
     return (
         f"# Risk-object identification on the simulated benchmark\n\n"

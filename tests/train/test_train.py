@@ -97,6 +97,7 @@ def test_fit_rejects_empty_split(tmp_path):
     ({"removal_ranking": -1.0}, "removal-ranking"),
     ({"removal_ranking": 1.0, "ranking_candidates": 1}, "ranking-candidates"),
     ({"counterfactual_others": -1}, "counterfactual-others"),
+    ({"others_near": -5.0}, "others-near"),
 ])
 def test_fit_rejects_out_of_range_settings(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):
@@ -137,6 +138,29 @@ def test_counterfactual_dataset_redraws_the_other_agent_every_epoch():
         assert data[2].clip_id == drawn[-1]  # reproducible within an epoch
     assert len(set(drawn)) >= 3
     assert all(int(d.rsplit("-", 1)[1]) in {11, 12, 13, 14, 15} for d in drawn)
+
+
+def test_near_draws_weigh_the_other_agents_by_their_distance_to_the_ego():
+    from raist.train.module import CounterfactualDataset, _nearness
+
+    clip = make_clip("s", num_agents=4, seed=3)  # risk object 10; others 11, 12, 13
+    k = clip.key_frame
+    clip.tracks.position[:, :, :] = 0.0
+    clip.tracks.present[:, :] = True
+    clip.tracks.position[1:, k, 2] = [5.0, 15.0, 45.0]  # 11, 12, 13 ahead of the ego [m]
+    clip.tracks.present[3, k] = False  # 13 is not seen at the key frame: its nearest frame
+    clip.tracks.position[3, :, 2] = 45.0
+    weights = np.exp(-np.array([5.0, 15.0, 45.0]) / 10.0)
+    np.testing.assert_allclose(_nearness(clip, [11, 12, 13], 10.0), weights / weights.sum())
+    data = CounterfactualDataset([clip], seed=0, others_per_clip=1, others_near=10.0)
+    drawn = []
+    for epoch in range(400):
+        data.set_epoch(epoch)
+        drawn.append(int(data[2].clip_id.rsplit("-", 1)[1]))
+    share = [drawn.count(i) / len(drawn) for i in (11, 12, 13)]
+    assert share[0] > 0.6 and share[0] > share[1] > share[2]  # expected 0.73, 0.27, 0.005
+    uniform = CounterfactualDataset([clip], seed=0, others_per_clip=1)
+    assert uniform.others[0][2] is None
 
 
 def _removal_logit(model, batch, row, node):

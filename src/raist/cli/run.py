@@ -33,6 +33,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="pooling of the last layer into the heads")
     p.add_argument("--counterfactual-others", type=int, default=None,
                    help="clips without one non-risk agent per Stop clip and epoch")
+    p.add_argument("--others-near", type=float, default=None,
+                   help="draw the removed non-risk agents with weight exp(-distance / this) "
+                        "(default: 0, uniformly)")
     p.add_argument("--train-seed", type=int, default=None,
                    help="seed of the network's initialisation and shuffling (default: --seed)")
     p.add_argument("--late-entry", type=float, default=None,
@@ -55,7 +58,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble")
+             "removal_ranking", "train_seed", "ensemble", "others_near")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -142,6 +145,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--counterfactual-others", type=int, default=t.counterfactual_others,
                    help="with --counterfactual-training: clips without one non-risk agent per "
                         f"Stop clip and epoch (default: {t.counterfactual_others})")
+    g.add_argument("--others-near", type=float, default=t.others_near,
+                   help="with --counterfactual-training: draw the removed non-risk agent with "
+                        "weight exp(-distance to the ego / this), the nearest most often "
+                        f"(default: {t.others_near}, uniformly)")
     g.add_argument("--late-entry", type=float, default=t.late_entry,
                    help="augmentation: probability that a training track is hidden before a "
                         f"random frame, redrawn every epoch (default: {t.late_entry})")
@@ -189,7 +196,8 @@ def _run_train(args: argparse.Namespace) -> int:
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
         counterfactual_training=args.counterfactual_training,
-        counterfactual_others=args.counterfactual_others, weight_decay=args.weight_decay,
+        counterfactual_others=args.counterfactual_others, others_near=args.others_near,
+        weight_decay=args.weight_decay,
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates,
         monitor=args.monitor,

@@ -137,20 +137,28 @@ class CounterfactualDataset(Dataset[Clip]):
     removal, while an epoch stays the same length. Only use this on data whose risk labels are
     counterfactual. Call ``set_epoch`` before each epoch
     (``TrainingEpochs`` does it); the draws are reproducible for a given epoch.
+
+    ``others_near`` > 0 draws the non-causal agent with weight ``exp(-d / others_near)``, d
+    its distance to the ego [position units] at the key frame (the nearest frame it is
+    present): the agents nearest the ego, such as the car queued ahead for the same crossing
+    vehicle, are the ones a removal test most easily mistakes for the cause. 0 draws uniformly.
     """
 
-    def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1) -> None:
+    def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1,
+                 others_near: float = 0.0) -> None:
         self.clips = list(clips)
         self.seed = seed
         self.epoch = 0
         self.freed: list[tuple[int, tuple[int, ...]]] = []  # (clip index, removed ids)
-        self.others: list[tuple[int, list[int]]] = []  # (clip index, candidate ids)
+        # (clip index, candidate ids, their draw probabilities or None for uniform)
+        self.others: list[tuple[int, list[int], np.ndarray | None]] = []
         for index, clip in enumerate(self.clips):
             removals = _causal_removals(clip)
             self.freed.extend((index, ids) for ids in removals)
             candidates = _non_causal(clip, removals) if removals else []
             if candidates:
-                self.others.extend((index, candidates) for _ in range(others_per_clip))
+                probs = _nearness(clip, candidates, others_near) if others_near > 0 else None
+                self.others.extend((index, candidates, probs) for _ in range(others_per_clip))
 
     @property
     def num_counterfactual(self) -> int:
@@ -175,9 +183,25 @@ class CounterfactualDataset(Dataset[Clip]):
         if item < n + m:
             index, ids = self.freed[item - n]
             return _freed(self.clips[index], ids)
-        index, candidates = self.others[item - n - m]
+        index, candidates, probs = self.others[item - n - m]
         rng = np.random.default_rng((self.seed, self.epoch, item))
-        return _still(self.clips[index], int(rng.choice(candidates)))
+        return _still(self.clips[index], int(rng.choice(candidates, p=probs)))
+
+
+def _nearness(clip: Clip, ids: Sequence[int], scale: float) -> np.ndarray:
+    """Draw probabilities ``exp(-d / scale)`` (normalised) of the agents ``ids`` of ``clip``.
+
+    d is the agent's distance to the ego at the key frame, or at its present frame nearest to it.
+    """
+    tracks = clip.tracks
+    distance = np.empty(len(ids))
+    for k, tid in enumerate(ids):
+        row = tracks.index_of(tid)
+        present = np.flatnonzero(tracks.present[row])
+        frame = present[np.argmin(np.abs(present - clip.key_frame))]
+        distance[k] = float(np.linalg.norm(tracks.position[row, frame]))
+    weight = np.exp(-(distance - distance.min()) / scale)  # shifted: no underflow to all zeros
+    return weight / weight.sum()
 
 
 def late_entries(clip: Clip, rng: np.random.Generator, prob: float) -> Clip:

@@ -78,6 +78,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.removal_ranking > 0 and cfg.ranking_candidates < 2:
         raise ValueError(f"TrainConfig.ranking_candidates (--ranking-candidates) must be >= 2 "
                          f"to rank anything, got {cfg.ranking_candidates}")
+    if cfg.others_near < 0:
+        raise ValueError(f"TrainConfig.others_near (--others-near) is a distance scale >= 0 "
+                         f"(0: uniform draws), got {cfg.others_near}")
     if cfg.counterfactual_others < 0:
         raise ValueError(f"TrainConfig.counterfactual_others (--counterfactual-others) must be "
                          f">= 0, got {cfg.counterfactual_others}")
@@ -126,7 +129,8 @@ def fit(
     labelled: list[Clip] = list(train_clips)
     if train_config.counterfactual_training:
         train_set = CounterfactualDataset(train_clips, seed=train_config.seed,
-                                          others_per_clip=train_config.counterfactual_others)
+                                          others_per_clip=train_config.counterfactual_others,
+                                          others_near=train_config.others_near)
         record["n_counterfactual"] = train_set.num_counterfactual
         labelled = train_set.epoch_clips()
     if train_config.late_entry > 0:
