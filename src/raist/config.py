@@ -56,8 +56,9 @@ class TrainConfig:
     goal_weight: float = 1.0  # weight of the tactical-behaviour loss
     cause_weight: float = 1.0  # weight of the cause loss
     class_weighting: bool = True  # weight each class by inverse training frequency
-    monitor: str = "val/loss"  # validation metric that picks the best checkpoint (lower is
-    # better): "val/loss" (all tasks) or "val/stop_loss" (the task risk identification uses)
+    monitor: str = "val/loss"  # validation metric that picks the best checkpoint: "val/loss"
+    # (all tasks) or "val/stop_loss" (the task risk identification uses), lower is better; or
+    # "val/macc" (mean mAcc of risk identification on validation, delta = 0), higher is better
     counterfactual_training: bool = False  # add the simulator's verified interventions as
     # training clips: without a risk object (or group) -> Go; without another agent -> Stop
     counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch,
@@ -148,6 +149,8 @@ class DemoConfig:
             parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
+        if self.monitor != DemoConfig.monitor:
+            parts.append(self.monitor.removeprefix("val/").replace("_", ""))
         if self.ensemble > 1:
             parts.append(f"e{self.ensemble}")
         return "-".join(parts)

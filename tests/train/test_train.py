@@ -87,6 +87,25 @@ def test_fit_writes_run_and_resumes(tmp_path):
     assert sorted(second["val/loss"]) == [2, 3]  # resumed at epoch 2, not from scratch
 
 
+def test_val_macc_picks_the_epoch_whose_removals_name_the_risk_best(tmp_path):
+    from raist.metrics.evaluate import evaluate_predictions
+    from raist.risk.intervention import identify_risk
+    from raist.risk.threshold import mean_macc
+    from raist.viz.plots import read_epoch_metrics
+
+    clips = _clips(12)
+    fit(clips[:8], clips[8:], tmp_path, TINY,
+        dataclasses.replace(FAST, epochs=3, monitor="val/macc"))
+    per_epoch = read_epoch_metrics(tmp_path / "logs" / "fit-0" / "metrics.csv")["val/macc"]
+    assert sorted(per_epoch) == [0, 1, 2]
+    model, record = load_model(tmp_path / "best.pt")
+    assert record["best_val_loss"] == pytest.approx(max(per_epoch.values()))
+    assert per_epoch[record["best_epoch"]] == max(per_epoch.values())
+    preds = identify_risk(model, clips[8:], delta=0.0, groups=False)
+    method = evaluate_predictions(clips[8:], preds)["methods"]["raist"]
+    assert mean_macc(method) == pytest.approx(max(per_epoch.values()), abs=1e-4)
+
+
 def test_fit_rejects_empty_split(tmp_path):
     with pytest.raises(ValueError, match="both splits"):
         fit(_clips(2), [], tmp_path, TINY, FAST)
@@ -98,6 +117,7 @@ def test_fit_rejects_empty_split(tmp_path):
     ({"removal_ranking": 1.0, "ranking_candidates": 1}, "ranking-candidates"),
     ({"counterfactual_others": -1}, "counterfactual-others"),
     ({"others_near": -5.0}, "others-near"),
+    ({"monitor": "val/acc"}, "--monitor"),
 ])
 def test_fit_rejects_out_of_range_settings(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):

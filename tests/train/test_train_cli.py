@@ -44,7 +44,7 @@ def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str])
             "--monitor", "val/stop_loss", "--dropout", "0.2", "--weight-decay", "1e-4",
             "--accelerator", "cpu", "--devices", "1"]
     assert main(args) == 0
-    assert "best validation loss" in capsys.readouterr().out
+    assert "best val/stop_loss" in capsys.readouterr().out
     ckpt = read_checkpoint(run / "best.pt")
     cfg, record = ckpt["model_config"], ckpt["record"]
     assert cfg.position_features and cfg.position_scale == 0.05 and cfg.input_dim == 64

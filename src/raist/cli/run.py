@@ -33,6 +33,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="pooling of the last layer into the heads")
     p.add_argument("--counterfactual-others", type=int, default=None,
                    help="clips without one non-risk agent per Stop clip and epoch")
+    p.add_argument("--monitor", default=None, choices=["val/loss", "val/stop_loss", "val/macc"],
+                   help="validation metric that picks the best checkpoint (default: "
+                        "val/stop_loss)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
@@ -58,7 +61,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble", "others_near")
+             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -135,8 +138,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--lr", type=float, default=t.learning_rate, help="Adam learning rate")
     g.add_argument("--weight-decay", type=float, default=t.weight_decay, help="Adam L2 penalty")
     g.add_argument("--dropout", type=float, default=m.dropout, help="dropout before the heads")
-    g.add_argument("--monitor", default=t.monitor, choices=["val/loss", "val/stop_loss"],
-                   help=f"validation loss that picks the best checkpoint (default: {t.monitor})")
+    g.add_argument("--monitor", default=t.monitor,
+                   choices=["val/loss", "val/stop_loss", "val/macc"],
+                   help="validation metric that picks the best checkpoint: a loss, or the mean "
+                        f"mAcc of risk identification (default: {t.monitor})")
     g.add_argument("--class-weighting", action=argparse.BooleanOptionalAction, default=True,
                    help="inverse-frequency class weights (default: on)")
     g.add_argument("--counterfactual-training", action=argparse.BooleanOptionalAction,
@@ -213,7 +218,7 @@ def _run_train(args: argparse.Namespace) -> int:
                      resume=args.resume)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
-    print(f"raist train: best validation loss {result.best_val_loss:.4f}; "
+    print(f"raist train: best {train_cfg.monitor} {result.best_val_loss:.4f}; "
           f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
     return 0
 

@@ -263,6 +263,32 @@ class TrainingEpochs(L.Callback):
             train_set.set_epoch(trainer.current_epoch)
 
 
+class ValidationRiskIdentification(L.Callback):
+    """After every validation epoch, identify risk objects on the validation clips.
+
+    Logs ``val/macc``: the mean over causes of mAcc with every clip firing (delta = 0), the
+    best mAcc any threshold can give, so that a checkpoint can be picked by how well its
+    removals name the risk objects rather than by a loss. Identification runs in eval mode
+    without gradients on the module's own device.
+    """
+
+    def __init__(self, clips: Sequence[Clip]) -> None:
+        self.clips = list(clips)
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Log ``val/macc`` (percent)."""
+        from raist.metrics.evaluate import evaluate_predictions
+        from raist.risk.intervention import identify_risk
+        from raist.risk.threshold import mean_macc
+
+        if trainer.sanity_checking:
+            return
+        preds = identify_risk(pl_module.model, self.clips, delta=0.0, groups=False)
+        method = evaluate_predictions(self.clips, preds)["methods"]["raist"]
+        value = torch.tensor(mean_macc(method), dtype=torch.float32)
+        pl_module.log("val/macc", value, on_epoch=True, sync_dist=True)
+
+
 class ClipDataset(Dataset[Clip]):
     """Clips with features, in memory."""
 

@@ -21,6 +21,7 @@ from raist.train.module import (
     CounterfactualDataset,
     LateEntryDataset,
     TrainingEpochs,
+    ValidationRiskIdentification,
     class_weights,
     module_from_configs,
 )
@@ -67,8 +68,16 @@ def _choose_delta(
             "val_macc_at_delta_macc": macc}
 
 
+#: Validation metrics that pick the best checkpoint; ``MAXIMISED`` ones are better when higher.
+MONITORS: tuple[str, ...] = ("val/loss", "val/stop_loss", "val/macc")
+MAXIMISED: tuple[str, ...] = ("val/macc",)
+
+
 def _check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
+    if cfg.monitor not in MONITORS:
+        raise ValueError(f"TrainConfig.monitor (--monitor) must be one of {MONITORS}, "
+                         f"got {cfg.monitor!r}")
     if not 0.0 <= cfg.late_entry <= 1.0:
         raise ValueError(f"TrainConfig.late_entry (--late-entry) is a probability in [0, 1], "
                          f"got {cfg.late_entry}")
@@ -140,8 +149,8 @@ def fit(
     data = ClipDataModule(train_set, val_clips, train_config)
     ckpt_dir = out / "checkpoints"
     best_cb = L.pytorch.callbacks.ModelCheckpoint(
-        dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor=train_config.monitor, mode="min",
-        save_top_k=1,
+        dirpath=ckpt_dir, filename="best-{epoch:03d}", monitor=train_config.monitor,
+        mode="max" if train_config.monitor in MAXIMISED else "min", save_top_k=1,
     )
     # every epoch, so a resumed run goes on from where it stopped; Lightning's save_last only
     # writes when the best checkpoint does
@@ -158,6 +167,9 @@ def fit(
                                                            version=version))
     except ImportError:
         pass
+    callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs()]
+    if train_config.monitor == "val/macc":  # identification costs about a validation epoch
+        callbacks.append(ValidationRiskIdentification(val_clips))
     trainer = L.Trainer(
         max_epochs=train_config.epochs,
         accelerator=train_config.accelerator,
@@ -165,7 +177,7 @@ def fit(
         strategy=train_config.strategy,
         precision=train_config.precision,  # type: ignore[arg-type]
         logger=loggers,
-        callbacks=[best_cb, last_cb, TrainingEpochs()],
+        callbacks=callbacks,
         enable_progress_bar=train_config.progress_bar,
         enable_model_summary=False,
         log_every_n_steps=1,
