@@ -70,6 +70,8 @@ class TrainConfig:
     removal_ranking: float = 0.0  # weight of the removal-ranking loss: on Stop clips with a
     # labelled risk object, removing it must lower the Stop logit more than removing another
     ranking_candidates: int = 6  # removals ranked per clip: its risk objects, then random others
+    average_from: int | None = None  # stochastic weight averaging: the model written as best.pt
+    # is the mean of the weights after every epoch from this one on (None: the best checkpoint)
     seed: int = 0  # seed of initialisation, shuffling and splits
     num_workers: int = 0  # DataLoader worker processes
     accelerator: str = "auto"  # Lightning accelerator: "cpu", "gpu", "auto"
@@ -112,6 +114,7 @@ class DemoConfig:
     others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
     late_entry: float = 0.0  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
+    average_from: int | None = None  # average the weights of every epoch from this one on
     motion_features: bool = False  # nodes carry their scaled position and step per frame
     category_features: bool = False  # agent nodes carry their one-hot class
     readout: str = "mean"  # pooling of the last layer into the heads
@@ -149,6 +152,8 @@ class DemoConfig:
             parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:
             parts.append(f"mu{self.distance_threshold:g}")
+        if self.average_from is not None:
+            parts.append(f"swa{self.average_from}")
         if self.monitor != DemoConfig.monitor:
             parts.append(self.monitor.removeprefix("val/").replace("_", ""))
         if self.ensemble > 1:

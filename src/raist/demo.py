@@ -172,7 +172,7 @@ def train_config(cfg: DemoConfig) -> TrainConfig:
                        counterfactual_training=cfg.counterfactual_training,
                        counterfactual_others=cfg.counterfactual_others,
                        others_near=cfg.others_near, late_entry=cfg.late_entry,
-                       removal_ranking=cfg.removal_ranking,
+                       removal_ranking=cfg.removal_ranking, average_from=cfg.average_from,
                        accelerator="cpu", devices="1")
 
 

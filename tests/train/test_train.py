@@ -106,6 +106,34 @@ def test_val_macc_picks_the_epoch_whose_removals_name_the_risk_best(tmp_path):
     assert mean_macc(method) == pytest.approx(max(per_epoch.values()), abs=1e-4)
 
 
+def _last_weights(run):
+    state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    return {k.removeprefix("model."): v for k, v in state["state_dict"].items()
+            if k.startswith("model.")}
+
+
+def test_weight_averaging_is_the_mean_over_epochs_and_survives_a_resume(tmp_path):
+    clips = _clips(12)
+    cfg = dataclasses.replace(FAST, epochs=1, average_from=0)
+    fit(clips[:8], clips[8:], tmp_path, TINY, cfg)
+    first = _last_weights(tmp_path)  # after epoch 0
+    _, record = load_model(tmp_path / "best.pt")
+    assert record["weights"] == "average" and record["averaged_epochs"] == 1
+    fit(clips[:8], clips[8:], tmp_path, TINY, dataclasses.replace(cfg, epochs=2))  # resumes
+    second = _last_weights(tmp_path)  # after epoch 1
+    model, record = load_model(tmp_path / "best.pt")
+    assert record["averaged_epochs"] == 2
+    averaged = model.state_dict()
+    moved = 0
+    for key, value in averaged.items():
+        if value.is_floating_point():
+            torch.testing.assert_close(value, (first[key] + second[key]) / 2)
+            moved += int(not torch.equal(first[key], second[key]))
+        else:
+            assert torch.equal(value, second[key])
+    assert moved > 0  # the epochs really differ
+
+
 def test_fit_rejects_empty_split(tmp_path):
     with pytest.raises(ValueError, match="both splits"):
         fit(_clips(2), [], tmp_path, TINY, FAST)
@@ -118,6 +146,7 @@ def test_fit_rejects_empty_split(tmp_path):
     ({"counterfactual_others": -1}, "counterfactual-others"),
     ({"others_near": -5.0}, "others-near"),
     ({"monitor": "val/acc"}, "--monitor"),
+    ({"average_from": 2}, "--average-from"),
 ])
 def test_fit_rejects_out_of_range_settings(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):

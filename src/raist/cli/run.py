@@ -36,6 +36,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--monitor", default=None, choices=["val/loss", "val/stop_loss", "val/macc"],
                    help="validation metric that picks the best checkpoint (default: "
                         "val/stop_loss)")
+    p.add_argument("--average-from", type=int, default=None,
+                   help="stochastic weight averaging: the network is the mean of the weights "
+                        "after every epoch from this one on (default: off)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
@@ -61,7 +64,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
+             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor", "average_from")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
@@ -162,6 +165,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         f"its single removals (default: {t.removal_ranking}, off)")
     g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
                    help=f"removals ranked per clip (default: {t.ranking_candidates})")
+    g.add_argument("--average-from", type=int, default=t.average_from,
+                   help="stochastic weight averaging: best.pt is the mean of the weights after "
+                        "every epoch from this one on (default: off, the best checkpoint)")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
     g.add_argument("--accelerator", default=t.accelerator, help="Lightning accelerator")
     g.add_argument("--devices", default=t.devices, help="Lightning devices, e.g. 4 or 0,1")
@@ -204,7 +210,7 @@ def _run_train(args: argparse.Namespace) -> int:
         counterfactual_others=args.counterfactual_others, others_near=args.others_near,
         weight_decay=args.weight_decay,
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
-        ranking_candidates=args.ranking_candidates,
+        ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision)
     try:

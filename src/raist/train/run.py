@@ -22,6 +22,7 @@ from raist.train.module import (
     LateEntryDataset,
     TrainingEpochs,
     ValidationRiskIdentification,
+    WeightAveraging,
     class_weights,
     module_from_configs,
 )
@@ -75,6 +76,9 @@ MAXIMISED: tuple[str, ...] = ("val/macc",)
 
 def _check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
+    if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
+        raise ValueError(f"TrainConfig.average_from (--average-from) is an epoch in "
+                         f"[0, {cfg.epochs}), got {cfg.average_from}")
     if cfg.monitor not in MONITORS:
         raise ValueError(f"TrainConfig.monitor (--monitor) must be one of {MONITORS}, "
                          f"got {cfg.monitor!r}")
@@ -170,6 +174,10 @@ def fit(
     callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs()]
     if train_config.monitor == "val/macc":  # identification costs about a validation epoch
         callbacks.append(ValidationRiskIdentification(val_clips))
+    averaging = None
+    if train_config.average_from is not None:
+        averaging = WeightAveraging(train_config.average_from)
+        callbacks.append(averaging)
     trainer = L.Trainer(
         max_epochs=train_config.epochs,
         accelerator=train_config.accelerator,
@@ -205,6 +213,10 @@ def fit(
                    if k.startswith("model.")}
         record.update(best_val_loss=best_loss, best_epoch=int(state.get("epoch", -1)),
                       train_config=dataclasses.asdict(train_config))
+        if averaging is not None and averaging.count > 0:
+            weights = {k: v.clone() for k, v in averaging.average.items()}
+            record.update(weights="average", averaged_epochs=averaging.count,
+                          average_from=averaging.start)
         record.update(_choose_delta(weights, model_config, val_clips))
         save_model(result.best_model, weights, model_config, record)
         logs = sorted((out / "logs").glob("fit-*/metrics.csv"))
