@@ -38,7 +38,7 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     # an ensemble of two reuses that network and trains a second one with the next seed
     assert main(["demo", "--quick", "--ensemble", "2", "--out", str(out)]) == 0
     assert (out / f"{run}-s2" / "best.pt").is_file()
-    report = (out / f"results-{run}-e2.md").read_text()
+    report = (out / "results-raist-posfeat-cf-e2.md").read_text()
     assert "the mean of 2 networks with training seeds 1, 2" in report
     assert "raist demo --quick --ensemble 2" in report
 
