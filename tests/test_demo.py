@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,7 +15,8 @@ from raist.risk.predictions import read_predictions
 
 def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "demo"
-    run = "run-raist-posfeat-cf"  # the demo's network variant
+    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-swa0"  # the quick network
+    run = f"run-{variant}"
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| Method |" in printed and "Range" in printed
@@ -37,8 +39,9 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1
     # an ensemble of two reuses that network and trains a second one with the next seed
     assert main(["demo", "--quick", "--ensemble", "2", "--out", str(out)]) == 0
-    assert (out / f"{run}-s2" / "best.pt").is_file()
-    report = (out / "results-raist-posfeat-cf-e2.md").read_text()
+    second = variant.replace("-swa0", "-s2-swa0")  # the second network: training seed 2
+    assert (out / f"run-{second}" / "best.pt").is_file()
+    report = (out / f"results-{variant}-e2.md").read_text()
     assert "the mean of 2 networks with training seeds 1, 2" in report
     assert "raist demo --quick --ensemble 2" in report
 
@@ -46,19 +49,24 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
 def test_variant_names_the_training_switches():
     from raist.config import DemoConfig
 
-    cfg = DemoConfig(counterfactual_others=2, late_entry=0.3, removal_ranking=0.5)
+    paper = DemoConfig(counterfactual_others=1, late_entry=0.0, motion_features=False,
+                       category_features=False, readout="mean", average_from=None, ensemble=1)
+    assert paper.variant == "raist-posfeat-cf"
+    cfg = dataclasses.replace(paper, counterfactual_others=2, late_entry=0.3,
+                              removal_ranking=0.5)
     assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
-    assert DemoConfig().variant == "raist-posfeat-cf"
-    assert DemoConfig(train_seed=2).variant == "raist-posfeat-cf-s2"
-    assert DemoConfig(ensemble=3).variant == "raist-posfeat-cf-e3"
+    assert dataclasses.replace(paper, train_seed=2).variant == "raist-posfeat-cf-s2"
+    assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
+    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-swa10-e2"
 
 
 def test_ensemble_members_take_consecutive_training_seeds():
     from raist.config import DemoConfig
     from raist.demo import member_configs
 
+    base = DemoConfig(ensemble=3).variant.removesuffix("-swa10-e3")
     variants = [m.variant for m in member_configs(DemoConfig(ensemble=3))]
-    assert variants == ["raist-posfeat-cf", "raist-posfeat-cf-s2", "raist-posfeat-cf-s3"]
+    assert variants == [f"{base}-swa10", f"{base}-s2-swa10", f"{base}-s3-swa10"]
     seeded = member_configs(DemoConfig(ensemble=2, train_seed=5))
     assert [m.train_seed for m in seeded] == [5, 6]
     with pytest.raises(ValueError, match="--ensemble"):

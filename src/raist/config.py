@@ -100,9 +100,9 @@ class DemoConfig:
     seed: int = 1  # master seed of simulation, training and the random baseline
     train_seed: int | None = None  # seed of the network's initialisation and shuffling only
     # (None: ``seed``), to measure seed variation on one dataset
-    ensemble: int = 1  # networks trained with training seeds base, base + 1, ...; averaged
+    ensemble: int = 2  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
-    workers: int = 2  # simulation processes
+    workers: int = 2  # simulation processes, and networks of the ensemble trained at once
     epochs: int = 25  # training epochs
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
@@ -110,15 +110,15 @@ class DemoConfig:
     position_scale: float = 0.05  # metres -> units of 20 m before the Fourier mapping
     position_features: bool = True  # nodes also carry their own encoded position
     counterfactual_training: bool = True  # train on the simulator's verified removals too
-    counterfactual_others: int = 1  # clips without one non-risk agent per Stop clip and epoch
+    counterfactual_others: int = 2  # clips without one non-risk agent per Stop clip and epoch
     others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
-    late_entry: float = 0.0  # probability that a training track is hidden before a random frame
+    late_entry: float = 0.3  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
-    average_from: int | None = None  # average the weights of every epoch from this one on
-    motion_features: bool = False  # nodes carry their scaled position and step per frame
-    category_features: bool = False  # agent nodes carry their one-hot class
-    readout: str = "mean"  # pooling of the last layer into the heads
-    # (the defaults: the best validation mean mAcc among the variants in docs/results.md)
+    average_from: int | None = 10  # average the weights of every epoch from this one on
+    motion_features: bool = True  # nodes carry their scaled position and step per frame
+    category_features: bool = True  # agent nodes carry their one-hot class
+    readout: str = "last"  # pooling of the last layer into the heads: the key frame
+    # (these defaults: docs/results.md, "Weight averaging and ensembles")
     dropout: float = 0.3  # before the heads
     weight_decay: float = 1e-4  # Adam L2 penalty
     monitor: str = "val/stop_loss"  # picks the best checkpoint

@@ -40,7 +40,8 @@ from raist.viz.plots import plot_macc_vs_iou
 F1_METHOD = "raist@f1"
 
 #: Settings of ``raist demo --quick`` (seconds; what the tests run).
-QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1)
+QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1, ensemble=1,
+                   average_from=0)
 
 
 def feature_config(cfg: DemoConfig) -> FeatureConfig:
@@ -91,25 +92,30 @@ def run_demo(
     done = _stage(f"train RAIST ({cfg.epochs} epochs"
                   + (f", {len(members)} networks)" if len(members) > 1 else ")"), log)
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
-    models = []
-    for k, member in enumerate(members):
-        if len(members) > 1:
-            log(f"   network {k + 1}/{len(members)} (training seed {train_config(member).seed})")
-        run_dir = out / f"run-{member.variant}"
-        result = fit(splits["train"], splits["val"], run_dir, model_config(member),
-                     train_config(member), record=record)
-        models.append(load_model(result.best_model)[0])
-        if k == 0:
-            shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
+    run_dirs = [out / f"run-{member.variant}" for member in members]
+    processes = min(cfg.workers, len(members))
+    if processes > 1:
+        log(f"   {len(members)} networks, {processes} at a time (one torch thread each), "
+            f"training seeds {', '.join(str(train_config(m).seed) for m in members)}")
+        best = fit_in_processes(
+            [(splits["train"], splits["val"], run_dir, model_config(m),
+              dataclasses.replace(train_config(m), progress_bar=False), record)
+             for m, run_dir in zip(members, run_dirs, strict=True)], processes)
+    else:
+        best = [fit(splits["train"], splits["val"], run_dir, model_config(m), train_config(m),
+                    record=record).best_model for m, run_dir in zip(members, run_dirs, strict=True)]
+    models = [load_model(path)[0] for path in best]
+    shutil.copyfile(run_dirs[0] / "loss_curves.png", out / "loss_curves.png")
     timings["train"] = done()
 
     done = _stage("identify risk objects on the test split", log)
-    # both thresholds are chosen on the validation split: for mean mAcc (the Table I row) and
-    # for F1 (a second row, RiskBench's view)
+    # The Table I row fires on every clip, as random and range do: mAcc never penalises firing
+    # (it can only fall as delta grows), so that row compares which object each method names.
+    # The second row (RiskBench's view) uses the delta with the best validation F1.
     val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False)
     delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
-    delta_macc, _ = choose_delta(splits["val"], val_scored, objective="macc")
-    log(f"   delta = {delta_macc:.2f} (best validation mAcc), {delta_f1:.2f} (best validation F1)")
+    delta_macc = 0.0
+    log(f"   delta = 0 (Table I row), {delta_f1:.2f} (best validation F1)")
     test = splits["test"]
     scored = identify_risk_ensemble(
         models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
@@ -137,6 +143,33 @@ def run_demo(
         "examples/")
     results["timings"] = timings
     return results
+
+
+FitArgs = tuple[Sequence[Clip], Sequence[Clip], Path, ModelConfig, TrainConfig, dict[str, Any]]
+
+
+def _fit_one_thread(args: FitArgs) -> Path:
+    torch.set_num_threads(1)
+    train, val, run_dir, model_cfg, train_cfg, record = args
+    return fit(train, val, run_dir, model_cfg, train_cfg, record=record).best_model
+
+
+def fit_in_processes(jobs: Sequence[FitArgs], processes: int) -> list[Path]:
+    """``fit`` several networks at once, each in its own process with one torch thread.
+
+    Small graph networks keep two threads only partly busy, so on a 2-core machine two
+    one-thread trainings finish in about 0.65 of the time of two two-thread trainings one
+    after the other (docs/benchmarks.md). Each run folder resumes as ``fit`` does.
+
+    Returns:
+        The ``best.pt`` of each job, in order.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    context = multiprocessing.get_context("spawn")  # no forked torch / Lightning state
+    with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
+        return list(pool.map(_fit_one_thread, jobs))
 
 
 def member_configs(cfg: DemoConfig) -> list[DemoConfig]:
@@ -185,9 +218,10 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"# Risk-object identification on the simulated benchmark\n\n"
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
         f"training. mAcc (%) over IoU thresholds 0.50:0.05:0.95 (a clip where a method does not "
-        f"fire counts as wrong). RAIST (ours) identifies at the Stop threshold delta chosen for "
-        f"the best mean mAcc on the validation split; the row \"delta for F1\" at the one chosen "
-        f"for the best validation F1.\n\n{table}\n\nMade by `{command}` "
+        f"fire counts as wrong). RAIST (ours) fires on every clip (delta = 0), as random and "
+        f"range do, so the mAcc columns compare which object each method names; the row "
+        f"\"delta for F1\" fires at the Stop threshold chosen for the best validation F1.\n\n"
+        f"{table}\n\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"{_seeds(cfg)}, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "

@@ -36,9 +36,10 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--monitor", default=None, choices=["val/loss", "val/stop_loss", "val/macc"],
                    help="validation metric that picks the best checkpoint (default: "
                         "val/stop_loss)")
-    p.add_argument("--average-from", type=int, default=None,
-                   help="stochastic weight averaging: the network is the mean of the weights "
-                        "after every epoch from this one on (default: off)")
+    p.add_argument("--average-from", type=_epoch_or_none, default=False,
+                   help="stochastic weight averaging: each network is the mean of the weights "
+                        "after every epoch from this one on; 'none' for the best checkpoint "
+                        "(default: 10)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
@@ -54,6 +55,16 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=_run_demo)
 
 
+def _epoch_or_none(value: str) -> int | None:
+    if value.lower() == "none":
+        return None
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an epoch number or 'none', got {value!r}") from None
+
+
 def _run_demo(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -64,8 +75,10 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor", "average_from")
+             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
+    if args.average_from is not False:  # None is a value here: no averaging
+        overrides["average_from"] = args.average_from
     cfg = dataclasses.replace(cfg, **overrides)
     flags = [f"--{k.replace('_', '-')}" if v is True else f"--no-{k.replace('_', '-')}"
              if v is False else f"--{k.replace('_', '-')} {v}" for k, v in overrides.items()]
@@ -165,7 +178,7 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         f"its single removals (default: {t.removal_ranking}, off)")
     g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
                    help=f"removals ranked per clip (default: {t.ranking_candidates})")
-    g.add_argument("--average-from", type=int, default=t.average_from,
+    g.add_argument("--average-from", type=_epoch_or_none, default=t.average_from,
                    help="stochastic weight averaging: best.pt is the mean of the weights after "
                         "every epoch from this one on (default: off, the best checkpoint)")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
