@@ -158,7 +158,7 @@ def fit_in_processes(jobs: Sequence[FitArgs], processes: int) -> list[Path]:
     """``fit`` several networks at once, each in its own process with one torch thread.
 
     Small graph networks keep two threads only partly busy, so on a 2-core machine two
-    one-thread trainings finish in about 0.65 of the time of two two-thread trainings one
+    one-thread trainings finish in 0.65 to 0.85 of the time of two two-thread trainings one
     after the other (docs/benchmarks.md). Each run folder resumes as ``fit`` does.
 
     Returns:

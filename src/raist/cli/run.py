@@ -123,6 +123,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help=f"'imagenet', a .pth path, or 'none' (default: {f.context_weights})")
     g.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
     g.add_argument("--feature-device", default="cpu", help="device of feature extraction")
+    g.add_argument("--feature-seed", type=int, default=None,
+                   help="seed of a randomly initialised backbone (default: --seed); keep it "
+                        "fixed across the networks of an ensemble, which must share features")
     g = p.add_argument_group("model")
     g.add_argument("--hidden-dim", type=int, default=m.hidden_dim, help="D (default: 256)")
     g.add_argument("--layers", type=int, default=m.num_layers, help="ST-GCN layers (default: 3)")
@@ -206,7 +209,9 @@ def _run_train(args: argparse.Namespace) -> int:
 
     feature_cfg = FeatureConfig(
         backbone=args.backbone, weights=_none(args.backbone_weights), context=args.context,
-        context_weights=_none(args.context_weights), seed=args.seed, device=args.feature_device)
+        context_weights=_none(args.context_weights),
+        seed=args.seed if args.feature_seed is None else args.feature_seed,
+        device=args.feature_device)
     model_cfg = ModelConfig(
         hidden_dim=args.hidden_dim, num_layers=args.layers,
         distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,

@@ -285,7 +285,9 @@ class WeightAveraging(L.Callback):
         if trainer.current_epoch < self.start:
             return
         self.count += 1
-        for key, value in pl_module.model.state_dict().items():
+        model = pl_module.model
+        assert isinstance(model, torch.nn.Module)
+        for key, value in model.state_dict().items():
             value = value.detach().to("cpu", copy=True)
             if key not in self.average or not value.is_floating_point():
                 self.average[key] = value  # first epoch, or integer buffers: keep the latest
@@ -322,7 +324,11 @@ class ValidationRiskIdentification(L.Callback):
 
         if trainer.sanity_checking:
             return
-        preds = identify_risk(pl_module.model, self.clips, delta=0.0, groups=False)
+        from raist.model import RAIST
+
+        model = pl_module.model
+        assert isinstance(model, RAIST)
+        preds = identify_risk(model, self.clips, delta=0.0, groups=False)
         method = evaluate_predictions(self.clips, preds)["methods"]["raist"]
         value = torch.tensor(mean_macc(method), dtype=torch.float32)
         pl_module.log("val/macc", value, on_epoch=True, sync_dist=True)
