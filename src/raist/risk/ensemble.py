@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from raist.data.clip import Clip
 from raist.model import RAIST
-from raist.risk.intervention import METHOD, _box_at, identify_risk
+from raist.risk.intervention import decide, identify_risk
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
 
@@ -59,14 +59,7 @@ def average_predictions(
             for g in p.groups:
                 tried.setdefault(g.track_ids, []).append(g.score)
         groups = tuple(RiskGroup(key, sum(v) / len(v)) for key, v in tried.items())
-        fired = p_stop >= delta
-        risk_id = risk_box = None
-        if fired and scores:
-            risk_id = max(scores, key=lambda k: scores[k])
-            risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
-        out.append(RiskPrediction(
-            clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop, scores=scores,
-            risk_id=risk_id, risk_box=risk_box, groups=groups, key_frame=clip.key_frame))
+        out.append(decide(clip, p_stop, scores, groups, delta))
     return out
 
 

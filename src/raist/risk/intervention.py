@@ -207,7 +207,6 @@ def _identify_chunk(
 
     results = []
     for c, clip in enumerate(clips):
-        fired = p_stop[c] >= delta
         ids = clip.tracks.track_ids.tolist()
         scores: dict[int, float] = {}
         tried: list[RiskGroup] = []
@@ -218,11 +217,24 @@ def _identify_chunk(
                 tried.append(RiskGroup(tuple(ids[n - 1] for n in nodes), s))
             else:
                 scores[ids[nodes[0] - 1]] = s
-        risk_id = risk_box = None
-        if fired and scores:
-            risk_id = max(scores, key=lambda k: scores[k])
-            risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
-        results.append(RiskPrediction(
-            clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop[c], scores=scores,
-            risk_id=risk_id, risk_box=risk_box, groups=tuple(tried), key_frame=clip.key_frame))
+        results.append(decide(clip, p_stop[c], scores, tuple(tried), delta))
     return results
+
+
+def decide(
+    clip: Clip, p_stop: float, scores: dict[int, float], groups: tuple[RiskGroup, ...],
+    delta: float,
+) -> RiskPrediction:
+    """The two-stage rule on one clip's P(Stop) and removal scores.
+
+    Fires when ``p_stop >= delta``, then names ``argmax s_i`` (the first track on a tie) with
+    its box at the key frame (the nearest frame where it is present).
+    """
+    fired = p_stop >= delta
+    risk_id = risk_box = None
+    if fired and scores:
+        risk_id = max(scores, key=lambda k: scores[k])
+        risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
+    return RiskPrediction(
+        clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop, scores=scores,
+        risk_id=risk_id, risk_box=risk_box, groups=groups, key_frame=clip.key_frame)
