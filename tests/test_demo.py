@@ -43,6 +43,7 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     assert (out / f"run-{second}" / "best.pt").is_file()
     report = (out / f"results-{variant}-e2.md").read_text()
     assert "the mean of 2 networks with training seeds 1, 2" in report
+    assert "weights averaged from epoch 0 on" in report
     assert "raist demo --quick --ensemble 2" in report
 
 

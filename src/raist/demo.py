@@ -114,13 +114,12 @@ def run_demo(
     # The second row (RiskBench's view) uses the delta with the best validation F1.
     val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False)
     delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
-    delta_macc = 0.0
     log(f"   delta = 0 (Table I row), {delta_f1:.2f} (best validation F1)")
     test = splits["test"]
     scored = identify_risk_ensemble(
         models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
         group_candidates=risk.group_candidates, batch_size=risk.batch_size)
-    raist_preds = with_threshold(scored, delta_macc)
+    raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD) for p in with_threshold(scored, delta_f1)]
     preds = (raist_preds + f1_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))
@@ -214,6 +213,8 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
             if cfg.others_near > 0 else "")
     others = (f" ({cfg.counterfactual_others} other removals per clip and epoch{near})"
               if cfg.counterfactual_training else "")
+    averaging = ("the best checkpoint" if cfg.average_from is None else
+                 f"weights averaged from epoch {cfg.average_from} on")
     return (
         f"# Risk-object identification on the simulated benchmark\n\n"
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
@@ -229,13 +230,13 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
         f"motion features {'on' if cfg.motion_features else 'off'}, class features "
         f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}, late entries "
-        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}; backbone "
+        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
 
 
 def _seeds(cfg: DemoConfig) -> str:
-    seeds = [m.seed if m.train_seed is None else m.train_seed for m in member_configs(cfg)]
+    seeds = [train_config(m).seed for m in member_configs(cfg)]
     if len(seeds) == 1:
         return f"training seed {seeds[0]}"
     return (f"the mean of {len(seeds)} networks with training seeds "
