@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import Any
 
 from raist.cli.errors import CommandError
 
@@ -12,8 +13,19 @@ def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     """Declare ``raist simulate``."""
     p = sub.add_parser("simulate", help="make a simulated SUMO dataset with causal risk labels")
     p.add_argument("--out", required=True, help="dataset folder (created; a rerun resumes it)")
-    p.add_argument("--clips", type=int, default=200, help="clips in the dataset (default: 200)")
-    p.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
+    p.add_argument("--preset", choices=("demo", "standard", "large"), default=None,
+                   help="settings of a named benchmark (see docs/dataset.md): demo (1000 clips, "
+                        "the data of raist demo), standard (the benchmark of record), large "
+                        "(for --shard i/n on many machines); the flags below override it")
+    p.add_argument("--clips", type=int, default=None,
+                   help="clips in the dataset (default: 200, or the preset's)")
+    p.add_argument("--seed", type=int, default=None, help="master seed (default: 0, or the "
+                                                          "preset's)")
+    p.add_argument("--networks-per-family", type=int, default=None,
+                   help="distinct road networks per family (default: 16, or the preset's)")
+    p.add_argument("--test-networks-per-family", type=int, default=None,
+                   help="networks of each non-test family held out for the test split "
+                        "(default: 0, or the preset's)")
     p.add_argument("--mix", default=None,
                    help="template weights, e.g. crossing_vehicle=2,crossing_pedestrian=2,"
                         "parked_vehicle=1,congestion=1,sign=1,red_light=1,go=2")
@@ -30,7 +42,7 @@ def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from raist.sim.config import SimConfig, parse_mix
+    from raist.sim.config import SimConfig, parse_mix, preset_config
     from raist.sim.generate import SimulationError, generate_dataset
 
     try:
@@ -38,14 +50,21 @@ def _run_simulate(args: argparse.Namespace) -> int:
         shard = (int(i), int(n))
     except ValueError:
         raise CommandError(f"--shard must look like i/n (e.g. 0/4), got {args.shard!r}") from None
+    fields: dict[str, Any] = {
+        "out": args.out, "workers": args.workers or len(os.sched_getaffinity(0)),
+        "shard": shard, "render": args.render}
+    for name in ("clips", "seed", "networks_per_family", "test_networks_per_family"):
+        if getattr(args, name) is not None:
+            fields[name] = getattr(args, name)
+    if args.family is not None:
+        fields["families"] = tuple(args.family)
+    if args.test_family is not None:
+        fields["test_families"] = tuple(args.test_family)
     try:
-        cfg = SimConfig(out=args.out, clips=args.clips, seed=args.seed,
-                        families=tuple(args.family or ()),
-                        test_families=tuple(args.test_family or ()),
-                        workers=args.workers or len(os.sched_getaffinity(0)), shard=shard,
-                        render=args.render)
         if args.mix is not None:
-            cfg.mix = parse_mix(args.mix)
+            fields["mix"] = parse_mix(args.mix)
+        cfg = (preset_config(args.preset, **fields) if args.preset
+               else SimConfig(**fields))
         summary = generate_dataset(cfg)
     except (ValueError, SimulationError) as err:
         raise CommandError(str(err)) from None

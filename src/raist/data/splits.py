@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 
 def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[str] = (),
-                val_fraction: float = 0.15, seed: int = 0) -> dict[str, list[str]]:
+                val_fraction: float = 0.15, seed: int = 0,
+                roles: Mapping[str, str] | None = None) -> dict[str, list[str]]:
     """Split manifest rows into train / val / test clip ids (each in manifest order).
+
+    With ``roles`` (network name -> "train" / "val" / "test", e.g. from
+    ``raist.sim.plan.network_roles``), each clip goes to the split of its network and the other
+    arguments are not used.
 
     With ``test_families``, test holds every clip of those families and val takes about
     ``val_fraction`` of the remaining *networks*. Without, test and val each take about
@@ -22,10 +27,23 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
         test_families: families held out for test.
         val_fraction: share of networks (or clips) for validation (and test) in [0, 1).
         seed: seed of the permutation.
+        roles: the split of every network, decided beforehand.
 
     Returns:
         ``{"train": [...], "val": [...], "test": [...]}``.
+
+    Raises:
+        ValueError: a bad ``val_fraction``, or a clip whose network has no role.
     """
+    if roles is not None:
+        by_role: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+        for e in entries:
+            role = roles.get(e["network"])
+            if role not in by_role:
+                raise ValueError(f"clip {e['clip_id']}: network {e['network']!r} has no split "
+                                 f"role (got {role!r}); was it simulated with other settings?")
+            by_role[role].append(e["clip_id"])
+        return by_role
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     held = set(test_families)

@@ -15,8 +15,12 @@ from typing import Any
 
 from raist.data.clip import Clip, load_clip
 
-#: Version of the dataset folder layout.
-DATASET_FORMAT_VERSION = 1
+#: Version of the dataset folder layout that ``raist simulate`` writes.
+DATASET_FORMAT_VERSION = 2
+
+#: Versions ``ClipStore`` reads (1: networks seeded 0 .. n - 1 per family, splits by network
+#: without held-out networks of the training families; 2: see ``docs/dataset.md``).
+READABLE_FORMAT_VERSIONS = (1, 2)
 
 
 def manifest_name(shard: tuple[int, int]) -> str:
@@ -70,9 +74,10 @@ class ClipStore:
                              "point to a folder written by `raist simulate`")
         self.info: dict[str, Any] = json.loads(info.read_text(encoding="utf-8"))
         version = self.info.get("format_version")
-        if version != DATASET_FORMAT_VERSION:
+        if version not in READABLE_FORMAT_VERSIONS:
             raise ValueError(f"{info}: dataset format version {version} is not supported "
-                             f"(this raist reads version {DATASET_FORMAT_VERSION})")
+                             f"(this raist reads versions "
+                             f"{', '.join(map(str, READABLE_FORMAT_VERSIONS))})")
         seen: dict[str, dict[str, Any]] = {}
         for path in all_manifests(self.root):
             for row in read_manifest(path):

@@ -39,7 +39,8 @@ class SimConfig:
     mix: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MIX))  # template weights
     families: tuple[str, ...] = ()  # network families to draw from; () = all families
     test_families: tuple[str, ...] = ()  # families held out as the test split
-    networks_per_family: int = 4  # distinct seeded networks per family
+    networks_per_family: int = 16  # distinct seeded networks per family [-]
+    test_networks_per_family: int = 0  # networks of each non-test family held out for test [-]
     workers: int = 1  # simulation processes
     shard: tuple[int, int] = (0, 1)  # (i, n): this run makes clips with index % n == i
     render: bool = True  # render RGB / depth / instance frames (else boxes by projection only)
@@ -88,6 +89,13 @@ class SimConfig:
                 raise ValueError(
                     f"family {name!r} is unknown; known families: {', '.join(FAMILIES)}"
                 )
+        if self.networks_per_family < 1:
+            raise ValueError(f"networks_per_family must be >= 1, got {self.networks_per_family}")
+        if not 0 <= self.test_networks_per_family < self.networks_per_family:
+            raise ValueError(
+                f"test_networks_per_family must be in [0, networks_per_family = "
+                f"{self.networks_per_family}), got {self.test_networks_per_family}: training "
+                "families need networks left for training")
         if self.num_frames < 2:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
 
@@ -98,6 +106,48 @@ class SimConfig:
         d["test_families"] = list(self.test_families)
         d["shard"] = list(self.shard)
         return d
+
+
+#: Mix of the standard preset: the rarer agent causes (crossing and parked vehicles) weigh more,
+#: so that its test split holds at least 200 samples of each cause.
+STANDARD_MIX: dict[str, float] = {
+    "crossing_vehicle": 3.0,
+    "crossing_pedestrian": 2.0,
+    "parked_vehicle": 3.0,
+    "congestion": 2.0,
+    "sign": 1.0,
+    "red_light": 1.0,
+    "go": 2.0,
+}
+
+#: ``raist simulate --preset NAME``: SimConfig fields of each preset (flags given on the
+#: command line override them). ``demo`` is the data of ``raist demo``; ``standard`` is the
+#: benchmark of record (test = the ``suburb`` family and 3 unseen networks of each other
+#: family); ``large`` is the same benchmark five times larger, meant for ``--shard i/n``.
+PRESETS: dict[str, dict[str, Any]] = {
+    "demo": {"clips": 1000, "seed": 1, "test_families": ("suburb",),
+             "networks_per_family": 16, "test_networks_per_family": 0},
+    "standard": {"clips": 4000, "seed": 2, "test_families": ("suburb",),
+                 "networks_per_family": 16, "test_networks_per_family": 3,
+                 "mix": STANDARD_MIX},
+    "large": {"clips": 20000, "seed": 3, "test_families": ("suburb",),
+              "networks_per_family": 32, "test_networks_per_family": 6,
+              "mix": STANDARD_MIX},
+}
+
+
+def preset_config(name: str, **overrides: Any) -> SimConfig:
+    """The ``SimConfig`` of preset ``name`` with ``overrides`` (fields) applied.
+
+    Raises:
+        ValueError: naming the known presets.
+    """
+    if name not in PRESETS:
+        raise ValueError(f"preset {name!r} is unknown; known presets: {', '.join(PRESETS)}")
+    fields = {**PRESETS[name], **overrides}
+    if "mix" in fields:
+        fields["mix"] = dict(fields["mix"])
+    return SimConfig(**fields)
 
 
 def parse_mix(text: str) -> dict[str, float]:

@@ -24,7 +24,8 @@ from raist.io import write_json
 from raist.sim.config import SimConfig
 
 #: Settings that must match when a run resumes into an existing dataset folder.
-_FIXED = ("seed", "mix", "families", "test_families", "networks_per_family", "render",
+_FIXED = ("seed", "mix", "families", "test_families", "networks_per_family",
+          "test_networks_per_family", "val_fraction", "render",
           "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg")
 
 
@@ -144,9 +145,21 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
                 p.wait()
     rows = read_manifest(manifest)
     all_rows = _all_rows(out)
-    write_json(out / "splits.json", make_splits(all_rows, test_families=cfg.test_families,
-                                                val_fraction=cfg.val_fraction, seed=cfg.seed))
+    write_json(out / "splits.json", dataset_splits(cfg, all_rows))
     return summarize(rows)
+
+
+def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list[str]]:
+    """Splits of a dataset's manifest rows: by the roles of its networks (``network_roles``).
+
+    Settings with fewer than 3 networks per family (tiny test sets) split by clip instead.
+    """
+    from raist.sim.plan import network_roles
+
+    if cfg.networks_per_family < 3:
+        return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
+                           seed=cfg.seed)
+    return make_splits(rows, roles=network_roles(cfg))
 
 
 def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]:
@@ -155,7 +168,7 @@ def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]
     Whole networks go to one worker (balanced by clip count), so each worker starts fewer
     simulations and builds fewer renderers.
     """
-    from raist.sim.worker import clip_plan
+    from raist.sim.plan import clip_plan
 
     by_net: dict[tuple[str, int], list[int]] = {}
     for i in todo:

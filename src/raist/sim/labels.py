@@ -63,8 +63,23 @@ def agent_cause(a: AgentSample, ego: Any, route_ahead: list[str]) -> str:
     return "crossing_vehicle"
 
 
-def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, ...]]]:
+def causal_agents(ep: Episode) -> list[str]:
+    """SUMO ids of the single risk objects and of every member of a risk group (no repeats)."""
+    if ep.risk is None:
+        return []
+    named = list(ep.risk.singles) + [s for g in ep.risk.groups for s in g]
+    return list(dict.fromkeys(named))
+
+
+def cause_and_risk(ep: Episode, visible: set[str] | None = None,
+                   ) -> tuple[str | None, list[str], list[tuple[str, ...]]]:
     """Cause, single risk objects and minimal risk groups (SUMO ids).
+
+    Args:
+        ep: the labelled episode.
+        visible: SUMO ids the camera sees; when given, the cause is decided from the visible
+            risk objects (all of them when none is visible), so that it names what a method can
+            find in the clip.
 
     Raises:
         UnresolvedError: a Stop with neither a risk object nor a light or sign to explain it.
@@ -80,7 +95,8 @@ def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, 
         route = ep.scenario.route
         road = fork_frame.ego.road
         ahead = route[route.index(road):] if road in route else route
-        causes = [agent_cause(at_fork[s], fork_frame.ego, ahead) for s in named if s in at_fork]
+        seen = [s for s in named if visible is None or s in visible] or named
+        causes = [agent_cause(at_fork[s], fork_frame.ego, ahead) for s in seen if s in at_fork]
         order = ("crossing_pedestrian", "parked_vehicle", "crossing_vehicle", "congestion")
         cause = min(causes, key=order.index) if causes else "congestion"
         return cause, list(risk.singles), list(risk.groups)
@@ -95,9 +111,10 @@ def cause_and_risk(ep: Episode) -> tuple[str | None, list[str], list[tuple[str, 
 def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimConfig,
                meta: dict[str, Any]) -> Clip:
     """Assemble the labelled ``Clip`` of an episode."""
-    cause, singles, groups = cause_and_risk(ep)
     row = {sid: int(tid) for sid, tid in zip(cap.sumo_ids, cap.tracks.track_ids.tolist(),
                                                strict=True)}
+    cause, singles, groups = cause_and_risk(ep, visible=set(row))
+    cause_all = cause_and_risk(ep)[0]
     out_of_view = sorted({s for s in singles if s not in row}
                          | {s for g in groups for s in g if s not in row})
     risk_ids = tuple(row[s] for s in singles if s in row)
@@ -128,6 +145,7 @@ def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimC
         "risk_sumo_ids": singles,
         "risk_group_sumo_ids": [list(g) for g in groups],
         "risk_out_of_view": out_of_view,
+        "cause_all_agents": cause_all,
         "protagonists": ep.scenario.protagonists,
         "counterfactual": cf,
         "ego_xy": [[round(f.ego.x, 3), round(f.ego.y, 3), round(f.ego.heading, 4)]

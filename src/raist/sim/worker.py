@@ -7,7 +7,6 @@ attempt is a forked copy of it (see ``raist.sim.forking``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import pickle
@@ -20,35 +19,21 @@ from typing import Any
 import numpy as np
 
 from raist.data.clip import Clip, save_clip
-from raist.data.vocab import CATEGORIES, STIMULI
+from raist.data.vocab import AGENT_CAUSES, CATEGORIES, STIMULI
 from raist.sim import camera
-from raist.sim.config import SCENARIOS, SimConfig
+from raist.sim.config import SimConfig
 from raist.sim.episode import run_episode, start_sumo
 from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import NetInfo
-from raist.sim.network import FAMILIES, NetworkSpec, build_network
+from raist.sim.network import NetworkSpec, build_network
+from raist.sim.plan import clip_id, clip_plan, stable_hash
 from raist.sim.scenarios import NoFitError
+from raist.sim.visibility import visible_by_projection
 from raist.sim.traffic import types_file
 
 
 def _hash(*parts: object) -> int:
-    return int(hashlib.sha256(repr(parts).encode()).hexdigest()[:15], 16)
-
-
-def clip_plan(cfg: SimConfig, index: int) -> tuple[str, int, str]:
-    """(family, network seed, template) of clip ``index``: a pure function of (seed, index)."""
-    rng = np.random.default_rng(_hash("plan", cfg.seed, index))
-    fams = sorted(set(cfg.families or FAMILIES) | set(cfg.test_families))
-    fam = fams[int(rng.integers(len(fams)))]
-    net_seed = int(rng.integers(cfg.networks_per_family))
-    names = [s for s in SCENARIOS if cfg.mix.get(s, 0.0) > 0]
-    w = np.asarray([cfg.mix[s] for s in names], float)
-    return fam, net_seed, names[int(rng.choice(len(names), p=w / w.sum()))]
-
-
-def clip_id(cfg: SimConfig, index: int) -> str:
-    """Id of clip ``index`` of the run with ``cfg.seed``."""
-    return f"s{cfg.seed}-{index:06d}"
+    return stable_hash(*parts)
 
 
 def _send(fd: int, obj: object) -> None:
@@ -191,13 +176,14 @@ class Worker:
 
         The template is tried ``max_attempts`` times (new seeds), then a Go clip.
         """
-        from raist.sim.labels import UnresolvedError, cause_and_risk
+        from raist.sim.labels import UnresolvedError, cause_and_risk, causal_agents
 
         cfg = self.cfg
         fam, net_seed, template = clip_plan(cfg, index)
         spec = NetworkSpec(fam, net_seed)
         info, ts = self.sumo(spec)
         cid = clip_id(cfg, index)
+        K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
         failures: list[str] = []
         tries = [template] * cfg.max_attempts + ["go"] * cfg.max_attempts
         for attempt, name in enumerate(tries):
@@ -211,9 +197,12 @@ class Worker:
                 if ep is None:
                     return "template did not happen"
                 try:
-                    cause_and_risk(ep)
+                    cause, _, _ = cause_and_risk(ep)
                 except UnresolvedError as err:
                     return str(err)
+                if cause in AGENT_CAUSES and not visible_by_projection(
+                        ep.frames, causal_agents(ep), K, cfg.width, cfg.height, cfg.track_range):
+                    return "every causal agent is out of view"
                 return ep
 
             try:
