@@ -1,6 +1,7 @@
-"""The plan of a simulated dataset: which network and template each clip uses, and which split
-each network serves. Every function here is pure: it depends on the settings alone, never on
-which clips exist yet, so shards, resumed runs and a final merge agree.
+"""The plan of a simulated dataset: the network and template of each clip, each network's split.
+
+Every function here is pure: it depends on the settings alone, never on which clips exist yet,
+so shards, resumed runs and a final merge agree.
 """
 
 from __future__ import annotations

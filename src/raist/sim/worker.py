@@ -16,8 +16,6 @@ from collections import Counter, OrderedDict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from raist.data.clip import Clip, save_clip
 from raist.data.vocab import AGENT_CAUSES, CATEGORIES, STIMULI
 from raist.sim import camera
@@ -28,8 +26,8 @@ from raist.sim.netinfo import NetInfo
 from raist.sim.network import NetworkSpec, build_network
 from raist.sim.plan import clip_id, clip_plan, stable_hash
 from raist.sim.scenarios import NoFitError
-from raist.sim.visibility import visible_by_projection
 from raist.sim.traffic import types_file
+from raist.sim.visibility import visible_by_projection
 
 
 def _hash(*parts: object) -> int:
@@ -176,7 +174,7 @@ class Worker:
 
         The template is tried ``max_attempts`` times (new seeds), then a Go clip.
         """
-        from raist.sim.labels import UnresolvedError, cause_and_risk, causal_agents
+        from raist.sim.labels import UnresolvedError, causal_agents, cause_and_risk
 
         cfg = self.cfg
         fam, net_seed, template = clip_plan(cfg, index)
