@@ -15,7 +15,7 @@ from raist import __version__
 from raist.cli.errors import CommandError
 from raist.cli.evaluate import add_baseline, add_evaluate
 from raist.cli.run import add_demo, add_identify, add_train
-from raist.cli.sim import add_show, add_simulate
+from raist.cli.sim import add_merge_shards, add_show, add_simulate
 from raist.cli.video import add_extract
 
 __all__ = ["CommandError", "build_parser", "main"]
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train(sub)
     add_identify(sub)
     add_simulate(sub)
+    add_merge_shards(sub)
     add_evaluate(sub)
     add_baseline(sub)
     add_extract(sub)

@@ -78,6 +78,30 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_merge_shards(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist merge-shards``."""
+    p = sub.add_parser("merge-shards",
+                       help="merge the shards of a simulated dataset and write its splits")
+    p.add_argument("dataset", metavar="DIR",
+                   help="dataset folder (on a shared file system, the one every shard wrote to)")
+    p.add_argument("sources", metavar="SRC", nargs="*",
+                   help="shard folders made on other machines, copied into DIR")
+    p.set_defaults(func=_run_merge_shards)
+
+
+def _run_merge_shards(args: argparse.Namespace) -> int:
+    from raist.sim.generate import SimulationError
+    from raist.sim.merge import merge_shards
+
+    try:
+        summary = merge_shards(args.dataset, args.sources)
+    except (OSError, ValueError, SimulationError) as err:
+        raise CommandError(str(err)) from None
+    print(f"raist merge-shards: {summary['clips']} clips from {summary['shards']} manifest(s) "
+          f"in {args.dataset} ({summary['copied']} files copied); splits.json written")
+    return 0
+
+
 # --------------------------------------------------------------------------- show
 
 

@@ -99,6 +99,19 @@ class SimConfig:
         if self.num_frames < 2:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
 
+    @classmethod
+    def from_dict(cls, record: dict[str, Any], **overrides: Any) -> SimConfig:
+        """The settings recorded by ``to_dict`` (e.g. ``dataset.json``'s ``config``).
+
+        Unknown keys are ignored; missing ones take their defaults.
+        """
+        known = {f.name for f in dataclasses.fields(cls)}
+        fields = {k: v for k, v in {**record, **overrides}.items() if k in known}
+        for name in ("families", "test_families", "shard"):
+            if name in fields:
+                fields[name] = tuple(fields[name])
+        return cls(**fields)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able settings (recorded in ``dataset.json``)."""
         d = dataclasses.asdict(self)

@@ -156,6 +156,7 @@ def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list
     """
     from raist.sim.plan import network_roles
 
+    rows = sorted(rows, key=lambda r: (int(r["index"]), r["clip_id"]))
     if cfg.networks_per_family < 3:
         return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
                            seed=cfg.seed)
