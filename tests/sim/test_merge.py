@@ -36,7 +36,8 @@ def test_shards_from_two_machines_merge(tmp_path: Path, capsys: pytest.CaptureFi
     whole = tmp_path / "whole"
     generate_dataset(_cfg(whole, (0, 1)), progress=False)
     for cid in store.ids():
-        assert (merged / f"clips/{cid}.npz").read_bytes() == (whole / f"clips/{cid}.npz").read_bytes()
+        name = f"clips/{cid}.npz"
+        assert (merged / name).read_bytes() == (whole / name).read_bytes()
     assert merge_shards(merged)["copied"] == 0  # merging again copies nothing
 
 
