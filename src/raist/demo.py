@@ -28,7 +28,7 @@ from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
 from raist.risk.ensemble import identify_risk_ensemble
 from raist.risk.predictions import RiskPrediction, write_predictions
-from raist.risk.threshold import choose_delta, with_threshold
+from raist.risk.threshold import choose_thresholds, with_threshold
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
@@ -111,16 +111,18 @@ def run_demo(
     done = _stage("identify risk objects on the test split", log)
     # The Table I row fires on every clip, as random and range do: mAcc never penalises firing
     # (it can only fall as delta grows), so that row compares which object each method names.
-    # The second row (RiskBench's view) uses the delta with the best validation F1.
+    # The second row (RiskBench's view) uses the delta and epsilon with the best validation F1.
     val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False)
-    delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
-    log(f"   delta = 0 (Table I row), {delta_f1:.2f} (best validation F1)")
+    delta_f1, eps_f1, _ = choose_thresholds(splits["val"], val_scored, objective="f1")
+    log(f"   delta = 0 (Table I row); delta = {delta_f1:.2f}, epsilon = {eps_f1:.2f} "
+        "(best validation F1)")
     test = splits["test"]
     scored = identify_risk_ensemble(
         models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
         group_candidates=risk.group_candidates, batch_size=risk.batch_size)
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
-    f1_preds = [dataclasses.replace(p, method=F1_METHOD) for p in with_threshold(scored, delta_f1)]
+    f1_preds = [dataclasses.replace(p, method=F1_METHOD)
+                for p in with_threshold(scored, delta_f1, eps_f1)]
     preds = (raist_preds + f1_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))
     write_predictions(out / "predictions.jsonl", preds)

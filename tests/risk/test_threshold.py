@@ -5,7 +5,7 @@ import pytest
 
 from raist.data.clip import Labels
 from raist.risk.predictions import RiskPrediction
-from raist.risk.threshold import choose_delta, with_threshold
+from raist.risk.threshold import choose_delta, choose_thresholds, removal_gain, with_threshold
 from tests.conftest import make_clip
 
 
@@ -62,3 +62,27 @@ def test_recorded_delta_picks_the_objectives_threshold():
     assert recorded_delta(record, 0.9, "macc") == 0.9
     with pytest.raises(IdentifyError, match="delta_for"):
         recorded_delta(record, None, "auc")
+
+
+def test_epsilon_names_nobody_when_no_removal_helps():
+    # P(Go | clip) = 0.2; removing track 10 gives P(Go) = 0.9 (gain 0.7), track 11 0.25 (0.05)
+    helps = dataclasses.replace(_pred("a", 0.8, 10), scores={10: 0.9, 12: 0.3})
+    idle = dataclasses.replace(_pred("b", 0.8, 11), scores={11: 0.25})
+    a, b = with_threshold([helps, idle], 0.5, epsilon=0.1)
+    assert removal_gain(helps) == pytest.approx(0.7) and removal_gain(idle) == pytest.approx(0.05)
+    assert a.fired and a.risk_id == 10
+    assert b.fired and b.risk_id is None and b.risk_box is None  # Stop, but nobody named
+    assert with_threshold([idle], 0.5, epsilon=0.05)[0].risk_id == 11  # gain >= epsilon
+    assert with_threshold([idle], 0.5)[0].risk_id == 11  # epsilon 0: no third stage
+
+
+def test_choose_thresholds_silences_a_stop_without_an_agent_cause():
+    stop = make_clip("stop", num_agents=2, seed=0)  # Stop, risk object 10
+    sign = make_clip("sign", num_agents=2, seed=1)  # a Stop that no agent causes
+    sign.labels = Labels(np.ones(sign.num_frames, np.int64), cause="sign")
+    preds = [dataclasses.replace(_pred("stop", 0.9, 10), scores={10: 0.8, 11: 0.1}),
+             dataclasses.replace(_pred("sign", 0.9, 11), scores={11: 0.12, 10: 0.11})]
+    # both fire at every delta; only epsilon in (0.02, 0.7] keeps the sign stop unnamed
+    delta, epsilon, f1 = choose_thresholds([stop, sign], preds, grid=(0.5,))
+    assert f1 == pytest.approx(100.0) and epsilon == pytest.approx(0.05)
+    assert choose_thresholds([stop, sign], preds, grid=(0.5,), epsilons=(0.0,))[2] < 100.0

@@ -270,6 +270,10 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--choose-delta-on", default=None, metavar="SPLIT",
                    help="with --data and without --delta: choose the threshold for --delta-for "
                         "on this labelled split (e.g. val); needed for an ensemble")
+    p.add_argument("--epsilon", type=float, default=None,
+                   help="third stage: name nobody where the best removal raises P(Go) by less "
+                        "than this (default: 0; with --choose-delta-on and --delta-for f1, "
+                        "chosen with delta on that split)")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
@@ -303,6 +307,7 @@ def _run_identify(args: argparse.Namespace) -> int:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,
                                        choose_delta_on=args.choose_delta_on,
+                                       epsilon=args.epsilon,
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights)

@@ -116,11 +116,16 @@ def identify_dataset(
     delta: float | None = None,
     delta_for: str = "f1",
     choose_delta_on: str | None = None,
+    epsilon: float | None = None,
     groups: bool = True,
     cache_dir: PathLike | None = None,
     feature_weights: str | None = None,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
+
+    ``epsilon`` is the third stage's least rise of P(Go) (``raist.risk.threshold``): a fired
+    clip whose best removal raises P(Go) by less names nobody. None: 0, or, with
+    ``choose_delta_on`` and ``delta_for`` = "f1", chosen on that split with delta.
 
     ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
     ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
@@ -132,7 +137,7 @@ def identify_dataset(
     """
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
-    from raist.risk.threshold import choose_delta
+    from raist.risk.threshold import choose_thresholds, with_threshold
 
     models, record = load_members(ckpt)
     try:
@@ -153,15 +158,26 @@ def identify_dataset(
         if not any(c.labels is not None for c in tune):
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
         scored = identify_risk_ensemble(models, tune, delta=0.0, groups=False)
-        delta, _ = choose_delta(tune, scored, objective=delta_for)
+        epsilons = (0.0,) if delta_for != "f1" or epsilon is not None else None
+        chosen = (choose_thresholds(tune, scored, objective=delta_for) if epsilons is None
+                  else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for))
+        delta = chosen[0]
+        epsilon = chosen[1] if epsilon is None else epsilon
+    if epsilon is not None and epsilon < 0:
+        raise IdentifyError(f"--epsilon must be >= 0 (a rise of P(Go)), got {epsilon}")
     delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
-    preds = identify_risk_ensemble(models, clips, delta=delta, groups=groups)
+    if epsilon:
+        preds = with_threshold(identify_risk_ensemble(models, clips, delta=0.0, groups=groups),
+                               delta, epsilon)
+    else:
+        preds = identify_risk_ensemble(models, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
-    return (f"{n} clips of {data} [{split}]{networks}, {fired} fired (P(stop) >= {delta}) "
-            f"-> {out}")
+    third = f", naming one where a removal raises P(Go) by >= {epsilon}" if epsilon else ""
+    return (f"{n} clips of {data} [{split}]{networks}, {fired} fired (P(stop) >= {delta}"
+            f"{third}) -> {out}")
 
 
 def identify_video(

@@ -1,8 +1,14 @@
-"""The Stop threshold delta of two-stage risk identification, chosen on validation clips.
+"""The thresholds of risk identification, chosen on validation clips.
+
+Two-stage identification fires when P(Stop) >= delta and names argmax_i s_i. A third stage
+names nobody when no removal helps: when the best removal raises P(Go) by less than epsilon,
+``max_i s_i - P(Go | clip) < epsilon`` (a stop at a sign or a red light has no agent whose
+removal lets the ego go). Such a clip still predicts Stop, but names no object.
 
 ``identify_risk(..., delta=0.0)`` scores every clip as if it fired; ``with_threshold`` then
-re-decides which clips fire for any delta without running the network again, and
-``choose_delta`` picks a delta on labelled clips for one of two objectives:
+re-decides which clips fire and name for any (delta, epsilon) without running the network
+again, and ``choose_delta`` / ``choose_thresholds`` pick them on labelled clips for one of two
+objectives:
 
 - ``"f1"``: the best (clip, agent) F1. Firing more finds more risk objects, firing less avoids
   false alarms; F1 weighs both (RiskBench's view).
@@ -26,12 +32,31 @@ from raist.risk.predictions import RiskPrediction
 DELTA_GRID: tuple[float, ...] = tuple(round(float(d), 2) for d in np.arange(0.05, 0.96, 0.05))
 
 
-def with_threshold(predictions: Sequence[RiskPrediction], delta: float) -> list[RiskPrediction]:
-    """Predictions re-decided at ``delta``: a clip fires when ``p_stop >= delta``.
+#: Candidate values of epsilon (the least rise of P(Go) a named removal must bring).
+EPSILON_GRID: tuple[float, ...] = (0.0, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
+
+
+def removal_gain(prediction: RiskPrediction) -> float | None:
+    """``max_i s_i - P(Go | clip)``: how much the best single removal raises P(Go).
+
+    None without scores or ``p_stop``.
+    """
+    if not prediction.scores or prediction.p_stop is None:
+        return None
+    return max(prediction.scores.values()) - (1.0 - prediction.p_stop)
+
+
+def with_threshold(predictions: Sequence[RiskPrediction], delta: float,
+                   epsilon: float = 0.0) -> list[RiskPrediction]:
+    """Predictions re-decided at ``delta`` and ``epsilon``.
+
+    A clip fires when ``p_stop >= delta``; a fired clip names its risk object only when
+    ``removal_gain >= epsilon`` (epsilon = 0 names one on every fired clip).
 
     Args:
         predictions: predictions made at delta = 0 (every clip with agents names a risk object).
-        delta: the new threshold.
+        delta: the new Stop threshold.
+        epsilon: the least rise of P(Go) the named removal must bring (0: no third stage).
 
     Raises:
         ValueError: a prediction has no ``p_stop``, or did not fire although ``p_stop >= 0``
@@ -45,9 +70,11 @@ def with_threshold(predictions: Sequence[RiskPrediction], delta: float) -> list[
             raise ValueError(f"prediction for clip {p.clip_id!r} was made with a higher delta; "
                              "re-run identify_risk with delta=0 before thresholding")
         fired = p.p_stop >= delta
+        gain = removal_gain(p)
+        names = fired and (epsilon <= 0.0 or (gain is not None and gain >= epsilon))
         out.append(dataclasses.replace(
-            p, fired=fired, risk_id=p.risk_id if fired else None,
-            risk_box=p.risk_box if fired else None))
+            p, fired=fired, risk_id=p.risk_id if names else None,
+            risk_box=p.risk_box if names else None))
     return out
 
 
@@ -74,15 +101,36 @@ def choose_delta(
     Returns:
         ``(delta, the objective's value in percent)``.
     """
+    delta, _, value = choose_thresholds(clips, predictions, grid, (0.0,), objective)
+    return delta, value
+
+
+def choose_thresholds(
+    clips: Sequence[Clip],
+    predictions: Sequence[RiskPrediction],
+    grid: Sequence[float] = DELTA_GRID,
+    epsilons: Sequence[float] = EPSILON_GRID,
+    objective: str = "f1",
+) -> tuple[float, float, float]:
+    """The (delta, epsilon) pair that maximises ``objective`` on ``clips``.
+
+    Ties go to the smallest delta and epsilon for ``"f1"``; for ``"macc"`` (which never gains
+    from naming fewer) to the largest delta and the smallest epsilon.
+
+    Returns:
+        ``(delta, epsilon, the objective's value in percent)``.
+    """
     from raist.metrics.evaluate import evaluate_predictions
 
     if objective not in DELTA_OBJECTIVES:
         raise ValueError(f"delta objective: expected one of {DELTA_OBJECTIVES}, got {objective!r}")
-    best = (float(grid[0]), -1.0)
-    for delta in grid:
-        res = evaluate_predictions(clips, with_threshold(predictions, delta))
-        method = next(iter(res["methods"].values()))
-        value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
-        if value > best[1] or (objective == "macc" and value == best[1]):
-            best = (float(delta), value)
+    best = (float(grid[0]), float(epsilons[0]), -1.0)
+    for epsilon in epsilons:
+        for delta in grid:
+            res = evaluate_predictions(clips, with_threshold(predictions, delta, epsilon))
+            method = next(iter(res["methods"].values()))
+            value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
+            if value > best[2] or (objective == "macc" and value == best[2]
+                                   and epsilon == best[1]):
+                best = (float(delta), float(epsilon), value)
     return best
