@@ -27,7 +27,7 @@ from raist.sim.network import NetworkSpec, build_network
 from raist.sim.plan import clip_id, clip_plan, stable_hash
 from raist.sim.scenarios import NoFitError
 from raist.sim.traffic import types_file
-from raist.sim.visibility import visible_by_projection
+from raist.sim.visibility import visible_agents
 
 
 def _hash(*parts: object) -> int:
@@ -198,7 +198,7 @@ class Worker:
                     cause, _, _ = cause_and_risk(ep)
                 except UnresolvedError as err:
                     return str(err)
-                if cause in AGENT_CAUSES and not visible_by_projection(
+                if cause in AGENT_CAUSES and not visible_agents(
                         ep.frames, causal_agents(ep), K, cfg.width, cfg.height, cfg.track_range):
                     return "every causal agent is out of view"
                 return ep
