@@ -71,7 +71,7 @@ def test_make_splits_by_roles_never_shares_a_network() -> None:
 
 def test_presets_and_overrides() -> None:
     std = preset_config("standard", out="x", workers=2)
-    assert std.clips == 4000 and std.test_families == ("suburb",)
+    assert std.clips == 4800 and std.test_families == ("suburb",)
     assert std.test_networks_per_family == 3 and std.mix == STANDARD_MIX
     assert std.mix is not PRESETS["standard"]["mix"]  # a copy: editing it changes no preset
     assert preset_config("standard", clips=10).clips == 10

@@ -140,7 +140,7 @@ STANDARD_MIX: dict[str, float] = {
 PRESETS: dict[str, dict[str, Any]] = {
     "demo": {"clips": 1000, "seed": 1, "test_families": ("suburb",),
              "networks_per_family": 16, "test_networks_per_family": 0},
-    "standard": {"clips": 4000, "seed": 2, "test_families": ("suburb",),
+    "standard": {"clips": 4800, "seed": 2, "test_families": ("suburb",),
                  "networks_per_family": 16, "test_networks_per_family": 3,
                  "mix": STANDARD_MIX},
     "large": {"clips": 20000, "seed": 3, "test_families": ("suburb",),
