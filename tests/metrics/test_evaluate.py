@@ -1,37 +1,15 @@
 import numpy as np
 import pytest
 
-from raist.data.clip import Clip, Labels, Tracks
-from raist.data.vocab import STIMULI
 from raist.metrics.evaluate import evaluate_predictions, format_table, gt_box, gt_risk_ids
-from raist.risk.predictions import RiskPrediction
-
-T = 4
-K = np.array([[178, 0, 178], [0, 178, 100], [0, 0, 1]], np.float32)
-
-
-def hand_clip(clip_id, boxes, cause=None, risk_ids=(), risk_groups=(), present=None,
-              stop=True):
-    """Tracks with ids 1..N and a fixed box each (boxes: {id: [x1, y1, x2, y2]})."""
-    ids = sorted(boxes)
-    N = len(ids)
-    arr = np.zeros((N, T, 4), np.float32)
-    for n, i in enumerate(ids):
-        arr[n] = boxes[i]
-    pres = np.ones((N, T), bool)
-    for i, frames in (present or {}).items():
-        pres[ids.index(i)] = False
-        pres[ids.index(i), frames] = True
-        arr[ids.index(i), ~pres[ids.index(i)]] = np.nan
-    stim = np.zeros(T, np.int64)
-    if stop:
-        stim[2:] = STIMULI.index("stop")  # from the key frame on
-    tracks = Tracks(
-        track_ids=np.array(ids, np.int64), category=np.full(N, 2, np.int64), boxes=arr,
-        present=pres, position=np.ones((N, T, 3), np.float32),
-    )
-    labels = Labels(stim, cause=cause, risk_ids=risk_ids, risk_groups=risk_groups, key_frame=2)
-    return Clip(clip_id, K, tracks, np.zeros(T, np.float32), labels)
+from tests.metrics.helpers import (
+    always_right,
+    always_wrong,
+    hand_clip,
+    name,
+    pred,
+    two_agent_set,
+)
 
 
 @pytest.fixture
@@ -44,10 +22,6 @@ def clips():
         hand_clip("go", {5: [0, 0, 10, 10]}, None, stop=False),
         hand_clip("sign", {6: [0, 0, 10, 10]}, "sign"),
     ]
-
-
-def pred(clip_id, method, fired, risk_id=None, box=None, p_stop=None):
-    return RiskPrediction(clip_id, method, fired, p_stop=p_stop, risk_id=risk_id, risk_box=box)
 
 
 def test_gt_ids_and_nearest_frame_box(clips):
@@ -78,7 +52,7 @@ def test_evaluate_hand_computed(clips):
     assert list(res["methods"]) == ["m", "n"]
     assert res["n_samples"] == {"crossing_vehicle": 1, "crossing_pedestrian": 1,
                                 "parked_vehicle": 0, "congestion": 0}
-    assert res["n_clips"] == 4 and res["n_no_risk"] == 2
+    assert res["n_clips"] == 4 and res["n_no_risk"] == 2 and res["n_unscorable"] == 0
     m = res["methods"]["m"]
     assert m["mAcc"]["crossing_vehicle"] == pytest.approx(50.0)
     assert m["mAcc"]["crossing_pedestrian"] == pytest.approx(100.0)
@@ -119,5 +93,68 @@ def test_format_table_layout(clips):
     lines = table.splitlines()
     assert lines[0] == ("| Method | Crossing Vehicle | Crossing Pedestrian | Parked Vehicle | "
                         "Congestion | F1 (%) | False alarm (%) |")
-    assert lines[2] == "| Random Selection | 50.0 | 0.0 | – | – | 50.0 | 0.0 |"
+    # one sample per cause: every resample holds the same clips
+    assert lines[2] == ("| Random Selection | 50.0 [50.0, 50.0] | 0.0 [0.0, 0.0] | – | – | "
+                        "50.0 [50.0, 50.0] | 0.0 [0.0, 0.0] |")
     assert lines[3] == "| *n samples* | 1 | 1 | 0 | 0 |  | 2 |"
+    assert "95 % bootstrap interval (1000 resamples" in table
+    assert "no visible risk object" not in table
+    plain = format_table(evaluate_predictions(clips, [pred("cv", "random", True, 1, None)],
+                                              resamples=0))
+    assert plain.splitlines()[2] == "| Random Selection | 0.0 | 0.0 | – | – | 50.0 | 0.0 |"
+    assert "bootstrap" not in plain
+
+
+def test_a_method_right_everywhere_has_degenerate_intervals():
+    clips = two_agent_set(per_cause=(3, 4, 1, 2))
+    m = evaluate_predictions(clips, always_right(clips))["methods"]["right"]
+    assert m["mAcc_ci"] == {cause: [100.0, 100.0] for cause in m["mAcc"]}
+    assert m["f1_ci"] == [100.0, 100.0]
+    assert m["false_alarm"] == 0.0 and m["false_alarm_ci"] == [0.0, 0.0]
+    w = evaluate_predictions(clips, always_wrong(clips))["methods"]["wrong"]
+    assert w["mAcc_ci"] == {cause: [0.0, 0.0] for cause in w["mAcc"]}
+    assert w["f1_ci"] == [0.0, 0.0] and w["false_alarm_ci"] == [100.0, 100.0]
+
+
+def test_intervals_contain_the_estimate_and_repeat_with_the_seed():
+    clips = two_agent_set(per_cause=(10, 8, 6, 12), no_agent=(None, "sign") * 5)
+    # right on every third clip; on no-agent clips it names agent 2 on every other one
+    preds = [name(c, "m", None if c.clip_id.startswith("none") and k % 2 else
+                  1 if k % 3 == 0 else 2) for k, c in enumerate(clips)]
+    res = evaluate_predictions(clips, preds, seed=7)
+    m = res["methods"]["m"]
+    assert res["bootstrap"] == {"resamples": 1000, "seed": 7, "confidence": 0.95}
+    cells = [(m["mAcc"][c], m["mAcc_ci"][c]) for c in m["mAcc"]]
+    cells += [(m["f1"], m["f1_ci"]), (m["false_alarm"], m["false_alarm_ci"])]
+    for value, (lo, hi) in cells:
+        assert lo < value < hi
+        assert lo >= 0.0 and hi <= 100.0
+    assert m["false_alarm"] == 50.0
+    assert evaluate_predictions(clips, preds, seed=7) == res
+    few = [evaluate_predictions(clips, preds, seed=s, resamples=20)["methods"]["m"]
+           for s in (7, 8)]
+    assert few[0]["mAcc"] == few[1]["mAcc"] == m["mAcc"]
+    assert few[0]["mAcc_ci"] != few[1]["mAcc_ci"]
+    none = evaluate_predictions(clips, preds, resamples=0)["methods"]["m"]
+    assert none["f1_ci"] is None and set(none["mAcc_ci"].values()) == {None}
+    with pytest.raises(ValueError, match="resamples"):
+        evaluate_predictions(clips, preds, resamples=-1)
+
+
+def test_false_alarms_count_only_clips_that_blame_no_agent():
+    # Go, a Stop without a cause, sign, red light; and two agent-cause clips without a risk id
+    clips = two_agent_set(per_cause=(1, 0, 0, 0), no_agent=(None, "sign", "red_light"),
+                          unscorable=2)
+    clips.append(hand_clip("stop-none", {1: [0, 0, 100, 100]}, None))
+    preds = [name(c, "m", 1 if c.clip_id in ("none-0", "unscorable-0", "unscorable-1")
+                  else None) for c in clips]
+    preds[0] = name(clips[0], "m", 1)  # the crossing vehicle, right
+    res = evaluate_predictions(clips, preds)
+    assert res["n_no_risk"] == 4 and res["n_unscorable"] == 2 and res["n_clips"] == 7
+    assert res["n_samples"]["crossing_vehicle"] == 1
+    m = res["methods"]["m"]
+    assert m["false_alarm"] == 25.0  # the Go clip, of Go, stop without cause, sign, red light
+    assert m["mAcc"]["crossing_vehicle"] == 100.0  # the unscorable clips are no samples
+    # pairs: the crossing vehicle (TP) and the Go clip (FP); the unscorable clips are left out
+    assert (m["precision"], m["recall"]) == (50.0, 100.0)
+    assert "2 clip(s) with an agent cause but no visible risk object" in format_table(res)

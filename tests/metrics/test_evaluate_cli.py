@@ -65,8 +65,35 @@ def test_baseline_then_evaluate(tmp_path, capsys):
     assert all(v in (0.0, 100.0) for k, v in res["methods"]["random"]["mAcc"].items()
                if k != "parked_vehicle")
     printed = capsys.readouterr().out
-    assert "| Range | 100.0 | 0.0 | – | 100.0 |" in printed
+    assert "| Range | 100.0 [100.0, 100.0] | 0.0 [0.0, 0.0] | – | 100.0 [100.0, 100.0] |" in printed
+    assert rng["mAcc_ci"]["crossing_pedestrian"] == [0.0, 0.0]
+    assert res["bootstrap"]["resamples"] == 1000 and "comparison" not in res
     assert out_md.read_text().splitlines()[0].startswith("| Method | Crossing Vehicle")
+
+
+def test_evaluate_compare(tmp_path, capsys):
+    data = tmp_path / "data"
+    write_dataset(data)
+    pred = tmp_path / "range.jsonl"
+    assert main(["baseline", "--data", str(data), "--method", "range", "--out", str(pred)]) == 0
+    out_json, out_md = tmp_path / "res.json", tmp_path / "res.md"
+    args = ["evaluate", "--data", str(data), "--predictions", str(pred), "--json", str(out_json),
+            "--md", str(out_md), "--resamples", "200", "--seed", "3"]
+    capsys.readouterr()
+    assert main([*args, "--compare", "range", "range"]) == 0
+    printed = capsys.readouterr().out
+    assert "| Crossing Vehicle (n=1) | 100.0 | 100.0 | +0.0 [+0.0, +0.0] | ties |" in printed
+    assert printed.rstrip().splitlines()[-1].startswith("Range ties with Range on Crossing")
+    res = json.loads(out_json.read_text())
+    assert res["bootstrap"] == {"resamples": 200, "seed": 3, "confidence": 0.95}
+    assert (res["comparison"]["a"], res["comparison"]["resamples"]) == ("range", 200)
+    assert res["comparison"]["cells"]["congestion"]["winner"] == "tie"
+    assert "| Verdict |" in out_md.read_text()
+    assert main([*args, "--compare", "range", "raist"]) == 2
+    assert "--compare: no predictions of method(s) ['raist']; the predictions files hold " \
+           "['range']" in capsys.readouterr().err
+    assert main([*args[:-4], "--resamples", "0", "--compare", "range", "range"]) == 2
+    assert "--compare needs them" in capsys.readouterr().err
 
 
 def test_evaluate_errors(tmp_path, capsys):

@@ -67,11 +67,19 @@ def add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--split", default="test", help="split to evaluate (default: test)")
     p.add_argument("--json", default=None, help="write the results as JSON here")
     p.add_argument("--md", default=None, help="write the markdown table here")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
+                   help="paired bootstrap of method A against method B (names as in the "
+                        "predictions files): per cause, F1 and false alarm, A - B with its 95 %% "
+                        "interval and whether A beats B")
+    p.add_argument("--resamples", type=int, default=1000,
+                   help="bootstrap resamples of the 95 %% intervals (default: 1000; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default: 0)")
     p.set_defaults(func=_run_evaluate)
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     from raist.io import write_json, write_text
+    from raist.metrics.compare import compare_methods, format_comparison
     from raist.metrics.evaluate import evaluate_predictions, format_table
     from raist.risk.predictions import PredictionFormatError, read_predictions
 
@@ -83,9 +91,23 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             raise CommandError(str(err)) from None
     if not preds:
         raise CommandError(f"no predictions in {' '.join(args.predictions)}")
+    if args.resamples < 0 or (args.compare and args.resamples < 1):
+        raise CommandError(f"--resamples: expected a number of bootstrap resamples >= "
+                           f"{1 if args.compare else 0}"
+                           f"{' (--compare needs them)' if args.compare else ''}, got "
+                           f"{args.resamples}; the default is 1000")
+    if args.compare:
+        names = list(dict.fromkeys(p.method for p in preds))
+        missing = [m for m in args.compare if m not in names]
+        if missing:
+            raise CommandError(f"--compare: no predictions of method(s) {missing}; the "
+                               f"predictions files hold {names}")
     clips = _load_clips(args.data, args.split)
     try:
-        results = evaluate_predictions(clips, preds)
+        results = evaluate_predictions(clips, preds, resamples=args.resamples, seed=args.seed)
+        if args.compare:
+            results["comparison"] = compare_methods(clips, preds, *args.compare,
+                                                    seed=args.seed, resamples=args.resamples)
     except ValueError as err:
         raise CommandError(str(err)) from None
     table = format_table(results)
@@ -95,6 +117,10 @@ def _run_evaluate(args: argparse.Namespace) -> int:
             print(f"note: {name}: {m['n_missing']} clip(s) without a prediction (counted as not "
                   f"fired), {m['n_unknown_clips']} prediction(s) for clips not in split "
                   f"{args.split!r} (ignored)")
+    if args.compare:
+        comparison = format_comparison(results["comparison"])
+        print("\n" + comparison, end="")
+        table += "\n" + comparison
     if args.json:
         write_json(args.json, results)
     if args.md:

@@ -1,4 +1,4 @@
-"""raist.metrics: risk-identification and behaviour metrics, and the Table I evaluator."""
+"""raist.metrics: risk-identification and behaviour metrics, the Table I evaluator, intervals."""
 
 from raist.metrics.behaviour import (
     BinaryStats,
@@ -6,7 +6,10 @@ from raist.metrics.behaviour import (
     MulticlassAccuracy,
     average_precision,
 )
+from raist.metrics.bootstrap import Bootstrap, ClipScores, percentile_interval
+from raist.metrics.compare import compare_methods, describe_comparison, format_comparison
 from raist.metrics.evaluate import (
+    clip_stratum,
     evaluate_clips,
     evaluate_predictions,
     format_table,
@@ -27,6 +30,8 @@ __all__ = [
     "IOU_THRESHOLDS",
     "PRF",
     "BinaryStats",
+    "Bootstrap",
+    "ClipScores",
     "FalseAlarmRate",
     "MAccResult",
     "MeanAccuracy",
@@ -35,9 +40,14 @@ __all__ = [
     "PairF1",
     "average_precision",
     "box_iou",
+    "clip_stratum",
+    "compare_methods",
+    "describe_comparison",
     "evaluate_clips",
     "evaluate_predictions",
+    "format_comparison",
     "format_table",
     "gt_box",
     "gt_risk_ids",
+    "percentile_interval",
 ]

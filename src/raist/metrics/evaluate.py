@@ -5,16 +5,30 @@ Ground truth per clip (``Clip.labels``):
 - the risk objects are ``labels.risk_ids``; a clip that has only ``labels.risk_groups`` takes the
   members of all its groups (naming any member of a group counts as finding the risk);
 - a ground-truth box is the risk object's box at ``labels.key_frame``, or, where the object is not
-  present there, at the nearest frame where it is (the earlier one on a tie);
-- mAcc samples are the clips whose ``labels.cause`` is one of ``AGENT_CAUSES`` and that have a risk
-  object; a clip without a prediction, where the method did not fire, or without a box, is wrong;
-- (clip, agent) pairs for precision / recall / F1 and the false-alarm rate use every clip given
-  (Go clips and sign / red-light stops are the clips without a risk object); a false alarm is
-  a clip without a risk object where the method fired and named an object (a fired clip
-  without agents predicts Stop but names nothing);
-- Stop/Go accuracy (P(Stop) >= 0.5) and AP use the clips whose prediction has a ``p_stop``.
+  present there, at the nearest frame where it is (the earlier one on a tie).
 
-All reported numbers are percent.
+Each clip falls in one of three kinds (``clip_stratum``):
+
+- an **mAcc sample** of its cause: ``labels.cause`` is one of ``AGENT_CAUSES`` and the clip has a
+  risk object; a sample without a prediction, where the method did not fire, or without a box,
+  is wrong;
+- a **no-agent clip**: the label says no agent is to blame (a Go clip, cause None, or a stop for
+  a ``sign`` or a ``red_light``). These are the denominator of the false-alarm rate; a false
+  alarm is a no-agent clip where the method fired and named an object (a fired clip without
+  agents predicts Stop but names nothing);
+- an **unscorable clip**: an agent cause, but no risk id or group (its risk objects were out of
+  view). Its label does not say which object to name, so it is in no mAcc column and not in the
+  false-alarm rate, and it is left out of the F1 pairs too (any object named there would count
+  as a false positive of a ground truth that the label cannot give). It is counted in
+  ``n_unscorable``.
+
+(clip, agent) pairs for precision / recall / F1 use the mAcc samples and the no-agent clips.
+Stop/Go accuracy (P(Stop) >= 0.5) and AP use every clip whose prediction has a ``p_stop``,
+unscorable ones included (their Stop label is sound).
+
+Every mAcc, F1 and false-alarm cell has a 95 % bootstrap interval (``raist.metrics.bootstrap``:
+the evaluated clips resampled with replacement, stratified by kind and cause, 1000 resamples,
+seed 0 unless told otherwise). All reported numbers are percent.
 """
 
 from __future__ import annotations
@@ -27,6 +41,15 @@ import numpy as np
 from raist.data.clip import Clip
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.behaviour import BinaryStats
+from raist.metrics.bootstrap import (
+    CONFIDENCE,
+    NO_AGENT,
+    RESAMPLES,
+    UNSCORABLE,
+    Bootstrap,
+    ClipScores,
+    percentile_interval,
+)
 from raist.metrics.risk import IOU_THRESHOLDS, FalseAlarmRate, MeanAccuracy, PairF1
 from raist.risk.predictions import RiskPrediction
 
@@ -80,9 +103,10 @@ def _pct(x: float | None) -> float | None:
     return None if x is None else 100.0 * x
 
 
-def _group_by_method(
+def group_by_method(
     predictions: Iterable[RiskPrediction],
 ) -> dict[str, dict[str, RiskPrediction]]:
+    """``{method: {clip id: prediction}}``, methods in their order of first appearance."""
     out: dict[str, dict[str, RiskPrediction]] = {}
     for p in predictions:
         per_clip = out.setdefault(p.method, {})
@@ -94,26 +118,62 @@ def _group_by_method(
     return out
 
 
-def _evaluate_method(clips: Sequence[Clip], by_clip: dict[str, RiskPrediction]) -> dict[str, Any]:
+def clip_stratum(clip: Clip) -> int:
+    """The kind of a clip (see the module docstring).
+
+    Returns:
+        The index of its cause in ``AGENT_CAUSES`` for an mAcc sample, ``NO_AGENT`` for a clip
+        where no agent is to blame, ``UNSCORABLE`` for an agent cause without a risk object.
+    """
+    cause = _labels(clip).cause
+    if cause not in AGENT_CAUSES:
+        return NO_AGENT
+    return AGENT_CAUSES.index(cause) if gt_risk_ids(clip) else UNSCORABLE
+
+
+def score_method(
+    clips: Sequence[Clip], by_clip: dict[str, RiskPrediction]
+) -> tuple[dict[str, Any], ClipScores]:
+    """The point estimates of one method and its per-clip scores, in one pass.
+
+    Args:
+        clips: the labelled clips of the evaluated set.
+        by_clip: the method's predictions by clip id.
+
+    Returns:
+        The method's entry of ``evaluate_predictions`` without intervals, and its
+        ``ClipScores`` (in the order of ``clips``).
+    """
+    thresholds = np.asarray(IOU_THRESHOLDS)
     macc = {cause: MeanAccuracy(IOU_THRESHOLDS) for cause in AGENT_CAUSES}
     pairs, false_alarm, stop = PairF1(), FalseAlarmRate(), BinaryStats(0.5)
-    for clip in clips:
+    n = len(clips)
+    stratum = np.empty(n, dtype=np.int64)
+    accuracy = np.zeros(n, dtype=np.float64)
+    tp, npred, ngt = (np.zeros(n, dtype=np.int64) for _ in range(3))
+    alarm = np.zeros(n, dtype=bool)
+    for j, clip in enumerate(clips):
         lab = _labels(clip)
         pred = by_clip.get(clip.clip_id)
-        fired = pred is not None and pred.fired
-        ids = gt_risk_ids(clip)
-        if lab.cause in macc and ids:
-            box = pred.risk_box if pred is not None and fired else None
-            macc[lab.cause].update(box, np.stack([gt_box(clip, i) for i in ids]))
-        named = [pred.risk_id] if pred is not None and fired and pred.risk_id is not None else []
-        pairs.update(named, ids)
-        false_alarm.update(bool(named), bool(ids))  # an alarm names an object
         if pred is not None and pred.p_stop is not None:
             stop.update([pred.p_stop], [lab.is_stop])
+        stratum[j] = kind = clip_stratum(clip)
+        if kind == UNSCORABLE:
+            continue
+        fired = pred is not None and pred.fired
+        ids = gt_risk_ids(clip)
+        if kind >= 0:
+            box = pred.risk_box if pred is not None and fired else None
+            iou = macc[lab.cause].update(box, np.stack([gt_box(clip, i) for i in ids]))
+            accuracy[j] = float(np.mean(iou > thresholds))
+        named = [pred.risk_id] if pred is not None and fired and pred.risk_id is not None else []
+        tp[j], npred[j], ngt[j] = pairs.update(named, ids)
+        alarm[j] = bool(named)  # an alarm names an object
+        false_alarm.update(alarm[j], has_risk=kind != NO_AGENT)
     results = {cause: m.compute() for cause, m in macc.items()}
     prf = pairs.compute()
     known = {c.clip_id for c in clips}
-    return {
+    point = {
         "mAcc": {cause: _pct(r.mean) for cause, r in results.items()},
         "mAcc_by_threshold": {
             cause: {f"{t:.2f}": _pct(a) for t, a in r.by_threshold.items()}
@@ -129,82 +189,133 @@ def _evaluate_method(clips: Sequence[Clip], by_clip: dict[str, RiskPrediction]) 
         "n_missing": sum(1 for cid in known if cid not in by_clip),
         "n_unknown_clips": sum(1 for cid in by_clip if cid not in known),
     }
+    return point, ClipScores(stratum, accuracy, tp, npred, ngt, alarm)
+
+
+def _interval(values: np.ndarray) -> list[float] | None:
+    ci = percentile_interval(values)
+    return None if ci is None else [100.0 * ci[0], 100.0 * ci[1]]
+
+
+def _evaluate_method(
+    clips: Sequence[Clip], by_clip: dict[str, RiskPrediction], boot: Bootstrap | None
+) -> dict[str, Any]:
+    out, scores = score_method(clips, by_clip)
+    cells = boot.distribution(scores) if boot is not None else None
+    out["mAcc_ci"] = {cause: None if cells is None else _interval(cells[cause])
+                      for cause in AGENT_CAUSES}
+    out["f1_ci"] = None if cells is None else _interval(cells["f1"])
+    out["false_alarm_ci"] = None if cells is None else _interval(cells["false_alarm"])
+    return out
 
 
 def evaluate_predictions(
-    clips: Iterable[Clip], predictions: Iterable[RiskPrediction]
+    clips: Iterable[Clip],
+    predictions: Iterable[RiskPrediction],
+    *,
+    resamples: int = RESAMPLES,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Evaluate every method found in ``predictions`` against the labelled ``clips``.
 
     Predictions of clips not among ``clips`` are ignored (counted in ``n_unknown_clips``); clips
     without a prediction count as not fired (counted in ``n_missing``).
 
+    Args:
+        clips: the labelled clips of the evaluated set.
+        predictions: the predictions of one or more methods.
+        resamples: bootstrap resamples of the 95 % intervals; 0 gives no intervals (faster,
+            e.g. for choosing a threshold).
+        seed: seed of the bootstrap.
+
     Returns:
-        ``{"methods": {NAME: {"mAcc": {cause: pct}, "mAcc_by_threshold": {cause: {"0.50": pct,
-        ...}}, "f1", "precision", "recall", "false_alarm", "stop_accuracy", "stop_ap": pct,
+        ``{"methods": {NAME: {"mAcc": {cause: pct}, "mAcc_ci": {cause: [lo, hi]},
+        "mAcc_by_threshold": {cause: {"0.50": pct, ...}}, "f1", "precision", "recall",
+        "false_alarm", "stop_accuracy", "stop_ap": pct, "f1_ci", "false_alarm_ci": [lo, hi],
         "n_predictions", "n_missing", "n_unknown_clips": int}}, "n_samples": {cause: int},
-        "n_clips": int, "n_no_risk": int}``; a percentage is ``None`` where it is undefined (e.g. no
-        sample of a cause). Methods keep their order of first appearance.
+        "n_clips": int, "n_no_risk": int (the no-agent clips, the false-alarm denominator),
+        "n_unscorable": int, "bootstrap": {"resamples", "seed": int, "confidence": float}}``;
+        a percentage or an interval is ``None`` where it is undefined (e.g. no sample of a
+        cause, or ``resamples=0``). Methods keep their order of first appearance.
 
     Raises:
         ValueError: when a clip has no labels, two clips share an id, a method predicts a clip
-            twice, or no prediction matches any clip.
+            twice, no prediction matches any clip, or ``resamples`` is negative.
     """
     clip_list = list(clips)
     ids = [c.clip_id for c in clip_list]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"clip ids must be unique, repeated: {dup[:5]}")
-    grouped = _group_by_method(predictions)
-    methods = {name: _evaluate_method(clip_list, by_clip) for name, by_clip in grouped.items()}
+    if resamples < 0:
+        raise ValueError(f"resamples: expected a number of bootstrap resamples >= 0 (0: no "
+                         f"intervals), got {resamples}")
+    strata = np.array([clip_stratum(c) for c in clip_list], dtype=np.int64)
+    boot = Bootstrap(strata, resamples, seed) if resamples else None
+    grouped = group_by_method(predictions)
+    methods = {name: _evaluate_method(clip_list, by_clip, boot)
+               for name, by_clip in grouped.items()}
     if clip_list and grouped and all(m["n_predictions"] == 0 for m in methods.values()):
         some = next(iter(next(iter(grouped.values()))))
         raise ValueError(
             f"no prediction matches a clip of the evaluated set (e.g. prediction clip {some!r}, "
             f"data clip {ids[0]!r}); were the predictions made on another split?"
         )
-    n_samples = {cause: 0 for cause in AGENT_CAUSES}
-    n_no_risk = 0
-    for clip in clip_list:
-        has = bool(gt_risk_ids(clip))
-        cause = _labels(clip).cause
-        if has and cause in n_samples:
-            n_samples[cause] += 1
-        n_no_risk += int(not has)
-    return {"methods": methods, "n_samples": n_samples, "n_clips": len(clip_list),
-            "n_no_risk": n_no_risk}
+    return {
+        "methods": methods,
+        "n_samples": {cause: int(np.sum(strata == k)) for k, cause in enumerate(AGENT_CAUSES)},
+        "n_clips": len(clip_list),
+        "n_no_risk": int(np.sum(strata == NO_AGENT)),
+        "n_unscorable": int(np.sum(strata == UNSCORABLE)),
+        "bootstrap": {"resamples": int(resamples), "seed": int(seed), "confidence": CONFIDENCE},
+    }
 
 
 #: ``evaluate_predictions`` under the name that says what it takes first.
 evaluate_clips = evaluate_predictions
 
 
-def _fmt(x: float | None) -> str:
-    return "–" if x is None else f"{x:.1f}"
+def _fmt(x: float | None, ci: Sequence[float] | None = None) -> str:
+    if x is None:
+        return "–"
+    return f"{x:.1f}" if ci is None else f"{x:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]"
 
 
 def format_table(results: dict[str, Any]) -> str:
     """The paper's Table I as markdown: rows = methods, mAcc (%) per cause, then F1 and false alarm.
 
-    The last row gives the number of ground-truth samples per cause (and of clips without a risk
-    object, under the false-alarm column).
+    A cell with an interval reads ``53.8 [41.0, 66.7]`` (the 95 % bootstrap interval). The last
+    row gives the number of mAcc samples per cause (and of no-agent clips, under the false-alarm
+    column); the note under the table counts the unscorable clips.
     """
     causes = list(AGENT_CAUSES)
     header = ["Method", *(CAUSE_TITLES.get(c, c) for c in causes), "F1 (%)", "False alarm (%)"]
     rule = "|" + "|".join(["---"] + [":-:"] * (len(header) - 1)) + "|"
     lines = ["| " + " | ".join(header) + " |", rule]
     for name, m in results["methods"].items():
-        cells = [METHOD_TITLES.get(name, name), *(_fmt(m["mAcc"].get(c)) for c in causes),
-                 _fmt(m["f1"]), _fmt(m["false_alarm"])]
+        ci = m.get("mAcc_ci") or {}
+        cells = [METHOD_TITLES.get(name, name),
+                 *(_fmt(m["mAcc"].get(c), ci.get(c)) for c in causes),
+                 _fmt(m["f1"], m.get("f1_ci")), _fmt(m["false_alarm"], m.get("false_alarm_ci"))]
         lines.append("| " + " | ".join(cells) + " |")
     n = results["n_samples"]
     lines.append("| " + " | ".join(
         ["*n samples*", *(str(n.get(c, 0)) for c in causes), "", str(results.get("n_no_risk", ""))]
     ) + " |")
     lines.append("")
+    boot = results.get("bootstrap") or {}
+    intervals = (
+        f" [lo, hi]: 95 % bootstrap interval ({boot['resamples']} resamples of the clips, "
+        f"stratified by cause, seed {boot['seed']})."
+        if boot.get("resamples") else ""
+    )
+    unscorable = results.get("n_unscorable", 0)
     lines.append(
         "mAcc (%): mean accuracy over IoU thresholds 0.50:0.05:0.95 per cause (a sample counts "
         "when IoU > threshold; no detection = wrong). F1 over (clip, agent) pairs; false alarm = "
-        "clips without a risk object where the method named one."
+        "clips whose label blames no agent (Go, sign, red light) where the method named one."
+        + intervals
+        + (f" {unscorable} clip(s) with an agent cause but no visible risk object are in no "
+           "column." if unscorable else "")
     )
     return "\n".join(lines) + "\n"

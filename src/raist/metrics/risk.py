@@ -8,7 +8,8 @@ ground-truth boxes (several risk objects, or the members of risk groups) the bes
 
 ``PairF1`` and ``FalseAlarmRate`` are the object-level scores RiskBench reports: precision, recall
 and F1 over (clip, agent) pairs, and the fraction of clips without a risk object where the method
-fired (the evaluator counts a firing that names an object).
+fired (the evaluator counts a firing that names an object, on the clips whose label blames no
+agent).
 
 All ``compute`` methods return fractions in [0, 1] (``None`` where nothing was counted); the
 evaluator turns them into percent.
@@ -150,18 +151,23 @@ class PairF1:
         self._pred = 0
         self._gt = 0
 
-    def update(self, predicted_ids: Iterable[int], gt_ids: Iterable[int]) -> None:
+    def update(self, predicted_ids: Iterable[int], gt_ids: Iterable[int]) -> tuple[int, int, int]:
         """Add the pairs of one clip.
 
         Args:
             predicted_ids: track ids the method named as risk objects (empty when it did not fire).
             gt_ids: track ids of the clip's risk objects (empty for clips without one).
+
+        Returns:
+            The clip's ``(true positives, predicted, ground truth)`` pair counts.
         """
         pred = {int(i) for i in predicted_ids}
         gt = {int(i) for i in gt_ids}
-        self._tp += len(pred & gt)
-        self._pred += len(pred)
-        self._gt += len(gt)
+        counts = (len(pred & gt), len(pred), len(gt))
+        self._tp += counts[0]
+        self._pred += counts[1]
+        self._gt += counts[2]
+        return counts
 
     def compute(self) -> PRF:
         """Precision = TP / predicted, recall = TP / ground truth, F1 their harmonic mean."""
@@ -178,7 +184,10 @@ class PairF1:
 
 
 class FalseAlarmRate:
-    """Fraction of clips without a risk object where the method fired."""
+    """Fraction of clips without a risk object where the method fired.
+
+    The evaluator counts the clips whose label blames no agent (Go, sign, red light).
+    """
 
     def __init__(self) -> None:
         self.reset()
@@ -189,7 +198,7 @@ class FalseAlarmRate:
         self._count = 0
 
     def update(self, fired: bool, has_risk: bool) -> None:
-        """Add one clip; clips with a risk object are ignored."""
+        """Add one clip; clips with a risk object (``has_risk``) are ignored."""
         if has_risk:
             return
         self._count += 1

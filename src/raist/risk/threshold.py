@@ -127,7 +127,8 @@ def choose_thresholds(
     best = (float(grid[0]), float(epsilons[0]), -1.0)
     for epsilon in epsilons:
         for delta in grid:
-            res = evaluate_predictions(clips, with_threshold(predictions, delta, epsilon))
+            res = evaluate_predictions(clips, with_threshold(predictions, delta, epsilon),
+                                       resamples=0)
             method = next(iter(res["methods"].values()))
             value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
             if value > best[2] or (objective == "macc" and value == best[2]

@@ -329,7 +329,7 @@ class ValidationRiskIdentification(L.Callback):
         model = pl_module.model
         assert isinstance(model, RAIST)
         preds = identify_risk(model, self.clips, delta=0.0, groups=False)
-        method = evaluate_predictions(self.clips, preds)["methods"]["raist"]
+        method = evaluate_predictions(self.clips, preds, resamples=0)["methods"]["raist"]
         value = torch.tensor(mean_macc(method), dtype=torch.float32)
         pl_module.log("val/macc", value, on_epoch=True, sync_dist=True)
 

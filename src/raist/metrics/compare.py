@@ -1,0 +1,203 @@
+"""Paired comparison of two methods on the same clips: does A beat B beyond the bootstrap noise?
+
+``compare_methods`` scores both methods per clip (``raist.metrics.evaluate``) and draws the
+stratified resamples of ``raist.metrics.bootstrap`` once, for both: each resample gives the
+difference A - B of every cell of Table I, and the 95 % percentile interval of those
+differences decides. A beats B on a cell when the interval excludes zero on A's side (above
+zero for mAcc and F1, below zero for the false-alarm rate, where lower is better); B beats A
+when it excludes zero on B's side; otherwise they tie. Pairing removes the variance that both
+methods share (the same hard clips in a resample), so it separates methods that two unpaired
+intervals, overlapping, would not.
+
+``describe_comparison`` writes the one sentence that reads such a comparison, citing the
+intervals; ``format_comparison`` renders it as a small markdown table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from raist.data.clip import Clip
+from raist.data.vocab import AGENT_CAUSES
+from raist.metrics.bootstrap import (
+    CONFIDENCE,
+    NO_AGENT,
+    RESAMPLES,
+    UNSCORABLE,
+    Bootstrap,
+    percentile_interval,
+)
+from raist.metrics.evaluate import (
+    CAUSE_TITLES,
+    METHOD_TITLES,
+    clip_stratum,
+    group_by_method,
+    score_method,
+)
+from raist.risk.predictions import RiskPrediction
+
+#: Cells compared after the causes, with their titles and whether lower is better.
+OTHER_CELLS: dict[str, tuple[str, bool]] = {
+    "f1": ("F1", False),
+    "false_alarm": ("False alarm", True),
+}
+
+
+def _verdict(ci: list[float] | None, lower_is_better: bool) -> str:
+    """``"a"``, ``"b"`` or ``"tie"`` from the interval of A - B."""
+    if ci is None:
+        return "tie"
+    above, below = ci[0] > 0.0, ci[1] < 0.0
+    if not (above or below):
+        return "tie"
+    return "a" if above != lower_is_better else "b"
+
+
+def compare_methods(
+    clips: Iterable[Clip],
+    predictions: Iterable[RiskPrediction],
+    a: str,
+    b: str,
+    *,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> dict[str, Any]:
+    """Paired bootstrap of method ``a`` against method ``b`` on the same ``clips``.
+
+    Args:
+        clips: the labelled clips of the evaluated set.
+        predictions: predictions holding (at least) methods ``a`` and ``b``.
+        a: method name, as in the predictions.
+        b: method name, as in the predictions.
+        seed: seed of the bootstrap (the same seed as ``evaluate_predictions`` draws the same
+            resamples).
+        resamples: number of bootstrap resamples.
+
+    Returns:
+        ``{"a": a, "b": b, "resamples", "seed": int, "confidence": float, "cells": {cell: {"a",
+        "b", "diff": pct, "ci": [lo, hi], "winner": "a" | "b" | "tie", "n": int}}}`` with one
+        cell per cause of ``AGENT_CAUSES``, then ``"f1"`` and ``"false_alarm"``; ``diff`` is
+        a - b in percentage points. A cell undefined for either method has ``None`` values and
+        ``"tie"``.
+
+    Raises:
+        ValueError: when ``a`` or ``b`` has no prediction, or as ``evaluate_predictions``.
+    """
+    clip_list = list(clips)
+    grouped = group_by_method(predictions)
+    for name in (a, b):
+        if name not in grouped:
+            raise ValueError(f"compare: method {name!r} has no prediction; the predictions hold "
+                             f"{sorted(grouped)}")
+    strata = np.array([clip_stratum(c) for c in clip_list], dtype=np.int64)
+    boot = Bootstrap(strata, resamples, seed)
+    (point_a, scores_a), (point_b, scores_b) = (score_method(clip_list, grouped[name])
+                                                for name in (a, b))
+    for name, point in ((a, point_a), (b, point_b)):
+        if clip_list and point["n_predictions"] == 0:
+            raise ValueError(f"compare: no prediction of method {name!r} matches a clip of the "
+                             f"evaluated set; were its predictions made on another split?")
+    diffs = boot.differences(scores_a, scores_b)
+    counts = {cause: int(np.sum(strata == k)) for k, cause in enumerate(AGENT_CAUSES)}
+    n_pairs = int(np.sum(strata != UNSCORABLE))
+    cells: dict[str, dict[str, Any]] = {}
+    for cell in (*AGENT_CAUSES, *OTHER_CELLS):
+        if cell in counts:
+            va, vb, lower, n = point_a["mAcc"][cell], point_b["mAcc"][cell], False, counts[cell]
+        else:
+            va, vb, lower = point_a[cell], point_b[cell], OTHER_CELLS[cell][1]
+            n = n_pairs if cell == "f1" else int(np.sum(strata == NO_AGENT))
+        ci = percentile_interval(diffs[cell]) if va is not None and vb is not None else None
+        interval = None if ci is None else [100.0 * ci[0], 100.0 * ci[1]]
+        cells[cell] = {"a": va, "b": vb, "diff": None if interval is None else va - vb,
+                       "ci": interval, "winner": _verdict(interval, lower), "n": n}
+    return {"a": a, "b": b, "resamples": int(resamples), "seed": int(seed),
+            "confidence": CONFIDENCE, "cells": cells}
+
+
+def _title(name: str) -> str:
+    return METHOD_TITLES.get(name, name)
+
+
+def _cell_title(cell: str) -> str:
+    return CAUSE_TITLES.get(cell) or OTHER_CELLS.get(cell, (cell, False))[0]
+
+
+def _signed(x: float) -> str:
+    return f"{x:+.1f}"
+
+
+def _value(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
+def _diff(c: dict[str, Any]) -> str:
+    """``+2.6 [-5.1, +10.3]``: the difference and its interval."""
+    return f"{_signed(c['diff'])} [{_signed(c['ci'][0])}, {_signed(c['ci'][1])}]"
+
+
+def _cited(cell: str, c: dict[str, Any]) -> str:
+    return f"{_cell_title(cell)} ({_diff(c)})"
+
+
+def _join(items: Sequence[str]) -> str:
+    if len(items) <= 1:
+        return "".join(items)
+    return ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def describe_comparison(comparison: dict[str, Any], cells: Sequence[str] = AGENT_CAUSES) -> str:
+    """One sentence that reads a comparison of ``compare_methods`` truthfully, citing intervals.
+
+    For example: "RAIST (ours) beats Range on Crossing Pedestrian (+7.5 [+1.9, +13.2]) and ties
+    on Crossing Vehicle (+2.6 [-5.1, +10.3]) (mAcc difference in points, paired 95 % bootstrap
+    intervals over 1000 resamples; a win needs an interval that excludes zero)."
+
+    Args:
+        comparison: the output of ``compare_methods``.
+        cells: the cells the sentence reads (default: the four causes' mAcc).
+    """
+    a, b = _title(comparison["a"]), _title(comparison["b"])
+    table = comparison["cells"]
+    groups: dict[str, list[str]] = {"a": [], "b": [], "tie": [], "none": []}
+    for cell in cells:
+        c = table[cell]
+        if c["ci"] is None:
+            groups["none"].append(_cell_title(cell))
+        else:
+            groups[c["winner"]].append(_cited(cell, c))
+    clauses = []
+    if groups["a"]:
+        clauses.append(f"beats {b} on {_join(groups['a'])}")
+    if groups["b"]:
+        clauses.append(f"loses to {b} on {_join(groups['b'])}")
+    if groups["tie"]:
+        clauses.append(f"ties{'' if clauses else f' with {b}'} on {_join(groups['tie'])}")
+    if groups["none"]:
+        clauses.append(f"cannot be compared on {_join(groups['none'])} (no samples)")
+    what = ("mAcc difference" if all(c in AGENT_CAUSES for c in cells) else "difference")
+    pct = round(100 * comparison["confidence"])
+    return (f"{a} {_join(clauses)} ({what} in points, paired {pct} % bootstrap intervals over "
+            f"{comparison['resamples']} resamples; a win needs an interval that excludes "
+            f"zero).")
+
+
+def format_comparison(comparison: dict[str, Any]) -> str:
+    """The comparison as a markdown table (one row per cell) followed by its sentence."""
+    a, b = comparison["a"], comparison["b"]
+    pct = round(100 * comparison["confidence"])
+    lines = [f"| Cell | {a} | {b} | {a} − {b} [{pct} % paired interval] | Verdict |",
+             "|---|:-:|:-:|:-:|---|"]
+    for cell, c in comparison["cells"].items():
+        lower = OTHER_CELLS.get(cell, ("", False))[1]
+        diff = "–" if c["ci"] is None else _diff(c)
+        verdict = {"a": f"{a} beats {b}", "b": f"{b} beats {a}", "tie": "ties"}[c["winner"]]
+        if c["ci"] is None:
+            verdict = "no samples"
+        title = _cell_title(cell) + (" (lower is better)" if lower else "")
+        lines.append(f"| {title} (n={c['n']}) | {_value(c['a'])} | {_value(c['b'])} | {diff} | "
+                     f"{verdict} |")
+    return "\n".join(lines) + "\n\n" + describe_comparison(comparison) + "\n"
