@@ -21,6 +21,7 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     printed = capsys.readouterr().out
     assert "| Method |" in printed and "Range" in printed
     for name in ("results.md", "results.json", "loss_curves.png", "macc_vs_iou.png",
+                 "macc_per_cause.png",
                  "predictions.jsonl", f"{run}/best.pt", "data/manifest.jsonl"):
         assert (out / name).is_file(), name
     results = json.loads((out / "results.json").read_text())
@@ -32,6 +33,9 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     methods = {p.method for p in read_predictions(out / "predictions.jsonl")}
     assert methods == {"raist", "raist@f1", "random", "range"}
     assert "raist demo --quick" in (out / "results.md").read_text()
+    assert set(results["comparisons"]) == {"range", "random"}
+    assert "RAIST (ours)" in printed and "paired 95 % bootstrap intervals" in printed
+    assert "paired 95 % bootstrap intervals" in (out / "results.md").read_text()
     # a rerun resumes: the simulated clips are reused and training continues from last.ckpt
     manifest = (out / "data" / "manifest.jsonl").read_text()
     assert main(["demo", "--quick", "--out", str(out)]) == 0
@@ -72,3 +76,29 @@ def test_ensemble_members_take_consecutive_training_seeds():
     assert [m.train_seed for m in seeded] == [5, 6]
     with pytest.raises(ValueError, match="--ensemble"):
         member_configs(DemoConfig(ensemble=0))
+
+
+def test_the_demo_compares_the_first_raist_row_with_each_baseline():
+    from raist.config import DemoConfig
+    from raist.demo import _results_markdown, compare_to_baselines, summarize_beats
+    from raist.metrics.evaluate import evaluate_predictions, format_table
+    from tests.metrics.helpers import always_right, always_wrong, two_agent_set
+
+    clips = two_agent_set(per_cause=(10, 12, 11, 10))  # enough samples for a verdict
+    preds = (always_right(clips, "raist") + always_wrong(clips, "raist@f1")
+             + always_wrong(clips, "range") + always_right(clips, "random"))
+    results = evaluate_predictions(clips, preds, resamples=200)
+    comparisons = compare_to_baselines(clips, preds, results)
+    assert [(c["a"], c["b"]) for c in comparisons.values()] == [("raist", "range"),
+                                                                 ("raist", "random")]
+    assert comparisons["range"]["resamples"] == 200
+    results["comparisons"] = comparisons
+    assert summarize_beats(results) == dict.fromkeys(AGENT_CAUSES, False)  # ties with random
+    del comparisons["random"]
+    assert summarize_beats(results) == dict.fromkeys(AGENT_CAUSES, True)
+    sentences = ["RAIST (ours) beats Range on everything."]
+    report = _results_markdown(format_table(results), DemoConfig(), "raist demo", len(clips),
+                               sentences)
+    table_end = report.index("| *n samples* |")
+    assert report.index(sentences[0]) > table_end
+    assert report.index(sentences[0]) < report.index("Made by `raist demo`")

@@ -20,10 +20,12 @@ from raist.config import DemoConfig, ModelConfig, RiskConfig, TrainConfig
 from raist.data.batch import collate
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
+from raist.data.vocab import AGENT_CAUSES
 from raist.features.cache import build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.dataset import load_with_features
 from raist.io import write_json, write_text
+from raist.metrics.compare import compare_methods, describe_comparison
 from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
 from raist.risk.ensemble import identify_risk_ensemble
@@ -34,7 +36,7 @@ from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
 from raist.train.run import fit
 from raist.viz.interactions import draw_interactions
-from raist.viz.plots import plot_macc_vs_iou
+from raist.viz.plots import plot_macc_per_cause, plot_macc_vs_iou
 
 #: Method name of RAIST's predictions at the threshold chosen for validation F1.
 F1_METHOD = "raist@f1"
@@ -130,18 +132,23 @@ def run_demo(
 
     done = _stage("evaluate", log)
     results = evaluate_predictions(test, preds)
+    results["comparisons"] = compare_to_baselines(test, preds, results)
+    sentences = [describe_comparison(c) for c in results["comparisons"].values()]
     table = format_table(results)
-    markdown = _results_markdown(table, cfg, command, len(test))
+    markdown = _results_markdown(table, cfg, command, len(test), sentences)
     for suffix in ("", f"-{cfg.variant}"):  # the latest run, and one file per variant
         write_json(out / f"results{suffix}.json", results)
         write_text(out / f"results{suffix}.md", markdown)
     plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
                      out / "macc_vs_iou.png")
+    plot_macc_per_cause(results, out / "macc_per_cause.png")
     draw_examples(models[0], test, raist_preds, out / "examples", cfg.examples, store)
     timings["evaluate"] = done()
     log(table)
+    for sentence in sentences:
+        log(sentence)
     log(f"results in {out}: results.md, results.json, loss_curves.png, macc_vs_iou.png, "
-        "examples/")
+        "macc_per_cause.png, examples/")
     results["timings"] = timings
     return results
 
@@ -210,13 +217,32 @@ def train_config(cfg: DemoConfig) -> TrainConfig:
                        accelerator="cpu", devices="1")
 
 
-def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
+def compare_to_baselines(
+    clips: Sequence[Clip], predictions: Sequence[RiskPrediction], results: dict[str, Any]
+) -> dict[str, dict[str, Any]]:
+    """Paired comparisons of the first RAIST row against range and random, by baseline name.
+
+    They use the resamples of ``results``' intervals (the same seed and count).
+    """
+    lead = next((name for name in results["methods"] if name.startswith("raist")), None)
+    boot = results["bootstrap"]
+    if lead is None or not boot["resamples"]:
+        return {}
+    return {base: compare_methods(clips, predictions, lead, base, seed=boot["seed"],
+                                  resamples=boot["resamples"])
+            for base in ("range", "random") if base in results["methods"]}
+
+
+def _results_markdown(
+    table: str, cfg: DemoConfig, command: str, n_test: int, sentences: Sequence[str] = ()
+) -> str:
     near = (f", the nearest drawn first (scale {cfg.others_near:g} m)"
             if cfg.others_near > 0 else "")
     others = (f" ({cfg.counterfactual_others} other removals per clip and epoch{near})"
               if cfg.counterfactual_training else "")
     averaging = ("the best checkpoint" if cfg.average_from is None else
                  f"weights averaged from epoch {cfg.average_from} on")
+    readings = "".join(f"{sentence}\n\n" for sentence in sentences)
     return (
         f"# Risk-object identification on the simulated benchmark\n\n"
         f"Test split: {n_test} clips of the `{cfg.test_family}` network family, never seen in "
@@ -224,7 +250,7 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"fire counts as wrong). RAIST (ours) fires on every clip (delta = 0), as random and "
         f"range do, so the mAcc columns compare which object each method names; the row "
         f"\"delta for F1\" fires at the Stop threshold chosen for the best validation F1.\n\n"
-        f"{table}\n\nMade by `{command}` "
+        f"{table}\n{readings}\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"{_seeds(cfg)}, "
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
@@ -282,10 +308,12 @@ def draw_examples(
 
 
 def summarize_beats(results: dict[str, Any]) -> dict[str, bool]:
-    """Per cause: does RAIST's mAcc beat both baselines?"""
-    methods = results["methods"]
-    out = {}
-    for cause, value in methods.get("raist", {}).get("mAcc", {}).items():
-        others = [methods[m]["mAcc"].get(cause) for m in ("random", "range") if m in methods]
-        out[cause] = value is not None and all(o is None or value > o for o in others)
-    return out
+    """Per cause: does RAIST beat both baselines on mAcc, every paired 95 % interval above zero?
+
+    Reads ``results["comparisons"]`` (``compare_to_baselines``); empty without comparisons.
+    """
+    comparisons = results.get("comparisons") or {}
+    if not comparisons:
+        return {}
+    return {cause: all(c["cells"][cause]["winner"] == "a" for c in comparisons.values())
+            for cause in AGENT_CAUSES}

@@ -7,8 +7,12 @@ from tests.metrics.helpers import always_right, always_wrong, name, two_agent_se
 CELLS = (*AGENT_CAUSES, "f1", "false_alarm")
 
 
+#: Ten no-agent clips: Go, sign and red light.
+NO_AGENT = (None, "sign", "red_light") * 3 + (None,)
+
+
 def test_a_method_against_itself_ties_with_a_zero_interval():
-    clips = two_agent_set(per_cause=(5, 4, 3, 6))
+    clips = two_agent_set(per_cause=(10, 12, 11, 10), no_agent=NO_AGENT)
     preds = [name(c, "m", 1 + k % 2) for k, c in enumerate(clips)]
     cmp = compare_methods(clips, preds, "m", "m", seed=2, resamples=300)
     assert (cmp["a"], cmp["b"], cmp["resamples"], cmp["seed"]) == ("m", "m", 300, 2)
@@ -20,7 +24,7 @@ def test_a_method_against_itself_ties_with_a_zero_interval():
 
 
 def test_always_right_beats_always_wrong():
-    clips = two_agent_set(per_cause=(5, 4, 0, 6))
+    clips = two_agent_set(per_cause=(10, 11, 0, 12), no_agent=NO_AGENT)
     preds = always_right(clips, "raist") + always_wrong(clips, "range")
     cmp = compare_methods(clips, preds, "raist", "range")
     cells = cmp["cells"]
@@ -29,9 +33,9 @@ def test_always_right_beats_always_wrong():
         assert cells[cause]["winner"] == "a"
     assert cells["parked_vehicle"]["ci"] is None and cells["parked_vehicle"]["n"] == 0
     assert cells["f1"]["winner"] == "a" and cells["f1"]["diff"] == 100.0
-    # false alarms: raist never names an object on the 3 no-agent clips, range always does
+    # false alarms: raist never names an object on the 10 no-agent clips, range always does
     assert cells["false_alarm"]["diff"] == -100.0 and cells["false_alarm"]["winner"] == "a"
-    assert cells["false_alarm"]["n"] == 3 and cells["f1"]["n"] == 18
+    assert cells["false_alarm"]["n"] == 10 and cells["f1"]["n"] == 43
     assert describe_comparison(cmp) == (
         "RAIST (ours) beats Range on Crossing Vehicle (+100.0 [+100.0, +100.0]), Crossing "
         "Pedestrian (+100.0 [+100.0, +100.0]) and Congestion (+100.0 [+100.0, +100.0]) and "
@@ -48,11 +52,31 @@ def test_always_right_beats_always_wrong():
     table = format_comparison(back).splitlines()
     assert table[0] == ("| Cell | range | raist | range − raist [95 % paired interval] | "
                         "Verdict |")
-    assert table[2] == ("| Crossing Vehicle (n=5) | 0.0 | 100.0 | -100.0 [-100.0, -100.0] | "
+    assert table[2] == ("| Crossing Vehicle (n=10) | 0.0 | 100.0 | -100.0 [-100.0, -100.0] | "
                         "raist beats range |")
     assert table[4] == "| Parked Vehicle (n=0) | – | – | – | no samples |"
-    assert table[7] == ("| False alarm (lower is better) (n=3) | 100.0 | 0.0 | "
+    assert table[7] == ("| False alarm (lower is better) (n=10) | 100.0 | 0.0 | "
                         "+100.0 [+100.0, +100.0] | raist beats range |")
+
+
+def test_a_few_samples_give_no_verdict():
+    clips = two_agent_set(per_cause=(9, 1, 0, 10), no_agent=())
+    preds = always_right(clips, "a") + always_wrong(clips, "b")
+    cmp = compare_methods(clips, preds, "a", "b", resamples=100)
+    cells = cmp["cells"]
+    assert cells["crossing_vehicle"]["ci"] == [100.0, 100.0]  # 9 clips, every one for a
+    assert cells["crossing_vehicle"]["winner"] is None and cells["congestion"]["winner"] == "a"
+    assert cells["false_alarm"]["ci"] is None and cells["false_alarm"]["winner"] is None
+    assert describe_comparison(cmp) == (
+        "a beats b on Congestion (+100.0 [+100.0, +100.0]), has too few samples for a verdict "
+        "(fewer than 10) on Crossing Vehicle (+100.0 [+100.0, +100.0], 9 samples) and Crossing "
+        "Pedestrian (+100.0 [+100.0, +100.0], 1 sample) and cannot be compared on Parked "
+        "Vehicle (no samples) (mAcc difference in points, paired 95 % bootstrap intervals over "
+        "100 resamples; a win needs an interval that excludes zero).")
+    assert describe_comparison(cmp, cells=("crossing_pedestrian",)).startswith(
+        "a has too few samples for a verdict against b (fewer than 10) on Crossing Pedestrian")
+    assert "| Crossing Vehicle (n=9) | 100.0 | 0.0 | +100.0 [+100.0, +100.0] | too few samples " \
+           "(< 10) |" in format_comparison(cmp)
 
 
 def test_a_one_clip_margin_ties_and_the_pairing_is_reproducible():

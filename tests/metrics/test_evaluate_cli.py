@@ -82,12 +82,16 @@ def test_evaluate_compare(tmp_path, capsys):
     capsys.readouterr()
     assert main([*args, "--compare", "range", "range"]) == 0
     printed = capsys.readouterr().out
-    assert "| Crossing Vehicle (n=1) | 100.0 | 100.0 | +0.0 [+0.0, +0.0] | ties |" in printed
-    assert printed.rstrip().splitlines()[-1].startswith("Range ties with Range on Crossing")
+    # one sample per cause: an interval, but no verdict
+    assert ("| Crossing Vehicle (n=1) | 100.0 | 100.0 | +0.0 [+0.0, +0.0] | too few samples "
+            "(< 10) |") in printed
+    assert printed.rstrip().splitlines()[-1].startswith(
+        "Range has too few samples for a verdict against Range (fewer than 10) on Crossing")
     res = json.loads(out_json.read_text())
     assert res["bootstrap"] == {"resamples": 200, "seed": 3, "confidence": 0.95}
     assert (res["comparison"]["a"], res["comparison"]["resamples"]) == ("range", 200)
-    assert res["comparison"]["cells"]["congestion"]["winner"] == "tie"
+    assert res["comparison"]["cells"]["congestion"]["ci"] == [0.0, 0.0]
+    assert res["comparison"]["cells"]["congestion"]["winner"] is None
     assert "| Verdict |" in out_md.read_text()
     assert main([*args, "--compare", "range", "raist"]) == 2
     assert "--compare: no predictions of method(s) ['raist']; the predictions files hold " \

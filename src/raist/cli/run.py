@@ -93,7 +93,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     if beats:
         wins = [c for c, ok in beats.items() if ok]
         print(f"RAIST beats random and range on mAcc for {len(wins)}/{len(beats)} causes"
-              + (f" ({', '.join(wins)})" if wins else ""))
+              + (f" ({', '.join(wins)})" if wins else "")
+              + " (paired 95 % bootstrap intervals that exclude zero)")
     return 0
 
 

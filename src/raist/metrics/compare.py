@@ -9,6 +9,10 @@ when it excludes zero on B's side; otherwise they tie. Pairing removes the varia
 methods share (the same hard clips in a resample), so it separates methods that two unpaired
 intervals, overlapping, would not.
 
+A cell with fewer than ``MIN_SAMPLES`` samples gets no verdict: a resample of a handful of
+clips is nearly always the same clips, so the percentile interval of a few clips that all
+favour A is a single point, [+100, +100] for one clip, however little it proves.
+
 ``describe_comparison`` writes the one sentence that reads such a comparison, citing the
 intervals; ``format_comparison`` renders it as a small markdown table.
 """
@@ -39,6 +43,9 @@ from raist.metrics.evaluate import (
 )
 from raist.risk.predictions import RiskPrediction
 
+#: Fewest samples of a cell (clips of the cause; F1 pairs' clips; no-agent clips) for a verdict.
+MIN_SAMPLES = 10
+
 #: Cells compared after the causes, with their titles and whether lower is better.
 OTHER_CELLS: dict[str, tuple[str, bool]] = {
     "f1": ("F1", False),
@@ -46,10 +53,10 @@ OTHER_CELLS: dict[str, tuple[str, bool]] = {
 }
 
 
-def _verdict(ci: list[float] | None, lower_is_better: bool) -> str:
-    """``"a"``, ``"b"`` or ``"tie"`` from the interval of A - B."""
-    if ci is None:
-        return "tie"
+def _verdict(ci: list[float] | None, lower_is_better: bool, n: int) -> str | None:
+    """``"a"``, ``"b"`` or ``"tie"`` from the interval of A - B; None without enough samples."""
+    if ci is None or n < MIN_SAMPLES:
+        return None
     above, below = ci[0] > 0.0, ci[1] < 0.0
     if not (above or below):
         return "tie"
@@ -78,10 +85,10 @@ def compare_methods(
 
     Returns:
         ``{"a": a, "b": b, "resamples", "seed": int, "confidence": float, "cells": {cell: {"a",
-        "b", "diff": pct, "ci": [lo, hi], "winner": "a" | "b" | "tie", "n": int}}}`` with one
-        cell per cause of ``AGENT_CAUSES``, then ``"f1"`` and ``"false_alarm"``; ``diff`` is
-        a - b in percentage points. A cell undefined for either method has ``None`` values and
-        ``"tie"``.
+        "b", "diff": pct, "ci": [lo, hi], "winner": "a" | "b" | "tie" | None, "n": int}}}``
+        with one cell per cause of ``AGENT_CAUSES``, then ``"f1"`` and ``"false_alarm"``;
+        ``diff`` is a - b in percentage points. A cell undefined for either method has ``None``
+        values; ``winner`` is None there and where ``n`` < ``MIN_SAMPLES``.
 
     Raises:
         ValueError: when ``a`` or ``b`` has no prediction, or as ``evaluate_predictions``.
@@ -113,7 +120,7 @@ def compare_methods(
         ci = percentile_interval(diffs[cell]) if va is not None and vb is not None else None
         interval = None if ci is None else [100.0 * ci[0], 100.0 * ci[1]]
         cells[cell] = {"a": va, "b": vb, "diff": None if interval is None else va - vb,
-                       "ci": interval, "winner": _verdict(interval, lower), "n": n}
+                       "ci": interval, "winner": _verdict(interval, lower, n), "n": n}
     return {"a": a, "b": b, "resamples": int(resamples), "seed": int(seed),
             "confidence": CONFIDENCE, "cells": cells}
 
@@ -162,11 +169,14 @@ def describe_comparison(comparison: dict[str, Any], cells: Sequence[str] = AGENT
     """
     a, b = _title(comparison["a"]), _title(comparison["b"])
     table = comparison["cells"]
-    groups: dict[str, list[str]] = {"a": [], "b": [], "tie": [], "none": []}
+    groups: dict[str, list[str]] = {"a": [], "b": [], "tie": [], "none": [], "few": []}
     for cell in cells:
         c = table[cell]
         if c["ci"] is None:
             groups["none"].append(_cell_title(cell))
+        elif c["winner"] is None:
+            count = f"{c['n']} sample{'' if c['n'] == 1 else 's'}"
+            groups["few"].append(f"{_cell_title(cell)} ({_diff(c)}, {count})")
         else:
             groups[c["winner"]].append(_cited(cell, c))
     clauses = []
@@ -174,10 +184,15 @@ def describe_comparison(comparison: dict[str, Any], cells: Sequence[str] = AGENT
         clauses.append(f"beats {b} on {_join(groups['a'])}")
     if groups["b"]:
         clauses.append(f"loses to {b} on {_join(groups['b'])}")
+    against = {"tie": f" with {b}", "few": f" against {b}", "none": f" with {b}"}
     if groups["tie"]:
-        clauses.append(f"ties{'' if clauses else f' with {b}'} on {_join(groups['tie'])}")
+        clauses.append(f"ties{'' if clauses else against['tie']} on {_join(groups['tie'])}")
+    if groups["few"]:
+        clauses.append(f"has too few samples for a verdict{'' if clauses else against['few']} "
+                       f"(fewer than {MIN_SAMPLES}) on {_join(groups['few'])}")
     if groups["none"]:
-        clauses.append(f"cannot be compared on {_join(groups['none'])} (no samples)")
+        clauses.append(f"cannot be compared{'' if clauses else against['none']} on "
+                       f"{_join(groups['none'])} (no samples)")
     what = ("mAcc difference" if all(c in AGENT_CAUSES for c in cells) else "difference")
     pct = round(100 * comparison["confidence"])
     return (f"{a} {_join(clauses)} ({what} in points, paired {pct} % bootstrap intervals over "
@@ -194,7 +209,8 @@ def format_comparison(comparison: dict[str, Any]) -> str:
     for cell, c in comparison["cells"].items():
         lower = OTHER_CELLS.get(cell, ("", False))[1]
         diff = "–" if c["ci"] is None else _diff(c)
-        verdict = {"a": f"{a} beats {b}", "b": f"{b} beats {a}", "tie": "ties"}[c["winner"]]
+        verdict = {"a": f"{a} beats {b}", "b": f"{b} beats {a}", "tie": "ties",
+                   None: f"too few samples (< {MIN_SAMPLES})"}[c["winner"]]
         if c["ci"] is None:
             verdict = "no samples"
         title = _cell_title(cell) + (" (lower is better)" if lower else "")

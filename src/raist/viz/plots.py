@@ -1,4 +1,4 @@
-"""Plots of a run: loss curves (the paper's Fig. 3) and mAcc against the IoU threshold."""
+"""Plots of a run: loss curves (the paper's Fig. 3), mAcc against the IoU threshold, per cause."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ import os
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from raist.io import atomic_write  # noqa: E402
 
@@ -102,4 +104,43 @@ def plot_macc_vs_iou(
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
     fig.tight_layout()
+    _save(fig, out)
+
+
+def plot_macc_per_cause(results: Mapping[str, Any], out: str | os.PathLike[str]) -> None:
+    """Grouped bars of mAcc per cause, one bar per method, its 95 % interval as the error bar.
+
+    A cause without samples is left empty; a cell without an interval has no error bar.
+
+    Args:
+        results: ``evaluate_predictions``'s output (``methods``, ``n_samples``).
+        out: PNG path.
+
+    Raises:
+        ValueError: when ``results`` holds no method.
+    """
+    from raist.metrics.evaluate import CAUSE_TITLES, METHOD_TITLES
+
+    methods = results["methods"]
+    if not methods:
+        raise ValueError("plot_macc_per_cause: results['methods'] is empty; evaluate a method")
+    causes = list(next(iter(methods.values()))["mAcc"])
+    n = results.get("n_samples", {})
+    x = np.arange(len(causes), dtype=np.float64)
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.9 * len(causes)), 3.6))
+    for k, (name, m) in enumerate(methods.items()):
+        values = [m["mAcc"].get(c) for c in causes]
+        cis = [(m.get("mAcc_ci") or {}).get(c) for c in causes]
+        heights = np.array([np.nan if v is None else v for v in values])
+        err = np.array([[0.0, 0.0] if v is None or ci is None else [v - ci[0], ci[1] - v]
+                        for v, ci in zip(values, cis, strict=True)]).T.clip(0.0)  # (2, causes)
+        ax.bar(x - 0.4 + width * (k + 0.5), heights, width, yerr=err, capsize=3,
+               label=METHOD_TITLES.get(name, name), error_kw={"elinewidth": 1})
+    ax.set_xticks(x, [f"{CAUSE_TITLES.get(c, c)}\n(n = {n.get(c, 0)})" for c in causes])
+    ax.set_ylabel("mAcc (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_title("mAcc per cause, 95 % bootstrap intervals", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     _save(fig, out)

@@ -1,0 +1,23 @@
+import matplotlib.image
+import numpy as np
+import pytest
+
+from raist.metrics.evaluate import evaluate_predictions
+from raist.viz.plots import plot_macc_per_cause
+from tests.metrics.helpers import always_right, always_wrong, name, two_agent_set
+
+
+def test_macc_per_cause_bars(tmp_path):
+    clips = two_agent_set(per_cause=(6, 4, 0, 5))  # no parked vehicle: an empty group
+    half = [name(c, "half", 1 + k % 2) for k, c in enumerate(clips)]
+    res = evaluate_predictions(clips, always_right(clips, "raist") + always_wrong(clips, "range")
+                               + half, resamples=100)
+    out = tmp_path / "macc_per_cause.png"
+    plot_macc_per_cause(res, out)
+    image = matplotlib.image.imread(out)
+    assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 300
+    assert np.unique(image.reshape(-1, image.shape[-1]), axis=0).shape[0] > 3  # bars drawn
+    res["methods"]["half"]["mAcc_ci"] = None  # results without intervals still plot
+    plot_macc_per_cause(res, out)
+    with pytest.raises(ValueError, match="empty"):
+        plot_macc_per_cause({"methods": {}}, out)
