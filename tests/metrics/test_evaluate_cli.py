@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from raist.cli import main
+from raist.data import store
 from raist.data.clip import Clip, Labels, Tracks, save_clip
 from raist.data.vocab import STIMULI
 
@@ -119,7 +120,6 @@ def test_evaluate_errors(tmp_path, capsys):
 
 
 def test_evaluate_reads_a_clip_store(tmp_path, capsys):
-    store = pytest.importorskip("raist.data.store")
     data = tmp_path / "store"
     clips = [two_agent_clip("a", "crossing_vehicle", 1, near=2),
              two_agent_clip("b", "parked_vehicle", 2, near=2),
