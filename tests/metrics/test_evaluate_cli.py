@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from raist.cli import main
+from raist.data import store
 from raist.data.clip import Clip, Labels, Tracks, save_clip
 from raist.data.vocab import STIMULI
 
@@ -65,8 +66,39 @@ def test_baseline_then_evaluate(tmp_path, capsys):
     assert all(v in (0.0, 100.0) for k, v in res["methods"]["random"]["mAcc"].items()
                if k != "parked_vehicle")
     printed = capsys.readouterr().out
-    assert "| Range | 100.0 | 0.0 | – | 100.0 |" in printed
+    assert "| Range | 100.0 [100.0, 100.0] | 0.0 [0.0, 0.0] | – | 100.0 [100.0, 100.0] |" in printed
+    assert rng["mAcc_ci"]["crossing_pedestrian"] == [0.0, 0.0]
+    assert res["bootstrap"]["resamples"] == 1000 and "comparison" not in res
     assert out_md.read_text().splitlines()[0].startswith("| Method | Crossing Vehicle")
+
+
+def test_evaluate_compare(tmp_path, capsys):
+    data = tmp_path / "data"
+    write_dataset(data)
+    pred = tmp_path / "range.jsonl"
+    assert main(["baseline", "--data", str(data), "--method", "range", "--out", str(pred)]) == 0
+    out_json, out_md = tmp_path / "res.json", tmp_path / "res.md"
+    args = ["evaluate", "--data", str(data), "--predictions", str(pred), "--json", str(out_json),
+            "--md", str(out_md), "--resamples", "200", "--seed", "3"]
+    capsys.readouterr()
+    assert main([*args, "--compare", "range", "range"]) == 0
+    printed = capsys.readouterr().out
+    # one sample per cause: an interval, but no verdict
+    assert ("| Crossing Vehicle (n=1) | 100.0 | 100.0 | +0.0 [+0.0, +0.0] | too few samples "
+            "(< 10) |") in printed
+    assert printed.rstrip().splitlines()[-1].startswith(
+        "Range has too few samples for a verdict against Range (fewer than 10) on Crossing")
+    res = json.loads(out_json.read_text())
+    assert res["bootstrap"] == {"resamples": 200, "seed": 3, "confidence": 0.95}
+    assert (res["comparison"]["a"], res["comparison"]["resamples"]) == ("range", 200)
+    assert res["comparison"]["cells"]["congestion"]["ci"] == [0.0, 0.0]
+    assert res["comparison"]["cells"]["congestion"]["winner"] is None
+    assert "| Verdict |" in out_md.read_text()
+    assert main([*args, "--compare", "range", "raist"]) == 2
+    assert "--compare: no predictions of method(s) ['raist']; the predictions files hold " \
+           "['range']" in capsys.readouterr().err
+    assert main([*args[:-4], "--resamples", "0", "--compare", "range", "range"]) == 2
+    assert "--compare needs them" in capsys.readouterr().err
 
 
 def test_evaluate_errors(tmp_path, capsys):
@@ -88,7 +120,6 @@ def test_evaluate_errors(tmp_path, capsys):
 
 
 def test_evaluate_reads_a_clip_store(tmp_path, capsys):
-    store = pytest.importorskip("raist.data.store")
     data = tmp_path / "store"
     clips = [two_agent_clip("a", "crossing_vehicle", 1, near=2),
              two_agent_clip("b", "parked_vehicle", 2, near=2),
