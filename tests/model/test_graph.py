@@ -13,7 +13,7 @@ from tests.model.helpers import tiny_config
 
 
 def _hand_graph(edge: EdgeFunction, feats, pos, mask, vul, *, gate=True, fourier=True):
-    """G by explicit loops in numpy float64 (paper Eq. 1-5)."""
+    """G by explicit loops in numpy float64 (paper Eq. 3-7, plus the identity on f_p)."""
     W_phi = edge.phi.weight.detach().double().numpy()
     b_phi = edge.phi.bias.detach().double().numpy()
     W_om = edge.omega.weight.detach().double().numpy()
@@ -49,7 +49,7 @@ def _hand_graph(edge: EdgeFunction, feats, pos, mask, vul, *, gate=True, fourier
                 if fourier:
                     proj = 2 * math.pi * Bm @ v
                     v = np.concatenate([np.cos(proj), np.sin(proj)])
-                f_p = max(0.0, float(w_p @ v) + b_p)
+                f_p = max(0.0, float(w_p @ v) + b_p) + (1.0 if i == j else 0.0)
                 w[j] = f_p * math.exp(f_a)
             if w.sum() > 0:
                 G[t, i] = w / w.sum()
@@ -146,19 +146,69 @@ def test_rows_sum_to_one_over_valid_nodes_on_random_graphs():
     assert (G[~pair] == 0).all()
 
 
-def test_all_zero_weight_rows_give_zero_and_finite_gradients():
+def test_nodes_cut_by_the_relu_keep_only_their_self_connection_with_finite_gradients():
     feats, pos, mask, vul = _scene()
     edge = _edge(0)
     with torch.no_grad():
-        edge.w_p.bias.fill_(-1e3)  # ReLU cuts every f_p: every row is all-zero
+        edge.w_p.bias.fill_(-1e3)  # ReLU cuts every f_p: only the identity is left
     x = torch.from_numpy(feats)[None].requires_grad_(True)
     G = edge(x, torch.from_numpy(pos)[None], torch.from_numpy(mask)[None],
-             torch.from_numpy(vul)[None])
-    assert torch.isfinite(G).all() and (G == 0).all()
+             torch.from_numpy(vul)[None])[0]
+    expected = torch.from_numpy(mask[:, :, None] * np.eye(4)[None])  # (T, V, V) one-hot rows
+    assert torch.equal(G.detach(), expected)
     (G * torch.randn_like(G)).sum().backward()
     assert torch.isfinite(x.grad).all()
     for p in edge.parameters():
         assert p.grad is None or torch.isfinite(p.grad).all()
+
+
+def test_without_self_connections_cut_rows_are_all_zero_with_finite_gradients():
+    logits = torch.zeros(1, 1, 3, 3, requires_grad=True)
+    z = torch.full((1, 1, 3, 3), -2.0, requires_grad=True)  # every f_p cut by the ReLU
+    edges = torch.ones(1, 1, 3, 3, dtype=torch.bool)
+    G = graph.interaction_graph(logits, z, edges, self_connections=False)
+    assert (G == 0).all()
+    G.sum().backward()
+    assert torch.isfinite(logits.grad).all() and torch.isfinite(z.grad).all()
+    torch.testing.assert_close(graph.interaction_graph(logits, z, edges),
+                               torch.eye(3).expand(1, 1, 3, 3))
+
+
+def test_self_weight_is_one_plus_f_p_times_exp_f_a():
+    # one row, two valid nodes: w_00 = (1 + relu(z_00)) e^{f_00}, w_01 = relu(z_01) e^{f_01}
+    f_a = torch.tensor([[0.3, -0.2], [0.0, 0.0]]).view(1, 1, 2, 2)
+    z = torch.tensor([[0.5, 2.0], [-1.0, -1.0]]).view(1, 1, 2, 2)
+    edges = torch.ones(1, 1, 2, 2, dtype=torch.bool)
+    G = graph.interaction_graph(f_a, z, edges)[0, 0]
+    w00, w01 = 1.5 * math.exp(0.3), 2.0 * math.exp(-0.2)
+    torch.testing.assert_close(G[0], torch.tensor([w00, w01]) / (w00 + w01))
+    torch.testing.assert_close(G[1], torch.tensor([0.0, 1.0]))  # its f_p cut, its self-loop left
+    # a constant added to a row's f_a leaves the row unchanged, as in a softmax
+    torch.testing.assert_close(graph.interaction_graph(f_a + 40.0, z, edges)[0, 0], G)
+
+
+def test_every_valid_node_keeps_its_self_connection_at_default_initialisation():
+    from raist.config import ModelConfig
+    from raist.model import RAIST
+    from tests.model.helpers import random_inputs
+
+    for seed in range(3):
+        torch.manual_seed(seed)
+        model = RAIST(ModelConfig(input_dim=16, hidden_dim=16, distance_threshold=1e6)).eval()
+        inputs = random_inputs(B=4, D=16, T=5, V=8, seed=seed)
+        with torch.no_grad():
+            G = model.forward_tensors(**inputs, return_adjacency=True).adjacency  # (B,L,T,V,V)
+        assert G is not None
+        valid = inputs["mask"][:, None].expand(-1, G.shape[1], -1, -1)  # (B, L, T, V)
+        sums, diag = G.sum(-1), G.diagonal(dim1=-2, dim2=-1)
+        torch.testing.assert_close(sums[valid], torch.ones(int(valid.sum())))
+        assert (diag[valid] > 0).all()
+        assert (sums[~valid] == 0).all() and (G.sum(-2)[~valid] == 0).all()  # no edge in or out
+        # with the diagonal computed like the others the ReLU cuts many self-loops
+        z, gate = model.layers[0].edge.position_terms(inputs["position"], inputs["vulnerable"])
+        pair = graph.pair_mask(inputs["mask"])
+        cut = pair & ~(z > 0) & torch.eye(8, dtype=torch.bool)
+        assert cut.any()
 
 
 def test_masked_row_softmax_handles_huge_logits_and_infinite_invalid_entries():

@@ -80,7 +80,7 @@ class MaskedBatchNorm(nn.Module):
 
 
 class EdgeFunction(nn.Module):
-    """The parameters of one layer's edge function; the math lives in ``raist.model.graph``.
+    """The parameters of one layer's edge function (paper Eq. 3-7); the math is in ``graph``.
 
     Holds phi and omega (C -> D linear maps), theta_m (R^3 -> R^d linear, one per vulnerability
     class, or one shared without ``vulnerability_weights``), W_p (2k -> 1, or d -> 1 without
@@ -164,14 +164,21 @@ def edge_graph(
         appearance_logit, position_logit (B, T, V, V), gate (B, T, V, V) bool or None,
         mask (B, T, V) -> (B, T, V, V).
     """
+    return graph.interaction_graph(appearance_logit, position_logit, allowed_pairs(mask, gate))
+
+
+def allowed_pairs(mask: Tensor, gate: Tensor | None) -> Tensor:
+    """Pairs of valid nodes that pass the distance gate (all pairs of valid nodes without it).
+
+    Shape:
+        mask (B, T, V), gate (B, T, V, V) bool or None -> (B, T, V, V) bool.
+    """
     edges = graph.pair_mask(mask)  # (B, T, V, V)
-    if gate is not None:
-        edges = edges & gate
-    return graph.interaction_graph(appearance_logit, position_logit, edges)
+    return edges if gate is None else edges & gate
 
 
 class NodeTemporalConv(nn.Module):
-    """Temporal convolution over tau frames, with separate weights per vulnerability class.
+    """Temporal convolution over tau frames (the sum in paper Eq. 9), weights per node class.
 
     Each node is convolved along T on its own ("same" zero padding). The ``nn.Conv1d`` modules
     hold the weights; the convolution is computed as one matrix product per class that maps
@@ -356,11 +363,13 @@ class LayerReference:
 
 
 class STGCNLayer(nn.Module):
-    """One ST-GCN layer (paper Eq. 6-7) with its own edge function and masked batch norm.
+    """One ST-GCN layer (paper Eq. 8-9) with its own edge function and masked batch norm.
 
-    ``G = edge(X)``; ``X' = ReLU(G X W^a)``; ``X_next = BN(ReLU(temporal_conv(X') + X))``;
-    absent entries are zero after every step. phi, omega and W^a all read X, so they run as one
-    product ``X -> [phi(X), omega(X), X W^a]``.
+    ``G = edge(X)`` (Eq. 3-7); ``X' = ReLU(G X W^a)`` (Eq. 8);
+    ``X_next = BN(ReLU(temporal_conv(X') + X))`` (Eq. 9; the batch norm after every layer is
+    from the paper's Sec. V-C, "Implementation Details"); absent entries are zero after
+    every step. phi, omega and W^a all read X, so they run as one product
+    ``X -> [phi(X), omega(X), X W^a]``.
 
     Shape:
         x (B, C, T, V), position (B, 3, T, V), mask (B, T, V), vulnerable (B, V)
@@ -467,9 +476,7 @@ class STGCNLayer(nn.Module):
         f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
         adjacency = edge_graph(f_a, z, gate, mask)
         spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
-        ref_edges = graph.pair_mask(ref_mask) & (z > 0)  # (B, T, V, V)
-        if gate is not None:
-            ref_edges = ref_edges & gate
+        ref_edges = graph.edge_support(z, allowed_pairs(ref_mask, gate))  # (B, T, V, V)
         moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
         reach = self.temporal.kernel // 2
         touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
