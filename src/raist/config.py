@@ -71,7 +71,8 @@ class TrainConfig:
     # labelled risk object, removing it must lower the Stop logit more than removing another
     ranking_candidates: int = 6  # removals ranked per clip: its risk objects, then random others
     average_from: int | None = None  # stochastic weight averaging: the model written as best.pt
-    # is the mean of the weights after every epoch from this one on (None: the best checkpoint)
+    # is the mean of the weights after every epoch from this one on, its batch-norm statistics
+    # recomputed (None: the best checkpoint); ``monitor`` then only picks best-*.ckpt
     seed: int = 0  # seed of initialisation, shuffling and splits
     num_workers: int = 0  # DataLoader worker processes
     accelerator: str = "auto"  # Lightning accelerator: "cpu", "gpu", "auto"
@@ -154,7 +155,8 @@ class DemoConfig:
             parts.append(f"mu{self.distance_threshold:g}")
         if self.average_from is not None:
             parts.append(f"swa{self.average_from}")
-        if self.monitor != DemoConfig.monitor:
+        if self.monitor != DemoConfig.monitor and self.average_from is None:
+            # with weight averaging the monitor picks only best-*.ckpt, never the network used
             parts.append(self.monitor.removeprefix("val/").replace("_", ""))
         if self.ensemble > 1:
             parts.append(f"e{self.ensemble}")

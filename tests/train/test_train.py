@@ -74,7 +74,9 @@ def test_fit_writes_run_and_resumes(tmp_path):
     lightning_ckpt = read_checkpoint(result.best_checkpoint)
     assert lightning_ckpt["model_config"] == TINY
     model, record = load_model(run / "best.pt")
-    assert record["n_train"] == 8 and np.isfinite(record["best_val_loss"])
+    assert record["n_train"] == 8 and record["monitor"] == "val/loss"
+    assert np.isfinite(record["best_monitor"]) and result.best_monitor == record["best_monitor"]
+    assert result.monitor == "val/loss" and "best_val_loss" not in record
     assert 0.0 < record["delta"] < 1.0  # chosen on the validation clips
     # resume: two more epochs continue from last.ckpt
     more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
@@ -99,7 +101,8 @@ def test_val_macc_picks_the_epoch_whose_removals_name_the_risk_best(tmp_path):
     per_epoch = read_epoch_metrics(tmp_path / "logs" / "fit-0" / "metrics.csv")["val/macc"]
     assert sorted(per_epoch) == [0, 1, 2]
     model, record = load_model(tmp_path / "best.pt")
-    assert record["best_val_loss"] == pytest.approx(max(per_epoch.values()))
+    assert record["monitor"] == "val/macc"  # the field says what it holds: a mAcc
+    assert record["best_monitor"] == pytest.approx(max(per_epoch.values()))
     assert per_epoch[record["best_epoch"]] == max(per_epoch.values())
     preds = identify_risk(model, clips[8:], delta=0.0, groups=False)
     method = evaluate_predictions(clips[8:], preds)["methods"]["raist"]
@@ -113,6 +116,10 @@ def _last_weights(run):
 
 
 def test_weight_averaging_is_the_mean_over_epochs_and_survives_a_resume(tmp_path):
+    from raist.model import RAIST
+    from raist.train.averaging import recompute_batch_norm
+    from raist.train.module import ClipDataModule
+
     clips = _clips(12)
     cfg = dataclasses.replace(FAST, epochs=1, average_from=0)
     fit(clips[:8], clips[8:], tmp_path, TINY, cfg)
@@ -122,16 +129,30 @@ def test_weight_averaging_is_the_mean_over_epochs_and_survives_a_resume(tmp_path
     fit(clips[:8], clips[8:], tmp_path, TINY, dataclasses.replace(cfg, epochs=2))  # resumes
     second = _last_weights(tmp_path)  # after epoch 1
     model, record = load_model(tmp_path / "best.pt")
-    assert record["averaged_epochs"] == 2
+    assert record["averaged_epochs"] == 2 and record["batch_norm"] == "recomputed"
+    assert record["batch_norm_batches"] == 2  # 8 training clips in batches of 4
     averaged = model.state_dict()
+    mean = {k: (first[k] + second[k]) / 2 if v.is_floating_point() else second[k]
+            for k, v in averaged.items()}
+    # the batch-norm statistics are those of the averaged weights on the training batches
+    expected = RAIST(TINY)
+    expected.load_state_dict(mean)
+    loader = ClipDataModule(clips[:8], clips[8:], cfg).train_dataloader()
+    assert recompute_batch_norm(expected, loader) == 2
     moved = 0
     for key, value in averaged.items():
-        if value.is_floating_point():
-            torch.testing.assert_close(value, (first[key] + second[key]) / 2)
+        if key.endswith(("running_mean", "running_var")):
+            torch.testing.assert_close(value, expected.state_dict()[key])
+            assert not torch.allclose(value, mean[key])  # not the mean of the epochs' statistics
+        elif value.is_floating_point():
+            torch.testing.assert_close(value, mean[key])
             moved += int(not torch.equal(first[key], second[key]))
         else:
             assert torch.equal(value, second[key])
     assert moved > 0  # the epochs really differ
+    for name in ("recomputed", "averaged"):
+        scores = record[f"val_with_{name}_batch_norm"]
+        assert np.isfinite(scores["val/loss"]) and 0.0 <= scores["val/macc"] <= 100.0
 
 
 def test_fit_rejects_empty_split(tmp_path):

@@ -36,21 +36,31 @@ class MaskedBatchNorm(nn.Module):
     batch and the running statistics are updated with the unbiased variance, as
     ``nn.BatchNorm2d`` does; in eval mode the running statistics are used. Invalid entries are
     zero on output, so removing a node and masking it give the same result in both modes.
+    With ``momentum=None`` the running statistics are the plain mean over the batches seen
+    since ``reset_running_stats`` (a cumulative average, as ``nn.BatchNorm2d`` with
+    ``momentum=None``), which is how ``raist.train.averaging`` recomputes them.
 
     Shape:
         x (B, C, T, V), mask (B, T, V) -> (B, C, T, V).
     """
 
-    def __init__(self, channels: int, *, eps: float = 1e-5, momentum: float = 0.1) -> None:
+    def __init__(self, channels: int, *, eps: float = 1e-5, momentum: float | None = 0.1) -> None:
         super().__init__()
         self.eps = eps
         self.momentum = momentum
+        self.batches_seen = 0  # training batches since reset_running_stats (not saved)
         self.weight = nn.Parameter(torch.ones(channels))
         self.bias = nn.Parameter(torch.zeros(channels))
         self.running_mean: Tensor
         self.running_var: Tensor
         self.register_buffer("running_mean", torch.zeros(channels))
         self.register_buffer("running_var", torch.ones(channels))
+
+    def reset_running_stats(self) -> None:
+        """Running mean 0 and variance 1, no batch seen."""
+        self.running_mean.zero_()
+        self.running_var.fill_(1.0)
+        self.batches_seen = 0
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:
         """Normalise ``x`` (see the class docstring)."""
@@ -70,8 +80,10 @@ class MaskedBatchNorm(nn.Module):
             var = (centred * centred).sum(dim=(0, 1, 2)) / count  # (C,)
             with torch.no_grad():
                 unbiased = var * count / (count - 1.0).clamp(min=1.0)
-                self.running_mean.lerp_(mean.detach(), self.momentum)
-                self.running_var.lerp_(unbiased.detach(), self.momentum)
+                self.batches_seen += 1
+                step = 1.0 / self.batches_seen if self.momentum is None else self.momentum
+                self.running_mean.lerp_(mean.detach(), step)
+                self.running_var.lerp_(unbiased.detach(), step)
         else:
             mean, var = self.running_mean, self.running_var
         scale = self.weight / torch.sqrt(var + self.eps)  # (C,)

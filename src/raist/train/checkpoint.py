@@ -108,3 +108,20 @@ def load_model(path: str | os.PathLike[str]) -> tuple[RAIST, dict[str, Any]]:
         )
     model.eval()
     return model, ckpt["record"]
+
+
+def best_monitor(record: dict[str, Any]) -> tuple[str, float] | None:
+    """The validation metric that picked a run's best checkpoint, and its value there.
+
+    Reads both records of this raist (``monitor``, ``best_monitor``) and older ones, whose
+    ``best_val_loss`` held the value of ``train_config.monitor`` (a mAcc under ``val/macc``).
+
+    Returns:
+        ``(monitor, value)``, or None for a record without one (e.g. not written by ``fit``).
+    """
+    if "best_monitor" in record:
+        return str(record["monitor"]), float(record["best_monitor"])
+    if "best_val_loss" in record:
+        monitor = (record.get("train_config") or {}).get("monitor", "val/loss")
+        return str(monitor), float(record["best_val_loss"])
+    return None

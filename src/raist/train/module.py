@@ -17,6 +17,7 @@ from raist.config import ModelConfig, TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
+from raist.train.guards import check_finite_loss
 
 if TYPE_CHECKING:
     from raist.model import RAIST
@@ -263,47 +264,6 @@ class TrainingEpochs(L.Callback):
             train_set.set_epoch(trainer.current_epoch)
 
 
-class WeightAveraging(L.Callback):
-    """The uniform average of the network's weights at the end of every epoch from ``start`` on.
-
-    Stochastic weight averaging (Izmailov et al., 2018) at the training learning rate: the
-    removal scores of one epoch's weights swing from epoch to epoch, their average much less.
-    Buffers (the batch-norm running statistics) are averaged with the parameters. The average
-    is part of the callback's state, so it is saved in every checkpoint and a resumed run
-    goes on averaging where it stopped.
-    """
-
-    def __init__(self, start: int) -> None:
-        if start < 0:
-            raise ValueError(f"WeightAveraging: start epoch must be >= 0, got {start}")
-        self.start = start
-        self.count = 0
-        self.average: dict[str, Tensor] = {}
-
-    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        """Fold this epoch's weights into the average."""
-        if trainer.current_epoch < self.start:
-            return
-        self.count += 1
-        model = pl_module.model
-        assert isinstance(model, torch.nn.Module)
-        for key, value in model.state_dict().items():
-            value = value.detach().to("cpu", copy=True)
-            if key not in self.average or not value.is_floating_point():
-                self.average[key] = value  # first epoch, or integer buffers: keep the latest
-            else:
-                self.average[key] += (value - self.average[key]) / self.count
-
-    def state_dict(self) -> dict[str, Any]:
-        """The average so far (saved in Lightning checkpoints)."""
-        return {"start": self.start, "count": self.count, "average": self.average}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        """Continue the average of a resumed run."""
-        self.count = int(state_dict["count"])
-        self.average = dict(state_dict["average"])
-
-
 class ValidationRiskIdentification(L.Callback):
     """After every validation epoch, identify risk objects on the validation clips.
 
@@ -430,8 +390,14 @@ class RaistModule(L.LightningModule):
         return losses
 
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
-        """One optimisation step; logs ``train/*`` per epoch."""
+        """One optimisation step; logs ``train/*`` per epoch.
+
+        Raises:
+            NonFiniteLossError: when the loss is NaN or Inf (before its backward pass).
+        """
         losses = self.losses(batch, ranking=True)
+        check_finite_loss(losses, epoch=self.current_epoch, step=self.global_step,
+                          batch=batch_idx)
         self.log_dict({f"train/{k}": v for k, v in losses.items()}, on_step=False,
                       on_epoch=True, batch_size=batch.size, sync_dist=True)
         return losses["loss"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import time
 from collections.abc import Sequence
@@ -15,17 +16,20 @@ import torch
 from raist.config import ModelConfig, TrainConfig
 from raist.data.clip import Clip
 from raist.io import write_json
+from raist.train.averaging import WeightAveraging, averaged_network
 from raist.train.checkpoint import save_model
+from raist.train.guards import FiniteWeights
 from raist.train.module import (
     ClipDataModule,
     CounterfactualDataset,
     LateEntryDataset,
     TrainingEpochs,
     ValidationRiskIdentification,
-    WeightAveraging,
     class_weights,
     module_from_configs,
 )
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -33,11 +37,17 @@ class TrainResult:
     """What a training run left behind."""
 
     best_model: Path  # best.pt: config + weights + record
-    best_checkpoint: Path  # the Lightning checkpoint with the lowest validation loss
-    best_val_loss: float
+    best_checkpoint: Path  # the Lightning checkpoint with the best value of ``monitor``
+    monitor: str  # the validation metric that picked best_checkpoint (TrainConfig.monitor)
+    best_monitor: float  # its value there (a loss, or a mAcc in percent)
     epochs_run: int
     seconds: float
     clips_per_second: float  # training throughput (train clips x epochs / fit time)
+
+    @property
+    def best_val_loss(self) -> float:
+        """The former name of ``best_monitor``, which is a loss only when ``monitor`` is one."""
+        return self.best_monitor
 
 
 def _devices(value: str) -> Any:
@@ -117,9 +127,17 @@ def fit(
     the best validation F1 of risk identification), ``loss_curves.png``, ``train.json``.
     A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
 
+    ``model_config.input_dim`` is taken from the clips' features (it is what the backbone
+    made, which the CLI does not know), and a different value is replaced, with a log line.
+    ``train_config.monitor`` picks ``best-*.ckpt``; ``best.pt`` holds those weights, or with
+    ``average_from`` the averaged weights whatever the monitor (``raist.train.averaging``).
+    A NaN or Inf loss stops the run before any checkpoint holds it (``raist.train.guards``).
+
     Raises:
-        ValueError: when a split is empty, clips lack features or labels, or a training
-            setting is out of range.
+        ValueError: when a split is empty, clips lack features or labels or have features
+            of different sizes, or a training setting is out of range.
+        NonFiniteLossError: (a ValueError) when the training loss or the weights stop being
+            finite.
     """
     _check_train_config(train_config)
     if not train_clips or not val_clips:
@@ -130,8 +148,16 @@ def fit(
     missing = [c.clip_id for c in (*train_clips, *val_clips) if c.features is None]
     if missing:
         raise ValueError(f"clips without features: {missing[:5]}; extract features first")
-    dim = train_clips[0].features.dim  # type: ignore[union-attr]
+    dims = {c.clip_id: c.features.dim for c in (*train_clips, *val_clips)}  # type: ignore[union-attr]
+    dim = dims[train_clips[0].clip_id]
+    other = next((cid for cid, d in dims.items() if d != dim), None)
+    if other is not None:
+        raise ValueError(f"clip {other!r}: features of size {dims[other]}, but clip "
+                         f"{train_clips[0].clip_id!r} has {dim}; extract every split with the "
+                         f"same backbone")
     if dim != model_config.input_dim:
+        log.info("ModelConfig.input_dim %d replaced by the features' size %d",
+                 model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -171,7 +197,7 @@ def fit(
                                                            version=version))
     except ImportError:
         pass
-    callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs()]
+    callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs(), FiniteWeights()]
     if train_config.monitor == "val/macc":  # identification costs about a validation epoch
         callbacks.append(ValidationRiskIdentification(val_clips))
     averaging = None
@@ -198,11 +224,12 @@ def fit(
     seconds = time.perf_counter() - start
     best_path = Path(best_cb.best_model_path or last)
     score = best_cb.best_model_score
-    best_loss = float(score) if score is not None else float("nan")
+    best_score = float(score) if score is not None else float("nan")
     result = TrainResult(
         best_model=out / "best.pt",
         best_checkpoint=best_path,
-        best_val_loss=best_loss,
+        monitor=train_config.monitor,
+        best_monitor=best_score,
         epochs_run=int(trainer.current_epoch),
         seconds=seconds,
         clips_per_second=len(labelled) * max(1, trainer.current_epoch) / max(seconds, 1e-9),
@@ -211,12 +238,13 @@ def fit(
         state = torch.load(best_path, map_location="cpu", weights_only=True)
         weights = {k.removeprefix("model."): v for k, v in state["state_dict"].items()
                    if k.startswith("model.")}
-        record.update(best_val_loss=best_loss, best_epoch=int(state.get("epoch", -1)),
+        record.update(monitor=train_config.monitor, best_monitor=best_score,
+                      best_epoch=int(state.get("epoch", -1)),
                       train_config=dataclasses.asdict(train_config))
         if averaging is not None and averaging.count > 0:
-            weights = {k: v.clone() for k, v in averaging.average.items()}
-            record.update(weights="average", averaged_epochs=averaging.count,
-                          average_from=averaging.start)
+            weights, averaged = averaged_network(averaging, module, data, val_clips,
+                                                 trainer.strategy.root_device)
+            record.update(averaged)
         record.update(_choose_delta(weights, model_config, val_clips))
         save_model(result.best_model, weights, model_config, record)
         logs = sorted((out / "logs").glob("fit-*/metrics.csv"))

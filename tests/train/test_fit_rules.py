@@ -1,0 +1,58 @@
+"""What ``fit`` decides for the user: the feature size, the monitor's name, averaging's rule."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import pytest
+import torch
+
+from raist.config import DemoConfig
+from raist.train.checkpoint import best_monitor, load_model, read_checkpoint
+from raist.train.run import fit
+from tests.conftest import make_clip
+from tests.train.test_train import FAST, TINY, _clips
+
+
+def test_input_dim_comes_from_the_features_with_a_log_line(tmp_path, caplog):
+    cfg = dataclasses.replace(FAST, epochs=1)
+    with caplog.at_level(logging.INFO, logger="raist.train.run"):
+        fit(_clips(4), _clips(2, seed=9), tmp_path, dataclasses.replace(TINY, input_dim=99), cfg)
+    assert "ModelConfig.input_dim 99 replaced by the features' size 8" in caplog.text
+    assert read_checkpoint(tmp_path / "best.pt")["model_config"].input_dim == 8
+
+
+def test_features_of_different_sizes_are_refused_naming_the_clip(tmp_path):
+    val = _clips(2, seed=9)
+    wide = make_clip("wide", dim=12, seed=3)
+    with pytest.raises(ValueError, match=r"clip 'wide': features of size 12, but clip 'c0' has 8"):
+        fit(_clips(4), [*val, wide], tmp_path, TINY, FAST)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_with_averaging_the_monitor_does_not_change_the_network(tmp_path):
+    clips = _clips(12)
+    weights, records = [], []
+    for monitor in ("val/loss", "val/macc"):
+        cfg = dataclasses.replace(FAST, average_from=0, monitor=monitor)
+        fit(clips[:8], clips[8:], tmp_path / monitor.replace("/", "-"), TINY, cfg)
+        model, record = load_model(tmp_path / monitor.replace("/", "-") / "best.pt")
+        weights.append(model.state_dict())
+        records.append(record)
+    for key, value in weights[0].items():
+        assert torch.equal(value, weights[1][key]), key
+    assert [r["monitor"] for r in records] == ["val/loss", "val/macc"]
+    # so the demo does not name its run folder after the monitor when it averages
+    swa = DemoConfig(average_from=10)
+    assert dataclasses.replace(swa, monitor="val/macc").variant == swa.variant
+    best = DemoConfig(average_from=None, ensemble=1)
+    assert dataclasses.replace(best, monitor="val/macc").variant == best.variant + "-macc"
+
+
+def test_best_monitor_reads_new_and_old_records():
+    assert best_monitor({"monitor": "val/macc", "best_monitor": 61.5}) == ("val/macc", 61.5)
+    old = {"best_val_loss": 61.5, "train_config": {"monitor": "val/macc"}}
+    assert best_monitor(old) == ("val/macc", 61.5)  # the old field held a mAcc
+    assert best_monitor({"best_val_loss": 0.7}) == ("val/loss", 0.7)
+    assert best_monitor({"trained_on": "x"}) is None
