@@ -115,10 +115,11 @@ def validation_scores(
     module: RaistModule, weights: dict[str, Tensor], loader: Iterable[Batch],
     clips: Sequence[Clip], device: torch.device,
 ) -> dict[str, float]:
-    """``val/loss`` and ``val/macc`` (mean mAcc at delta = 0, percent) of ``weights``.
+    """``val/loss``, ``val/stop_loss`` and ``val/macc`` (mean mAcc at delta = 0, %) of ``weights``.
 
-    The loss is the training objective's weighted sum, averaged over clips as Lightning's
-    epoch mean does; mAcc comes from risk identification on ``clips`` without groups.
+    The losses are the training objective's weighted sum and its Stop/Go term, averaged over
+    clips as Lightning's epoch mean does; mAcc comes from risk identification on ``clips``
+    without groups.
     ``module`` only lends its losses and class weights: the weights go into a fresh copy.
     """
     from raist.metrics.evaluate import evaluate_predictions
@@ -129,15 +130,18 @@ def validation_scores(
     scorer = RaistModule(**module.hparams).to(device)
     scorer.model.load_state_dict(weights)
     scorer.eval()
-    total, clips_seen = 0.0, 0
+    total, stop, clips_seen = 0.0, 0.0, 0
     with torch.no_grad():
         for batch in loader:
             batch = batch.to(device)
-            total += float(scorer.losses(batch)["loss"]) * batch.size
+            losses = scorer.losses(batch)
+            total += float(losses["loss"]) * batch.size
+            stop += float(losses["stop_loss"]) * batch.size
             clips_seen += batch.size
     preds = identify_risk(scorer.model, list(clips), delta=0.0, groups=False)
     macc = mean_macc(evaluate_predictions(list(clips), preds)["methods"]["raist"])
-    return {"val/loss": total / max(clips_seen, 1), "val/macc": float(macc)}
+    seen = max(clips_seen, 1)
+    return {"val/loss": total / seen, "val/stop_loss": stop / seen, "val/macc": float(macc)}
 
 
 def averaged_network(
@@ -149,7 +153,7 @@ def averaged_network(
 ) -> tuple[dict[str, Tensor], dict[str, Any]]:
     """The averaged weights with batch norm recomputed on the training batches, on the CPU.
 
-    The record also holds ``val/loss`` and ``val/macc`` (``validation_scores``) of the
+    The record also holds the validation scores (``validation_scores``) of the
     averaged weights with the recomputed statistics and with the averaged ones, so every
     averaged run shows what the recomputation changed.
 
