@@ -139,7 +139,8 @@ def validation_scores(
             stop += float(losses["stop_loss"]) * batch.size
             clips_seen += batch.size
     preds = identify_risk(scorer.model, list(clips), delta=0.0, groups=False)
-    macc = mean_macc(evaluate_predictions(list(clips), preds)["methods"]["raist"])
+    method = evaluate_predictions(list(clips), preds, resamples=0)["methods"]["raist"]
+    macc = mean_macc(method)
     seen = max(clips_seen, 1)
     return {"val/loss": total / seen, "val/stop_loss": stop / seen, "val/macc": float(macc)}
 
