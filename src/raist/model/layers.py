@@ -36,21 +36,31 @@ class MaskedBatchNorm(nn.Module):
     batch and the running statistics are updated with the unbiased variance, as
     ``nn.BatchNorm2d`` does; in eval mode the running statistics are used. Invalid entries are
     zero on output, so removing a node and masking it give the same result in both modes.
+    With ``momentum=None`` the running statistics are the plain mean over the batches seen
+    since ``reset_running_stats`` (a cumulative average, as ``nn.BatchNorm2d`` with
+    ``momentum=None``), which is how ``raist.train.averaging`` recomputes them.
 
     Shape:
         x (B, C, T, V), mask (B, T, V) -> (B, C, T, V).
     """
 
-    def __init__(self, channels: int, *, eps: float = 1e-5, momentum: float = 0.1) -> None:
+    def __init__(self, channels: int, *, eps: float = 1e-5, momentum: float | None = 0.1) -> None:
         super().__init__()
         self.eps = eps
         self.momentum = momentum
+        self.batches_seen = 0  # training batches since reset_running_stats (not saved)
         self.weight = nn.Parameter(torch.ones(channels))
         self.bias = nn.Parameter(torch.zeros(channels))
         self.running_mean: Tensor
         self.running_var: Tensor
         self.register_buffer("running_mean", torch.zeros(channels))
         self.register_buffer("running_var", torch.ones(channels))
+
+    def reset_running_stats(self) -> None:
+        """Running mean 0 and variance 1, no batch seen."""
+        self.running_mean.zero_()
+        self.running_var.fill_(1.0)
+        self.batches_seen = 0
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:
         """Normalise ``x`` (see the class docstring)."""
@@ -70,8 +80,10 @@ class MaskedBatchNorm(nn.Module):
             var = (centred * centred).sum(dim=(0, 1, 2)) / count  # (C,)
             with torch.no_grad():
                 unbiased = var * count / (count - 1.0).clamp(min=1.0)
-                self.running_mean.lerp_(mean.detach(), self.momentum)
-                self.running_var.lerp_(unbiased.detach(), self.momentum)
+                self.batches_seen += 1
+                step = 1.0 / self.batches_seen if self.momentum is None else self.momentum
+                self.running_mean.lerp_(mean.detach(), step)
+                self.running_var.lerp_(unbiased.detach(), step)
         else:
             mean, var = self.running_mean, self.running_var
         scale = self.weight / torch.sqrt(var + self.eps)  # (C,)
@@ -80,7 +92,7 @@ class MaskedBatchNorm(nn.Module):
 
 
 class EdgeFunction(nn.Module):
-    """The parameters of one layer's edge function; the math lives in ``raist.model.graph``.
+    """The parameters of one layer's edge function (paper Eq. 3-7); the math is in ``graph``.
 
     Holds phi and omega (C -> D linear maps), theta_m (R^3 -> R^d linear, one per vulnerability
     class, or one shared without ``vulnerability_weights``), W_p (2k -> 1, or d -> 1 without
@@ -164,14 +176,21 @@ def edge_graph(
         appearance_logit, position_logit (B, T, V, V), gate (B, T, V, V) bool or None,
         mask (B, T, V) -> (B, T, V, V).
     """
+    return graph.interaction_graph(appearance_logit, position_logit, allowed_pairs(mask, gate))
+
+
+def allowed_pairs(mask: Tensor, gate: Tensor | None) -> Tensor:
+    """Pairs of valid nodes that pass the distance gate (all pairs of valid nodes without it).
+
+    Shape:
+        mask (B, T, V), gate (B, T, V, V) bool or None -> (B, T, V, V) bool.
+    """
     edges = graph.pair_mask(mask)  # (B, T, V, V)
-    if gate is not None:
-        edges = edges & gate
-    return graph.interaction_graph(appearance_logit, position_logit, edges)
+    return edges if gate is None else edges & gate
 
 
 class NodeTemporalConv(nn.Module):
-    """Temporal convolution over tau frames, with separate weights per vulnerability class.
+    """Temporal convolution over tau frames (the sum in paper Eq. 9), weights per node class.
 
     Each node is convolved along T on its own ("same" zero padding). The ``nn.Conv1d`` modules
     hold the weights; the convolution is computed as one matrix product per class that maps
@@ -356,11 +375,13 @@ class LayerReference:
 
 
 class STGCNLayer(nn.Module):
-    """One ST-GCN layer (paper Eq. 6-7) with its own edge function and masked batch norm.
+    """One ST-GCN layer (paper Eq. 8-9) with its own edge function and masked batch norm.
 
-    ``G = edge(X)``; ``X' = ReLU(G X W^a)``; ``X_next = BN(ReLU(temporal_conv(X') + X))``;
-    absent entries are zero after every step. phi, omega and W^a all read X, so they run as one
-    product ``X -> [phi(X), omega(X), X W^a]``.
+    ``G = edge(X)`` (Eq. 3-7); ``X' = ReLU(G X W^a)`` (Eq. 8);
+    ``X_next = BN(ReLU(temporal_conv(X') + X))`` (Eq. 9; the batch norm after every layer is
+    from the paper's Sec. V-C, "Implementation Details"); absent entries are zero after
+    every step. phi, omega and W^a all read X, so they run as one product
+    ``X -> [phi(X), omega(X), X W^a]``.
 
     Shape:
         x (B, C, T, V), position (B, 3, T, V), mask (B, T, V), vulnerable (B, V)
@@ -467,9 +488,7 @@ class STGCNLayer(nn.Module):
         f_a = graph.appearance_relation(query, key)  # (B, T, V, V)
         adjacency = edge_graph(f_a, z, gate, mask)
         spatial = torch.matmul(adjacency, messages).relu_()  # (B, T, V, C)
-        ref_edges = graph.pair_mask(ref_mask) & (z > 0)  # (B, T, V, V)
-        if gate is not None:
-            ref_edges = ref_edges & gate
+        ref_edges = graph.edge_support(z, allowed_pairs(ref_mask, gate))  # (B, T, V, V)
         moved = changed | (ref_edges & changed[:, :, None, :]).any(dim=-1)  # (B, T, V): X' differs
         reach = self.temporal.kernel // 2
         touched = moved.clone()  # (B, T, V) output differs: X' differs within the kernel
