@@ -243,7 +243,7 @@ def _run_train(args: argparse.Namespace) -> int:
                      resume=args.resume)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
-    print(f"raist train: best {train_cfg.monitor} {result.best_val_loss:.4f}; "
+    print(f"raist train: best {result.monitor} {result.best_monitor:.4f}; "
           f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
     return 0
 
