@@ -130,22 +130,72 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Declare ``raist baseline``."""
-    p = sub.add_parser("baseline", help="write risk predictions of a baseline (random, range)")
+    from raist.risk.baselines import BASELINES
+
+    p = sub.add_parser("baseline", help="write risk predictions of a baseline "
+                                        f"({', '.join(BASELINES)})")
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split to predict (default: test)")
-    p.add_argument("--method", required=True, choices=["random", "range"], help="the baseline")
+    p.add_argument("--method", required=True, choices=list(BASELINES), help="the baseline")
     p.add_argument("--out", required=True, help="prediction JSON-lines file to write")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random baseline (default: 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the random baseline and of the classifiers (default: 0)")
+    p.add_argument("--name", default=None,
+                   help="method name written in the predictions (default: --method)")
+    t = p.add_argument_group("trained baselines (supervised-tracks)")
+    t.add_argument("--train-split", default="train",
+                   help="split of --data to train on (default: train)")
+    t.add_argument("--val-split", default="val",
+                   help="split of --data to choose iterations and thresholds on (default: val)")
+    t.add_argument("--delta", type=float, default=None,
+                   help="Stop threshold on P(Stop) (default: chosen on --val-split)")
+    t.add_argument("--epsilon", type=float, default=None,
+                   help="a fired clip names no one below this track probability "
+                        "(default: chosen on --val-split)")
+    t.add_argument("--delta-for", default="f1", choices=["f1", "macc"],
+                   help="validation objective of the thresholds (default: f1)")
+    t.add_argument("--negatives", default="all", choices=["all", "stop"],
+                   help="negatives of the track classifier: every other track of every training "
+                        "clip (default), or only those of clips with a risk object")
+    t.add_argument("--save", default=None, metavar="MODEL.npz",
+                   help="write the trained model here")
+    t.add_argument("--load", default=None, metavar="MODEL.npz",
+                   help="use this saved model instead of training one")
     p.set_defaults(func=_run_baseline)
 
 
 def _run_baseline(args: argparse.Namespace) -> int:
-    from raist.risk.baselines import run_baseline
+    import dataclasses
+
+    from raist.risk.baselines import BaselineContext, run_baseline
     from raist.risk.predictions import write_predictions
+    from raist.risk.supervised import SupervisedTracksConfig
 
     clips = _load_clips(args.data, args.split)
-    preds = run_baseline(clips, args.method, seed=args.seed, progress=True)
+    ctx = BaselineContext(
+        seed=args.seed, train=lambda: _load_clips(args.data, args.train_split),
+        val=lambda: _load_clips(args.data, args.val_split), delta=args.delta,
+        epsilon=args.epsilon, model_in=args.load, model_out=args.save, progress=True,
+        supervised=SupervisedTracksConfig(seed=args.seed, negatives=args.negatives,
+                                          delta_for=args.delta_for))
+    try:
+        preds = run_baseline(clips, args.method, context=ctx)
+    except (ValueError, FileNotFoundError) as err:
+        raise CommandError(str(err)) from None
+    if args.name:
+        preds = [dataclasses.replace(p, method=args.name) for p in preds]
     n = write_predictions(args.out, preds)
     fired = sum(p.fired for p in preds)
-    print(f"raist baseline: {args.method}: {n} predictions ({fired} fired) -> {args.out}")
+    named = sum(p.risk_id is not None for p in preds)
+    print(f"raist baseline: {args.method}: {n} predictions ({fired} fired, {named} name a risk "
+          f"object) -> {args.out}")
+    if preds and "delta" in preds[0].extra:
+        print(f"  thresholds: delta = {preds[0].extra['delta']}, epsilon = "
+              f"{preds[0].extra['epsilon']}")
+    camera = sum(1 for p in preds if p.extra.get("world_frame") is False)
+    if camera:
+        print(f"  note: {camera} clip(s) have no ego pose (meta.ego_xy); their motion features "
+              "are in the camera frame, not ego-compensated")
+    if args.save:
+        print(f"  model -> {args.save}")
     return 0

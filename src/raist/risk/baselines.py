@@ -1,27 +1,32 @@
-"""Risk-identification baselines that need no training: random selection and range.
+"""Risk-identification baselines in one registry: random selection, range, a supervised reference.
 
-Both look only at the agents present at the clip's key frame and fire whenever there is one (they
-have no notion of Stop/Go, so ``p_stop`` is null and they fire on Go clips too, which the
-false-alarm rate shows). A clip with no agent present at the key frame gets ``fired = False``.
+Random and range need no training. Both look only at the agents present at the clip's key frame
+and fire whenever there is one (they have no notion of Stop/Go, so ``p_stop`` is null and they
+fire on Go clips too, which the false-alarm rate shows). A clip with no agent present at the key
+frame gets ``fired = False``.
 
 - random selection (paper Table I, "Random Selection"): a uniformly random present agent; each
   present agent gets a score drawn from U(0, 1) and the highest wins, which is a uniform choice.
 - range: the nearest present agent in 3-D (norm of ``tracks.position`` at the key frame); its
   score is 1 / distance.
+
+``supervised-tracks`` (``raist.risk.supervised``) is trained on the dataset's training split and
+chooses its thresholds on validation: a per-track classifier told the risk objects, reported as
+the ceiling that plain track numbers give. ``BASELINES`` maps each name to a function of the
+clips to predict and a ``BaselineContext``; adding a baseline adds one entry.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
 
 from raist.data.clip import Clip
 from raist.risk.predictions import RiskPrediction
-
-#: Names of the baselines, as written in the ``method`` field.
-BASELINES: tuple[str, ...] = ("random", "range")
+from raist.risk.supervised import SupervisedTracksConfig
 
 #: Smallest distance used in the range score 1 / distance [m], so that the score stays finite.
 MIN_DISTANCE = 1e-3
@@ -65,27 +70,73 @@ def range_baseline(clip: Clip) -> RiskPrediction:
     return _pick(clip, "range", 1.0 / np.maximum(dist, MIN_DISTANCE), rows)
 
 
+@dataclass(frozen=True)
+class BaselineContext:
+    """What a baseline may use besides the clips it predicts."""
+
+    seed: int = 0  # seed of the random baseline's generator (one for the whole run)
+    train: Callable[[], list[Clip]] | None = None  # labelled training clips, loaded on demand
+    val: Callable[[], list[Clip]] | None = None  # labelled validation clips, loaded on demand
+    delta: float | None = None  # Stop threshold of a method with P(Stop) (None: chosen on val)
+    epsilon: float | None = None  # its naming threshold (None: chosen on val)
+    model_in: str | None = None  # a saved model to use instead of training one
+    model_out: str | None = None  # where to save the trained model
+    progress: bool = False  # show progress bars
+    supervised: SupervisedTracksConfig = field(default_factory=SupervisedTracksConfig)
+    # settings of supervised-tracks
+
+
+def _random(clips: Sequence[Clip], ctx: BaselineContext) -> list[RiskPrediction]:
+    rng = np.random.default_rng(ctx.seed)
+    bar = tqdm(clips, desc="baseline random", unit="clip", disable=not ctx.progress)
+    return [random_baseline(c, rng) for c in bar]
+
+
+def _range(clips: Sequence[Clip], ctx: BaselineContext) -> list[RiskPrediction]:
+    bar = tqdm(clips, desc="baseline range", unit="clip", disable=not ctx.progress)
+    return [range_baseline(c) for c in bar]
+
+
+def _supervised_tracks(clips: Sequence[Clip], ctx: BaselineContext) -> list[RiskPrediction]:
+    from raist.risk.supervised import run_supervised_tracks
+
+    trained = ctx.model_in is None
+    if trained and (ctx.train is None or ctx.val is None):
+        raise ValueError("supervised-tracks needs the training and validation clips (or a "
+                         "saved model)")
+    return run_supervised_tracks(
+        clips, train=ctx.train() if trained and ctx.train else None,
+        val=ctx.val() if trained and ctx.val else None,
+        cfg=ctx.supervised, delta=ctx.delta,
+        epsilon=ctx.epsilon, model_in=ctx.model_in, model_out=ctx.model_out,
+        progress=ctx.progress)
+
+
+#: The baselines by the name written in the ``method`` field.
+BASELINES: dict[str, Callable[[Sequence[Clip], BaselineContext], list[RiskPrediction]]] = {
+    "random": _random,
+    "range": _range,
+    "supervised-tracks": _supervised_tracks,
+}
+
+
 def run_baseline(
-    clips: Iterable[Clip], method: str, seed: int = 0, *, progress: bool = False
+    clips: Sequence[Clip], method: str, seed: int = 0, *, progress: bool = False,
+    context: BaselineContext | None = None,
 ) -> list[RiskPrediction]:
     """Run one baseline over clips (in the order given).
 
     Args:
         clips: the clips.
-        method: ``"random"`` or ``"range"``.
-        seed: seed of the generator of ``random`` (one generator for the whole run).
-        progress: show a progress bar.
+        method: a key of ``BASELINES``.
+        seed: seed of ``random`` (one generator for the whole run); ignored with ``context``.
+        progress: show a progress bar; ignored with ``context``.
+        context: training data, thresholds and files of a trained baseline.
 
     Raises:
-        ValueError: for an unknown ``method``.
+        ValueError: for an unknown ``method``, or a trained one without its data.
     """
-    rng = np.random.default_rng(seed)
-    table: dict[str, Callable[[Clip], RiskPrediction]] = {
-        "random": lambda c: random_baseline(c, rng),
-        "range": range_baseline,
-    }
-    if method not in table:
-        raise ValueError(f"unknown baseline {method!r}; expected one of {BASELINES}")
-    fn = table[method]
-    bar = tqdm(clips, desc=f"baseline {method}", unit="clip", disable=not progress)
-    return [fn(c) for c in bar]
+    if method not in BASELINES:
+        raise ValueError(f"unknown baseline {method!r}; expected one of {tuple(BASELINES)}")
+    ctx = context or BaselineContext(seed=seed, progress=progress)
+    return BASELINES[method](list(clips), ctx)

@@ -1,0 +1,399 @@
+"""``supervised-tracks``: a per-track classifier trained on the risk labels, as a reference.
+
+RAIST learns from Stop/Go and tactical labels and finds the risk object by intervention; this
+reference is told the risk objects. It sees nothing but the numbers of
+``raist.risk.track_features`` (class, position, distance rank, ego-compensated motion, closest
+approach, ...), so its score says how far plain track numbers go: the ceiling that a model of
+track geometry reaches with full supervision.
+
+Three stages, each learnt or chosen on labelled clips:
+
+1. **Stop**: P(Stop) of the clip from a gradient-boosted classifier on ``CLIP_FEATURE_NAMES``
+   (the ego's speed history and yaw rate, how many agents, the nearest and the leading one),
+   trained on every training clip with the Stop class of ``Labels.is_stop``. The clip fires when
+   P(Stop) >= delta. The ego's own speed is an input here, which RAIST's network does not get.
+2. **Who**: P(risk object) of every track from a second classifier on the track features,
+   trained with the risk objects of the training clips as positives (``risk_ids`` and every
+   member of a ``risk_groups`` group) and every other track of every training clip as negatives
+   (``negatives="stop"``: only the other tracks of the clips that have a risk object; on
+   validation that choice named the right track less often, see ``docs/results.md``). A fired
+   clip names the track of highest probability (the first on a tie), with its box at the key
+   frame (or the nearest frame where it is present).
+3. **Naming no one**: a fired clip names nobody when that highest probability is below epsilon
+   (a stop at a sign or a red light predicts Stop but has no risk object to name).
+
+Choices made here, all on the validation split: the number of boosting iterations of each
+classifier (``SupervisedTracksConfig.iterations``; the track classifier's by top-1 accuracy on
+the validation clips with a risk object, the Stop classifier's by log loss; the fewest on a
+tie), then delta and epsilon together for the best validation F1 (``delta_for="f1"``) or mean
+mAcc (``"macc"``), fewer false alarms breaking ties, then the smaller thresholds. Fitting has no
+randomness (no subsampling, no early stopping): the same clips give the same model.
+
+A model is saved as ``.npz`` (``save`` / ``load_model``): the trees as plain arrays
+(``raist.risk.trees``) and a JSON header with format, version and feature names, no pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from raist.data.clip import Clip
+from raist.io import atomic_write
+from raist.risk.predictions import RiskPrediction
+from raist.risk.threshold import DELTA_GRID
+from raist.risk.track_features import (
+    FEATURE_NAMES,
+    LANE_HALF_WIDTH,
+    WINDOW,
+    TrackFeatures,
+    ego_motion,
+    ego_poses,
+    frame_interval,
+    track_features,
+)
+from raist.risk.trees import TreeEnsemble
+
+#: Name of the method in the prediction files.
+METHOD = "supervised-tracks"
+#: ``format`` and ``version`` in a saved model's header.
+MODEL_FORMAT = "raist-supervised-tracks"
+MODEL_VERSION = 1
+#: Threshold candidates of delta and epsilon (0 = always).
+THRESHOLD_GRID: tuple[float, ...] = (0.0, *DELTA_GRID)
+
+CLIP_FEATURE_NAMES: tuple[str, ...] = (
+    "ego_speed",  # at the key frame [m/s]
+    "ego_speed_mean",  # mean over the frames up to the key frame [m/s]
+    "ego_speed_min",  # [m/s]
+    "ego_speed_drop",  # highest speed up to the key frame minus the key-frame speed [m/s]
+    "ego_accel",  # slope of the speed over the last WINDOW frames [m/s^2]
+    "ego_yaw_rate",  # [rad/s], NaN without meta["ego_xy"]
+    "n_present",  # tracks present at the key frame
+    "n_vulnerable",  # of which persons or bicycles
+    "min_distance",  # nearest track [m]
+    "min_dca",  # smallest distance of closest approach [m]
+    "min_tca",  # earliest time of closest approach among tracks passing within 3 m [s]
+    "lead_z",  # distance ahead of the first track in the ego's path [m]
+    "lead_speed_world",  # its world speed [m/s]
+    "world_frame",  # 1 when the motion is ego-compensated
+)
+
+
+@dataclass(frozen=True)
+class SupervisedTracksConfig:
+    """The supervised track reference (defaults: the values used in ``docs/results.md``)."""
+
+    seed: int = 0  # random_state of the classifiers (fitting draws nothing; kept for record)
+    learning_rate: float = 0.1  # shrinkage of each boosting step
+    iterations: tuple[int, ...] = (25, 50, 100, 200, 400)  # boosting iterations tried on val
+    max_leaf_nodes: int = 15  # leaves per tree
+    min_samples_leaf: int = 20  # samples per leaf, at least [rows]
+    l2_regularization: float = 1.0  # L2 penalty on leaf values
+    negatives: str = "all"  # negatives: "all" other tracks, or "stop": those of risk clips
+    delta_for: str = "f1"  # validation objective of delta and epsilon: "f1" or "macc"
+
+
+def risk_track_ids(clip: Clip) -> set[int]:
+    """The clip's risk objects: ``risk_ids`` and every member of a ``risk_groups`` group."""
+    lab = clip.labels
+    if lab is None:
+        return set()
+    return set(lab.risk_ids) | {i for g in lab.risk_groups for i in g}
+
+
+def clip_features(clip: Clip, tf: TrackFeatures) -> np.ndarray:
+    """The ``CLIP_FEATURE_NAMES`` row of a clip (float64 [C]; NaN where undefined)."""
+    kf = clip.key_frame
+    dt = frame_interval(clip)
+    speed = clip.ego_speed[: kf + 1].astype(np.float64)
+    known = np.isfinite(speed)
+    out = dict.fromkeys(CLIP_FEATURE_NAMES, np.nan)
+    if known.any():
+        out["ego_speed"] = float(speed[kf])
+        out["ego_speed_mean"] = float(speed[known].mean())
+        out["ego_speed_min"] = float(speed[known].min())
+        out["ego_speed_drop"] = float(speed[known].max() - speed[kf])
+        recent = np.flatnonzero(known[max(0, kf - WINDOW + 1):]) + max(0, kf - WINDOW + 1)
+        if recent.size >= 2:
+            out["ego_accel"] = float(np.polyfit(recent * dt, speed[recent], 1)[0])
+    out["ego_yaw_rate"] = ego_motion(clip, ego_poses(clip), dt)[0]
+    present = clip.tracks.present[:, kf]
+    out["n_present"] = float(present.sum())
+    out["n_vulnerable"] = float((present & clip.tracks.vulnerable).sum())
+    out["world_frame"] = float(tf.world_frame)
+    if clip.num_agents:
+        col = tf.column
+        out["min_distance"] = float(col("distance").min())
+        dca, tca = col("dca"), col("tca")
+        if np.isfinite(dca).any():
+            out["min_dca"] = float(np.nanmin(dca))
+        close = np.isfinite(dca) & (dca < 3.0)
+        if close.any():
+            out["min_tca"] = float(tca[close].min())
+        in_path = (np.abs(col("path_offset")) <= LANE_HALF_WIDTH) & (col("z") > 0)
+        if in_path.any():
+            lead = int(np.flatnonzero(in_path)[np.argmin(col("z")[in_path])])
+            out["lead_z"] = float(col("z")[lead])
+            out["lead_speed_world"] = float(col("speed_world")[lead])
+    return np.array([out[k] for k in CLIP_FEATURE_NAMES], np.float64)
+
+
+@dataclass(frozen=True)
+class ClipScores:
+    """What the model says about one clip before thresholds are applied."""
+
+    p_stop: float  # P(Stop)
+    track_p: np.ndarray  # float64 [N]: P(risk object) per track, in track order
+    world_frame: bool  # whether the features are ego-compensated
+
+
+def _box_at(clip: Clip, row: int) -> tuple[float, float, float, float]:
+    """The track's box at the key frame, or at the nearest frame where it is present."""
+    frames = np.flatnonzero(clip.tracks.present[row])
+    t = int(frames[np.argmin(np.abs(frames - clip.key_frame))])
+    b = clip.tracks.boxes[row, t]
+    return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
+
+
+def decide(clip: Clip, s: ClipScores, delta: float, epsilon: float) -> RiskPrediction:
+    """The three-stage rule (module docstring) on one clip's scores."""
+    fired = s.p_stop >= delta
+    ids = clip.tracks.track_ids.tolist()
+    scores = {int(t): float(p) for t, p in zip(ids, s.track_p, strict=True)}
+    risk_id = risk_box = None
+    if fired and ids:
+        best = int(np.argmax(s.track_p))
+        if s.track_p[best] >= epsilon:
+            risk_id, risk_box = int(ids[best]), _box_at(clip, best)
+    return RiskPrediction(
+        clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=float(s.p_stop), scores=scores,
+        risk_id=risk_id, risk_box=risk_box, key_frame=clip.key_frame,
+        extra={"delta": delta, "epsilon": epsilon, "world_frame": s.world_frame})
+
+
+@dataclass(frozen=True)
+class SupervisedTracksModel:
+    """The fitted reference: two tree ensembles and the thresholds chosen on validation."""
+
+    tracks: TreeEnsemble  # P(risk object) from FEATURE_NAMES
+    stop: TreeEnsemble  # P(Stop) from CLIP_FEATURE_NAMES
+    delta: float  # Stop threshold
+    epsilon: float  # naming threshold of the third stage
+    record: dict[str, Any] = field(default_factory=dict)  # config, choices, validation numbers
+
+    def score(self, clips: Sequence[Clip], *, progress: bool = False) -> list[ClipScores]:
+        """P(Stop) and per-track P(risk object) of each clip."""
+        feats = [track_features(c) for c in
+                 tqdm(clips, desc="track features", unit="clip", disable=not progress)]
+        X_clip = np.stack([clip_features(c, f) for c, f in zip(clips, feats, strict=True)])
+        p_stop = self.stop.predict_proba(X_clip) if clips else np.zeros(0)
+        rows = [f.values for f in feats]
+        p_all = self.tracks.predict_proba(np.concatenate(rows)) if rows else np.zeros(0)
+        ends = np.cumsum([len(r) for r in rows])
+        parts = np.split(p_all, ends[:-1]) if rows else []
+        return [ClipScores(float(ps), tp, f.world_frame)
+                for ps, tp, f in zip(p_stop, parts, feats, strict=True)]
+
+    def predict(self, clips: Sequence[Clip], *, delta: float | None = None,
+                epsilon: float | None = None, progress: bool = False) -> list[RiskPrediction]:
+        """Predictions at ``delta`` / ``epsilon`` (None: the ones chosen on validation)."""
+        d = self.delta if delta is None else float(delta)
+        e = self.epsilon if epsilon is None else float(epsilon)
+        scored = self.score(clips, progress=progress)
+        return [decide(c, s, d, e) for c, s in zip(clips, scored, strict=True)]
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the model as ``.npz`` (trees as arrays, a JSON header; no pickle), atomically."""
+        header = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+                  "features": list(FEATURE_NAMES), "clip_features": list(CLIP_FEATURE_NAMES),
+                  "delta": self.delta, "epsilon": self.epsilon, "record": self.record}
+        arrays = {**self.tracks.to_arrays("tracks"), **self.stop.to_arrays("stop"),
+                  "header": np.frombuffer(json.dumps(header).encode("utf-8"), np.uint8)}
+        with atomic_write(path) as handle, zipfile.ZipFile(handle, "w") as archive:
+            for name, value in arrays.items():
+                with archive.open(f"{name}.npy", "w") as member:
+                    np.lib.format.write_array(member, np.ascontiguousarray(value),
+                                              allow_pickle=False)
+
+
+def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
+    """Read a model written by ``SupervisedTracksModel.save``.
+
+    Raises:
+        FileNotFoundError: when ``path`` does not exist.
+        ValueError: naming what differs when the file is not such a model, has another format
+            version, or was fitted on other features.
+    """
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"model file {path} does not exist; write one with raist "
+                                "baseline --method supervised-tracks --save MODEL")
+    fix = f"re-train it with raist baseline --method {METHOD} --save {path}"
+    try:
+        data = np.load(path, allow_pickle=False)
+        header = json.loads(bytes(data["header"]).decode("utf-8"))
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"{path}: not a {MODEL_FORMAT} model file ({err}); {fix}") from None
+    for key, want in (("format", MODEL_FORMAT), ("version", MODEL_VERSION),
+                      ("features", list(FEATURE_NAMES)),
+                      ("clip_features", list(CLIP_FEATURE_NAMES))):
+        if header.get(key) != want:
+            raise ValueError(f"{path}: header field {key!r} expected {want!r}, got "
+                             f"{header.get(key)!r}; {fix}")
+    try:
+        return SupervisedTracksModel(
+            TreeEnsemble.from_arrays(data, "tracks"), TreeEnsemble.from_arrays(data, "stop"),
+            float(header["delta"]), float(header["epsilon"]), dict(header.get("record", {})))
+    except KeyError as err:
+        raise ValueError(f"{path}: {err.args[0]}; {fix}") from None
+
+
+# --------------------------------------------------------------------------- fitting
+
+
+def _fit_trees(X: np.ndarray, y: np.ndarray, cfg: SupervisedTracksConfig) -> TreeEnsemble:
+    """A HistGradientBoostingClassifier with ``max(cfg.iterations)`` iterations, as arrays."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    if len(np.unique(y)) < 2:
+        raise ValueError(f"{METHOD}: the training rows hold one class only ({int(y[0])}); "
+                         "train on a dataset with Stop and Go clips and labelled risk objects")
+    model = HistGradientBoostingClassifier(
+        learning_rate=cfg.learning_rate, max_iter=max(cfg.iterations),
+        max_leaf_nodes=cfg.max_leaf_nodes, min_samples_leaf=cfg.min_samples_leaf,
+        l2_regularization=cfg.l2_regularization, early_stopping=False,
+        random_state=cfg.seed)
+    model.fit(X, y.astype(np.int64))
+    return TreeEnsemble.from_sklearn(model)
+
+
+def _top1(trees: TreeEnsemble, feats: Sequence[TrackFeatures],
+          clips: Sequence[Clip]) -> float:
+    """Share of the clips with a risk object whose most probable track is one (0 if none)."""
+    hits = n = 0
+    for clip, f in zip(clips, feats, strict=True):
+        risk = risk_track_ids(clip)
+        if not risk or clip.num_agents == 0:
+            continue
+        n += 1
+        hits += int(clip.tracks.track_ids[int(np.argmax(trees.predict_proba(f.values)))] in risk)
+    return hits / n if n else 0.0
+
+
+def _log_loss(p: np.ndarray, y: np.ndarray) -> float:
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+
+
+def choose_thresholds(clips: Sequence[Clip], scored: Sequence[ClipScores],
+                      objective: str = "f1",
+                      grid: Sequence[float] = THRESHOLD_GRID) -> tuple[float, float, float]:
+    """(delta, epsilon, objective value in percent) best on labelled ``clips`` (module doc)."""
+    from raist.metrics.evaluate import evaluate_predictions
+    from raist.risk.threshold import mean_macc
+
+    if objective not in ("f1", "macc"):
+        raise ValueError(f"delta_for: expected 'f1' or 'macc', got {objective!r}")
+    best: tuple[float, float, float, float] | None = None  # value, -false alarm, delta, eps
+    for delta in grid:
+        for eps in grid:
+            preds = [decide(c, s, delta, eps) for c, s in zip(clips, scored, strict=True)]
+            m = evaluate_predictions(clips, preds)["methods"][METHOD]
+            value = float(m["f1"] or 0.0) if objective == "f1" else mean_macc(m)
+            key = (value, -float(m["false_alarm"] or 0.0), delta, eps)
+            if best is None or key[:2] > best[:2]:
+                best = key
+    assert best is not None
+    return best[2], best[3], best[0]
+
+
+def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
+                          cfg: SupervisedTracksConfig | None = None, *,
+                          progress: bool = False) -> SupervisedTracksModel:
+    """Fit both classifiers on ``train`` and choose iterations and thresholds on ``val``.
+
+    Raises:
+        ValueError: a clip without labels, an unknown ``cfg.negatives``, or training rows of one
+            class only.
+    """
+    cfg = cfg or SupervisedTracksConfig()
+    if cfg.negatives not in ("stop", "all"):
+        raise ValueError(f"negatives: expected 'stop' or 'all', got {cfg.negatives!r}")
+    for name, clips in (("train", train), ("val", val)):
+        unlabelled = [c.clip_id for c in clips if c.labels is None]
+        if unlabelled or not clips:
+            raise ValueError(f"{METHOD}: the {name} clips must be labelled and non-empty "
+                             f"(unlabelled: {unlabelled[:3]}); give a dataset with labels")
+
+    def feats_of(clips: Sequence[Clip], desc: str) -> list[TrackFeatures]:
+        return [track_features(c) for c in tqdm(clips, desc=f"features {desc}", unit="clip",
+                                                disable=not progress)]
+
+    f_train, f_val = feats_of(train, "train"), feats_of(val, "val")
+    rows, ys = [], []
+    for clip, f in zip(train, f_train, strict=True):
+        risk = risk_track_ids(clip)
+        if risk or cfg.negatives == "all":
+            rows.append(f.values)
+            ys.append(np.isin(clip.tracks.track_ids, sorted(risk)))
+    if not rows:
+        raise ValueError(f"{METHOD}: no training clip has a risk object; train on Stop clips "
+                         "with labelled risk objects")
+    full_tracks = _fit_trees(np.concatenate(rows), np.concatenate(ys), cfg)
+    top1 = {k: _top1(full_tracks.head(k), f_val, val) for k in cfg.iterations}
+    k_tracks = max(cfg.iterations, key=lambda k: (top1[k], -k))
+    tracks = full_tracks.head(k_tracks)
+
+    X_train = np.stack([clip_features(c, f) for c, f in zip(train, f_train, strict=True)])
+    X_val = np.stack([clip_features(c, f) for c, f in zip(val, f_val, strict=True)])
+    y_train = np.array([c.labels.is_stop for c in train if c.labels is not None])
+    y_val = np.array([c.labels.is_stop for c in val if c.labels is not None], np.float64)
+    full_stop = _fit_trees(X_train, y_train, cfg)
+    loss = {k: _log_loss(full_stop.head(k).predict_proba(X_val), y_val) for k in cfg.iterations}
+    k_stop = min(cfg.iterations, key=lambda k: (loss[k], k))
+    stop = full_stop.head(k_stop)
+
+    model = SupervisedTracksModel(tracks, stop, 0.0, 0.0)
+    scored = model.score(val)
+    delta, epsilon, value = choose_thresholds(val, scored, cfg.delta_for)
+    record = {
+        "config": asdict(cfg), "train_clips": len(train), "val_clips": len(val),
+        "track_rows": int(sum(len(r) for r in rows)), "track_positives":
+            int(sum(int(y.sum()) for y in ys)),
+        "iterations_tracks": k_tracks, "val_top1": {str(k): v for k, v in top1.items()},
+        "iterations_stop": k_stop, "val_stop_log_loss": {str(k): v for k, v in loss.items()},
+        f"val_{cfg.delta_for}": value,
+    }
+    return SupervisedTracksModel(tracks, stop, delta, epsilon, record)
+
+
+def run_supervised_tracks(
+    clips: Sequence[Clip], *, train: Sequence[Clip] | None = None,
+    val: Sequence[Clip] | None = None, cfg: SupervisedTracksConfig | None = None,
+    delta: float | None = None, epsilon: float | None = None, model_in: str | None = None,
+    model_out: str | None = None, progress: bool = False,
+) -> list[RiskPrediction]:
+    """Fit on ``train`` / ``val`` (or load ``model_in``), optionally save, predict ``clips``.
+
+    ``delta`` / ``epsilon`` override the thresholds chosen on validation.
+
+    Raises:
+        ValueError: with neither a model file nor training and validation clips, or as
+            ``fit_supervised_tracks`` / ``load_model``.
+    """
+    if model_in is not None:
+        model = load_model(model_in)
+    elif train is None or val is None:
+        raise ValueError(f"{METHOD} needs training and validation clips, or a saved model")
+    else:
+        model = fit_supervised_tracks(train, val, cfg, progress=progress)
+    if model_out is not None:
+        model.save(model_out)
+    return model.predict(clips, delta=delta, epsilon=epsilon, progress=progress)

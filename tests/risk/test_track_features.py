@@ -1,0 +1,122 @@
+import math
+
+import numpy as np
+import pytest
+
+from raist.data.clip import Clip, Labels, Tracks
+from raist.risk.track_features import (
+    FEATURE_NAMES,
+    camera_to_key_axes,
+    path_offset,
+    track_features,
+)
+from raist.sim.camera import world_to_camera
+from raist.sim.scene import EgoState
+
+K = np.array([[178, 0, 178], [0, 178, 100], [0, 0, 1]], np.float32)
+DT = 0.5
+
+
+def clip_of(position: np.ndarray, *, poses=None, category=(2,), speed=0.0) -> Clip:
+    """Tracks at the given camera positions [N, T, 3], all present; key frame = last."""
+    N, T, _ = position.shape
+    boxes = np.tile(np.array([10, 20, 40, 60], np.float32), (N, T, 1))
+    tracks = Tracks(np.arange(1, N + 1), np.array(category), boxes, np.ones((N, T), bool),
+                    position.astype(np.float32), np.full((N, T), 0.75, np.float32))
+    meta = {"frame_interval_s": DT}
+    if poses is not None:
+        meta["ego_xy"] = poses
+    return Clip("c", K, tracks, np.full(T, speed, np.float32),
+                Labels(np.zeros(T, np.int64)), meta=meta)
+
+
+def test_constant_velocity_crossing_track_has_exact_numbers():
+    # 2 m/s to the right along x, 10 m ahead, ending at x = -4 at the key frame; ego static
+    T = 5
+    t = np.arange(T) * DT
+    pos = np.zeros((1, T, 3))
+    pos[0, :, 0] = -4.0 - 2.0 * (t[-1] - t)
+    pos[0, :, 2] = 10.0
+    f = track_features(clip_of(pos, poses=[[0.0, 0.0, 0.3]] * T))
+    assert f.world_frame
+    got = dict(zip(FEATURE_NAMES, f.values[0].tolist(), strict=True))
+    for frame in ("cam", "world"):
+        assert got[f"vx_{frame}"] == pytest.approx(2.0)
+        assert got[f"vz_{frame}"] == pytest.approx(0.0, abs=1e-9)
+        assert got[f"ax_{frame}"] == pytest.approx(0.0, abs=1e-9)
+    assert got["speed_world"] == pytest.approx(2.0)
+    assert got["heading_rel"] == pytest.approx(math.pi / 2)  # moving to the right
+    # relative position (-4, 10), relative velocity (2, 0): closest at t = 8 / 4 = 2 s, 10 m
+    assert got["tca"] == pytest.approx(2.0)
+    assert got["dca"] == pytest.approx(10.0)
+    assert got["t_cross"] == pytest.approx(2.0)
+    assert got["z_cross"] == pytest.approx(10.0)
+    assert got["x"] == -4.0 and got["z"] == 10.0
+    assert got["distance"] == pytest.approx(math.sqrt(116.0))
+    assert got["path_offset"] == -4.0  # ego not turning: the path is the z axis
+    assert got["is_car"] == 1.0 and got["vulnerable"] == 0.0
+    assert got["time_present"] == pytest.approx(2.5) and got["time_since_first"] == 2.0
+    assert got["since_seen"] == 0.0 and got["present_at_key"] == 1.0
+    assert (got["box_w"], got["box_h"], got["visibility"]) == (30.0, 40.0, 0.75)
+    assert got["ego_yaw_rate"] == 0.0
+
+
+def test_static_agent_seen_from_a_turning_ego_has_no_world_velocity():
+    T = 6
+    agent = np.array([[20.0, 5.0, 0.8]])
+    # ego on a left-turning arc of radius 15 m at 5 m/s
+    poses, position = [], np.zeros((1, T, 3))
+    for k in range(T):
+        a = 5.0 * k * DT / 15.0
+        ego = EgoState(15 * math.sin(a), 15 * (1 - math.cos(a)), a, 5.0, 4.5, 1.8)
+        poses.append([ego.x, ego.y, ego.heading])
+        position[0, k] = world_to_camera(agent, ego)[0]
+    f = track_features(clip_of(position, poses=poses, speed=5.0))
+    v_cam = np.hypot(f.column("vx_cam")[0], f.column("vz_cam")[0])
+    assert v_cam > 4.0  # in the camera frame the static agent sweeps past
+    assert f.column("vx_world")[0] == pytest.approx(0.0, abs=1e-6)
+    assert f.column("vz_world")[0] == pytest.approx(0.0, abs=1e-6)
+    assert f.column("speed_world")[0] == pytest.approx(0.0, abs=1e-6)
+    assert math.isnan(f.column("heading_rel")[0])
+    assert f.column("ego_yaw_rate")[0] == pytest.approx(5.0 / 15.0)
+    assert f.column("ego_speed")[0] == 5.0
+
+
+def test_camera_frame_fallback_without_ego_poses():
+    T = 4
+    pos = np.zeros((1, T, 3))
+    pos[0, :, 2] = 10.0 - 3.0 * np.arange(T) * DT  # closing at 3 m/s
+    f = track_features(clip_of(pos))
+    assert not f.world_frame
+    assert f.column("vz_world")[0] == pytest.approx(-3.0)
+    assert f.column("vz_cam")[0] == pytest.approx(-3.0)
+    assert math.isnan(f.column("ego_yaw_rate")[0])
+    z_key = 10.0 - 3.0 * (T - 1) * DT
+    assert f.column("tca")[0] == pytest.approx(z_key / 3.0)
+    assert f.column("dca")[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_ranks_ahead_in_path_and_a_single_sighting():
+    T = 3
+    pos = np.zeros((3, T, 3))
+    pos[0, :, 2] = 8.0   # first in the path
+    pos[1, :, 2] = 16.0  # second in the path
+    pos[2, :] = [5.0, 0.0, 4.0]  # nearest, beside the path
+    clip = clip_of(pos, category=(2, 2, 0))
+    clip.tracks.present[2, :2] = False  # seen once: no velocity
+    f = track_features(clip)
+    assert f.column("distance_rank").tolist() == [1.0, 2.0, 0.0]
+    assert f.column("ahead_in_path").tolist() == [0.0, 1.0, 0.0]
+    assert f.column("vulnerable").tolist() == [0.0, 0.0, 1.0]
+    assert math.isnan(f.column("vx_cam")[2]) and math.isnan(f.column("tca")[2])
+
+
+def test_camera_to_key_axes_is_identity_at_the_key_frame_and_path_offset_on_arc():
+    poses = np.array([[0.0, 0.0, 0.0], [3.0, 1.0, 0.4]])
+    xz = np.array([[[1.0, 7.0], [-2.0, 9.0]]])
+    assert np.allclose(camera_to_key_axes(xz, poses, 1)[0, 1], [-2.0, 9.0])
+    k = 0.1  # left turn of radius 10: the point (-10 + 10 cos a, 10 sin a) is on the arc
+    a = 0.7
+    x, z = np.array([-10 + 10 * math.cos(a)]), np.array([10 * math.sin(a)])
+    assert path_offset(x, z, k)[0] == pytest.approx(0.0, abs=1e-9)
+    assert path_offset(np.array([1.5]), np.array([0.0]), k)[0] == pytest.approx(1.5)
