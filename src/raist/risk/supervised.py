@@ -26,7 +26,8 @@ Choices made here, all on the validation split: the number of boosting iteration
 classifier (``SupervisedTracksConfig.iterations``; the track classifier's by top-1 accuracy on
 the validation clips with a risk object, the Stop classifier's by log loss; the fewest on a
 tie), then delta and epsilon together for the best validation F1 (``delta_for="f1"``) or mean
-mAcc (``"macc"``), fewer false alarms breaking ties, then the smaller thresholds. Fitting has no
+mAcc (``"macc"``); ties go to fewer false alarms, then to the firing decision that agrees with
+Stop/Go on more clips, then to the smaller thresholds. Fitting has no
 randomness (no subsampling, no early stopping): the same clips give the same model.
 
 A model is saved as ``.npz`` (``save`` / ``load_model``): the trees as plain arrays
@@ -270,6 +271,8 @@ def _fit_trees(X: np.ndarray, y: np.ndarray, cfg: SupervisedTracksConfig) -> Tre
         max_leaf_nodes=cfg.max_leaf_nodes, min_samples_leaf=cfg.min_samples_leaf,
         l2_regularization=cfg.l2_regularization, early_stopping=False,
         random_state=cfg.seed)
+    X = X.copy()
+    X[:, np.isnan(X).all(axis=0)] = 0.0  # a column with no value at all: constant, never split
     model.fit(X, y.astype(np.int64))
     return TreeEnsemble.from_sklearn(model)
 
@@ -301,17 +304,19 @@ def choose_thresholds(clips: Sequence[Clip], scored: Sequence[ClipScores],
 
     if objective not in ("f1", "macc"):
         raise ValueError(f"delta_for: expected 'f1' or 'macc', got {objective!r}")
-    best: tuple[float, float, float, float] | None = None  # value, -false alarm, delta, eps
+    stop = np.array([c.labels is not None and c.labels.is_stop for c in clips])
+    best: tuple[float, ...] | None = None  # value, -false alarm, Stop accuracy, delta, eps
     for delta in grid:
         for eps in grid:
             preds = [decide(c, s, delta, eps) for c, s in zip(clips, scored, strict=True)]
             m = evaluate_predictions(clips, preds)["methods"][METHOD]
             value = float(m["f1"] or 0.0) if objective == "f1" else mean_macc(m)
-            key = (value, -float(m["false_alarm"] or 0.0), delta, eps)
-            if best is None or key[:2] > best[:2]:
+            fired_acc = float(np.mean(np.array([p.fired for p in preds]) == stop))
+            key = (value, -float(m["false_alarm"] or 0.0), fired_acc, delta, eps)
+            if best is None or key[:3] > best[:3]:
                 best = key
     assert best is not None
-    return best[2], best[3], best[0]
+    return best[3], best[4], best[0]
 
 
 def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
