@@ -172,11 +172,11 @@ def test_registry_and_cli(tmp_path, capsys):
 
 
 def test_a_clip_without_tracks_and_a_bad_objective(fitted):
-    from raist.risk.supervised import choose_thresholds
+    from raist.risk.supervised import choose_delta_epsilon
 
     empty = Clip("e", K, Tracks.empty(T), np.zeros(T, np.float32),
                  Labels(np.zeros(T, np.int64)), meta={"frame_interval_s": DT})
     (p,) = fitted.predict([empty], delta=0.0, epsilon=0.0)
     assert p.fired and p.risk_id is None and p.scores == {}
     with pytest.raises(ValueError, match="expected 'f1' or 'macc'"):
-        choose_thresholds([empty], fitted.score([empty]), objective="auc")
+        choose_delta_epsilon([empty], fitted.score([empty]), objective="auc")

@@ -30,6 +30,10 @@ mAcc (``"macc"``); ties go to fewer false alarms, then to the firing decision th
 Stop/Go on more clips, then to the smaller thresholds. Fitting has no
 randomness (no subsampling, no early stopping): the same clips give the same model.
 
+Epsilon here is a track probability; RAIST's epsilon (``raist.risk.threshold``) is a rise of
+P(Go) under removal, so ``threshold.with_threshold`` does not apply to these predictions: to
+re-decide them, predict again from a saved model with other ``delta`` / ``epsilon``.
+
 A model is saved as ``.npz`` (``save`` / ``load_model``): the trees as plain arrays
 (``raist.risk.trees``) and a JSON header with format, version and feature names, no pickle.
 """
@@ -295,7 +299,7 @@ def _log_loss(p: np.ndarray, y: np.ndarray) -> float:
     return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
 
 
-def choose_thresholds(clips: Sequence[Clip], scored: Sequence[ClipScores],
+def choose_delta_epsilon(clips: Sequence[Clip], scored: Sequence[ClipScores],
                       objective: str = "f1",
                       grid: Sequence[float] = THRESHOLD_GRID) -> tuple[float, float, float]:
     """(delta, epsilon, objective value in percent) best on labelled ``clips`` (module doc)."""
@@ -367,7 +371,7 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
 
     model = SupervisedTracksModel(tracks, stop, 0.0, 0.0)
     scored = model.score(val)
-    delta, epsilon, value = choose_thresholds(val, scored, cfg.delta_for)
+    delta, epsilon, value = choose_delta_epsilon(val, scored, cfg.delta_for)
     record = {
         "config": asdict(cfg), "train_clips": len(train), "val_clips": len(val),
         "track_rows": int(sum(len(r) for r in rows)), "track_positives":
