@@ -120,3 +120,24 @@ def test_camera_to_key_axes_is_identity_at_the_key_frame_and_path_offset_on_arc(
     x, z = np.array([-10 + 10 * math.cos(a)]), np.array([10 * math.sin(a)])
     assert path_offset(x, z, k)[0] == pytest.approx(0.0, abs=1e-9)
     assert path_offset(np.array([1.5]), np.array([0.0]), k)[0] == pytest.approx(1.5)
+
+
+def test_clip_features_of_a_braking_ego_with_a_car_ahead():
+    from raist.risk.track_features import CLIP_FEATURE_NAMES, clip_features
+
+    T = 4
+    pos = np.zeros((2, T, 3))
+    pos[0, :] = [0.0, 0.0, 12.0]  # static in the path (the ego is static too)
+    pos[1, :] = [6.0, 0.0, 5.0]  # beside the path
+    clip = clip_of(pos, poses=[[0.0, 0.0, 0.0]] * T, category=(2, 0))
+    clip.ego_speed[:] = [6.0, 4.0, 2.0, 0.0]
+    got = dict(zip(CLIP_FEATURE_NAMES, clip_features(clip, track_features(clip)).tolist(),
+                   strict=True))
+    assert got["ego_speed"] == 0.0 and got["ego_speed_mean"] == 3.0
+    assert got["ego_speed_min"] == 0.0 and got["ego_speed_drop"] == 6.0
+    assert got["ego_accel"] == pytest.approx(-2.0 / DT)
+    assert got["n_present"] == 2.0 and got["n_vulnerable"] == 1.0
+    assert got["min_distance"] == pytest.approx(math.sqrt(61.0))
+    assert got["lead_z"] == 12.0 and got["lead_speed_world"] == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(got["min_tca"])  # nobody comes within 3 m
+    assert got["world_frame"] == 1.0

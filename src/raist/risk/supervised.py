@@ -9,9 +9,10 @@ track geometry reaches with full supervision.
 Three stages, each learnt or chosen on labelled clips:
 
 1. **Stop**: P(Stop) of the clip from a gradient-boosted classifier on ``CLIP_FEATURE_NAMES``
-   (the ego's speed history and yaw rate, how many agents, the nearest and the leading one),
-   trained on every training clip with the Stop class of ``Labels.is_stop``. The clip fires when
-   P(Stop) >= delta. The ego's own speed is an input here, which RAIST's network does not get.
+   (``raist.risk.track_features``: the ego's speed history and yaw rate, how many agents, the
+   nearest and the leading one), trained on every training clip with the Stop class of
+   ``Labels.is_stop``. The clip fires when P(Stop) >= delta. The ego's own speed is an input
+   here, which RAIST's network does not get.
 2. **Who**: P(risk object) of every track from a second classifier on the track features,
    trained with the risk objects of the training clips as positives (``risk_ids`` and every
    member of a ``risk_groups`` group) and every other track of every training clip as negatives
@@ -55,13 +56,10 @@ from raist.io import atomic_write
 from raist.risk.predictions import RiskPrediction
 from raist.risk.threshold import DELTA_GRID
 from raist.risk.track_features import (
+    CLIP_FEATURE_NAMES,
     FEATURE_NAMES,
-    LANE_HALF_WIDTH,
-    WINDOW,
     TrackFeatures,
-    ego_motion,
-    ego_poses,
-    frame_interval,
+    clip_features,
     track_features,
 )
 from raist.risk.trees import TreeEnsemble
@@ -73,24 +71,6 @@ MODEL_FORMAT = "raist-supervised-tracks"
 MODEL_VERSION = 1
 #: Threshold candidates of delta and epsilon (0 = always).
 THRESHOLD_GRID: tuple[float, ...] = (0.0, *DELTA_GRID)
-
-CLIP_FEATURE_NAMES: tuple[str, ...] = (
-    "ego_speed",  # at the key frame [m/s]
-    "ego_speed_mean",  # mean over the frames up to the key frame [m/s]
-    "ego_speed_min",  # [m/s]
-    "ego_speed_drop",  # highest speed up to the key frame minus the key-frame speed [m/s]
-    "ego_accel",  # slope of the speed over the last WINDOW frames [m/s^2]
-    "ego_yaw_rate",  # [rad/s], NaN without meta["ego_xy"]
-    "n_present",  # tracks present at the key frame
-    "n_vulnerable",  # of which persons or bicycles
-    "min_distance",  # nearest track [m]
-    "min_dca",  # smallest distance of closest approach [m]
-    "min_tca",  # earliest time of closest approach among tracks passing within 3 m [s]
-    "lead_z",  # distance ahead of the first track in the ego's path [m]
-    "lead_speed_world",  # its world speed [m/s]
-    "world_frame",  # 1 when the motion is ego-compensated
-)
-
 
 @dataclass(frozen=True)
 class SupervisedTracksConfig:
@@ -112,43 +92,6 @@ def risk_track_ids(clip: Clip) -> set[int]:
     if lab is None:
         return set()
     return set(lab.risk_ids) | {i for g in lab.risk_groups for i in g}
-
-
-def clip_features(clip: Clip, tf: TrackFeatures) -> np.ndarray:
-    """The ``CLIP_FEATURE_NAMES`` row of a clip (float64 [C]; NaN where undefined)."""
-    kf = clip.key_frame
-    dt = frame_interval(clip)
-    speed = clip.ego_speed[: kf + 1].astype(np.float64)
-    known = np.isfinite(speed)
-    out = dict.fromkeys(CLIP_FEATURE_NAMES, np.nan)
-    if known.any():
-        out["ego_speed"] = float(speed[kf])
-        out["ego_speed_mean"] = float(speed[known].mean())
-        out["ego_speed_min"] = float(speed[known].min())
-        out["ego_speed_drop"] = float(speed[known].max() - speed[kf])
-        recent = np.flatnonzero(known[max(0, kf - WINDOW + 1):]) + max(0, kf - WINDOW + 1)
-        if recent.size >= 2:
-            out["ego_accel"] = float(np.polyfit(recent * dt, speed[recent], 1)[0])
-    out["ego_yaw_rate"] = ego_motion(clip, ego_poses(clip), dt)[0]
-    present = clip.tracks.present[:, kf]
-    out["n_present"] = float(present.sum())
-    out["n_vulnerable"] = float((present & clip.tracks.vulnerable).sum())
-    out["world_frame"] = float(tf.world_frame)
-    if clip.num_agents:
-        col = tf.column
-        out["min_distance"] = float(col("distance").min())
-        dca, tca = col("dca"), col("tca")
-        if np.isfinite(dca).any():
-            out["min_dca"] = float(np.nanmin(dca))
-        close = np.isfinite(dca) & (dca < 3.0)
-        if close.any():
-            out["min_tca"] = float(tca[close].min())
-        in_path = (np.abs(col("path_offset")) <= LANE_HALF_WIDTH) & (col("z") > 0)
-        if in_path.any():
-            lead = int(np.flatnonzero(in_path)[np.argmin(col("z")[in_path])])
-            out["lead_z"] = float(col("z")[lead])
-            out["lead_speed_world"] = float(col("speed_world")[lead])
-    return np.array([out[k] for k in CLIP_FEATURE_NAMES], np.float64)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
 """Hand-made numbers per track: what plain track geometry says about each agent of a clip.
 
 ``track_features(clip)`` returns one row of ``FEATURE_NAMES`` per track (float64 [N, F]; NaN
-where a number is undefined, e.g. a velocity from a single sighting). Every feature refers to the
-track's *reference frame* t_ref: the last frame at or before the key frame where the track is
-present, else (a track first seen after the key frame) its first frame.
+where a number is undefined, e.g. a velocity from a single sighting); ``clip_features`` sums a
+clip up in the ``CLIP_FEATURE_NAMES`` (commented where they are defined). Every track feature
+refers to the track's *reference frame* t_ref: the last frame at or before the key frame where
+the track is present, else (a track first seen after the key frame) its first frame.
 
 Frames of reference:
 
@@ -299,3 +300,58 @@ def track_features(clip: Clip, *, camera_forward: float = CAMERA_FORWARD) -> Tra
     if tr.visibility is not None:
         out[:, col["visibility"]] = tr.visibility[rows, t_ref]
     return TrackFeatures(out, poses is not None)
+
+
+CLIP_FEATURE_NAMES: tuple[str, ...] = (
+    "ego_speed",  # at the key frame [m/s]
+    "ego_speed_mean",  # mean over the frames up to the key frame [m/s]
+    "ego_speed_min",  # [m/s]
+    "ego_speed_drop",  # highest speed up to the key frame minus the key-frame speed [m/s]
+    "ego_accel",  # slope of the speed over the last WINDOW frames [m/s^2]
+    "ego_yaw_rate",  # [rad/s], NaN without meta["ego_xy"]
+    "n_present",  # tracks present at the key frame
+    "n_vulnerable",  # of which persons or bicycles
+    "min_distance",  # nearest track [m]
+    "min_dca",  # smallest distance of closest approach [m]
+    "min_tca",  # earliest time of closest approach among tracks passing within 3 m [s]
+    "lead_z",  # distance ahead of the first track in the ego's path [m]
+    "lead_speed_world",  # its world speed [m/s]
+    "world_frame",  # 1 when the motion is ego-compensated
+)
+
+
+def clip_features(clip: Clip, tf: TrackFeatures) -> np.ndarray:
+    """The ``CLIP_FEATURE_NAMES`` row of a clip (float64 [C]; NaN where undefined)."""
+    kf = clip.key_frame
+    dt = frame_interval(clip)
+    speed = clip.ego_speed[: kf + 1].astype(np.float64)
+    known = np.isfinite(speed)
+    out = dict.fromkeys(CLIP_FEATURE_NAMES, np.nan)
+    if known.any():
+        out["ego_speed"] = float(speed[kf])
+        out["ego_speed_mean"] = float(speed[known].mean())
+        out["ego_speed_min"] = float(speed[known].min())
+        out["ego_speed_drop"] = float(speed[known].max() - speed[kf])
+        recent = np.flatnonzero(known[max(0, kf - WINDOW + 1):]) + max(0, kf - WINDOW + 1)
+        if recent.size >= 2:
+            out["ego_accel"] = float(np.polyfit(recent * dt, speed[recent], 1)[0])
+    out["ego_yaw_rate"] = ego_motion(clip, ego_poses(clip), dt)[0]
+    present = clip.tracks.present[:, kf]
+    out["n_present"] = float(present.sum())
+    out["n_vulnerable"] = float((present & clip.tracks.vulnerable).sum())
+    out["world_frame"] = float(tf.world_frame)
+    if clip.num_agents:
+        col = tf.column
+        out["min_distance"] = float(col("distance").min())
+        dca, tca = col("dca"), col("tca")
+        if np.isfinite(dca).any():
+            out["min_dca"] = float(np.nanmin(dca))
+        close = np.isfinite(dca) & (dca < 3.0)
+        if close.any():
+            out["min_tca"] = float(tca[close].min())
+        in_path = (np.abs(col("path_offset")) <= LANE_HALF_WIDTH) & (col("z") > 0)
+        if in_path.any():
+            lead = int(np.flatnonzero(in_path)[np.argmin(col("z")[in_path])])
+            out["lead_z"] = float(col("z")[lead])
+            out["lead_speed_world"] = float(col("speed_world")[lead])
+    return np.array([out[k] for k in CLIP_FEATURE_NAMES], np.float64)
