@@ -67,6 +67,7 @@ METHOD_TITLES: dict[str, str] = {
     "range": "Range",
     "raist": "RAIST (ours)",
     "raist@f1": "RAIST (ours), delta for F1",
+    "supervised-tracks": "Supervised tracks (reference)",
 }
 
 
