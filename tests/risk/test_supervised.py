@@ -181,3 +181,13 @@ def test_a_clip_without_tracks_and_a_bad_objective(fitted):
     assert p.fired and p.risk_id is None and p.scores == {}
     with pytest.raises(ValueError, match="expected 'f1' or 'macc'"):
         choose_delta_epsilon([empty], fitted.score([empty]), objective="auc")
+
+
+def test_camera_frame_switch_is_saved_with_the_model(tmp_path):
+    cfg = SupervisedTracksConfig(iterations=(10,), min_samples_leaf=5, world_frame=False)
+    model = fit_supervised_tracks(dataset(30, 0, "tr"), dataset(9, 1, "va"), cfg)
+    model.save(tmp_path / "cam.npz")
+    back = load_model(tmp_path / "cam.npz")
+    assert back.world_frame is False
+    (p,) = back.predict(dataset(1, 2, "te"))
+    assert p.extra["world_frame"] is False

@@ -157,6 +157,9 @@ def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     t.add_argument("--negatives", default="all", choices=["all", "stop"],
                    help="negatives of the track classifier: every other track of every training "
                         "clip (default), or only those of clips with a risk object")
+    t.add_argument("--world-frame", action=argparse.BooleanOptionalAction, default=True,
+                   help="compensate track motion for the ego's motion where the clips have "
+                        "ego poses (default: on; off: camera-frame motion)")
     t.add_argument("--save", default=None, metavar="MODEL.npz",
                    help="write the trained model here")
     t.add_argument("--load", default=None, metavar="MODEL.npz",
@@ -177,7 +180,8 @@ def _run_baseline(args: argparse.Namespace) -> int:
         val=lambda: _load_clips(args.data, args.val_split), delta=args.delta,
         epsilon=args.epsilon, model_in=args.load, model_out=args.save, progress=True,
         supervised=SupervisedTracksConfig(seed=args.seed, negatives=args.negatives,
-                                          delta_for=args.delta_for))
+                                          delta_for=args.delta_for,
+                                          world_frame=args.world_frame))
     try:
         preds = run_baseline(clips, args.method, context=ctx)
     except (ValueError, FileNotFoundError) as err:
@@ -194,8 +198,9 @@ def _run_baseline(args: argparse.Namespace) -> int:
               f"{preds[0].extra['epsilon']}")
     camera = sum(1 for p in preds if p.extra.get("world_frame") is False)
     if camera:
-        print(f"  note: {camera} clip(s) have no ego pose (meta.ego_xy); their motion features "
-              "are in the camera frame, not ego-compensated")
+        print(f"  note: {camera} clip(s) have motion features in the camera frame, not "
+              "compensated for the ego's motion (no ego pose meta.ego_xy, or a model trained "
+              "with --no-world-frame)")
     if args.save:
         print(f"  model -> {args.save}")
     return 0

@@ -83,6 +83,7 @@ class SupervisedTracksConfig:
     min_samples_leaf: int = 20  # samples per leaf, at least [rows]
     l2_regularization: float = 1.0  # L2 penalty on leaf values
     negatives: str = "all"  # negatives: "all" other tracks, or "stop": those of risk clips
+    world_frame: bool = True  # ego-compensated motion where meta["ego_xy"] allows
     delta_for: str = "f1"  # validation objective of delta and epsilon: "f1" or "macc"
 
 
@@ -135,11 +136,12 @@ class SupervisedTracksModel:
     stop: TreeEnsemble  # P(Stop) from CLIP_FEATURE_NAMES
     delta: float  # Stop threshold
     epsilon: float  # naming threshold of the third stage
+    world_frame: bool = True  # features with ego-motion compensation (False: camera frame)
     record: dict[str, Any] = field(default_factory=dict)  # config, choices, validation numbers
 
     def score(self, clips: Sequence[Clip], *, progress: bool = False) -> list[ClipScores]:
         """P(Stop) and per-track P(risk object) of each clip."""
-        feats = [track_features(c) for c in
+        feats = [track_features(c, world_frame=self.world_frame) for c in
                  tqdm(clips, desc="track features", unit="clip", disable=not progress)]
         X_clip = np.stack([clip_features(c, f) for c, f in zip(clips, feats, strict=True)])
         p_stop = self.stop.predict_proba(X_clip) if clips else np.zeros(0)
@@ -162,7 +164,8 @@ class SupervisedTracksModel:
         """Write the model as ``.npz`` (trees as arrays, a JSON header; no pickle), atomically."""
         header = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
                   "features": list(FEATURE_NAMES), "clip_features": list(CLIP_FEATURE_NAMES),
-                  "delta": self.delta, "epsilon": self.epsilon, "record": self.record}
+                  "delta": self.delta, "epsilon": self.epsilon,
+                  "world_frame": self.world_frame, "record": self.record}
         arrays = {**self.tracks.to_arrays("tracks"), **self.stop.to_arrays("stop"),
                   "header": np.frombuffer(json.dumps(header).encode("utf-8"), np.uint8)}
         with atomic_write(path) as handle, zipfile.ZipFile(handle, "w") as archive:
@@ -198,7 +201,8 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
     try:
         return SupervisedTracksModel(
             TreeEnsemble.from_arrays(data, "tracks"), TreeEnsemble.from_arrays(data, "stop"),
-            float(header["delta"]), float(header["epsilon"]), dict(header.get("record", {})))
+            float(header["delta"]), float(header["epsilon"]), bool(header["world_frame"]),
+            dict(header.get("record", {})))
     except KeyError as err:
         raise ValueError(f"{path}: {err.args[0]}; {fix}") from None
 
@@ -285,8 +289,8 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
                              f"(unlabelled: {unlabelled[:3]}); give a dataset with labels")
 
     def feats_of(clips: Sequence[Clip], desc: str) -> list[TrackFeatures]:
-        return [track_features(c) for c in tqdm(clips, desc=f"features {desc}", unit="clip",
-                                                disable=not progress)]
+        bar = tqdm(clips, desc=f"features {desc}", unit="clip", disable=not progress)
+        return [track_features(c, world_frame=cfg.world_frame) for c in bar]
 
     f_train, f_val = feats_of(train, "train"), feats_of(val, "val")
     rows, ys = [], []
@@ -312,7 +316,7 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
     k_stop = min(cfg.iterations, key=lambda k: (loss[k], k))
     stop = full_stop.head(k_stop)
 
-    model = SupervisedTracksModel(tracks, stop, 0.0, 0.0)
+    model = SupervisedTracksModel(tracks, stop, 0.0, 0.0, cfg.world_frame)
     scored = model.score(val)
     delta, epsilon, value = choose_delta_epsilon(val, scored, cfg.delta_for)
     record = {
@@ -323,7 +327,7 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
         "iterations_stop": k_stop, "val_stop_log_loss": {str(k): v for k, v in loss.items()},
         f"val_{cfg.delta_for}": value,
     }
-    return SupervisedTracksModel(tracks, stop, delta, epsilon, record)
+    return SupervisedTracksModel(tracks, stop, delta, epsilon, cfg.world_frame, record)
 
 
 def run_supervised_tracks(

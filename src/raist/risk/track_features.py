@@ -220,11 +220,14 @@ def ego_motion(clip: Clip, poses: np.ndarray | None, dt: float) -> tuple[float, 
     return dh / ((kf - t0) * dt), curvature
 
 
-def track_features(clip: Clip, *, camera_forward: float = CAMERA_FORWARD) -> TrackFeatures:
+def track_features(clip: Clip, *, world_frame: bool = True,
+                   camera_forward: float = CAMERA_FORWARD) -> TrackFeatures:
     """The ``FEATURE_NAMES`` row of every track of ``clip`` (see the module docstring).
 
     Args:
         clip: the clip (labels are not read; ``meta["ego_xy"]`` is used when present).
+        world_frame: compensate ego motion where ``meta["ego_xy"]`` allows; False keeps every
+            number in the camera frame, as for a clip without ego poses.
         camera_forward: camera offset ahead of the ego footprint centre [m] (the simulator's).
 
     Returns:
@@ -233,7 +236,7 @@ def track_features(clip: Clip, *, camera_forward: float = CAMERA_FORWARD) -> Tra
     tr, kf, T = clip.tracks, clip.key_frame, clip.num_frames
     N = tr.num_agents
     dt = frame_interval(clip)
-    poses = ego_poses(clip)
+    poses = ego_poses(clip) if world_frame else None
     out = np.full((N, len(FEATURE_NAMES)), np.nan)
     if N == 0:
         return TrackFeatures(out, poses is not None)
@@ -335,7 +338,7 @@ def clip_features(clip: Clip, tf: TrackFeatures) -> np.ndarray:
         recent = np.flatnonzero(known[max(0, kf - WINDOW + 1):]) + max(0, kf - WINDOW + 1)
         if recent.size >= 2:
             out["ego_accel"] = float(np.polyfit(recent * dt, speed[recent], 1)[0])
-    out["ego_yaw_rate"] = ego_motion(clip, ego_poses(clip), dt)[0]
+    out["ego_yaw_rate"] = ego_motion(clip, ego_poses(clip) if tf.world_frame else None, dt)[0]
     present = clip.tracks.present[:, kf]
     out["n_present"] = float(present.sum())
     out["n_vulnerable"] = float((present & clip.tracks.vulnerable).sum())
