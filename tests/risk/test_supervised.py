@@ -163,7 +163,7 @@ def test_registry_and_cli(tmp_path, capsys):
     out_json = tmp_path / "res.json"
     assert main(["evaluate", "--data", str(data), "--predictions", str(pred),
                  str(tmp_path / "sup0.jsonl"), "--json", str(out_json)]) == 0
-    assert "| Supervised tracks (reference) | 100.0 |" in capsys.readouterr().out
+    assert "| Supervised tracks (reference) | 100.0" in capsys.readouterr().out
     res = json.loads(out_json.read_text())["methods"]
     assert res["supervised-tracks"]["mAcc"]["crossing_vehicle"] == 100.0
     assert res["supervised-tracks"]["false_alarm"] == 0.0

@@ -260,7 +260,7 @@ def choose_delta_epsilon(clips: Sequence[Clip], scored: Sequence[ClipScores],
     for delta in grid:
         for eps in grid:
             preds = [decide(c, s, delta, eps) for c, s in zip(clips, scored, strict=True)]
-            m = evaluate_predictions(clips, preds)["methods"][METHOD]
+            m = evaluate_predictions(clips, preds, resamples=0)["methods"][METHOD]
             value = float(m["f1"] or 0.0) if objective == "f1" else mean_macc(m)
             fired_acc = float(np.mean(np.array([p.fired for p in preds]) == stop))
             key = (value, -float(m["false_alarm"] or 0.0), fired_acc, delta, eps)
