@@ -32,6 +32,8 @@ class ModelConfig:
     vulnerability_weights: bool = True  # off: one theta and one temporal conv for all classes
     fourier_mapping: bool = True  # off: f_p uses W_p on the raw sum theta_i + theta_j
     distance_gate: bool = True  # off: every pair of valid nodes may interact
+    ego_feature: bool = True  # off: the ego node's input to the first layer is zeros (no
+    # global video feature a_0^t; the ego node still takes part in the graph)
     position_features: bool = False  # on: each node's input also carries gamma(theta(p_i)), so
     # a node knows where it is (in the paper positions enter only through the edge weights)
     motion_features: bool = False  # on: each node's input also carries its scaled position and

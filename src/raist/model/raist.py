@@ -220,6 +220,8 @@ class RAIST(nn.Module):
                 x = torch.cat([x, onehot], dim=-1)  # (B, T, V, .. + classes)
             x = self.input_proj(x).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
+        if not self.config.ego_feature:
+            x = torch.where(ego[:, None], 0.0, x)  # (B, D, T, V): the ego node's input is zeros
         adjacency: list[Tensor] = []
         for layer in self.layers:
             x, g = layer(x, position, mask, vulnerable)  # (B, D, T, V), (B, T, V, V)

@@ -48,7 +48,7 @@ def _device(model: nn.Module) -> torch.device:
 
 
 def _go_probability(
-    model: RAIST, batch: Batch, rows: Tensor, removals: Sequence[Sequence[int]]
+    model: nn.Module, batch: Batch, rows: Tensor, removals: Sequence[Sequence[int]]
 ) -> Tensor:
     """P(Go) of ``batch`` rows ``rows[r]`` with the nodes ``removals[r]`` masked out.
 
@@ -223,12 +223,13 @@ def _identify_chunk(
 
 def decide(
     clip: Clip, p_stop: float, scores: dict[int, float], groups: tuple[RiskGroup, ...],
-    delta: float,
+    delta: float, method: str = METHOD,
 ) -> RiskPrediction:
     """The two-stage rule on one clip's P(Stop) and removal scores.
 
     Fires when ``p_stop >= delta``, then names ``argmax s_i`` (the first track on a tie) with
-    its box at the key frame (the nearest frame where it is present).
+    its box at the key frame (the nearest frame where it is present). ``method`` is written
+    in the prediction.
     """
     fired = p_stop >= delta
     risk_id = risk_box = None
@@ -236,5 +237,49 @@ def decide(
         risk_id = max(scores, key=lambda k: scores[k])
         risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
     return RiskPrediction(
-        clip_id=clip.clip_id, method=METHOD, fired=fired, p_stop=p_stop, scores=scores,
+        clip_id=clip.clip_id, method=method, fired=fired, p_stop=p_stop, scores=scores,
         risk_id=risk_id, risk_box=risk_box, groups=groups, key_frame=clip.key_frame)
+
+
+def identify_by_removal(
+    model: nn.Module, clips: Sequence[Clip], *, method: str, delta: float = 0.5,
+    batch_size: int = 64,
+) -> list[RiskPrediction]:
+    """The two-stage rule with any Stop/Go network (``raist.methods.spec.StopGoNetwork``).
+
+    Stage 1 runs a chunk of ``batch_size`` clips; stage 2 removes every track of every clip
+    alone, by masking its node, as rows of batched forwards of at most ``batch_size`` rows.
+    This is ``identify_risk`` without groups and without reusing the stage-1 forward, for
+    networks whose removals need no more than the mask.
+
+    Args:
+        model: the network (run in eval mode without gradients; its mode is restored).
+        clips: clips with features.
+        method: the ``method`` written in the predictions.
+        delta: Stop threshold of the first stage.
+        batch_size: clips per stage-1 forward and rows per stage-2 forward.
+
+    Returns:
+        One prediction per clip, in order, as ``identify_risk`` with ``groups=False``.
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    results: list[RiskPrediction] = []
+    for begin in range(0, len(clips), batch_size):
+        chunk = clips[begin : begin + batch_size]
+        batch = collate(chunk).to(_device(model))
+        with _inference(model):
+            p_stop = torch.softmax(model(batch).stop_logits, dim=1)[:, 1].cpu().tolist()
+        jobs = [(c, n) for c, clip in enumerate(chunk) for n in range(1, clip.num_agents + 1)]
+        go: list[float] = []
+        with _inference(model):
+            for start in range(0, len(jobs), batch_size):
+                part = jobs[start : start + batch_size]
+                rows = torch.tensor([c for c, _ in part], device=batch.mask.device)
+                go.extend(_go_probability(model, batch, rows, [[n] for _, n in part]).tolist())
+        scores: list[dict[int, float]] = [{} for _ in chunk]
+        for (c, n), s in zip(jobs, go, strict=True):
+            scores[c][int(chunk[c].tracks.track_ids[n - 1])] = s
+        results.extend(decide(clip, p_stop[c], scores[c], (), delta, method)
+                       for c, clip in enumerate(chunk))
+    return results

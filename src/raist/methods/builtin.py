@@ -1,0 +1,60 @@
+"""Registry entries of the methods whose code lives elsewhere: RAIST, random, range.
+
+- ``raist``: the network of ``raist.model`` (its own paper), trained on Stop/Go, tactical
+  behaviour and cause; two-stage causal identification with risk groups
+  (``raist.risk.intervention.identify_risk``).
+- ``random`` and ``range``: ``raist.risk.baselines``, untrained.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from raist.config import ModelConfig, RiskConfig
+from raist.data.clip import Clip
+from raist.methods.spec import MethodSpec, NetworkSpec
+from raist.model import RAIST
+from raist.risk.baselines import random_baseline, range_baseline
+from raist.risk.intervention import identify_risk
+from raist.risk.predictions import RiskPrediction
+
+
+def _raist(model: RAIST, clips: Sequence[Clip], *, config: RiskConfig,
+           seed: int = 0) -> list[RiskPrediction]:
+    return identify_risk(model, clips, delta=config.delta, groups=config.groups,
+                         group_sizes=config.group_sizes, group_candidates=config.group_candidates,
+                         batch_size=config.batch_size)
+
+
+def _random(model: None, clips: Sequence[Clip], *, config: RiskConfig,
+            seed: int = 0) -> list[RiskPrediction]:
+    rng = np.random.default_rng(seed)  # one generator for the whole run
+    return [random_baseline(clip, rng) for clip in clips]
+
+
+def _range(model: None, clips: Sequence[Clip], *, config: RiskConfig,
+           seed: int = 0) -> list[RiskPrediction]:
+    return [range_baseline(clip) for clip in clips]
+
+
+RAIST_SPEC = MethodSpec(
+    summary="RAIST: risk-aware spatio-temporal graph network; causal removals and groups",
+    trained_on="per-node appearance, 3-D positions, classes, context; Stop/Go, behaviour, "
+               "cause labels",
+    identify=_raist,
+    network=NetworkSpec(config=ModelConfig, build=RAIST, tasks=("stop", "goal", "cause")),
+)
+
+RANDOM_SPEC = MethodSpec(
+    summary="Random Selection: a uniformly random agent present at the key frame",
+    trained_on="",
+    identify=_random,
+)
+
+RANGE_SPEC = MethodSpec(
+    summary="Range: the agent present at the key frame nearest to the camera in 3-D",
+    trained_on="",
+    identify=_range,
+)
