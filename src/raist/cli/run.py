@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from raist.cli.errors import CommandError
 from raist.cli.video import add_front_end_flags, front_end_config
@@ -107,8 +108,12 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from raist.features.config import FeatureConfig
 
     m, t, f = ModelConfig(), TrainConfig(), FeatureConfig()
-    p = sub.add_parser("train", help="train RAIST on a dataset (Stop/Go, behaviour, cause)")
+    p = sub.add_parser("train", help="train RAIST or another method's network on a dataset")
     p.add_argument("--data", required=True, help="dataset folder (raist simulate / extract)")
+    p.add_argument("--method", default="raist",
+                   help="the method whose network to train, e.g. li2020 or attention-selector "
+                        "(raist.methods; default: raist); the others read --hidden-dim and "
+                        "--dropout of the model flags and every training flag")
     p.add_argument("--out", required=True, help="run folder (a rerun resumes it)")
     p.add_argument("--train-split", default="train", help="training split (default: train)")
     p.add_argument("--val-split", default="val", help="validation split (default: val)")
@@ -128,7 +133,8 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="seed of a randomly initialised backbone (default: --seed); keep it "
                         "fixed across the networks of an ensemble, which must share features")
     g = p.add_argument_group("model")
-    g.add_argument("--hidden-dim", type=int, default=m.hidden_dim, help="D (default: 256)")
+    g.add_argument("--hidden-dim", type=int, default=None,
+                   help=f"D (default: the method's; {m.hidden_dim} for raist)")
     g.add_argument("--layers", type=int, default=m.num_layers, help="ST-GCN layers (default: 3)")
     g.add_argument("--distance-threshold", type=float, default=m.distance_threshold,
                    help="mu, in position units (paper: 3 in relative depth)")
@@ -147,17 +153,21 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--readout", default=m.readout, choices=["mean", "max", "ego", "last",
                                                             "mean+last"],
                    help=f"pooling of the last layer into the heads (default: {m.readout})")
-    for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate"):
+    for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate",
+                 "ego_feature"):
+        what = ("the ego node's global video feature as its input" if name == "ego_feature"
+                else name.replace("_", " "))
         g.add_argument(f"--{name.replace('_', '-')}", dest=name,
                        action=argparse.BooleanOptionalAction, default=True,
-                       help=f"{name.replace('_', ' ')} (default: on; off for ablations)")
+                       help=f"{what} (default: on; off for ablations)")
     g = p.add_argument_group("training")
     g.add_argument("--epochs", type=int, default=t.epochs, help=f"(default: {t.epochs})")
     g.add_argument("--batch-size", type=int, default=t.batch_size,
                    help=f"(default: {t.batch_size})")
     g.add_argument("--lr", type=float, default=t.learning_rate, help="Adam learning rate")
     g.add_argument("--weight-decay", type=float, default=t.weight_decay, help="Adam L2 penalty")
-    g.add_argument("--dropout", type=float, default=m.dropout, help="dropout before the heads")
+    g.add_argument("--dropout", type=float, default=None,
+                   help=f"dropout before the heads (default: the method's; {m.dropout} for raist)")
     g.add_argument("--monitor", default=t.monitor,
                    choices=["val/loss", "val/stop_loss", "val/macc"],
                    help="validation metric that picks the best checkpoint: a loss, or the mean "
@@ -199,13 +209,30 @@ def _none(value: str | None) -> str | None:
     return None if value in (None, "none", "None", "") else value
 
 
+def _raist_config(args: argparse.Namespace) -> Any:
+    """The ``ModelConfig`` of ``raist train``'s model flags (None: the default)."""
+    from raist.methods import network_config
+
+    return network_config(
+        "raist", hidden_dim=args.hidden_dim, num_layers=args.layers,
+        distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
+        position_scale=args.position_scale, position_features=args.position_features,
+        motion_features=args.motion_features, category_features=args.category_features,
+        readout=args.readout, dropout=args.dropout,
+        temporal_conv=args.temporal_conv, context=args.context,
+        vulnerability_weights=args.vulnerability_weights,
+        fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
+        ego_feature=args.ego_feature)
+
+
 def _run_train(args: argparse.Namespace) -> int:
-    from raist.config import ModelConfig, TrainConfig
+    from raist.config import TrainConfig
     from raist.data.store import ClipStore
     from raist.features.cache import build_extractor
     from raist.features.config import FeatureConfig
     from raist.features.dataset import default_cache_dir, load_with_features
     from raist.features.weights import WeightsUnavailableError
+    from raist.methods import network_config, network_methods
     from raist.train.run import fit
 
     feature_cfg = FeatureConfig(
@@ -213,15 +240,11 @@ def _run_train(args: argparse.Namespace) -> int:
         context_weights=_none(args.context_weights),
         seed=args.seed if args.feature_seed is None else args.feature_seed,
         device=args.feature_device)
-    model_cfg = ModelConfig(
-        hidden_dim=args.hidden_dim, num_layers=args.layers,
-        distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
-        position_scale=args.position_scale, position_features=args.position_features,
-        motion_features=args.motion_features, category_features=args.category_features,
-        readout=args.readout, dropout=args.dropout,
-        temporal_conv=args.temporal_conv, context=args.context,
-        vulnerability_weights=args.vulnerability_weights,
-        fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)
+    if args.method not in network_methods():
+        raise CommandError(f"--method {args.method}: expected a method with a network to "
+                           f"train, one of {network_methods()} (raist.methods)")
+    model_cfg = (_raist_config(args) if args.method == "raist" else
+                 network_config(args.method, hidden_dim=args.hidden_dim, dropout=args.dropout))
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,

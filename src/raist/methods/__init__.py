@@ -9,12 +9,16 @@ names the risk object. A new method is one file that defines ``SPEC`` plus one l
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 from torch import nn
 
+from raist.config import RiskConfig
+from raist.data.clip import Clip
 from raist.methods import attention_selector, builtin, li2020
 from raist.methods.spec import MethodSpec, NetworkSpec, StopGoOutput
+from raist.risk.predictions import RiskPrediction
 
 #: The methods by the name they write in ``RiskPrediction.method``.
 METHODS: dict[str, MethodSpec] = {
@@ -27,7 +31,7 @@ METHODS: dict[str, MethodSpec] = {
 }
 
 __all__ = ["METHODS", "MethodSpec", "NetworkSpec", "StopGoOutput", "build_network",
-           "get_method", "method_of_config", "network_config", "network_methods"]
+           "get_method", "identify", "method_of_config", "network_config", "network_methods"]
 
 
 def get_method(name: str) -> MethodSpec:
@@ -89,3 +93,9 @@ def method_of_config(config: Any) -> str:
             return name
     raise ValueError(f"no method of raist.methods.METHODS builds from a "
                      f"{type(config).__name__}; register its method first")
+
+
+def identify(name: str, model: Any, clips: Sequence[Clip], config: RiskConfig = RiskConfig(),  # noqa: B008
+             seed: int = 0) -> list[RiskPrediction]:
+    """Method ``name``'s predictions for ``clips`` (``model``: None for untrained methods)."""
+    return get_method(name).identify(model, clips, config=config, seed=seed)

@@ -1,6 +1,8 @@
-"""Object-level attention selector (Wang et al. 2019, "Deep Object-Centric Policies for
-Autonomous Driving", as the RAIST paper's Table I uses it): a driving model with soft attention
-over the agents; the risk object is the agent with the most attention at the key frame.
+"""Object-level attention selector: the agent a Stop/Go model attends to most is the risk object.
+
+After Wang et al. 2019, "Deep Object-Centric Policies for Autonomous Driving" (ICRA), as the
+RAIST paper's Table I uses it: a driving model with soft attention over the agents; the risk
+object is the agent with the most attention at the key frame.
 
 What it follows: an object-centric driving policy reads a global feature of the scene and one
 pooled feature per detected object; a small network scores every object, the softmax of the

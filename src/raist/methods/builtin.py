@@ -45,6 +45,7 @@ RAIST_SPEC = MethodSpec(
                "cause labels",
     identify=_raist,
     network=NetworkSpec(config=ModelConfig, build=RAIST, tasks=("stop", "goal", "cause")),
+    removal_scores=True,
 )
 
 RANDOM_SPEC = MethodSpec(

@@ -1,5 +1,7 @@
-"""Li et al. 2020, "Who Make Drivers Stop? Towards Driver-centric Risk Assessment: Risk Object
-Identification via Causal Inference" (IROS 2020): the paper's strongest baseline.
+"""Li et al. 2020, "Who Make Drivers Stop?": the RAIST paper's strongest baseline.
+
+Li, Chan, Chen et al., "Who Make Drivers Stop? Towards Driver-centric Risk Assessment: Risk
+Object Identification via Causal Inference", IROS 2020.
 
 What it follows (the paper and its public research code):
 
@@ -171,4 +173,5 @@ SPEC = MethodSpec(
     trained_on="per-node appearance (Clip.features); Stop/Go labels",
     identify=identify,
     network=NetworkSpec(config=Li2020Config, build=Li2020, tasks=("stop",)),
+    removal_scores=True,
 )

@@ -83,6 +83,8 @@ class MethodSpec:
     trained_on: str  # the inputs and labels it learns from ("" for untrained methods)
     identify: Identify  # predictions for clips, ``method`` = the registry's name
     network: NetworkSpec | None = None  # its Stop/Go network, when ``raist train`` trains one
+    removal_scores: bool = False  # its scores are s_i = P(Go | clip without track i), so the
+    # third stage of ``raist.risk.threshold`` (epsilon, the least rise of P(Go)) applies
     fit: Callable[[Sequence[Clip], Sequence[Clip]], Any] | None = None  # (train, val) -> the
     # model ``identify`` takes, for a method trained without ``raist train``
 

@@ -18,7 +18,7 @@ from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
 from raist.risk.ensemble import identify_risk_ensemble
 from raist.risk.predictions import RiskPrediction, write_predictions
-from raist.train.checkpoint import CheckpointError, load_model
+from raist.train.checkpoint import CheckpointError, load_method
 
 if TYPE_CHECKING:
     from raist.perception.config import ExtractConfig
@@ -69,32 +69,48 @@ def recorded_delta(record: dict[str, Any], delta: float | None, delta_for: str =
     return float(record.get(key, RiskConfig().delta))
 
 
-def _load(ckpt: PathLike) -> tuple[Any, dict[str, Any]]:
-    """The network and its record, or an ``IdentifyError`` naming what is wrong."""
+def _load(ckpt: PathLike) -> tuple[str, Any, dict[str, Any]]:
+    """The method, network and record, or an ``IdentifyError`` naming what is wrong."""
     try:
-        return load_model(ckpt)
+        return load_method(ckpt)
     except CheckpointError as err:
         raise IdentifyError(str(err)) from None
 
 
-def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[list[Any], dict[str, Any]]:
-    """One or several checkpoints (an ensemble): the networks and the first one's record.
+def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[str, list[Any], dict[str, Any]]:
+    """One or several checkpoints (an ensemble): their method, networks, the first's record.
 
     Raises:
-        IdentifyError: no checkpoint, one cannot be loaded, or they were trained on different
+        IdentifyError: no checkpoint, one cannot be loaded, several that are not all RAIST
+            networks (an ensemble averages RAIST networks), or they were trained on different
             features (an ensemble's members must all read the same features).
     """
     paths = [ckpts] if isinstance(ckpts, (str, os.PathLike)) else list(ckpts)
     if not paths:
         raise IdentifyError("no checkpoint given: pass --ckpt RUN/best.pt (once per network)")
     loaded = [_load(p) for p in paths]
-    first = loaded[0][1].get("features")
-    for path, (_, record) in zip(paths[1:], loaded[1:], strict=True):
+    methods = [m for m, _, _ in loaded]
+    if len(paths) > 1 and set(methods) != {"raist"}:
+        raise IdentifyError(
+            f"{len(paths)} checkpoints of methods {methods}: an ensemble averages RAIST "
+            "networks; identify with the other methods' checkpoints one at a time")
+    first = loaded[0][2].get("features")
+    for path, (_, _, record) in zip(paths[1:], loaded[1:], strict=True):
         if record.get("features") != first:
             raise IdentifyError(
                 f"{path} was trained on other features than {paths[0]} "
                 f"({record.get('features')} vs {first}); an ensemble needs one kind of features")
-    return [m for m, _ in loaded], loaded[0][1]
+    return methods[0], [model for _, model, _ in loaded], loaded[0][2]
+
+
+def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delta: float,
+              groups: bool) -> list[RiskPrediction]:
+    """RAIST's (ensemble) identification, or the method's own (``raist.methods``)."""
+    from raist.methods import identify
+
+    if method == "raist":
+        return identify_risk_ensemble(models, clips, delta=delta, groups=groups)
+    return identify(method, models[0], clips, RiskConfig(delta=delta, groups=groups))
 
 
 def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
@@ -137,9 +153,14 @@ def identify_dataset(
     """
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
+    from raist.methods import get_method
     from raist.risk.threshold import choose_thresholds, with_threshold
 
-    models, record = load_members(ckpt)
+    method, models, record = load_members(ckpt)
+    removals = get_method(method).removal_scores
+    if epsilon and not removals:
+        raise IdentifyError(f"--epsilon: method {method!r} does not score removals, so no "
+                            "least rise of P(Go) applies; leave --epsilon out")
     try:
         store = ClipStore(data)
         ids = store.ids(split)
@@ -157,8 +178,8 @@ def identify_dataset(
         tune = load_with_features(store, tune_ids, extractor, desc=choose_delta_on)
         if not any(c.labels is not None for c in tune):
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
-        scored = identify_risk_ensemble(models, tune, delta=0.0, groups=False)
-        epsilons = (0.0,) if delta_for != "f1" or epsilon is not None else None
+        scored = _identify(method, models, tune, delta=0.0, groups=False)
+        epsilons = (0.0,) if delta_for != "f1" or epsilon is not None or not removals else None
         chosen = (choose_thresholds(tune, scored, objective=delta_for) if epsilons is None
                   else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for))
         delta = chosen[0]
@@ -168,10 +189,10 @@ def identify_dataset(
     delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
     if epsilon:
-        preds = with_threshold(identify_risk_ensemble(models, clips, delta=0.0, groups=groups),
+        preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups),
                                delta, epsilon)
     else:
-        preds = identify_risk_ensemble(models, clips, delta=delta, groups=groups)
+        preds = _identify(method, models, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
@@ -206,7 +227,7 @@ def identify_video(
 
     if Path(out).suffix.lower() != ".mp4":
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
-    models, record = load_members(ckpt)  # before decoding, so a bad checkpoint fails at once
+    method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))
     try:
@@ -214,8 +235,8 @@ def identify_video(
                               intrinsics_file=intrinsics_file)
     except (PerceptionError, ValueError) as err:
         raise IdentifyError(str(err)) from None
-    preds = identify_risk_ensemble(models, extractor.with_features(clips), delta=delta,
-                                   groups=groups)
+    preds = _identify(method, models, extractor.with_features(clips), delta=delta,
+                      groups=groups)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta,

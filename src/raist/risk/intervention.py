@@ -17,6 +17,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -26,6 +27,9 @@ from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
+
+if TYPE_CHECKING:
+    from raist.methods.spec import StopGoNetwork
 
 #: ``RiskPrediction.method`` of the network's identifications.
 METHOD = "raist"
@@ -48,7 +52,7 @@ def _device(model: nn.Module) -> torch.device:
 
 
 def _go_probability(
-    model: nn.Module, batch: Batch, rows: Tensor, removals: Sequence[Sequence[int]]
+    model: StopGoNetwork, batch: Batch, rows: Tensor, removals: Sequence[Sequence[int]]
 ) -> Tensor:
     """P(Go) of ``batch`` rows ``rows[r]`` with the nodes ``removals[r]`` masked out.
 
@@ -242,7 +246,7 @@ def decide(
 
 
 def identify_by_removal(
-    model: nn.Module, clips: Sequence[Clip], *, method: str, delta: float = 0.5,
+    model: Any, clips: Sequence[Clip], *, method: str, delta: float = 0.5,
     batch_size: int = 64,
 ) -> list[RiskPrediction]:
     """The two-stage rule with any Stop/Go network (``raist.methods.spec.StopGoNetwork``).

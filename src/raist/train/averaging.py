@@ -23,7 +23,6 @@ from raist.data.clip import Clip
 from raist.model.layers import MaskedBatchNorm
 
 if TYPE_CHECKING:
-    from raist.model import RAIST
     from raist.train.module import ClipDataModule, RaistModule
 
 
@@ -69,7 +68,7 @@ class WeightAveraging(L.Callback):
         self.average = dict(state_dict["average"])
 
 
-def recompute_batch_norm(model: RAIST, batches: Iterable[Batch]) -> int:
+def recompute_batch_norm(model: torch.nn.Module, batches: Iterable[Batch]) -> int:
     """Set every ``MaskedBatchNorm``'s running statistics from a pass over ``batches``.
 
     The network runs in training mode without gradients, each norm with ``momentum=None``, so
@@ -122,8 +121,9 @@ def validation_scores(
     without groups.
     ``module`` only lends its losses and class weights: the weights go into a fresh copy.
     """
+    from raist.config import RiskConfig
+    from raist.methods import identify
     from raist.metrics.evaluate import evaluate_predictions
-    from raist.risk.intervention import identify_risk
     from raist.risk.threshold import mean_macc
     from raist.train.module import RaistModule
 
@@ -138,8 +138,10 @@ def validation_scores(
             total += float(losses["loss"]) * batch.size
             stop += float(losses["stop_loss"]) * batch.size
             clips_seen += batch.size
-    preds = identify_risk(scorer.model, list(clips), delta=0.0, groups=False)
-    method = evaluate_predictions(list(clips), preds, resamples=0)["methods"]["raist"]
+    preds = identify(scorer.method, scorer.model, list(clips),
+                     RiskConfig(delta=0.0, groups=False))
+    method = next(iter(evaluate_predictions(list(clips), preds,
+                                            resamples=0)["methods"].values()))
     macc = mean_macc(method)
     seen = max(clips_seen, 1)
     return {"val/loss": total / seen, "val/stop_loss": stop / seen, "val/macc": float(macc)}
@@ -161,9 +163,9 @@ def averaged_network(
     Returns:
         The state dict, and what to add to the model file's record.
     """
-    from raist.model import RAIST
+    from raist.methods import build_network
 
-    model = RAIST(module.model_config)
+    model = build_network(module.method, module.model_config)
     model.load_state_dict(averaging.average)
     model.to(device)
     batches = recompute_batch_norm(model, data.train_dataloader())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import lightning as L
 import numpy as np
@@ -13,23 +13,26 @@ from torch import Tensor
 from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from raist.config import ModelConfig, TrainConfig
+from raist.config import TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
 from raist.train.guards import check_finite_loss
 
 if TYPE_CHECKING:
-    from raist.model import RAIST
+    from raist.methods.spec import StopGoNetwork
 
 
-def class_weights(clips: Sequence[Clip], model_config: ModelConfig) -> dict[str, list[float]]:
+def class_weights(clips: Sequence[Clip], model_config: Any) -> dict[str, list[float]]:
     """Inverse-frequency class weights per task, normalised to mean 1 over present classes.
 
     Classes absent from ``clips`` get weight 1 (they never appear in the loss anyway).
+    ``model_config`` gives the numbers of goals and causes (the vocabularies' sizes for a
+    network config without them).
     """
     batch_labels = collate_labels(clips)
-    sizes = {"stop": 2, "goal": model_config.num_goals, "cause": model_config.num_causes}
+    sizes = {"stop": 2, "goal": getattr(model_config, "num_goals", len(GOALS)),
+             "cause": getattr(model_config, "num_causes", len(CAUSE_CLASSES))}
     out: dict[str, list[float]] = {}
     for task, target in batch_labels.items():
         counts = np.bincount(target, minlength=sizes[task]).astype(np.float64)
@@ -85,7 +88,8 @@ def _non_causal(clip: Clip, removals: Sequence[Sequence[int]]) -> list[int]:
     return [int(i) for i in clip.tracks.track_ids if int(i) not in causal]
 
 
-def removal_ranking_loss(model: RAIST, batch: Batch, candidates: int) -> Tensor | None:
+def removal_ranking_loss(model: StopGoNetwork, batch: Batch,
+                         candidates: int) -> Tensor | None:
     """Listwise loss that ranks a Stop clip's risk object first among its single removals.
 
     For every Stop clip of ``batch`` with a labelled risk object present, up to ``candidates``
@@ -278,18 +282,18 @@ class ValidationRiskIdentification(L.Callback):
 
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Log ``val/macc`` (percent)."""
+        from raist.config import RiskConfig
+        from raist.methods import identify
         from raist.metrics.evaluate import evaluate_predictions
-        from raist.risk.intervention import identify_risk
         from raist.risk.threshold import mean_macc
 
         if trainer.sanity_checking:
             return
-        from raist.model import RAIST
-
-        model = pl_module.model
-        assert isinstance(model, RAIST)
-        preds = identify_risk(model, self.clips, delta=0.0, groups=False)
-        method = evaluate_predictions(self.clips, preds, resamples=0)["methods"]["raist"]
+        assert isinstance(pl_module, RaistModule)
+        preds = identify(pl_module.method, pl_module.model, self.clips,
+                         RiskConfig(delta=0.0, groups=False))
+        method = next(iter(evaluate_predictions(self.clips, preds,
+                                                resamples=0)["methods"].values()))
         value = torch.tensor(mean_macc(method), dtype=torch.float32)
         pl_module.log("val/macc", value, on_epoch=True, sync_dist=True)
 
@@ -332,9 +336,11 @@ class ClipDataModule(L.LightningDataModule):
 
 
 class RaistModule(L.LightningModule):
-    """Trains ``raist.model.RAIST`` on the Stop/Go, tactical-behaviour and cause tasks.
+    """Trains the Stop/Go network of a method (``raist.methods``; RAIST by default).
 
-    Hyper-parameters are plain dicts so that checkpoints load with ``weights_only=True``.
+    RAIST learns the Stop/Go, tactical-behaviour and cause tasks; other networks the heads
+    their ``NetworkSpec.tasks`` name. Hyper-parameters are plain dicts so that checkpoints
+    load with ``weights_only=True``.
     """
 
     def __init__(
@@ -343,14 +349,20 @@ class RaistModule(L.LightningModule):
         train_config: dict[str, Any],
         class_weights: dict[str, list[float]] | None = None,
         record: dict[str, Any] | None = None,
+        method: str = "raist",
     ) -> None:
         super().__init__()
-        from raist.model import RAIST
+        from raist.methods import build_network, get_method
 
         self.save_hyperparameters()
-        self.model_config = ModelConfig(**model_config)
+        network = get_method(method).network
+        if network is None:
+            raise ValueError(f"method {method!r} has no network to train")
+        self.method = method
+        self.tasks = network.tasks
+        self.model_config = network.config(**model_config)
         self.train_config = TrainConfig(**train_config)
-        self.model = RAIST(self.model_config)
+        self.model = build_network(method, self.model_config)
         weights = class_weights or {}
         for task in ("stop", "goal", "cause"):
             w = weights.get(task) if self.train_config.class_weighting else None
@@ -376,14 +388,21 @@ class RaistModule(L.LightningModule):
         out = self.model(batch)
         cfg = self.train_config
         stop = F.cross_entropy(out.stop_logits, batch.stop, weight=self._weight("stop"))
-        goal = F.cross_entropy(out.goal_logits, batch.goal, weight=self._weight("goal"))
-        cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self._weight("cause"))
-        total = cfg.stop_weight * stop + cfg.goal_weight * goal + cfg.cause_weight * cause
+        total = cfg.stop_weight * stop
+        losses = {"stop_loss": stop}
+        if "goal" in self.tasks:
+            goal = F.cross_entropy(out.goal_logits, batch.goal, weight=self._weight("goal"))
+            total = total + cfg.goal_weight * goal
+            losses["goal_loss"] = goal
+        if "cause" in self.tasks:
+            cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self._weight("cause"))
+            total = total + cfg.cause_weight * cause
+            losses["cause_loss"] = cause
         acc = (out.stop_logits.argmax(-1) == batch.stop).float().mean()
-        losses = {"loss": total, "stop_loss": stop, "goal_loss": goal, "cause_loss": cause,
-                  "stop_acc": acc}
+        losses = {"loss": total, **losses, "stop_acc": acc}
         if ranking and cfg.removal_ranking > 0:
-            rank = removal_ranking_loss(self.model, batch, cfg.ranking_candidates)
+            rank = removal_ranking_loss(cast("StopGoNetwork", self.model), batch,
+                                        cfg.ranking_candidates)
             if rank is not None:
                 losses["ranking_loss"] = rank
                 losses["loss"] = total + cfg.removal_ranking * rank
@@ -416,11 +435,17 @@ class RaistModule(L.LightningModule):
 
 
 def module_from_configs(
-    model_config: ModelConfig,
+    model_config: Any,
     train_config: TrainConfig,
     weights: dict[str, list[float]] | None,
     record: dict[str, Any],
 ) -> RaistModule:
-    """Build the Lightning module from config dataclasses."""
+    """Build the Lightning module from config dataclasses.
+
+    ``model_config`` is a network config of ``raist.methods`` (``ModelConfig`` for RAIST);
+    its type names the method.
+    """
+    from raist.methods import method_of_config
+
     return RaistModule(dataclasses.asdict(model_config), dataclasses.asdict(train_config),
-                       weights, record)
+                       weights, record, method=method_of_config(model_config))

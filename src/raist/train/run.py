@@ -13,9 +13,10 @@ from typing import Any
 import lightning as L
 import torch
 
-from raist.config import ModelConfig, TrainConfig
+from raist.config import TrainConfig
 from raist.data.clip import Clip
 from raist.io import write_json
+from raist.methods import method_of_config
 from raist.train.averaging import WeightAveraging, averaged_network
 from raist.train.checkpoint import save_model
 from raist.train.guards import FiniteWeights
@@ -59,20 +60,21 @@ def _devices(value: str) -> Any:
 
 
 def _choose_delta(
-    weights: dict[str, torch.Tensor], config: ModelConfig, val_clips: Sequence[Clip]
+    weights: dict[str, torch.Tensor], config: Any, val_clips: Sequence[Clip]
 ) -> dict[str, float]:
     """Stop thresholds chosen on validation, for the best F1 and for the best mean mAcc.
 
     ``delta`` (best F1) is what ``raist identify`` uses by default; ``delta_macc`` is the one
-    for the paper's Table I metric.
+    for the paper's Table I metric. ``config``'s type names the method (``raist.methods``).
     """
-    from raist.model import RAIST
-    from raist.risk.intervention import identify_risk
+    from raist.config import RiskConfig
+    from raist.methods import build_network, identify, method_of_config
     from raist.risk.threshold import choose_delta
 
-    model = RAIST(config)
+    method = method_of_config(config)
+    model = build_network(method, config)
     model.load_state_dict(weights)
-    preds = identify_risk(model.eval(), val_clips, delta=0.0, groups=False)
+    preds = identify(method, model.eval(), val_clips, RiskConfig(delta=0.0, groups=False))
     delta, f1 = choose_delta(val_clips, preds, objective="f1")
     delta_macc, macc = choose_delta(val_clips, preds, objective="macc")
     return {"delta": delta, "val_f1_at_delta": f1, "delta_macc": delta_macc,
@@ -113,13 +115,16 @@ def fit(
     train_clips: Sequence[Clip],
     val_clips: Sequence[Clip],
     out_dir: str | os.PathLike[str],
-    model_config: ModelConfig,
+    model_config: Any,
     train_config: TrainConfig,
     *,
     record: dict[str, Any] | None = None,
     resume: bool = True,
 ) -> TrainResult:
-    """Train the network on clips that carry features; write the run folder.
+    """Train a method's network on clips that carry features; write the run folder.
+
+    ``model_config`` is the config of a network of ``raist.methods`` and its type names the
+    method: ``ModelConfig`` trains RAIST, ``Li2020Config`` Li et al. 2020, and so on.
 
     Run folder: ``checkpoints/`` (``last.ckpt``, ``best-*.ckpt``), ``logs/fit-K/metrics.csv``
     (one per call),
@@ -156,14 +161,15 @@ def fit(
                          f"{train_clips[0].clip_id!r} has {dim}; extract every split with the "
                          f"same backbone")
     if dim != model_config.input_dim:
-        log.info("ModelConfig.input_dim %d replaced by the features' size %d",
-                 model_config.input_dim, dim)
+        log.info("%s.input_dim %d replaced by the features' size %d",
+                 type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     L.seed_everything(train_config.seed, workers=True, verbose=False)
     record = dict(record or {})
-    record.update(n_train=len(train_clips), n_val=len(val_clips))
+    record.update(method=method_of_config(model_config), n_train=len(train_clips),
+                  n_val=len(val_clips))
     train_set: list[Clip] | CounterfactualDataset | LateEntryDataset = list(train_clips)
     labelled: list[Clip] = list(train_clips)
     if train_config.counterfactual_training:
