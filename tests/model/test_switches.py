@@ -222,3 +222,34 @@ def test_category_features_need_a_valid_category():
         model.forward_tensors(**dict(inputs, category=bad))
     with pytest.raises(ValueError, match="category"):
         model.forward_tensors(**dict(inputs, category=inputs["category"][:, :3]))
+
+
+@pytest.mark.parametrize("overrides", [{}, {"position_features": True, "motion_features": True}])
+def test_ego_feature_off_gives_the_ego_node_an_input_of_zeros(overrides):
+    from raist.data.batch import collate
+    from raist.risk import identify_risk
+    from tests.conftest import make_clip
+
+    inp = random_inputs()
+    seen = []
+    for ego_feature in (True, False):
+        model = tiny_model(seed=4, ego_feature=ego_feature, **overrides).eval()
+        handle = model.layers[0].register_forward_pre_hook(lambda m, a: seen.append(a[0]))
+        with torch.no_grad():
+            model.forward_tensors(**inp)
+        handle.remove()
+    on, off = seen
+    assert torch.count_nonzero(on[..., 0]) > 0
+    assert torch.count_nonzero(off[..., 0]) == 0  # (B, D, T): the ego node's input
+    torch.testing.assert_close(on[..., 1:], off[..., 1:])  # the agents' inputs are unchanged
+    model = tiny_model(seed=4, ego_feature=False, distance_threshold=30.0, **overrides).eval()
+    other = dict(inp, appearance=inp["appearance"].clone())
+    other["appearance"][..., 0] += 1.0
+    assert torch.equal(_logits(model, inp), _logits(model, other))  # the ego feature is unused
+    # removing track i is still masking node i
+    clip = make_clip("e", num_agents=4, seed=7)
+    (pred,) = identify_risk(model, [clip], delta=0.0, groups=False)
+    for tid, s in pred.scores.items():
+        with torch.no_grad():
+            out = model(collate([clip.without_tracks([tid])]))
+        assert abs(s - float(torch.softmax(out.stop_logits, 1)[0, 0])) < 1e-5

@@ -169,3 +169,21 @@ def test_identification_finds_the_agent_that_makes_the_model_stop():
         assert res.risk_id == clip.labels.risk_ids[0]
         assert res.scores[res.risk_id] > 0.5
     assert not any(r.fired for r in results[6:])
+
+
+def test_identify_by_removal_is_identify_risk_without_groups():
+    from raist.risk.intervention import identify_by_removal
+
+    model = _model(3, readout="last", motion_features=True)
+    clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 0, 2, 4))]
+    p_stop = sorted(p.p_stop for p in identify_risk(model, clips, delta=0.0, groups=False))
+    delta = (p_stop[1] + p_stop[2]) / 2  # two clips fire
+    plain = identify_by_removal(model, clips, method="plain", delta=delta, batch_size=3)
+    reused = identify_risk(model, clips, delta=delta, groups=False, batch_size=3)
+    for a, b in zip(plain, reused, strict=True):
+        assert a.method == "plain" and b.method == "raist"
+        assert (a.clip_id, a.fired, a.risk_id, a.risk_box) == (b.clip_id, b.fired, b.risk_id,
+                                                               b.risk_box)
+        assert a.p_stop == pytest.approx(b.p_stop, abs=1e-6)
+        assert a.scores == pytest.approx(b.scores, abs=1e-5)
+    assert sum(p.fired for p in plain) == 2
