@@ -68,6 +68,8 @@ METHOD_TITLES: dict[str, str] = {
     "raist": "RAIST (ours)",
     "raist@f1": "RAIST (ours), delta for F1",
     "supervised-tracks": "Supervised tracks (reference)",
+    "li2020": "Li et al. (2020)",
+    "attention-selector": "Object-level Attention Selector",
 }
 
 
