@@ -1,7 +1,7 @@
 """Li et al. 2020, "Who Make Drivers Stop?": the RAIST paper's strongest baseline.
 
-Li, Chan, Chen et al., "Who Make Drivers Stop? Towards Driver-centric Risk Assessment: Risk
-Object Identification via Causal Inference", IROS 2020.
+C. Li, S. H. Chan and Y.-T. Chen, "Who Make Drivers Stop? Towards Driver-centric Risk
+Assessment: Risk Object Identification via Causal Inference", IROS 2020.
 
 What it follows (the paper and its public research code):
 
@@ -42,6 +42,8 @@ Where this implementation had to choose:
 - **Which nodes are attended.** As in the reference, the nodes present at the last frame
   (the key frame of a clip) and the ego; the others get weight 0 (a score of -inf).
 - **The ego state** is the LSTM state of node 0, from the global feature, as in the reference.
+- **Frames.** The LSTM runs over all T frames of a clip (the reference: 3 frames, 10 video
+  frames apart).
 - Positions, vulnerability, the static-scene context and the classes are not read: the model
   has no positional or vulnerability edges.
 """
