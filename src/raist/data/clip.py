@@ -9,9 +9,9 @@ field                   shape / dtype         meaning
 ======================  ====================  =================================================
 ``intrinsics``          float32 [3, 3]        camera matrix K (pixels)
 ``frames``              uint8 [T, H, W, 3]    RGB frames, optional once features are cached
-``depth``               float32 [T, H, W]     depth along the optical axis, optional
+``depth``               float32 [T, H, W]     depth along the optical axis (finite), optional
 ``instance``            int32 [T, H, W]       track index + 1 per pixel (0 = background), optional
-``ego_speed``           float32 [T]           ego speed [m/s], NaN where unknown
+``ego_speed``           float32 [T]           ego speed [m/s], NaN where unknown (never inf)
 ``tracks.track_ids``    int64 [N]             stable ids within the clip (unique)
 ``tracks.category``     int64 [N]             index into ``vocab.CATEGORIES``
 ``tracks.boxes``        float32 [N, T, 4]     x1, y1, x2, y2 [px]; ignored where not present
@@ -33,32 +33,28 @@ field                   shape / dtype         meaning
 ======================  ====================  =================================================
 
 The ego is not a track: the model adds it as node 0 at the origin.
+
+Non-finite numbers are refused at this boundary: positions and boxes wherever the track is
+present, visibility, depth, features and intrinsics everywhere, ego speed where it is inf (NaN
+there means "unknown").
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import zipfile
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from raist.data.vocab import CATEGORIES, CAUSES, GOALS, STIMULI, VULNERABLE_INDICES
-from raist.io import atomic_write
-
-#: Version of the single-clip ``.npz`` layout written by ``save_clip``.
-CLIP_FORMAT_VERSION = 1
 
 
 class ClipValidationError(ValueError):
     """A clip field has the wrong shape, dtype or value; the message names field and fix."""
 
 
-def _fail(clip_id: str, name: str, expected: str, got: str, fix: str = "") -> None:
+def _fail(clip_id: str, name: str, expected: str, got: str, fix: str = "") -> NoReturn:
     msg = f"clip {clip_id!r}: field {name!r} expected {expected}, got {got}"
     if fix:
         msg += f"; {fix}"
@@ -82,11 +78,24 @@ def _check_array(
         s is not None and s != a for s, a in zip(shape, array.shape, strict=False)
     ):
         _fail(clip_id, name, f"shape {expected}", f"shape {tuple(array.shape)}")
-    kinds = {"f": "fc", "i": "iu", "b": "b", "u": "u"}[kind]
+    kinds = {"f": "f", "i": "iu", "b": "b", "u": "u"}[kind]
     if array.dtype.kind not in kinds:
-        names = {"f": "float", "i": "integer", "b": "bool", "u": "uint8"}
+        names = {"f": "real float", "i": "integer", "b": "bool", "u": "uint8"}
         _fail(clip_id, name, f"{names[kind]} dtype", f"dtype {array.dtype}")
     return array
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def _int_tuple(clip_id: str, name: str, values: Any) -> tuple[int, ...]:
+    """``values`` as a tuple of ints, or a ClipValidationError naming ``name``."""
+    if isinstance(values, np.ndarray):
+        values = values.tolist()
+    if not isinstance(values, list | tuple) or not all(_is_int(v) for v in values):
+        _fail(clip_id, name, "a tuple of integer track ids", f"{values!r:.80}")
+    return tuple(int(v) for v in values)
 
 
 @dataclass(eq=False)
@@ -219,17 +228,27 @@ class Clip:
         cid = self.clip_id
         if not isinstance(cid, str) or not cid:
             raise ClipValidationError(f"clip_id must be a non-empty string, got {cid!r}")
-        _check_array(cid, "ego_speed", self.ego_speed, (None,), "f")
+        speed = _check_array(cid, "ego_speed", self.ego_speed, (None,), "f")
         T = self.num_frames
         if T < 1:
             _fail(cid, "ego_speed", "at least one frame", "0 frames")
+        if np.isinf(speed).any():
+            _fail(cid, "ego_speed", "finite speeds [m/s] or NaN where unknown",
+                  f"inf at frames {np.flatnonzero(np.isinf(speed)).tolist()[:5]}",
+                  "write NaN where the speed is unknown")
+        if not isinstance(self.meta, dict):
+            _fail(cid, "meta", "a dict", type(self.meta).__name__)
         K = _check_array(cid, "intrinsics", self.intrinsics, (3, 3), "f")
         if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
             _fail(cid, "intrinsics", "a finite K with fx, fy > 0", f"{K.tolist()}")
         self._validate_tracks(T)
         if self.labels is not None:
+            if not isinstance(self.labels, Labels):
+                _fail(cid, "labels", "a Labels or None", type(self.labels).__name__)
             self._validate_labels(T)
         if self.features is not None:
+            if not isinstance(self.features, Features):
+                _fail(cid, "features", "a Features or None", type(self.features).__name__)
             self._validate_features(T)
         self._validate_images(T)
 
@@ -279,17 +298,26 @@ class Clip:
         stim = _check_array(cid, "labels.stimulus", lab.stimulus, (T,), "i")
         if stim.min() < 0 or stim.max() >= len(STIMULI):
             _fail(cid, "labels.stimulus", f"indices into {STIMULI}", f"{stim.tolist()}")
-        if lab.goal not in GOALS:
+        if not isinstance(lab.goal, str) or lab.goal not in GOALS:
             _fail(cid, "labels.goal", f"one of {GOALS}", repr(lab.goal))
-        if lab.cause is not None and lab.cause not in CAUSES:
+        if lab.cause is not None and (not isinstance(lab.cause, str) or lab.cause not in CAUSES):
             _fail(cid, "labels.cause", f"None or one of {CAUSES}", repr(lab.cause))
+        if not _is_int(lab.key_frame):
+            _fail(cid, "labels.key_frame", "an integer frame index", repr(lab.key_frame))
+        lab.key_frame = int(lab.key_frame)
         if lab.key_frame < 0:
             lab.key_frame += T
         if not 0 <= lab.key_frame < T:
             _fail(cid, "labels.key_frame", f"a frame index in [0, {T})", str(lab.key_frame))
         known = set(self.tracks.track_ids.tolist())
-        lab.risk_ids = tuple(int(i) for i in lab.risk_ids)
-        lab.risk_groups = tuple(tuple(int(i) for i in g) for g in lab.risk_groups)
+        lab.risk_ids = _int_tuple(cid, "labels.risk_ids", lab.risk_ids)
+        if not isinstance(lab.risk_groups, list | tuple):
+            _fail(cid, "labels.risk_groups", "a tuple of tuples of track ids",
+                  type(lab.risk_groups).__name__)
+        lab.risk_groups = tuple(_int_tuple(cid, "labels.risk_groups", g) for g in lab.risk_groups)
+        if any(not g for g in lab.risk_groups):
+            _fail(cid, "labels.risk_groups", "non-empty groups of track ids",
+                  f"{[list(g) for g in lab.risk_groups]}")
         for name, ids in (("labels.risk_ids", lab.risk_ids),) + tuple(
             ("labels.risk_groups", g) for g in lab.risk_groups
         ):
@@ -302,6 +330,8 @@ class Clip:
         assert feat is not None
         ego = _check_array(cid, "features.ego", feat.ego, (T, None), "f")
         D = ego.shape[1]
+        if D < 1:
+            _fail(cid, "features.ego", "a feature size D >= 1", f"shape {tuple(ego.shape)}")
         agent = _check_array(cid, "features.agent", feat.agent, (self.num_agents, T, D), "f")
         arrays = [("features.ego", ego), ("features.agent", agent)]
         if feat.context is not None:
@@ -326,6 +356,10 @@ class Clip:
             shape = (T, *hw) if hw is not None else (T, None, None)
             arr = _check_array(cid, name, arr, shape, kind)
             hw = hw or (arr.shape[1], arr.shape[2])
+            if name == "depth" and not np.isfinite(arr).all():
+                t = int(np.argwhere(~np.isfinite(arr))[0][0])
+                _fail(cid, "depth", "finite depth values", f"NaN/inf in frame {t}",
+                      "fill holes with a far depth (the simulator writes 1000 m for the sky)")
 
     def without_tracks(self, track_ids: list[int] | tuple[int, ...]) -> Clip:
         """The same clip built without the given tracks (features and labels follow).
@@ -350,142 +384,8 @@ class Clip:
 
 
 # --------------------------------------------------------------------------- save / load
+# (in raist.data.clipfile; imported here last, because that module builds Clip objects)
 
-
-def save_clip(
-    clip: Clip,
-    path: str | os.PathLike[str],
-    *,
-    include_images: bool = True,
-    compress: bool = True,
-) -> None:
-    """Write one clip to ``path`` (``.npz``, readable with plain ``numpy.load``) atomically.
-
-    Keys: ``intrinsics``, ``ego_speed``, ``track_ids``, ``category``, ``boxes``, ``present``,
-    ``position``, ``visibility`` (optional), ``stimulus`` (optional), ``feat_agent``, ``feat_ego``,
-    ``feat_context`` (optional), ``frames``, ``depth``, ``instance`` (optional), and ``meta``: a
-    UTF-8 JSON string with ``format_version``, ``clip_id``, the scalar labels and ``meta``.
-
-    With ``compress`` (default) members are deflated at zlib level 1 (fast; rendered frames
-    shrink about 7x), ``depth`` is stored as float16 and ``instance`` as uint16 when it fits;
-    ``load_clip`` returns them as float32 / int32 again.
-    """
-    tr = clip.tracks
-    arrays: dict[str, np.ndarray] = {
-        "intrinsics": clip.intrinsics.astype(np.float32),
-        "ego_speed": clip.ego_speed.astype(np.float32),
-        "track_ids": tr.track_ids.astype(np.int64),
-        "category": tr.category.astype(np.int64),
-        "boxes": tr.boxes.astype(np.float32),
-        "present": tr.present.astype(bool),
-        "position": tr.position.astype(np.float32),
-    }
-    if tr.visibility is not None:
-        arrays["visibility"] = tr.visibility.astype(np.float32)
-    header: dict[str, Any] = {
-        "format_version": CLIP_FORMAT_VERSION,
-        "clip_id": clip.clip_id,
-        "meta": clip.meta,
-        "labels": None,
-    }
-    if clip.labels is not None:
-        lab = clip.labels
-        arrays["stimulus"] = lab.stimulus.astype(np.int64)
-        header["labels"] = {
-            "goal": lab.goal,
-            "cause": lab.cause,
-            "risk_ids": list(lab.risk_ids),
-            "risk_groups": [list(g) for g in lab.risk_groups],
-            "key_frame": lab.key_frame,
-        }
-    if clip.features is not None:
-        arrays["feat_agent"] = clip.features.agent.astype(np.float32)
-        arrays["feat_ego"] = clip.features.ego.astype(np.float32)
-        if clip.features.context is not None:
-            arrays["feat_context"] = clip.features.context.astype(np.float32)
-    if include_images:
-        for name in ("frames", "depth", "instance"):
-            value = getattr(clip, name)
-            if value is not None:
-                arrays[name] = np.asarray(value)
-        if compress and clip.depth is not None:
-            arrays["depth"] = np.asarray(clip.depth).astype(np.float16)
-        if compress and clip.instance is not None:
-            inst = np.asarray(clip.instance)
-            if inst.size == 0 or (inst.min() >= 0 and inst.max() < 2**16):
-                arrays["instance"] = inst.astype(np.uint16)
-    arrays["meta"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
-    with atomic_write(path) as handle:
-        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-        with zipfile.ZipFile(handle, "w", compression=method, compresslevel=1) as archive:
-            for name, value in arrays.items():
-                with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.ascontiguousarray(value),
-                                              allow_pickle=False)
-
-
-def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
-    """Read a clip written by ``save_clip``.
-
-    Raises:
-        FileNotFoundError: when ``path`` does not exist.
-        ClipValidationError: when the file is not a clip file or holds invalid fields.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"clip file {p} does not exist")
-    try:
-        data = np.load(p, allow_pickle=False)
-        header = json.loads(bytes(data["meta"]).decode("utf-8"))
-    except (OSError, ValueError, KeyError) as err:
-        raise ClipValidationError(
-            f"{p} is not a raist clip file ({err}); re-create it with save_clip or raist simulate"
-        ) from err
-    if header.get("format_version") != CLIP_FORMAT_VERSION:
-        raise ClipValidationError(
-            f"{p}: clip format version {header.get('format_version')} is not supported "
-            f"(this raist reads version {CLIP_FORMAT_VERSION})"
-        )
-    files = set(data.files)
-
-    def opt(name: str) -> np.ndarray | None:
-        return data[name] if name in files else None
-
-    def image(name: str, dtype: type) -> np.ndarray | None:
-        value = opt(name) if images else None
-        return None if value is None else value.astype(dtype, copy=False)
-
-    tracks = Tracks(
-        track_ids=data["track_ids"],
-        category=data["category"],
-        boxes=data["boxes"],
-        present=data["present"],
-        position=data["position"],
-        visibility=opt("visibility"),
-    )
-    labels = None
-    if header.get("labels") is not None:
-        lab = header["labels"]
-        labels = Labels(
-            stimulus=data["stimulus"],
-            goal=lab["goal"],
-            cause=lab["cause"],
-            risk_ids=tuple(lab["risk_ids"]),
-            risk_groups=tuple(tuple(g) for g in lab["risk_groups"]),
-            key_frame=int(lab["key_frame"]),
-        )
-    features = None
-    if "feat_ego" in files:
-        features = Features(data["feat_agent"], data["feat_ego"], opt("feat_context"))
-    return Clip(
-        clip_id=header["clip_id"],
-        intrinsics=data["intrinsics"],
-        tracks=tracks,
-        ego_speed=data["ego_speed"],
-        labels=labels,
-        features=features,
-        frames=opt("frames") if images else None,
-        depth=image("depth", np.float32),
-        instance=image("instance", np.int32),
-        meta=header.get("meta") or {},
-    )
+from raist.data.clipfile import CLIP_FORMAT_VERSION as CLIP_FORMAT_VERSION  # noqa: E402
+from raist.data.clipfile import load_clip as load_clip  # noqa: E402
+from raist.data.clipfile import save_clip as save_clip  # noqa: E402

@@ -1,0 +1,279 @@
+"""One clip as one ``.npz`` file: ``save_clip`` and ``load_clip`` (also in ``raist.data.clip``).
+
+The file is a zip of ``.npy`` members, readable with plain ``numpy.load``. Writing is atomic
+(``raist.io.atomic_write``) and deterministic: the same clip gives the same bytes (members in a
+fixed order, zip timestamps fixed at 1980-01-01), so a resumed ``raist simulate`` rewrites a clip
+byte for byte. Reading checks every member and every header field before building the ``Clip``;
+a truncated or damaged file, or one of another layout, raises ``ClipValidationError`` naming the
+file and the part that is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
+
+import numpy as np
+
+from raist.io import atomic_write
+
+if TYPE_CHECKING:
+    from raist.data.clip import Clip, Labels
+
+#: Version of the single-clip ``.npz`` layout written by ``save_clip``.
+CLIP_FORMAT_VERSION = 1
+
+#: Largest finite float16 value: depth is stored as float16 only when it stays below.
+_FLOAT16_MAX = 65504.0
+
+#: Members that hold images (not read by ``load_clip(images=False)``).
+_IMAGES = ("frames", "depth", "instance")
+
+#: Members every clip file has.
+_REQUIRED = ("meta", "intrinsics", "ego_speed", "track_ids", "category", "boxes", "present",
+             "position")
+
+
+def _float32(clip_id: str, name: str, value: np.ndarray) -> np.ndarray:
+    """``value`` as float32, refusing finite values that float32 cannot hold."""
+    from raist.data.clip import ClipValidationError
+
+    out = np.asarray(value).astype(np.float32)
+    lost = np.isfinite(value) & ~np.isfinite(out)
+    if lost.any():
+        raise ClipValidationError(
+            f"clip {clip_id!r}: field {name!r} expected values within float32 range "
+            f"(|x| < 3.4e38), got {np.asarray(value)[lost].ravel()[0]!r}; rescale the values")
+    return out
+
+
+def save_clip(
+    clip: Clip,
+    path: str | os.PathLike[str],
+    *,
+    include_images: bool = True,
+    compress: bool = True,
+) -> None:
+    """Write one clip to ``path`` (``.npz``, readable with plain ``numpy.load``) atomically.
+
+    Keys: ``intrinsics``, ``ego_speed``, ``track_ids``, ``category``, ``boxes``, ``present``,
+    ``position``, ``visibility`` (optional), ``stimulus`` (optional), ``feat_agent``, ``feat_ego``,
+    ``feat_context`` (optional), ``frames``, ``depth``, ``instance`` (optional), and ``meta``: a
+    UTF-8 JSON string with ``format_version``, ``clip_id``, the scalar labels and ``meta``.
+
+    With ``compress`` (default) members are deflated at zlib level 1 (fast; rendered frames
+    shrink about 7x), ``depth`` is stored as float16 when it stays below 65504 and ``instance``
+    as uint16 when it fits; ``load_clip`` returns them as float32 / int32 again.
+
+    Raises:
+        ClipValidationError: ``meta`` is not JSON-serialisable, or a float field holds values
+            beyond float32 range. Nothing is written then.
+    """
+    from raist.data.clip import ClipValidationError
+
+    cid, tr = clip.clip_id, clip.tracks
+    arrays: dict[str, np.ndarray] = {
+        "intrinsics": _float32(cid, "intrinsics", clip.intrinsics),
+        "ego_speed": _float32(cid, "ego_speed", clip.ego_speed),
+        "track_ids": tr.track_ids.astype(np.int64),
+        "category": tr.category.astype(np.int64),
+        "boxes": _float32(cid, "tracks.boxes", tr.boxes),
+        "present": tr.present.astype(bool),
+        "position": _float32(cid, "tracks.position", tr.position),
+    }
+    if tr.visibility is not None:
+        arrays["visibility"] = _float32(cid, "tracks.visibility", tr.visibility)
+    header: dict[str, Any] = {
+        "format_version": CLIP_FORMAT_VERSION,
+        "clip_id": cid,
+        "meta": clip.meta,
+        "labels": None,
+    }
+    if clip.labels is not None:
+        lab = clip.labels
+        arrays["stimulus"] = lab.stimulus.astype(np.int64)
+        header["labels"] = {
+            "goal": lab.goal,
+            "cause": lab.cause,
+            "risk_ids": list(lab.risk_ids),
+            "risk_groups": [list(g) for g in lab.risk_groups],
+            "key_frame": lab.key_frame,
+        }
+    if clip.features is not None:
+        arrays["feat_agent"] = _float32(cid, "features.agent", clip.features.agent)
+        arrays["feat_ego"] = _float32(cid, "features.ego", clip.features.ego)
+        if clip.features.context is not None:
+            arrays["feat_context"] = _float32(cid, "features.context", clip.features.context)
+    if include_images:
+        for name in _IMAGES:
+            value = getattr(clip, name)
+            if value is not None:
+                arrays[name] = np.asarray(value)
+        if clip.depth is not None:
+            depth = np.asarray(clip.depth)
+            small = depth.size == 0 or float(np.abs(depth).max()) < _FLOAT16_MAX
+            arrays["depth"] = (depth.astype(np.float16) if compress and small
+                               else _float32(cid, "depth", depth))
+        if compress and clip.instance is not None:
+            inst = np.asarray(clip.instance)
+            if inst.size == 0 or (inst.min() >= 0 and inst.max() < 2**16):
+                arrays["instance"] = inst.astype(np.uint16)
+    try:
+        text = json.dumps(header)
+    except (TypeError, ValueError) as err:
+        raise ClipValidationError(
+            f"clip {cid!r}: field 'meta' expected JSON-serialisable values (str, numbers, "
+            f"lists, dicts), got {err}; convert numpy values with .tolist() or float()") from None
+    arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    with atomic_write(path) as handle:
+        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with zipfile.ZipFile(handle, "w", compression=method, compresslevel=1) as archive:
+            for name, value in arrays.items():
+                # a name (not a ZipInfo) gets the archive's compression and the fixed
+                # timestamp 1980-01-01 00:00, so equal clips give equal bytes
+                with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.ascontiguousarray(value),
+                                              allow_pickle=False)
+
+
+def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
+    """Every member of the ``.npz`` at ``p`` (image members only with ``images``), fully read.
+
+    Reading each member completely checks its zip CRC, so a truncated or bit-flipped file fails
+    here rather than later.
+    """
+    from raist.data.clip import ClipValidationError
+
+    with p.open("rb") as handle:
+        magic = handle.read(4)
+    if magic[:2] != b"PK":
+        raise ClipValidationError(
+            f"{p} is not a raist clip file (it starts with {magic!r}, not the zip signature "
+            "b'PK' of an .npz); re-create it with save_clip or `raist simulate`")
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ValueError("a single .npy array, not an .npz archive")
+            return {name: data[name] for name in data.files if images or name not in _IMAGES}
+    except Exception as err:  # zipfile, zlib and numpy raise many types for damaged files
+        first = str(err).splitlines()[0] if str(err) else ""
+        raise ClipValidationError(
+            f"{p} is not a raist clip file or is damaged ({type(err).__name__}: {first:.200}); "
+            "it is truncated, corrupt or of another kind: re-create it with save_clip (in a "
+            "simulated dataset: delete the file and its manifest line, then rerun `raist "
+            "simulate` with the same settings to remake it)"
+        ) from err
+
+
+def _bad(p: Path, name: str, expected: str, got: Any) -> NoReturn:
+    from raist.data.clip import ClipValidationError
+
+    raise ClipValidationError(f"{p}: field {name!r} expected {expected}, got {got!r:.120}; "
+                              "the file is damaged or was not written by save_clip")
+
+
+def _int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _header(p: Path, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The JSON header of a clip file, its fields type-checked."""
+    meta = arrays["meta"]
+    if meta.dtype != np.uint8 or meta.ndim != 1:
+        _bad(p, "meta", "a uint8 [*] array of UTF-8 JSON", f"shape {meta.shape} {meta.dtype}")
+    try:
+        header = json.loads(meta.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        _bad(p, "meta", "UTF-8 JSON", f"{type(err).__name__}: {err}")
+    if not isinstance(header, dict):
+        _bad(p, "meta", "a JSON object", type(header).__name__)
+    if header.get("format_version") != CLIP_FORMAT_VERSION:
+        from raist.data.clip import ClipValidationError
+
+        raise ClipValidationError(
+            f"{p}: clip format version {header.get('format_version')!r} is not supported "
+            f"(this raist reads version {CLIP_FORMAT_VERSION}); re-create the clip with this "
+            "raist")
+    if not isinstance(header.get("clip_id"), str):
+        _bad(p, "clip_id", "a string", header.get("clip_id"))
+    if not isinstance(header.get("meta"), dict | None):
+        _bad(p, "meta.meta", "a JSON object or null", header.get("meta"))
+    return header
+
+
+def _labels(p: Path, header: dict[str, Any], arrays: dict[str, np.ndarray]) -> Labels | None:
+    """The labels of a clip file (None without), their header fields type-checked."""
+    from raist.data.clip import Labels
+
+    lab = header.get("labels")
+    if lab is None:
+        return None
+    if not isinstance(lab, dict):
+        _bad(p, "labels", "a JSON object or null", lab)
+    for name in ("goal", "cause", "risk_ids", "risk_groups", "key_frame"):
+        if name not in lab:
+            _bad(p, f"labels.{name}", "a value (required field)", "nothing")
+    if "stimulus" not in arrays:
+        _bad(p, "stimulus", "a member beside labelled clips' header", "nothing")
+    ids, groups = lab["risk_ids"], lab["risk_groups"]
+    if not isinstance(ids, list) or not all(_int(i) for i in ids):
+        _bad(p, "labels.risk_ids", "a list of integer track ids", ids)
+    if not isinstance(groups, list) or not all(
+            isinstance(g, list) and all(_int(i) for i in g) for g in groups):
+        _bad(p, "labels.risk_groups", "a list of lists of integer track ids", groups)
+    if not _int(lab["key_frame"]):
+        _bad(p, "labels.key_frame", "an integer frame index", lab["key_frame"])
+    return Labels(stimulus=arrays["stimulus"], goal=lab["goal"], cause=lab["cause"],
+                  risk_ids=tuple(ids), risk_groups=tuple(tuple(g) for g in groups),
+                  key_frame=int(lab["key_frame"]))
+
+
+def _image(arrays: dict[str, np.ndarray], name: str) -> np.ndarray | None:
+    """An image member in the contract's dtype (float32 depth, int32 instance) where it fits."""
+    value = arrays.get(name)
+    if value is None:
+        return None
+    if name == "depth" and value.dtype.kind == "f":
+        return value.astype(np.float32, copy=False)
+    if name == "instance" and value.dtype.kind in "iu" and (
+            value.size == 0 or (int(value.min()) >= -(2**31) and int(value.max()) < 2**31)):
+        return value.astype(np.int32, copy=False)
+    return value  # left as stored: the validator names the field
+
+
+def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
+    """Read a clip written by ``save_clip`` (without frames/depth/instance unless ``images``).
+
+    Raises:
+        FileNotFoundError: when ``path`` does not exist.
+        ClipValidationError: when the file is truncated, damaged, not a clip file, of another
+            format version, or holds invalid fields (each named).
+    """
+    from raist.data.clip import Clip, Features, Tracks
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"clip file {p} does not exist")
+    arrays = _read_members(p, images)
+    missing = [name for name in _REQUIRED if name not in arrays]
+    if missing:
+        _bad(p, missing[0], "a member of every clip file", f"nothing (missing {missing})")
+    header = _header(p, arrays)
+    labels = _labels(p, header, arrays)
+    features = None
+    if "feat_ego" in arrays or "feat_agent" in arrays:
+        if "feat_ego" not in arrays or "feat_agent" not in arrays:
+            _bad(p, "feat_agent", "feat_agent and feat_ego together", sorted(arrays))
+        features = Features(arrays["feat_agent"], arrays["feat_ego"], arrays.get("feat_context"))
+    tracks = Tracks(track_ids=arrays["track_ids"], category=arrays["category"],
+                    boxes=arrays["boxes"], present=arrays["present"],
+                    position=arrays["position"], visibility=arrays.get("visibility"))
+    return Clip(clip_id=header["clip_id"], intrinsics=arrays["intrinsics"], tracks=tracks,
+                ego_speed=arrays["ego_speed"], labels=labels, features=features,
+                frames=arrays.get("frames") if images else None,
+                depth=_image(arrays, "depth") if images else None,
+                instance=_image(arrays, "instance") if images else None,
+                meta=header.get("meta") or {})
