@@ -1,9 +1,12 @@
-"""Shared fixtures: tiny hand-built clips."""
+"""Shared fixtures: tiny hand-built clips; the hypothesis profiles of the property-based tests."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from raist.data.clip import Clip, Features, Labels, Tracks
 
@@ -56,3 +59,18 @@ def make_clip(
 @pytest.fixture
 def clip() -> Clip:
     return make_clip()
+
+
+# --------------------------------------------------------------------------- hypothesis profiles
+# "ci" (default): a few hundred cases per reader, the same cases every run (derandomized), no
+# deadline (the 2-core CI machine is shared). "slow": thousands of fresh random cases per reader.
+# Select with RAIST_FUZZ=slow; the slow-marked fault tests run with `-m slow`.
+settings.register_profile(
+    "ci", max_examples=200, deadline=None, derandomize=True, database=None, print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.register_profile(
+    "slow", max_examples=4000, deadline=None, print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+settings.load_profile(os.environ.get("RAIST_FUZZ", "ci"))

@@ -131,7 +131,7 @@ def test_save_is_atomic_on_failure(tmp_path, clip):
     before = path.read_bytes()
     broken = make_clip()
     broken.meta = {"x": object()}  # not JSON-serialisable
-    with pytest.raises(ClipValidationError, match="field 'meta' expected JSON-serialisable"):
+    with pytest.raises(ClipValidationError, match="field 'meta.x' expected JSON values"):
         save_clip(broken, path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["c.npz"]

@@ -258,6 +258,8 @@ class Clip:
             _fail(cid, "tracks", "a Tracks", type(tr).__name__)
         ids = _check_array(cid, "tracks.track_ids", tr.track_ids, (None,), "i")
         N = ids.shape[0]
+        if N and ids.dtype.kind == "u" and int(ids.max()) > np.iinfo(np.int64).max:
+            _fail(cid, "tracks.track_ids", "ids that fit int64", f"{int(ids.max())}")
         if np.unique(ids).size != N:
             _fail(cid, "tracks.track_ids", "unique ids", f"duplicates in {ids.tolist()}")
         cat = _check_array(cid, "tracks.category", tr.category, (N,), "i")

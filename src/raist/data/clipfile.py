@@ -10,7 +10,9 @@ file and the part that is wrong.
 
 from __future__ import annotations
 
+import io
 import json
+import math
 import os
 import zipfile
 from pathlib import Path
@@ -48,6 +50,27 @@ def _float32(clip_id: str, name: str, value: np.ndarray) -> np.ndarray:
             f"clip {clip_id!r}: field {name!r} expected values within float32 range "
             f"(|x| < 3.4e38), got {np.asarray(value)[lost].ravel()[0]!r}; rescale the values")
     return out
+
+
+def _not_json(value: Any, where: str) -> tuple[str, str] | None:
+    """(path, what) of the first part of ``value`` that JSON does not round-trip, or None."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return None
+    if isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            bad = _not_json(item, f"{where}[{k}]")
+            if bad:
+                return bad
+        return None
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                return where, f"the key {key!r} of type {type(key).__name__}"
+            bad = _not_json(item, f"{where}.{key}")
+            if bad:
+                return bad
+        return None
+    return where, f"a {type(value).__name__}"
 
 
 def save_clip(
@@ -121,12 +144,13 @@ def save_clip(
             inst = np.asarray(clip.instance)
             if inst.size == 0 or (inst.min() >= 0 and inst.max() < 2**16):
                 arrays["instance"] = inst.astype(np.uint16)
-    try:
-        text = json.dumps(header)
-    except (TypeError, ValueError) as err:
+    bad = _not_json(clip.meta, "meta")
+    if bad:
         raise ClipValidationError(
-            f"clip {cid!r}: field 'meta' expected JSON-serialisable values (str, numbers, "
-            f"lists, dicts), got {err}; convert numpy values with .tolist() or float()") from None
+            f"clip {cid!r}: field {bad[0]!r} expected JSON values (None, bool, int, float, str, "
+            f"lists, dicts with string keys), got {bad[1]}; convert numpy values with .tolist() "
+            "or float()")
+    text = json.dumps(header)
     arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
     with atomic_write(path) as handle:
         method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
@@ -139,11 +163,27 @@ def save_clip(
                                               allow_pickle=False)
 
 
-def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
-    """Every member of the ``.npz`` at ``p`` (image members only with ``images``), fully read.
+def _read_array(raw: bytes) -> np.ndarray:
+    """The array of one ``.npy`` member, after checking that its header fits its bytes."""
+    buf = io.BytesIO(raw)
+    version = np.lib.format.read_magic(buf)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(buf)
+    else:
+        shape, _, dtype = np.lib.format.read_array_header_2_0(buf)
+    need = math.prod(shape) * dtype.itemsize
+    if need > len(raw) - buf.tell():
+        raise ValueError(f"its header declares {need} bytes of {dtype} {shape}, the member "
+                         f"holds {len(raw) - buf.tell()}")
+    buf.seek(0)
+    return np.lib.format.read_array(buf, allow_pickle=False)
 
-    Reading each member completely checks its zip CRC, so a truncated or bit-flipped file fails
-    here rather than later.
+
+def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
+    """Every ``.npy`` member of the ``.npz`` at ``p`` (image members only with ``images``).
+
+    Each member is read whole, which checks its zip CRC, so a truncated or bit-flipped file
+    fails here rather than later.
     """
     from raist.data.clip import ClipValidationError
 
@@ -153,11 +193,15 @@ def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
         raise ClipValidationError(
             f"{p} is not a raist clip file (it starts with {magic!r}, not the zip signature "
             "b'PK' of an .npz); re-create it with save_clip or `raist simulate`")
+    arrays: dict[str, np.ndarray] = {}
     try:
-        with np.load(p, allow_pickle=False) as data:
-            if not isinstance(data, np.lib.npyio.NpzFile):
-                raise ValueError("a single .npy array, not an .npz archive")
-            return {name: data[name] for name in data.files if images or name not in _IMAGES}
+        with zipfile.ZipFile(p) as archive:
+            for info in archive.infolist():
+                name = info.filename.removesuffix(".npy")
+                if name == info.filename:
+                    raise ValueError(f"member {info.filename!r} is not an .npy array")
+                if images or name not in _IMAGES:
+                    arrays[name] = _read_array(archive.read(info))
     except Exception as err:  # zipfile, zlib and numpy raise many types for damaged files
         first = str(err).splitlines()[0] if str(err) else ""
         raise ClipValidationError(
@@ -166,6 +210,7 @@ def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
             "simulated dataset: delete the file and its manifest line, then rerun `raist "
             "simulate` with the same settings to remake it)"
         ) from err
+    return arrays
 
 
 def _bad(p: Path, name: str, expected: str, got: Any) -> NoReturn:
