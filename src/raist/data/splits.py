@@ -8,6 +8,15 @@ from typing import Any
 import numpy as np
 
 
+def _check_entries(entries: Sequence[dict[str, Any]]) -> None:
+    for n, e in enumerate(entries):
+        for name in ("clip_id", "family", "network"):
+            if not isinstance(e, dict) or not isinstance(e.get(name), str):
+                got = e.get(name) if isinstance(e, dict) else e
+                raise ValueError(f"manifest row {n}: field {name!r} expected a string, got "
+                                 f"{got!r:.80}; rows written by raist simulate have it")
+
+
 def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[str] = (),
                 val_fraction: float = 0.15, seed: int = 0,
                 roles: Mapping[str, str] | None = None) -> dict[str, list[str]]:
@@ -33,8 +42,10 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
         ``{"train": [...], "val": [...], "test": [...]}``.
 
     Raises:
-        ValueError: a bad ``val_fraction``, or a clip whose network has no role.
+        ValueError: a bad ``val_fraction``, a row without a string ``clip_id``, ``family`` or
+            ``network``, or a clip whose network has no role.
     """
+    _check_entries(entries)
     if roles is not None:
         by_role: dict[str, list[str]] = {"train": [], "val": [], "test": []}
         for e in entries:

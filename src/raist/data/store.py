@@ -36,23 +36,74 @@ def all_manifests(root: str | Path) -> list[Path]:
     return main + sorted(root.glob("manifest.shard-*-of-*.jsonl"))
 
 
+def _row_error(row: Any) -> tuple[str, str, Any] | None:
+    """(field, expected, got) of the first bad field of a manifest row, or None."""
+    if not isinstance(row, dict):
+        return "row", "a JSON object", row
+    cid, path, index = row.get("clip_id"), row.get("path"), row.get("index", 0)
+    if not isinstance(cid, str) or not cid:
+        return "clip_id", "a non-empty string", cid
+    if (not isinstance(path, str) or not path or "\0" in path or Path(path).is_absolute()
+            or ".." in Path(path).parts):
+        return "path", "a relative path inside the dataset folder, e.g. clips/<id>.npz", path
+    if not isinstance(index, int) or isinstance(index, bool) or index < 0:
+        return "index", "an integer >= 0 (the clip's index in its run)", index
+    return None
+
+
 def read_manifest(path: str | Path) -> list[dict[str, Any]]:
-    """Rows of one manifest file; a torn last line (from a killed run) is skipped."""
+    """Rows of one manifest file; a torn last line (from a killed run) is skipped.
+
+    Every row is a JSON object with ``clip_id`` (non-empty string), ``path`` (relative to the
+    dataset folder) and optionally ``index`` (integer >= 0); other fields are kept.
+
+    Raises:
+        ValueError: naming the file, the line and the field of a damaged line before the last.
+    """
     p = Path(path)
     if not p.is_file():
         return []
     rows = []
-    lines = p.read_text(encoding="utf-8").split("\n")
-    for n, line in enumerate(lines):
-        if not line.strip():
+    lines = p.read_bytes().split(b"\n")
+    for n, raw in enumerate(lines):
+        if not raw.strip():
             continue
         try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            if n == len(lines) - 1:  # torn last line
+            row = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+            if n == len(lines) - 1:  # torn last line (no newline yet)
                 break
-            raise ValueError(f"{p}: line {n + 1} is not JSON; the manifest is damaged") from None
+            raise ValueError(
+                f"{p}: line {n + 1} is not JSON ({type(err).__name__}); the manifest is "
+                "damaged: delete that line (its clip is remade by rerunning `raist simulate` "
+                "with the same settings) or restore the file") from None
+        bad = _row_error(row)
+        if bad is not None:
+            field, expected, got = bad
+            raise ValueError(f"{p}: line {n + 1}: field {field!r} expected {expected}, got "
+                             f"{got!r:.80}; fix or delete that line")
+        rows.append(row)
     return rows
+
+
+def _read_json(path: Path, what: str) -> Any:
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise ValueError(f"{path} is not valid JSON ({type(err).__name__}: {err}); {what}"
+                         ) from None
+
+
+def _check_splits(path: Path, splits: Any) -> dict[str, list[str]]:
+    """``splits.json`` as ``{split: [clip ids]}``, or a ValueError naming the bad split."""
+    if not isinstance(splits, dict):
+        raise ValueError(f"{path}: expected a JSON object {{split: [clip ids]}}, got "
+                         f"{type(splits).__name__}")
+    for name, ids in splits.items():
+        if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+            raise ValueError(f"{path}: split {name!r} expected a list of clip id strings, got "
+                             f"{ids!r:.80}; fix the file or delete it to use no splits")
+    return splits
 
 
 class ClipStore:
@@ -72,7 +123,11 @@ class ClipStore:
         if not info.is_file():
             raise ValueError(f"{self.root} is not a raist dataset (no dataset.json); "
                              "point to a folder written by `raist simulate`")
-        self.info: dict[str, Any] = json.loads(info.read_text(encoding="utf-8"))
+        self.info: dict[str, Any] = _read_json(
+            info, "restore it or rerun `raist simulate` with the same settings")
+        if not isinstance(self.info, dict):
+            raise ValueError(f"{info}: expected a JSON object, got {type(self.info).__name__}; "
+                             "point to a folder written by `raist simulate`")
         version = self.info.get("format_version")
         if version not in READABLE_FORMAT_VERSIONS:
             raise ValueError(f"{info}: dataset format version {version} is not supported "
@@ -86,7 +141,8 @@ class ClipStore:
         self._by_id = {r["clip_id"]: r for r in self._rows}
         splits = self.root / "splits.json"
         self.splits: dict[str, list[str]] = (
-            json.loads(splits.read_text(encoding="utf-8")) if splits.is_file() else {})
+            _check_splits(splits, _read_json(splits, "fix it or delete it to use no splits"))
+            if splits.is_file() else {})
 
     def ids(self, split: str | None = None) -> list[str]:
         """Clip ids in manifest order, all or of one split ("train", "val", "test")."""
