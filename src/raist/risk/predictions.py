@@ -107,15 +107,16 @@ class RiskPrediction:
         if not isinstance(fired, bool):
             raise fail("fired", "true or false", fired)
         p_stop = obj.get("p_stop")
-        if p_stop is not None and (not _is_number(p_stop) or not 0.0 <= p_stop <= 1.0):
+        if p_stop is not None and (not _is_finite(p_stop) or not 0.0 <= p_stop <= 1.0):
             raise fail("p_stop", "null or a number in [0, 1]", p_stop)
         scores_obj = obj.get("scores") or {}
         if not isinstance(scores_obj, dict):
             raise fail("scores", "an object {track_id: score}", scores_obj)
         scores: dict[int, float] = {}
         for key, value in scores_obj.items():
-            if not _is_int_string(key) or not _is_number(value) or not math.isfinite(value):
-                raise fail("scores", "integer-string keys and finite numbers", {key: value})
+            if not _is_int_string(key) or not _is_finite(value):
+                raise fail("scores", "integer-string keys (e.g. \"12\") and finite numbers",
+                           {key: value})
             scores[int(key)] = float(value)
         risk_id = obj.get("risk_id")
         if risk_id is not None and not _is_int(risk_id):
@@ -124,7 +125,7 @@ class RiskPrediction:
         risk_box: tuple[float, float, float, float] | None = None
         if box is not None:
             if (not isinstance(box, list) or len(box) != 4
-                    or not all(_is_number(v) and math.isfinite(v) for v in box)
+                    or not all(_is_finite(v) for v in box)
                     or box[2] < box[0] or box[3] < box[1]):
                 raise fail("risk_box", "null or [x1, y1, x2, y2] with x2 >= x1, y2 >= y1", box)
             risk_box = (float(box[0]), float(box[1]), float(box[2]), float(box[3]))
@@ -135,8 +136,8 @@ class RiskPrediction:
         for g in groups_obj:
             if (not isinstance(g, dict) or not isinstance(g.get("track_ids"), list)
                     or not all(_is_int(i) for i in g["track_ids"])
-                    or not _is_number(g.get("score"))):
-                raise fail("groups", "items {'track_ids': [int], 'score': float}", g)
+                    or not _is_finite(g.get("score"))):
+                raise fail("groups", "items {'track_ids': [int], 'score': finite float}", g)
             groups.append(RiskGroup(tuple(int(i) for i in g["track_ids"]), float(g["score"])))
         key_frame = obj.get("key_frame", -1)
         if not _is_int(key_frame):
@@ -155,8 +156,14 @@ class RiskPrediction:
         )
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
+def _is_finite(v: Any) -> bool:
+    """A JSON number (not a bool) that is finite as a float (huge integers are not)."""
+    if not isinstance(v, int | float) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def _is_int(v: Any) -> bool:
@@ -164,13 +171,17 @@ def _is_int(v: Any) -> bool:
 
 
 def _is_int_string(s: Any) -> bool:
-    if not isinstance(s, str):
+    """A track id written as ``str(int)``: one spelling per id, so keys cannot collide."""
+    if not isinstance(s, str) or not 0 < len(s) <= 30:
         return False
     try:
-        int(s)
+        return str(int(s)) == s
     except ValueError:
         return False
-    return True
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number; write finite numbers or null")
 
 
 def write_predictions(path: str | os.PathLike[str], records: Iterable[RiskPrediction]) -> int:
@@ -200,17 +211,22 @@ def read_predictions(path: str | os.PathLike[str]) -> list[RiskPrediction]:
         raise FileNotFoundError(f"prediction file {p} does not exist")
     records: list[RiskPrediction] = []
     seen: dict[tuple[str, str], int] = {}
-    with p.open("r", encoding="utf-8") as handle:
-        for lineno, line in enumerate(handle, start=1):
-            if not line.strip():
+    with p.open("rb") as handle:
+        for lineno, raw in enumerate(handle, start=1):
+            if not raw.strip():
                 continue
             where = f"{p}:{lineno}"
             try:
-                obj = json.loads(line)
+                obj = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
             except json.JSONDecodeError as err:
                 raise PredictionFormatError(
                     f"{where}: not valid JSON ({err.msg} at column {err.colno}); each line must "
                     "be one JSON object"
+                ) from None
+            except (UnicodeDecodeError, RecursionError, ValueError) as err:
+                raise PredictionFormatError(
+                    f"{where}: not valid JSON ({type(err).__name__}: {str(err):.80}); each line "
+                    "must be one UTF-8 JSON object"
                 ) from None
             record = RiskPrediction.from_dict(obj, where)
             key = (record.clip_id, record.method)
