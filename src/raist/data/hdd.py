@@ -24,11 +24,13 @@ whitespace- or comma-separated, the box normalised to [0, 1] by the image width 
 from __future__ import annotations
 
 import csv
+import math
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -141,12 +143,12 @@ def read_eaf(path: str | Path) -> dict[str, list[Annotation]]:
         raise HDDFormatError(f"ELAN file {p} does not exist")
     try:
         root = ET.parse(p).getroot()
-    except ET.ParseError as err:
+    except (ET.ParseError, ValueError, LookupError) as err:  # LookupError: unknown encoding
         raise HDDFormatError(f"ELAN file {p} is not valid XML: {err}") from err
     origin = 0.0
     media = root.find("HEADER/MEDIA_DESCRIPTOR")
     if media is not None and media.get("TIME_ORIGIN"):
-        origin = float(media.get("TIME_ORIGIN", "0")) / 1000.0
+        origin = _number(media.get("TIME_ORIGIN", "0"), float, f"{p}: TIME_ORIGIN") / 1000.0
     slots = {s.get("TIME_SLOT_ID"): s.get("TIME_VALUE") for s in root.iter("TIME_SLOT")}
     tiers: dict[str, list[Annotation]] = {}
     for tier in root.iter("TIER"):
@@ -154,15 +156,44 @@ def read_eaf(path: str | Path) -> dict[str, list[Annotation]]:
         items = []
         for ann in tier.iter("ALIGNABLE_ANNOTATION"):
             a, b = ann.get("TIME_SLOT_REF1"), ann.get("TIME_SLOT_REF2")
-            if slots.get(a) is None or slots.get(b) is None:
+            va, vb = slots.get(a), slots.get(b)
+            if va is None or vb is None:
                 raise HDDFormatError(f"{p}: tier {tid!r} annotation {ann.get('ANNOTATION_ID')} "
                                      f"refers to time slots {a}, {b} without a TIME_VALUE")
+            where = f"{p}: tier {tid!r} annotation {ann.get('ANNOTATION_ID')} TIME_VALUE"
             value = (ann.findtext("ANNOTATION_VALUE") or "").strip()
-            items.append(Annotation(int(slots[a]) / 1000.0 + origin,  # type: ignore[arg-type]
-                                    int(slots[b]) / 1000.0 + origin,  # type: ignore[arg-type]
-                                    value))
+            items.append(Annotation(_number(va, int, where) / 1000.0 + origin,
+                                    _number(vb, int, where) / 1000.0 + origin, value))
         tiers[tid] = sorted(items, key=lambda x: x.start)
     return tiers
+
+
+def _number(text: str, kind: type[int] | type[float], where: str) -> float:
+    """``text`` as a finite int or float [ms], or an HDDFormatError naming ``where``."""
+    try:
+        value = float(kind(text.strip()))
+    except (ValueError, OverflowError):
+        value = math.nan
+    if not math.isfinite(value):
+        name = "an integer" if kind is int else "a finite number"
+        raise HDDFormatError(f"{where}: expected {name} of milliseconds, got {text!r:.40}")
+    return value
+
+
+def _csv_rows(p: Path, what: str, **kwargs: Any) -> list[dict[str, Any]]:
+    """Rows of a UTF-8 csv file with a header, or an HDDFormatError naming the file."""
+    try:
+        with p.open(newline="", encoding="utf-8") as handle:
+            return list(csv.DictReader(handle, **kwargs))
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise HDDFormatError(f"{what} {p} is not a UTF-8 csv file ({err})") from err
+
+
+def _text_lines(p: Path, what: str) -> list[str]:
+    try:
+        return p.read_bytes().decode("utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        raise HDDFormatError(f"{what} {p} is not UTF-8 text ({err})") from err
 
 
 def _tier(tiers: Mapping[str, list[Annotation]], key: str, path: str) -> list[Annotation]:
@@ -220,15 +251,17 @@ def read_timestamps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     p = Path(path)
     if not p.is_file():
         raise HDDFormatError(f"frame timestamps file {p} does not exist")
-    with p.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
+    rows = _csv_rows(p, "frame timestamps file")
     try:
         frames = np.array([int(r["frame"]) for r in rows], np.int64)
         times = np.array([float(r["timestamp"]) for r in rows], np.float64)
-    except (KeyError, ValueError, TypeError) as err:
+    except (KeyError, ValueError, TypeError, OverflowError) as err:
         raise HDDFormatError(f"{p}: expected a header 'frame,timestamp' and numbers ({err})"
                              ) from err
-    if frames.size == 0 or np.any(np.diff(times) <= 0):
+    if not np.isfinite(times).all() or np.any(frames < 0):
+        raise HDDFormatError(f"{p}: column 'timestamp' expected finite unix times [s] and "
+                             "column 'frame' frame numbers >= 0")
+    if frames.size == 0 or not np.all(np.diff(times) > 0):
         raise HDDFormatError(f"{p}: expected at least one row and increasing timestamps")
     return frames, times
 
@@ -239,18 +272,25 @@ def read_can(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT
     p = Path(path)
     if not p.is_file():
         raise HDDFormatError(f"CAN file {p} does not exist")
-    with p.open(newline="") as handle:
-        rows = list(csv.DictReader(handle, skipinitialspace=True))
+    rows = _csv_rows(p, "CAN file", skipinitialspace=True)
     try:
         t = np.array([float(r[layout.time_column]) for r in rows], np.float64)
         v = np.array([float(r[layout.speed_column]) for r in rows], np.float64)
-    except (KeyError, ValueError, TypeError) as err:
+    except (KeyError, ValueError, TypeError, OverflowError) as err:
         raise HDDFormatError(f"{p}: expected columns {layout.time_column!r} and "
                              f"{layout.speed_column!r} with numbers ({err})") from err
+    if t.size == 0:
+        raise HDDFormatError(f"{p}: expected at least one row of CAN data")
+    for name, values in ((layout.time_column, t), (layout.speed_column, v)):
+        if not np.isfinite(values).all():
+            row = int(np.flatnonzero(~np.isfinite(values))[0]) + 2
+            raise HDDFormatError(f"{p}:{row}: column {name!r} expected a finite number, got "
+                                 f"{values[row - 2]}; drop that row")
     if layout.speed_unit == "km/h":
         v = v / 3.6
     elif layout.speed_unit != "m/s":
-        raise HDDFormatError(f"speed unit must be 'km/h' or 'm/s', got {layout.speed_unit!r}")
+        raise HDDFormatError(f"{p}: HDDLayout.speed_unit must be 'km/h' or 'm/s', got "
+                             f"{layout.speed_unit!r}")
     order = np.argsort(t, kind="stable")
     return t[order], v[order]
 
@@ -328,7 +368,7 @@ def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
         p = Path(root) / layout.splits_dir / f"{name}.txt"
         if not p.is_file():
             raise HDDFormatError(f"split file {p} does not exist; one session id per line")
-        ids = [line.strip() for line in p.read_text().splitlines() if line.strip()]
+        ids = [line.strip() for line in _text_lines(p, "split file") if line.strip()]
         if strict and len(ids) != count:
             raise HDDFormatError(f"{p}: expected {count} sessions (the {layout.num_train}/"
                                  f"{layout.num_test} split), got {len(ids)}")
@@ -373,7 +413,7 @@ def read_risk_list(path: str | Path, cause: str | None = None,
     if name is None or name not in CAUSES:
         raise HDDFormatError(f"{p}: cause {p.stem!r} is not one of {CAUSES}")
     out = []
-    for n, line in enumerate(p.read_text().splitlines(), start=1):
+    for n, line in enumerate(_text_lines(p, "risk-object list"), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         parts = [x for x in re.split(r"[\s,]+", line.strip()) if x]
@@ -384,6 +424,8 @@ def read_risk_list(path: str | Path, cause: str | None = None,
             frame = int(parts[2])
             if not all(0.0 <= b <= 1.0 for b in box):
                 raise ValueError("box values outside [0, 1]")
+            if frame < 0:
+                raise ValueError("a negative frame_id")
         except ValueError as err:
             raise HDDFormatError(f"{p}:{n}: expected 'session clip_folder frame_id cx cy w h' "
                                  f"with a normalised box, got {line.strip()!r} ({err})") from err
