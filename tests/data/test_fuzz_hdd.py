@@ -1,4 +1,5 @@
-"""Property-based tests of the HDD readers: ELAN ``.eaf``, CAN and timestamp csv, risk lists, splits.
+"""Property-based tests of the HDD readers: ELAN ``.eaf``, CAN and timestamp csv, risk lists,
+splits.
 
 Each reader returns what the file says (checked against the values the file was written from) or
 raises ``HDDFormatError`` naming the file.
