@@ -7,6 +7,7 @@ must refuse them with ``CheckpointError`` naming the file, or load exactly what 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import tempfile
 from pathlib import Path
@@ -100,11 +101,11 @@ def test_odd_payloads_are_refused_by_name_or_load_exactly(
             cfg = payload.get("model_config")
         else:
             payload.pop(data.draw(st.sampled_from(sorted(payload))))
-    try:  # a digest that matches, so that the checks behind it are reached
+    # a digest that matches, so that the checks behind it are reached (fields too odd to
+    # digest leave the file without one)
+    with contextlib.suppress(Exception):
         payload["digest"] = checkpoint_digest(payload["model_config"], payload["state_dict"],
                                               payload["record"])
-    except Exception:  # noqa: BLE001 - fields too odd to digest: the file has none
-        pass
     path = _DIR / "odd.pt"
     torch.save(payload, path)
     got = outcome(lambda: load_model(path), CheckpointError, str(path))
