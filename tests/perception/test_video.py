@@ -85,6 +85,25 @@ def test_truncated_file_is_error_or_shorter(tmp_path: Path) -> None:
         read_video(p, progress=False)
 
 
+def test_every_cut_of_an_mp4_is_refused_or_decodes_a_prefix(tmp_path: Path) -> None:
+    good = _ramp_video(tmp_path / "ramp.mp4", 10, 40)
+    raw, full = good.read_bytes(), read_video(good, progress=False)
+    cut = tmp_path / "cut.mp4"
+    outcomes = {"refused": 0, "prefix": 0}
+    for k in range(0, len(raw), max(1, len(raw) // 150)):
+        cut.write_bytes(raw[:k])
+        try:
+            video = read_video(cut, progress=False)
+        except VideoError as err:
+            assert str(cut) in str(err)
+            outcomes["refused"] += 1
+            continue
+        assert video.num_frames <= full.num_frames
+        np.testing.assert_array_equal(video.frames, full.frames[: video.num_frames])
+        outcomes["prefix"] += 1
+    assert outcomes["refused"] > 100 and sum(outcomes.values()) > 140
+
+
 def test_container_without_frames(tmp_path: Path) -> None:
     p = tmp_path / "noframes.mkv"
     with av.open(str(p), "w") as out:

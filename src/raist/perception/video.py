@@ -81,6 +81,10 @@ def _open(path: Path) -> av.container.InputContainer:
     if not container.streams.video:
         container.close()
         raise VideoError(f"video file {path} has no video stream")
+    if container.streams.video[0].codec_context is None:  # e.g. an mp4 cut inside its header
+        container.close()
+        raise VideoError(f"video file {path} is truncated or damaged: its video stream has no "
+                         "codec settings; re-export or re-download it")
     return container
 
 
