@@ -83,7 +83,8 @@ def _rows(n: int) -> list[dict[str, object]]:
 def _folder(root: Path, n: int) -> dict[str, bytes]:
     """A finished dataset folder of ``n`` clips; returns the bytes of its clips."""
     for row in _rows(n):
-        save_clip(dataclasses.replace(_clip(), clip_id=str(row["clip_id"])), root / str(row["path"]))
+        clip = dataclasses.replace(_clip(), clip_id=str(row["clip_id"]))
+        save_clip(clip, root / str(row["path"]))
     (root / "manifest.jsonl").write_text("".join(json.dumps(r, sort_keys=True) + "\n"
                                                  for r in _rows(n)))
     return {p.name: p.read_bytes() for p in (root / "clips").iterdir()}
