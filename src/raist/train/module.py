@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
 import lightning as L
@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor
 from torch.nn import functional as F
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from raist.config import TrainConfig
 from raist.data.batch import Batch, collate
@@ -311,6 +311,33 @@ class ClipDataset(Dataset[Clip]):
         return self.clips[index]
 
 
+class EpochShuffle(Sampler[int]):
+    """A permutation of the training set drawn from ``(seed, epoch)``.
+
+    Lightning calls ``set_epoch`` before every epoch, so a run resumed from a checkpoint shuffles
+    its later epochs exactly as the uninterrupted run does (a generator seeded once would restart
+    from the first epoch's order).
+    """
+
+    def __init__(self, size: int, seed: int) -> None:
+        self.size, self.seed, self.epoch = size, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw the order of ``epoch``."""
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __iter__(self) -> Iterator[int]:
+        gen = torch.Generator().manual_seed(_epoch_seed(self.seed, self.epoch, 0))
+        return iter(torch.randperm(self.size, generator=gen).tolist())
+
+
+def _epoch_seed(seed: int, epoch: int, stream: int) -> int:
+    return int(np.random.SeedSequence((seed, epoch, stream)).generate_state(1)[0])
+
+
 class ClipDataModule(L.LightningDataModule):
     """Train and validation loaders that collate clips into padded batches."""
 
@@ -324,9 +351,11 @@ class ClipDataModule(L.LightningDataModule):
         self.config = config
 
     def train_dataloader(self) -> DataLoader[Clip]:
-        """Shuffled, seeded."""
+        """Shuffled by ``EpochShuffle`` (seeded per epoch)."""
+        sampler = EpochShuffle(len(self.train_set), self.config.seed)  # type: ignore[arg-type]
+        # a generator of its own: starting an iterator then never draws from torch's global one
         gen = torch.Generator().manual_seed(self.config.seed)
-        return DataLoader(self.train_set, batch_size=self.config.batch_size, shuffle=True,
+        return DataLoader(self.train_set, batch_size=self.config.batch_size, sampler=sampler,
                           collate_fn=collate, num_workers=self.config.num_workers, generator=gen)
 
     def val_dataloader(self) -> DataLoader[Clip]:
@@ -372,6 +401,14 @@ class RaistModule(L.LightningModule):
     def forward(self, batch: Batch) -> Any:
         """The plain network's output."""
         return self.model(batch)
+
+    def on_train_epoch_start(self) -> None:
+        """Seed torch's global generator (dropout, removal-ranking draws) from (seed, epoch).
+
+        So every epoch is a function of the weights and optimiser state it starts from, and a
+        run resumed from a checkpoint repeats the uninterrupted run bit for bit (on one thread).
+        """
+        torch.manual_seed(_epoch_seed(self.train_config.seed, self.current_epoch, 1))
 
     def _weight(self, task: str) -> Tensor | None:
         weight = getattr(self, f"{task}_class_weight")

@@ -18,7 +18,7 @@ from raist.data.clip import Clip
 from raist.io import write_json
 from raist.methods import method_of_config
 from raist.train.averaging import WeightAveraging, averaged_network
-from raist.train.checkpoint import save_model
+from raist.train.checkpoint import atomic_checkpoint_io, save_model
 from raist.train.guards import FiniteWeights
 from raist.train.module import (
     ClipDataModule,
@@ -223,6 +223,7 @@ def fit(
         log_every_n_steps=1,
         deterministic=False,
         num_sanity_val_steps=0,
+        plugins=[atomic_checkpoint_io()],
     )
     last = ckpt_dir / "last.ckpt"
     start = time.perf_counter()

@@ -1,0 +1,75 @@
+"""A resumed training run equals the uninterrupted one bit for bit (one thread).
+
+The SIGKILL version, with kills at random moments of a ``raist train`` process, is
+``benchmarks/fault_train_kill.py`` (slow-marked test below).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from raist.train.module import EpochShuffle
+from raist.train.run import fit
+from tests.train.test_train import FAST, TINY, _clips
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _last(run: Path) -> dict[str, object]:
+    return torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+
+
+def test_epoch_shuffle_is_a_function_of_seed_and_epoch() -> None:
+    a, b = EpochShuffle(10, seed=3), EpochShuffle(10, seed=3)
+    first = list(a)
+    assert sorted(first) == list(range(10)) and list(a) == first  # a permutation, repeatable
+    a.set_epoch(1)
+    assert list(a) != first
+    b.set_epoch(1)
+    assert list(b) == list(a)  # a fresh sampler (a resumed run) draws the same order
+
+
+def test_resumed_fit_gives_the_uninterrupted_weights_bit_for_bit(tmp_path: Path) -> None:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        clips = _clips(12)
+        model = dataclasses.replace(TINY, dropout=0.3)
+        train = dataclasses.replace(FAST, epochs=3, counterfactual_training=True,
+                                    late_entry=0.5, removal_ranking=0.5, ranking_candidates=2)
+        fit(clips[:8], clips[8:], tmp_path / "whole", model, train)
+        fit(clips[:8], clips[8:], tmp_path / "parts", model, dataclasses.replace(train, epochs=1))
+        fit(clips[:8], clips[8:], tmp_path / "parts", model, train)  # resumes at epoch 1
+    finally:
+        torch.set_num_threads(threads)
+    whole, parts = _last(tmp_path / "whole"), _last(tmp_path / "parts")
+    assert whole["epoch"] == parts["epoch"] == 2
+    for key, value in whole["state_dict"].items():  # type: ignore[attr-defined]
+        assert torch.equal(value, parts["state_dict"][key]), key  # type: ignore[index]
+    opt_w = whole["optimizer_states"][0]["state"]  # type: ignore[index]
+    opt_p = parts["optimizer_states"][0]["state"]  # type: ignore[index]
+    for key in opt_w:
+        for name in opt_w[key]:
+            assert torch.equal(opt_w[key][name], opt_p[key][name]), (key, name)
+
+
+@pytest.mark.slow
+def test_raist_train_killed_at_random_moments_resumes_to_the_same_weights(
+        tmp_path: Path) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "fault_train_kill.py"), "--kills", "2",
+           "--epochs", "4", "--kill-seed", "1", "--out", str(tmp_path)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=False)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    report = json.loads(res.stdout)
+    assert report["kills_that_interrupted_a_run"] >= 1
+    assert not report["best_pt_weights_different"] and not report["last_ckpt_weights_different"]
+    assert report["best_pt_record_equal"] and report["best_pt_settings_equal"]
