@@ -75,6 +75,8 @@ def test_killed_run_resumes_without_duplicates_or_loss(tmp_path: Path) -> None:
                  "--family", "grid_small", "--no-render"]) == 0
     assert manifest.read_bytes() == (fresh / "manifest.jsonl").read_bytes()
     assert len(list((run / "clips").glob("*.npz"))) == 8
+    for name in ["splits.json", "dataset.json"] + [f"clips/s3-{i:06d}.npz" for i in range(8)]:
+        assert (run / name).read_bytes() == (fresh / name).read_bytes(), name
     store = ClipStore(run)  # leftover temporary files of the kill are not clips
     assert len(store) == 8 and len(set(store.ids())) == 8
 
