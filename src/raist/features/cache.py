@@ -18,6 +18,9 @@ import dataclasses
 import hashlib
 import os
 import re
+import warnings
+import zipfile
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -79,6 +82,21 @@ def _safe_name(clip_id: str) -> str:
     if name != clip_id:
         name += "-" + hashlib.sha1(clip_id.encode()).hexdigest()[:8]
     return name
+
+
+def _bad_entry(clip: Clip, feats: Features) -> str | None:
+    """What is wrong with a cached entry for ``clip`` (shape, dtype, NaN/inf), or None."""
+    T, N = clip.num_frames, clip.num_agents
+    D = feats.ego.shape[-1] if feats.ego.ndim == 2 else -1
+    for name, arr, shape in (("ego", feats.ego, (T, D)), ("agent", feats.agent, (N, T, D)),
+                             ("context", feats.context, (T, D))):
+        if arr is None:
+            continue
+        if arr.dtype.kind != "f" or arr.shape != shape or D < 1:
+            return f"{name!r} expected float {shape}, got {arr.dtype} {arr.shape}"
+        if not np.isfinite(arr).all():
+            return f"{name!r} holds NaN/inf"
+    return None
 
 
 class FeatureExtractor:
@@ -155,9 +173,14 @@ class FeatureExtractor:
                     return None
                 context = data["context"] if "context" in data.files else None
                 feats = Features(data["agent"], data["ego"], context)
-        except (OSError, ValueError, KeyError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
             return None  # unreadable entry: recompute and overwrite
         if (context is None) != (self.context_encoder is None):
+            return None
+        bad = _bad_entry(clip, feats)
+        if bad is not None:
+            warnings.warn(f"{path}: cached field {bad}; the entry is recomputed and overwritten",
+                          stacklevel=2)
             return None
         return feats
 

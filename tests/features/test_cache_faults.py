@@ -1,0 +1,42 @@
+"""Damaged feature-cache entries (NaN/inf, wrong shape, truncated) are recomputed, never used."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.features.helpers import random_clip
+from tests.features.test_cache import Counter, _extractor
+
+
+@pytest.mark.parametrize("damage", ["nan", "inf", "shape", "truncate"])
+def test_a_damaged_cache_entry_is_recomputed_and_overwritten(tmp_path: Path,
+                                                             damage: str) -> None:
+    ex = _extractor(tmp_path)
+    clip = random_clip("c", T=4)
+    good = ex.features(clip)
+    path = ex.cache_path(clip)
+    assert path is not None and path.is_file()
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    if damage == "truncate":
+        path.write_bytes(path.read_bytes()[:100])
+    else:
+        if damage == "shape":
+            arrays["agent"] = arrays["agent"][:, :2]
+        else:
+            arrays["agent"] = arrays["agent"].copy()
+            arrays["agent"][0, 1, 2] = np.nan if damage == "nan" else np.inf
+        np.savez(path, **arrays)
+    calls = Counter(ex.backbone)
+    if damage == "truncate":
+        again = ex.features(clip)
+    else:
+        with pytest.warns(UserWarning, match=r"cached field 'agent' .*recomputed"):
+            again = ex.features(clip)
+    assert calls.calls == 1  # recomputed
+    np.testing.assert_array_equal(again.agent, good.agent)
+    with np.load(path) as data:  # and overwritten with the good values
+        np.testing.assert_array_equal(data["agent"], good.agent)
