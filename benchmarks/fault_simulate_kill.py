@@ -5,8 +5,11 @@ Usage:
 
 Makes one dataset without interruption (the reference), then the same dataset into a second
 folder, killing the whole run (its process group: the parent, the simulation workers and their
-forks, the render servers) with SIGKILL after a random delay, ``--kills`` times, each time
-starting it again on the same folder; a last start runs to the end. Then it compares every file
+forks, the render servers) with SIGKILL ``--kills`` times, each time starting it again on the
+same folder; a last start runs to the end. Every third kill comes early, a random 0.1-3 s after
+the start (while the run starts up, builds networks, starts SUMO); the others come a random
+0-2 s after the run has written its first clip file, so that every start makes progress and
+the kills fall all along the run. Then it compares every file
 of the two folders byte for byte and prints what it found as JSON:
 
 - ``identical``: the dataset files (``dataset.json``, the manifest, ``splits.json``, every clip)
@@ -16,9 +19,9 @@ of the two folders byte for byte and prints what it found as JSON:
   ``.info.pkl`` caches beside them hold their absolute path and are not compared.
 - ``leftover_temporary``: ``.<name>.*.tmp`` files that killed atomic writes left behind (no
   reader takes them for data).
-- per kill: the delay, how many manifest rows the folder had before and after that start, and
-  how many clip files (a clip is saved before its manifest row, and rows are appended in index
-  order, so files beyond the rows are work that the next start redoes).
+- per kill: its kind, the seconds from the start, how many manifest rows the folder had before
+  and after that start, and how many clip files (a clip is saved before its manifest row, and
+  rows are appended in index order, so files beyond the rows are work the next start redoes).
 
 Rendering is on at a tiny size (64 x 36 pixels), so clips hold frames, depth and instance maps.
 """
@@ -59,6 +62,15 @@ def _start(cfg: dict[str, Any]) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, __file__, "--child", json.dumps(cfg)], env=env,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
+
+
+def _wait(proc: subprocess.Popen[bytes], seconds: float) -> bool:
+    """Whether ``proc`` ended within ``seconds``."""
+    try:
+        proc.wait(timeout=seconds)
+        return True
+    except subprocess.TimeoutExpired:
+        return False
 
 
 def _rows(out: Path) -> int:
@@ -109,9 +121,6 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2, help="simulation processes")
     parser.add_argument("--seed", type=int, default=5, help="master seed of the dataset")
     parser.add_argument("--kill-seed", type=int, default=0, help="seed of the kill delays")
-    parser.add_argument("--max-delay", type=float, default=None,
-                        help="kill delays are uniform in [0.1, this] seconds (default: the "
-                             "reference run's time)")
     parser.add_argument("--out", default=None, help="keep the two folders here (default: tmp)")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -130,21 +139,26 @@ def main() -> int:
         return 1
     reference_s = time.perf_counter() - t0
     rng = random.Random(args.kill_seed)
-    top = args.max_delay if args.max_delay is not None else reference_s
     kills = []
     t1 = time.perf_counter()
-    for _ in range(args.kills):
+    for k in range(args.kills):
         before = _rows(run)
-        delay = rng.uniform(0.1, top)
+        early = k % 3 == 0
+        start = time.time()
         proc = _start(_config(str(run), args.clips, args.workers, args.seed))
-        try:
-            proc.wait(timeout=delay)
-            finished = True
-        except subprocess.TimeoutExpired:
+        if early:
+            finished = _wait(proc, rng.uniform(0.1, 3.0))
+        else:  # after the first clip this start writes
+            while proc.poll() is None and time.time() - start < 2 * reference_s + 30 and not any(
+                    p.stat().st_mtime > start for p in (run / "clips").glob("*.npz")):
+                time.sleep(0.05)
+            finished = _wait(proc, rng.uniform(0.0, 2.0))
+        if not finished:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-            finished = False
-        kills.append({"delay_s": round(delay, 2), "rows_before": before, "rows_after": _rows(run),
+        kills.append({"kind": "early" if early else "after a clip",
+                      "seconds": round(time.time() - start, 2), "rows_before": before,
+                      "rows_after": _rows(run),
                       "clip_files_after": len(list((run / "clips").glob("*.npz"))),
                       "finished_before_kill": finished})
     proc = _start(_config(str(run), args.clips, args.workers, args.seed))

@@ -5,13 +5,17 @@ Usage:
 
 Writes a tiny dataset (14 clips with random frames, features from the ``small`` backbone with
 random weights, no context), trains on it once without interruption (the reference), then trains
-the same run into a second folder, killing it (its whole process group) with SIGKILL after a
-random delay, ``--kills`` times, each time starting it again on the same folder (``raist train``
-resumes from ``checkpoints/last.ckpt``); a last start runs to the end. Every run has one thread
+the same run into a second folder, killing it (its whole process group) with SIGKILL ``--kills``
+times, each time starting it again on the same folder (``raist train`` resumes from
+``checkpoints/last.ckpt``); a last start runs to the end. Every third kill comes early, a random
+0.5-8 s after the start (imports, feature extraction, the first epoch); the others a random
+0-1.5 s after the run has written a ``last.ckpt`` (so within the next epoch, or while the run
+picks its threshold and writes ``best.pt`` after the last one). Every run has one thread
 (``OMP_NUM_THREADS=1``) and dropout 0.3, counterfactual training, late entries and the
 removal-ranking loss on, so every random draw of training is exercised.
 
-Prints a JSON report: per kill the delay and the epochs checkpointed by then, and whether the
+Prints a JSON report: per kill its kind, the seconds from the start and the epochs checkpointed
+before and after, and whether the
 two ``best.pt`` files hold the same weights, settings and record, and the two ``last.ckpt`` files
 the same network and optimiser state, bit for bit.
 """
@@ -75,6 +79,15 @@ def _start(data: Path, out: Path, epochs: int) -> subprocess.Popen[bytes]:
                             stderr=subprocess.PIPE)
 
 
+def _wait(proc: subprocess.Popen[bytes], seconds: float) -> bool:
+    """Whether ``proc`` ended within ``seconds``."""
+    try:
+        proc.wait(timeout=seconds)
+        return True
+    except subprocess.TimeoutExpired:
+        return False
+
+
 def _epochs_done(out: Path) -> int:
     import torch
 
@@ -127,18 +140,24 @@ def main() -> int:
     reference_s = time.perf_counter() - t0
     rng = random.Random(args.kill_seed)
     kills = []
-    for _ in range(args.kills):
-        delay = rng.uniform(0.5, reference_s)
+    last = run / "checkpoints" / "last.ckpt"
+    for k in range(args.kills):
+        early = k % 3 == 0
         before = _epochs_done(run)
+        start = time.time()
         proc = _start(data, run, args.epochs)
-        try:
-            proc.wait(timeout=delay)
-            finished = True
-        except subprocess.TimeoutExpired:
+        if early:
+            finished = _wait(proc, rng.uniform(0.5, 8.0))
+        else:  # after the next checkpoint this start writes
+            while proc.poll() is None and time.time() - start < 2 * reference_s + 30 and not (
+                    last.is_file() and last.stat().st_mtime > start):
+                time.sleep(0.05)
+            finished = _wait(proc, rng.uniform(0.0, 1.5))
+        if not finished:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-            finished = False
-        kills.append({"delay_s": round(delay, 2), "epochs_before": before,
+        kills.append({"kind": "early" if early else "after a checkpoint",
+                      "seconds": round(time.time() - start, 2), "epochs_before": before,
                       "epochs_after": _epochs_done(run), "finished_before_kill": finished})
     proc = _start(data, run, args.epochs)
     _, err = proc.communicate()

@@ -168,15 +168,17 @@ def _read_array(raw: bytes) -> np.ndarray:
     buf = io.BytesIO(raw)
     version = np.lib.format.read_magic(buf)
     if version == (1, 0):
-        shape, _, dtype = np.lib.format.read_array_header_1_0(buf)
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(buf)
     else:
-        shape, _, dtype = np.lib.format.read_array_header_2_0(buf)
-    need = math.prod(shape) * dtype.itemsize
-    if need > len(raw) - buf.tell():
-        raise ValueError(f"its header declares {need} bytes of {dtype} {shape}, the member "
-                         f"holds {len(raw) - buf.tell()}")
-    buf.seek(0)
-    return np.lib.format.read_array(buf, allow_pickle=False)
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(buf)
+    if dtype.hasobject:
+        raise ValueError(f"an array of Python objects ({dtype}); clip files hold numbers only")
+    count = math.prod(shape)
+    if count * dtype.itemsize > len(raw) - buf.tell():
+        raise ValueError(f"its header declares {count * dtype.itemsize} bytes of {dtype} "
+                         f"{shape}, the member holds {len(raw) - buf.tell()}")
+    flat = np.frombuffer(raw, dtype=dtype, count=count, offset=buf.tell())
+    return flat.reshape(shape, order="F" if fortran else "C").copy()
 
 
 def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
