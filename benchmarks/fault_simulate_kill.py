@@ -8,7 +8,7 @@ folder, killing the whole run (its process group: the parent, the simulation wor
 forks, the render servers) with SIGKILL ``--kills`` times, each time starting it again on the
 same folder; a last start runs to the end. Every third kill comes early, a random 0.1-3 s after
 the start (while the run starts up, builds networks, starts SUMO); the others come a random
-0-2 s after the run has written its first clip file, so that every start makes progress and
+0-2 s after the run has appended its first manifest row, so that every start makes progress and
 the kills fall all along the run. Then it compares every file
 of the two folders byte for byte and prints what it found as JSON:
 
@@ -148,15 +148,15 @@ def main() -> int:
         proc = _start(_config(str(run), args.clips, args.workers, args.seed))
         if early:
             finished = _wait(proc, rng.uniform(0.1, 3.0))
-        else:  # after the first clip this start writes
-            while proc.poll() is None and time.time() - start < 2 * reference_s + 30 and not any(
-                    p.stat().st_mtime > start for p in (run / "clips").glob("*.npz")):
+        else:  # after the first manifest row this start appends
+            while (proc.poll() is None and time.time() - start < 2 * reference_s + 30
+                   and _rows(run) <= before):
                 time.sleep(0.05)
             finished = _wait(proc, rng.uniform(0.0, 2.0))
         if not finished:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-        kills.append({"kind": "early" if early else "after a clip",
+        kills.append({"kind": "early" if early else "after a row",
                       "seconds": round(time.time() - start, 2), "rows_before": before,
                       "rows_after": _rows(run),
                       "clip_files_after": len(list((run / "clips").glob("*.npz"))),
