@@ -97,3 +97,19 @@ def test_settings_that_do_not_fit_the_weights_are_refused_without_building(
     torch.save(payload, tmp_path / "typed.pt")
     with pytest.raises(CheckpointError, match=r"field 'model_config.hidden_dim' expected int"):
         read_checkpoint(tmp_path / "typed.pt")
+
+
+def test_a_flipped_stride_of_an_empty_tensor_is_hashed_not_raised(tmp_path: Path) -> None:
+    # found by benchmarks/fault_sweeps.py: a bit flip in the stride of an empty tensor
+    from raist.train.checkpoint import checkpoint_digest
+
+    odd = torch.empty_strided((0,), (65,))
+    assert checkpoint_digest({}, {"x": odd}, {}) == checkpoint_digest({}, {"x": torch.empty(0)},
+                                                                      {})
+    _model_file(tmp_path / "m.pt")
+    payload = torch.load(tmp_path / "m.pt", weights_only=True)
+    empty = next(k for k, v in payload["state_dict"].items() if v.numel() == 0)
+    payload["state_dict"][empty] = torch.empty_strided((0,), (65,))
+    torch.save(payload, tmp_path / "odd.pt")
+    model, _ = load_model(tmp_path / "odd.pt")  # the same (empty) content: it loads
+    assert model.state_dict()[empty].numel() == 0

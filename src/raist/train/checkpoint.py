@@ -52,7 +52,8 @@ def checkpoint_digest(model_config: dict[str, Any], state_dict: dict[str, torch.
     for key in sorted(state_dict):
         t = state_dict[key].detach().cpu().contiguous()
         h.update(f"|{key}|{t.dtype}|{tuple(t.shape)}|".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        if t.numel():  # (an empty tensor keeps whatever strides the file gave it)
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
 
 
@@ -190,8 +191,12 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
             _fail(p, f"field 'record' expected a dict, got {type(record).__name__}")
         config = _check_config(p, cfg, _config_type(p, method))
         # the digest covers the settings as written (a newer config may add defaults)
-        if version >= 2 and raw.get("digest") != checkpoint_digest(
-                cast(dict[str, Any], cfg), state, record, method):
+        try:
+            same = version < 2 or raw.get("digest") == checkpoint_digest(
+                cast(dict[str, Any], cfg), state, record, method)
+        except (RuntimeError, ValueError, TypeError):  # tensors too odd to hash
+            same = False
+        if not same:
             _fail(p, "is damaged: its contents do not match the digest written with them (a "
                      "bit flip or a partial copy); copy it again or retrain")
     elif "state_dict" in raw and "hyper_parameters" in raw:  # a Lightning checkpoint
