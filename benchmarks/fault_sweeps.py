@@ -83,6 +83,7 @@ def clip_sweep(tmp: Path, stride: int) -> dict[str, Any]:
                                        equal_nan=True) for n in ("boxes", "position", "present"))
                 and np.array_equal(back.frames, ref.frames)
                 and np.array_equal(back.depth, ref.depth)
+                and back.features is not None
                 and np.array_equal(back.features.agent, ref.features.agent))
 
     return {"bytes": len(raw), **_sweep(raw, tmp / "bad.npz", load_clip, same,
