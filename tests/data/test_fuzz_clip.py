@@ -244,7 +244,7 @@ def test_odd_members_and_headers_are_refused_by_name_or_round_trip(
         elif what == "header":
             key = data.draw(st.sampled_from(["format_version", "clip_id", "meta", "labels"]))
             header[key] = data.draw(json_values)
-        elif what == "label" and isinstance(header.get("labels"), dict):
+        elif what == "label" and isinstance(header.get("labels"), dict) and header["labels"]:
             key = data.draw(st.sampled_from(sorted(header["labels"])))
             header["labels"][key] = data.draw(json_values)
         else:
