@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,10 @@ def model_file() -> tuple[dict[str, torch.Tensor], bytes]:
     state = RAIST(TINY).state_dict()
     save_model(_DIR / "model.pt", state, TINY, {"trained_on": "fuzz", "best_val_loss": 0.5})
     return state, (_DIR / "model.pt").read_bytes()
+
+
+def _text(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, default=repr)
 
 
 def _same(state: dict[str, torch.Tensor], model: torch.nn.Module) -> None:
@@ -112,4 +117,4 @@ def test_odd_payloads_are_refused_by_name_or_load_exactly(
     if got is not None:
         model, record = got
         _same(payload["state_dict"], model)
-        assert record == payload.get("record", {})
+        assert _text(record) == _text(payload.get("record", {}))  # NaN equal to NaN
