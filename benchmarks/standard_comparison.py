@@ -84,7 +84,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--average-from", type=int, default=5)
     p.add_argument("--seeds", type=int, default=1, help="training seeds 1 .. N per variant")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    p.add_argument("--variants", nargs="*", default=list(VARIANTS),
+                   help="RAIST variants to train (none: the baselines alone)")
     p.add_argument("--parallel", type=int, default=2, help="trainings at once (1 thread each)")
     args = p.parse_args(argv)
     out: Path = args.out
@@ -96,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (args.data / "splits.json").is_file():
         _wait([_raist("simulate", "--preset", "standard", "--out", str(args.data),
                       "--workers", "2")], "simulate")
-    timings.setdefault("features_s", _features(args.data))
+    if args.variants:
+        timings.setdefault("features_s", _features(args.data))
 
     runs = [(v, s) for v in args.variants for s in range(1, args.seeds + 1)]
     todo = [(v, s) for v, s in runs if not (out / f"{v}-s{s}" / "best.pt").is_file()]
@@ -114,11 +116,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     preds: dict[str, dict[str, Path]] = {"val": {}, "test": {}}
     for split in ("val", "test"):
-        for method in ("range", "random", "supervised-tracks"):
+        model = out / "supervised-tracks.npz"
+        jobs: dict[str, list[str]] = {
+            "range": ["--method", "range"], "random": ["--method", "random"],
+            # the reference at its validation-F1 thresholds (trained once, then loaded), and
+            # firing on every clip for the mAcc columns, as range and random do
+            "supervised-tracks@f1": ["--method", "supervised-tracks", "--name",
+                                     "supervised-tracks@f1",
+                                     *(["--load", str(model)] if model.is_file()
+                                       else ["--save", str(model)])],
+            "supervised-tracks": ["--method", "supervised-tracks", "--name",
+                                  "supervised-tracks", "--load", str(model), "--delta", "0",
+                                  "--epsilon", "0"],
+        }
+        for method, flags in jobs.items():
             path = out / f"{method}.{split}.jsonl"
             if not path.is_file():
                 proc = _raist("baseline", "--data", str(args.data), "--split", split,
-                              "--method", method, "--out", str(path), log=out / "baseline.log")
+                              "--out", str(path), *flags, log=out / "baseline.log")
                 if proc.wait() != 0:
                     print(f"baseline {method} unavailable (see {out / 'baseline.log'})")
                     continue
@@ -167,18 +182,18 @@ def report(data: Path, out: Path, preds: dict[str, dict[str, Path]], raist_runs:
         results[s] = res
         sections.append(f"## {s} split ({len(clips[s])} clips)\n\n{format_table(res)}")
     sentences = []
-    for name in raist_runs:
-        for ref in ("range", "supervised-tracks"):
-            if ref in loaded["test"]:
-                cmp = compare_methods(clips["test"], [*loaded["test"][name],
-                                                      *loaded["test"][ref]], name, ref,
-                                      seed=0, resamples=1000)
-                results.setdefault("comparisons", {})[f"{name} vs {ref}"] = cmp
-                sentences.append("- " + describe_comparison(cmp))
-    body = ("# RAIST on the standard preset\n\n"
-            + "Thresholds of the `@f1` rows (chosen on validation F1): "
-            + ", ".join(f"{n}: delta {c['delta']:.2f}, epsilon {c['epsilon']:.2f}"
-                        for n, c in chosen.items()) + "\n\n"
+    pairs = [(name, ref) for name in raist_runs for ref in ("range", "supervised-tracks")]
+    pairs += [("supervised-tracks", "range"), ("range", "random")]
+    for name, ref in pairs:
+        if name in loaded["test"] and ref in loaded["test"]:
+            cmp = compare_methods(clips["test"], [*loaded["test"][name], *loaded["test"][ref]],
+                                  name, ref, seed=0, resamples=1000)
+            results.setdefault("comparisons", {})[f"{name} vs {ref}"] = cmp
+            sentences.append("- " + describe_comparison(cmp))
+    thresholds = ("Thresholds of the `@f1` rows (chosen on validation F1): "
+                  + ", ".join(f"{n}: delta {c['delta']:.2f}, epsilon {c['epsilon']:.2f}"
+                              for n, c in chosen.items()) + "\n\n") if chosen else ""
+    body = ("# Methods on the standard preset\n\n" + thresholds
             + "\n".join(sections) + "\n## Paired comparisons on test\n\n"
             + "\n".join(sentences) + "\n")
     write_text(out / "results.md", body)
