@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
+from raist.data.npz import write_npz
 from raist.io import atomic_write
 
 if TYPE_CHECKING:
@@ -87,9 +88,10 @@ def save_clip(
     ``feat_context`` (optional), ``frames``, ``depth``, ``instance`` (optional), and ``meta``: a
     UTF-8 JSON string with ``format_version``, ``clip_id``, the scalar labels and ``meta``.
 
-    With ``compress`` (default) members are deflated at zlib level 1 (fast; rendered frames
-    shrink about 7x), ``depth`` is stored as float16 when it stays below 65504 and ``instance``
-    as uint16 when it fits; ``load_clip`` returns them as float32 / int32 again.
+    With ``compress`` (default) members are deflated by ISA-L at level 1 (``raist.data.npz``;
+    rendered frames shrink about 6.8x), ``depth`` is stored as float16 when it stays below 65504
+    and ``instance`` as uint8 or uint16, the narrowest that holds it; ``load_clip`` returns them
+    as float32 / int32 again.
 
     Raises:
         ClipValidationError: ``meta`` is not JSON-serialisable, or a float field holds values
@@ -141,9 +143,7 @@ def save_clip(
             arrays["depth"] = (depth.astype(np.float16) if compress and small
                                else _float32(cid, "depth", depth))
         if compress and clip.instance is not None:
-            inst = np.asarray(clip.instance)
-            if inst.size == 0 or (inst.min() >= 0 and inst.max() < 2**16):
-                arrays["instance"] = inst.astype(np.uint16)
+            arrays["instance"] = _narrow_instance(np.asarray(clip.instance))
     bad = _not_json(clip.meta, "meta")
     if bad:
         raise ClipValidationError(
@@ -152,15 +152,18 @@ def save_clip(
             "or float()")
     text = json.dumps(header)
     arrays["meta"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    with atomic_write(path) as handle:
-        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-        with zipfile.ZipFile(handle, "w", compression=method, compresslevel=1) as archive:
-            for name, value in arrays.items():
-                # a name (not a ZipInfo) gets the archive's compression and the fixed
-                # timestamp 1980-01-01 00:00, so equal clips give equal bytes
-                with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.ascontiguousarray(value),
-                                              allow_pickle=False)
+    with atomic_write(path) as handle:  # members in order, time stamps 1980-01-01 00:00
+        write_npz(handle, arrays, compress=compress)
+
+
+def _narrow_instance(inst: np.ndarray) -> np.ndarray:
+    """``inst`` as uint8 or uint16 when its values fit, else as it is."""
+    if inst.size == 0:
+        return inst.astype(np.uint8)
+    lo, hi = int(inst.min()), int(inst.max())
+    if lo < 0 or hi >= 2**16:
+        return inst
+    return inst.astype(np.uint8 if hi < 2**8 else np.uint16)
 
 
 def _read_array(raw: bytes) -> np.ndarray:
