@@ -1,8 +1,10 @@
 """``generate_dataset``: make a simulated dataset with worker processes, resumable and shardable.
 
 Clip ``i`` is a pure function of ``(seed, i)``, so a run that was killed resumes by skipping the
-clips already in the manifest; the manifest is written in index order (results that arrive early
-are held back), so an interrupted and resumed run gives the same bytes as an uninterrupted one.
+clips already in the manifest. A clip's row is appended as soon as its file is written (workers
+finish clips out of index order: they work network by network), and the manifest is rewritten in
+index order when the run ends, so an interrupted and resumed run gives the same bytes as an
+uninterrupted one and a kill loses only the clips in flight.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from tqdm import tqdm
 
 from raist.data.splits import make_splits
 from raist.data.store import DATASET_FORMAT_VERSION, manifest_name, read_manifest
-from raist.io import write_json
+from raist.io import write_json, write_text
 from raist.sim.config import SimConfig
 
 #: Settings that must match when a run resumes into an existing dataset folder.
@@ -59,7 +61,7 @@ def _check_folder(cfg: SimConfig) -> Path:
 
 def _append(path: Path, row: dict[str, Any]) -> None:
     """Append one manifest line with a single write + fsync (a torn last line is ignored)."""
-    data = (json.dumps(row, sort_keys=True) + "\n").encode()
+    data = _line(row).encode()
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, data)
@@ -107,9 +109,6 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
         p.stdin.close()
         procs.append(p)
         sel.register(p.stdout, selectors.EVENT_READ, p)
-    pending: dict[int, dict[str, Any]] = {}
-    order = iter(todo)
-    nxt = next(order, None)
     bar = tqdm(total=len(todo), desc="simulate", unit="clip", disable=not progress)
     buffers: dict[int, bytes] = {}
     try:
@@ -129,11 +128,8 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
                     msg = json.loads(line)
                     if not msg["ok"]:
                         raise SimulationError(f"clip {msg['index']} failed: {msg['error']}")
-                    pending[int(msg["row"]["index"])] = msg["row"]
+                    _append(manifest, msg["row"])
                     bar.update(1)
-                while nxt is not None and nxt in pending:
-                    _append(manifest, pending.pop(nxt))
-                    nxt = next(order, None)
         for p in procs:
             if p.wait() != 0:
                 raise SimulationError(f"simulation worker exited with status {p.returncode}")
@@ -143,7 +139,7 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    rows = read_manifest(manifest)
+    rows = _sort_manifest(manifest)
     all_rows = _all_rows(out)
     write_json(out / "splits.json", dataset_splits(cfg, all_rows))
     return summarize(rows)
@@ -161,6 +157,19 @@ def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list
         return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
                            seed=cfg.seed)
     return make_splits(rows, roles=network_roles(cfg))
+
+
+def _line(row: dict[str, Any]) -> str:
+    return json.dumps(row, sort_keys=True) + "\n"
+
+
+def _sort_manifest(path: Path) -> list[dict[str, Any]]:
+    """Rewrite the manifest in index order (atomically, only when out of order); its rows."""
+    rows = read_manifest(path)
+    ordered = sorted(rows, key=lambda r: int(r["index"]))
+    if ordered != rows:
+        write_text(path, "".join(_line(r) for r in ordered))
+    return ordered
 
 
 def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]:

@@ -226,11 +226,9 @@ def main() -> int:
                        "test_families": tuple(c["test_families"]), "shard": tuple(c["shard"])})
     server = RenderServer(cfg)
     worker = Worker(cfg)
-    indices = [int(i) for i in job["indices"]]
-    # within chunks of 48 clips, group clips by network: a started SUMO and a renderer are
-    # reused (a larger chunk saves more switches but, after a kill, redoes more clips)
-    chunks = [indices[k:k + 48] for k in range(0, len(indices), 48)]
-    order = [i for c in chunks for i in sorted(c, key=lambda i: (clip_plan(cfg, i)[:2], i))]
+    # network by network: each network's SUMO is started and its renderer built once (the
+    # parent appends rows as they come, so a kill redoes only the clips in flight)
+    order = sorted((int(i) for i in job["indices"]), key=lambda i: (clip_plan(cfg, i)[:2], i))
     try:
         for index in order:
             try:
