@@ -1,66 +1,212 @@
-"""Throughput of `raist simulate`: rendered, labelled clips per minute.
+"""Throughput of `raist simulate`: rendered, labelled clips per minute, and where the time goes.
 
 Usage:
-    .venv/bin/python benchmarks/bench_simulate.py --clips 200 --workers 2
+    .venv/bin/python benchmarks/bench_simulate.py --clips 300 --workers 2 --breakdown 40
+    .venv/bin/python benchmarks/bench_simulate.py --clips 300 --baseline ../main --rounds 2
 
-Runs the full pipeline (SUMO episodes, counterfactual branches, rendering, labels, .npz files)
-into a fresh temporary folder, once with rendering and once without, and prints clips per
-minute, the wall time, the CPU seconds the run used (its processes and everything they forked)
-with the throughput those imply on idle cores, the machine's load, and per-cause counts.
+The pipeline run is `generate_dataset` (what `raist simulate` runs: networks built with netconvert,
+SUMO episodes with forked counterfactual branches, rendering, labels, `.npz` files, manifest,
+splits) into a fresh temporary folder with default settings, seed 1. It prints clips per minute
+of wall time, the user and system CPU seconds of the run and everything it forked
+(`getrusage`), and the clips per minute those CPU seconds imply on `--workers` idle cores (the
+wall clock of a shared machine depends on the other jobs; CPU time much less).
+
+`--breakdown M` then makes the first M clips again in this one process, one phase after the
+other, and prints the CPU milliseconds per clip of each phase: network set-up (netconvert,
+parsing, SUMO start, renderer), simulation (episodes and all their forks), rendering, labels,
+saving. `--baseline DIR` runs the same measurements with the source tree DIR (e.g. a `git
+worktree` of main) and with this one, alternating, `--rounds` times, and prints the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
+from typing import Any
 
-from raist.sim.config import SimConfig
-from raist.sim.generate import generate_dataset
+HERE = Path(__file__).resolve()
+
+
+def _usage() -> tuple[float, float]:
+    """(user, system) CPU seconds of this process and of all its waited-for descendants."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + kids.ru_utime, me.ru_stime + kids.ru_stime
 
 
 def _cpu() -> float:
-    me = resource.getrusage(resource.RUSAGE_SELF)
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers and everything they forked
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    return sum(_usage())
 
 
-def run(clips: int, workers: int, render: bool,
-        seed: int) -> tuple[float, float, dict[str, object]]:
+def pipeline(clips: int, workers: int, render: bool, seed: int) -> dict[str, Any]:
+    """One `generate_dataset` run into a fresh folder."""
+    from raist.sim.config import SimConfig
+    from raist.sim.generate import generate_dataset
+
     out = tempfile.mkdtemp(prefix="bench_sim_")
     try:
         cfg = SimConfig(out=out, clips=clips, seed=seed, workers=workers, render=render)
-        t0, c0 = time.perf_counter(), _cpu()
+        load0 = os.getloadavg()[0]
+        (u0, s0), t0 = _usage(), time.perf_counter()
         summary = generate_dataset(cfg, progress=False)
-        return time.perf_counter() - t0, _cpu() - c0, summary
+        wall = time.perf_counter() - t0
+        u1, s1 = _usage()
+        size = sum(p.stat().st_size for p in Path(out, "clips").glob("*.npz"))
+        return {"clips": clips, "workers": workers, "render": render, "wall_s": wall,
+                "user_s": u1 - u0, "sys_s": s1 - s0, "load": [load0, os.getloadavg()[0]],
+                "mean_clip_kb": size / clips / 1024, "per_cause": summary["per_cause"]}
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
+def breakdown(clips: int, seed: int) -> dict[str, Any]:
+    """CPU ms per clip of each phase, the first ``clips`` clips made one after the other."""
+    from raist.data.clip import save_clip
+    from raist.sim import camera
+    from raist.sim.capture import capture
+    from raist.sim.config import SimConfig
+    from raist.sim.labels import build_clip
+    from raist.sim.netinfo import NetInfo
+    from raist.sim.network import NetworkSpec, build_network
+    from raist.sim.render import Renderer
+    from raist.sim.worker import Worker, clip_plan
+
+    out = Path(tempfile.mkdtemp(prefix="bench_sim_breakdown_"))
+    try:
+        cfg = SimConfig(out=str(out), clips=clips, seed=seed)
+        K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
+        order = sorted(range(clips), key=lambda i: (clip_plan(cfg, i)[:2], i))
+        phases = dict.fromkeys(("netconvert", "network set-up", "simulate", "render", "labels",
+                                "save"), 0.0)
+        worker = Worker(cfg)
+        nets: dict[str, tuple[Any, Any]] = {}
+        for i in order:
+            spec = NetworkSpec(*clip_plan(cfg, i)[:2])
+            c0 = _cpu()
+            if spec.name not in nets:
+                path = build_network(spec, out / "networks")
+                c1 = _cpu()
+                phases["netconvert"] += c1 - c0
+                info = NetInfo.load_cached(path)
+                nets[spec.name] = (info, Renderer(info.geometry, K, cfg.width, cfg.height,
+                                                  seed=spec.seed))
+                c0 = c1
+            worker.sumo(spec)
+            c1 = _cpu()
+            phases["network set-up"] += c1 - c0
+            cid, spec, ep, meta = worker.simulate(i)
+            c2 = _cpu()
+            info, renderer = nets[spec.name]
+            ep.scenario.info = info
+            cap = capture(ep.frames, K, cfg.width, cfg.height, renderer, cfg.track_range)
+            c3 = _cpu()
+            clip = build_clip(cid, ep, cap, K, cfg, meta)
+            c4 = _cpu()
+            save_clip(clip, out / "clips" / f"{cid}.npz")
+            c5 = _cpu()
+            for name, dt in zip(("simulate", "render", "labels", "save"),
+                                (c2 - c1, c3 - c2, c4 - c3, c5 - c4), strict=True):
+                phases[name] += dt
+        worker.close()
+        return {"clips": clips, "networks": len(nets),
+                "ms_per_clip": {k: v / clips * 1e3 for k, v in phases.items()}}
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    """Every measurement the arguments ask for, in this process."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    res: dict[str, Any] = {"cores": os.cpu_count(), "runs": []}
+    for render in [True, False] if args.no_render_run else [True]:
+        res["runs"].append(pipeline(args.clips, args.workers, render, args.seed))
+    if args.breakdown:
+        res["breakdown"] = breakdown(args.breakdown, args.seed)
+    return res
+
+
+def _rate(run: dict[str, Any]) -> tuple[float, float, float]:
+    """(clips/min wall, CPU s per clip, clips/min implied on `workers` idle cores)."""
+    cpu = run["user_s"] + run["sys_s"]
+    return (run["clips"] / run["wall_s"] * 60, cpu / run["clips"],
+            run["clips"] / cpu * 60 * run["workers"])
+
+
+def report(res: dict[str, Any], label: str = "") -> None:
+    """Print one measurement."""
+    tag = f"[{label}] " if label else ""
+    for run in res["runs"]:
+        wall_rate, per_clip, idle_rate = _rate(run)
+        print(f"{tag}render={run['render']}: {run['clips']} clips in {run['wall_s']:.1f} s = "
+              f"{wall_rate:.0f} clips/min with {run['workers']} workers (load average "
+              f"{run['load'][0]:.1f} -> {run['load'][1]:.1f}); CPU {run['user_s']:.1f} s user + "
+              f"{run['sys_s']:.1f} s system = {per_clip:.3f} s per clip, i.e. {idle_rate:.0f} "
+              f"clips/min on {run['workers']} idle cores; {run['mean_clip_kb']:.0f} kB per clip")
+        print(f"{tag}  per cause {run['per_cause']}")
+    if "breakdown" in res:
+        b = res["breakdown"]
+        parts = ", ".join(f"{k} {v:.1f}" for k, v in b["ms_per_clip"].items())
+        total = sum(b["ms_per_clip"].values())
+        print(f"{tag}breakdown ({b['clips']} clips, {b['networks']} networks, one process), CPU "
+              f"ms per clip: {parts}; total {total:.1f}")
+
+
+def compare(args: argparse.Namespace) -> None:
+    """Alternate runs of the baseline tree and this tree in subprocesses; print the ratios."""
+    trees = {"baseline": Path(args.baseline).resolve(), "this": HERE.parents[1]}
+    flags = [f"--clips={args.clips}", f"--workers={args.workers}", f"--seed={args.seed}",
+             f"--breakdown={args.breakdown}", "--json"]
+    if args.no_render_run:
+        flags.append("--no-render-run")
+    results: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
+    for r in range(args.rounds):
+        for name, tree in trees.items():
+            env = {**os.environ, "PYTHONPATH": str(tree / "src"), "OMP_NUM_THREADS": "1"}
+            out = subprocess.run([sys.executable, str(HERE), *flags], env=env, check=True,
+                                 capture_output=True, text=True).stdout
+            res = json.loads(out.strip().splitlines()[-1])
+            results[name].append(res)
+            report(res, f"round {r + 1}, {name}")
+    for r in range(args.rounds):
+        base, this = results["baseline"][r]["runs"][0], results["this"][r]["runs"][0]
+        (bw, bc, _), (tw, tc, _) = _rate(base), _rate(this)
+        print(f"round {r + 1}: this / baseline: wall clips/min x{tw / bw:.2f}, CPU per clip "
+              f"x{tc / bc:.2f}")
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--clips", type=int, default=200)
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--clips", type=int, default=300)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=True,
-                   help="also time the no-render pipeline when on")
+    p.add_argument("--no-render-run", action="store_true",
+                   help="also time the pipeline without rendering")
+    p.add_argument("--breakdown", type=int, default=0, metavar="M",
+                   help="also time each phase on M clips in one process")
+    p.add_argument("--baseline", metavar="DIR", help="source tree to compare with")
+    p.add_argument("--rounds", type=int, default=1, help="with --baseline: alternations")
+    p.add_argument("--json", action="store_true", help="print one JSON line (for --baseline)")
     args = p.parse_args()
-    modes = [True, False] if args.render else [False]
-    print(f"cores: {os.cpu_count()}, load average before: {os.getloadavg()}")
-    for render in modes:
-        load0 = os.getloadavg()[0]
-        wall, cpu, s = run(args.clips, args.workers, render, args.seed)
-        print(f"render={render}: {args.clips} clips in {wall:.1f} s = "
-              f"{args.clips / wall * 60:.0f} clips/min with {args.workers} workers "
-              f"(load average {load0:.1f} -> {os.getloadavg()[0]:.1f}); CPU {cpu:.1f} s = "
-              f"{cpu / args.clips:.3f} CPU s per clip, i.e. "
-              f"{args.clips / cpu * 60 * args.workers:.0f} clips/min on {args.workers} idle cores")
-        print(f"  stop clips {s['stop_clips']}, per cause {s['per_cause']}")
-        print(f"  with risk labels {s['stop_clips_with_risk']}, risk objects "
-              f"{s['risk_objects']}, groups {s['risk_groups']}")
+    if args.baseline:
+        compare(args)
+        return
+    res = measure(args)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"cores: {res['cores']}")
+        report(res)
 
 
 if __name__ == "__main__":

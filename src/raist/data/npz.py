@@ -39,7 +39,7 @@ def npy_bytes(array: np.ndarray) -> tuple[bytes, memoryview]:
                          "must be plain numeric, bool or fixed-width string arrays")
     head = io.BytesIO()
     np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(arr))
-    return head.getvalue(), memoryview(arr.reshape(-1).view(np.uint8))
+    return head.getvalue(), arr.reshape(-1).view(np.uint8).data
 
 
 def write_npz(handle: IO[bytes], arrays: Mapping[str, np.ndarray], *, compress: bool = True,
@@ -69,7 +69,8 @@ def write_npz(handle: IO[bytes], arrays: Mapping[str, np.ndarray], *, compress: 
         crc = isal_zlib.crc32(data, isal_zlib.crc32(head))
         if compress:
             comp = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)
-            parts = [comp.compress(head), comp.compress(data), comp.flush()]
+            parts: list[bytes | memoryview] = [comp.compress(head), comp.compress(data),
+                                               comp.flush()]
             method = _DEFLATED
         else:
             parts, method = [head, data], _STORED

@@ -61,10 +61,10 @@ def capture(records: list[FrameRecord], K: np.ndarray, width: int, height: int,
     visibility = np.zeros((N, T), np.float32)
     category = np.zeros(N, np.int64)
     imgs = deps = insts = None
-    if renderer is not None:
-        imgs = np.zeros((T, height, width, 3), np.uint8)
-        deps = np.zeros((T, height, width), np.float32)
-        insts = np.zeros((T, height, width), np.int32)
+    if renderer is not None:  # every frame is written whole
+        imgs = np.empty((T, height, width, 3), np.uint8)
+        deps = np.empty((T, height, width), np.float32)
+        insts = np.empty((T, height, width), np.int32)
     remap: list[np.ndarray] = []
     for t, fr in enumerate(records):
         scene = frame_scene(fr, ids)
@@ -94,16 +94,13 @@ def capture(records: list[FrameRecord], K: np.ndarray, width: int, height: int,
             position[rows, t] = pos
             present[rows, t] = seen
             visibility[rows, t] = np.where(seen, np.clip(vis, 0.0, 1.0), 0.0)
-    if insts is not None:  # instance = agent index in the scene + 1 -> track row + 1
-        for t, rows in enumerate(remap):
-            lut = np.concatenate([[0], rows + 1]).astype(np.int32)
-            insts[t] = lut[insts[t]]
     keep = np.flatnonzero(present.any(axis=1))
     sumo_ids = sorted(ids, key=ids.__getitem__)
     tracks = Tracks(np.arange(1, N + 1, dtype=np.int64), category, boxes, present, position,
                     visibility).select(keep)
-    if insts is not None:  # renumber instance maps to the kept rows
-        lut = np.zeros(N + 1, np.int32)
-        lut[keep + 1] = np.arange(1, keep.size + 1, dtype=np.int32)
-        insts = lut[insts]
+    if insts is not None:  # agent index in the scene + 1 -> kept track row + 1, in one pass
+        kept = np.zeros(N + 1, np.int32)
+        kept[keep + 1] = np.arange(1, keep.size + 1, dtype=np.int32)
+        for t, rows in enumerate(remap):
+            insts[t] = kept[np.concatenate([[0], rows + 1])].take(insts[t])
     return Capture(tracks, [sumo_ids[i] for i in keep], imgs, deps, insts)

@@ -12,6 +12,7 @@ The episode runs inside a forked process that owns one libsumo simulation:
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,7 +26,7 @@ from raist.sim.forking import fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.scenarios import EGO, Scenario, plan
 from raist.sim.scene import TrafficLight, heading_from_sumo_angle
-from raist.sim.traffic import TYPE_SIZE, add_background
+from raist.sim.traffic import EGO_CLASS, TYPE_SIZE, VEHICLE_CLASSES, add_background
 
 
 @dataclass
@@ -93,6 +94,20 @@ def start_sumo(net: str, types: str, cfg: SimConfig, seed: int) -> Any:
         "--lanechange.duration", "1.5", "--collision.action", "none",
     ])
     return ts
+
+
+def warm_up(ts: Any, info: NetInfo) -> None:
+    """Build the parts SUMO makes on first use (routers, pedestrian model) in a started SUMO.
+
+    Every attempt runs in a forked copy of the started simulation; what each copy would build
+    for itself (and throw away) is built once here and shared with the copies instead. Only
+    queries are made, so the simulation state is what ``start_sumo`` left.
+    """
+    edges = sorted(info.edges)
+    for type_id in (*(c.type_id for c in VEHICLE_CLASSES), EGO_CLASS.type_id):
+        with contextlib.suppress(Exception):  # libsumo raises TraCIException: no route
+            ts.simulation.findRoute(edges[0], edges[-1], vType=type_id)
+    ts.person.getIDList()  # creates the person control and its pedestrian model
 
 
 def ego_sample(ts: Any) -> EgoSample | None:

@@ -102,7 +102,7 @@ def add_background(ts: object, info: NetInfo, rng: np.random.Generator, num_vehi
         near: a point (the scenario's junction) that origins prefer, with weight
             exp(-distance / ``NEAR_SCALE``) per edge; None = uniform.
     """
-    edges = sorted(info.edges)
+    edges = np.asarray(sorted(info.edges))  # converted once, not in every rng.choice
     if near is None:
         p_edge = np.full(len(edges), 1.0 / len(edges))
     else:

@@ -20,7 +20,7 @@ from raist.data.clip import Clip, save_clip
 from raist.data.vocab import AGENT_CAUSES, CATEGORIES, STIMULI
 from raist.sim import camera
 from raist.sim.config import SimConfig
-from raist.sim.episode import run_episode, start_sumo
+from raist.sim.episode import run_episode, start_sumo, warm_up
 from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.network import NetworkSpec, build_network
@@ -85,9 +85,12 @@ class RenderServer:
         return os.waitstatus_to_exitcode(status)
 
     def _serve(self, handle: Any) -> None:
+        import cv2
+
         from raist.sim.capture import capture
         from raist.sim.labels import build_clip
 
+        cv2.setNumThreads(1)  # one render server per simulation worker already fills the cores
         cfg = self.cfg
         out = Path(cfg.out)
         K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
@@ -160,6 +163,7 @@ class Worker:
             if self._ts is not None:
                 self._ts.close()
             self._ts = start_sumo(info.path, self.types, self.cfg, _hash("sumo", spec.name) % 2**31)
+            warm_up(self._ts, info)
             self._started = spec.name
         return info, self._ts
 
