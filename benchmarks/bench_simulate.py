@@ -46,14 +46,22 @@ def _cpu() -> float:
     return sum(_usage())
 
 
-def pipeline(clips: int, workers: int, render: bool, seed: int) -> dict[str, Any]:
-    """One `generate_dataset` run into a fresh folder."""
+def _config(out: str, clips: int, seed: int, networks: int, **kw: Any) -> Any:
     from raist.sim.config import SimConfig
+
+    cfg = SimConfig(out=out, clips=clips, seed=seed, **kw)
+    if networks:
+        cfg.networks_per_family = networks
+    return cfg
+
+
+def pipeline(clips: int, workers: int, render: bool, seed: int, networks: int) -> dict[str, Any]:
+    """One `generate_dataset` run into a fresh folder."""
     from raist.sim.generate import generate_dataset
 
     out = tempfile.mkdtemp(prefix="bench_sim_")
     try:
-        cfg = SimConfig(out=out, clips=clips, seed=seed, workers=workers, render=render)
+        cfg = _config(out, clips, seed, networks, workers=workers, render=render)
         load0 = os.getloadavg()[0]
         (u0, s0), t0 = _usage(), time.perf_counter()
         summary = generate_dataset(cfg, progress=False)
@@ -61,18 +69,18 @@ def pipeline(clips: int, workers: int, render: bool, seed: int) -> dict[str, Any
         u1, s1 = _usage()
         size = sum(p.stat().st_size for p in Path(out, "clips").glob("*.npz"))
         return {"clips": clips, "workers": workers, "render": render, "wall_s": wall,
+                "networks_per_family": cfg.networks_per_family,
                 "user_s": u1 - u0, "sys_s": s1 - s0, "load": [load0, os.getloadavg()[0]],
                 "mean_clip_kb": size / clips / 1024, "per_cause": summary["per_cause"]}
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
-def breakdown(clips: int, seed: int) -> dict[str, Any]:
+def breakdown(clips: int, seed: int, networks: int) -> dict[str, Any]:
     """CPU ms per clip of each phase, the first ``clips`` clips made one after the other."""
     from raist.data.clip import save_clip
     from raist.sim import camera
     from raist.sim.capture import capture
-    from raist.sim.config import SimConfig
     from raist.sim.labels import build_clip
     from raist.sim.netinfo import NetInfo
     from raist.sim.network import NetworkSpec, build_network
@@ -81,7 +89,7 @@ def breakdown(clips: int, seed: int) -> dict[str, Any]:
 
     out = Path(tempfile.mkdtemp(prefix="bench_sim_breakdown_"))
     try:
-        cfg = SimConfig(out=str(out), clips=clips, seed=seed)
+        cfg = _config(str(out), clips, seed, networks)
         K = camera.default_intrinsics(cfg.width, cfg.height, cfg.hfov_deg)
         order = sorted(range(clips), key=lambda i: (clip_plan(cfg, i)[:2], i))
         phases = dict.fromkeys(("netconvert", "network set-up", "simulate", "render", "labels",
@@ -129,9 +137,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     cv2.setNumThreads(1)
     res: dict[str, Any] = {"cores": os.cpu_count(), "runs": []}
     for render in [True, False] if args.no_render_run else [True]:
-        res["runs"].append(pipeline(args.clips, args.workers, render, args.seed))
+        res["runs"].append(pipeline(args.clips, args.workers, render, args.seed, args.networks))
     if args.breakdown:
-        res["breakdown"] = breakdown(args.breakdown, args.seed)
+        res["breakdown"] = breakdown(args.breakdown, args.seed, args.networks)
     return res
 
 
@@ -151,7 +159,8 @@ def report(res: dict[str, Any], label: str = "") -> None:
               f"{wall_rate:.0f} clips/min with {run['workers']} workers (load average "
               f"{run['load'][0]:.1f} -> {run['load'][1]:.1f}); CPU {run['user_s']:.1f} s user + "
               f"{run['sys_s']:.1f} s system = {per_clip:.3f} s per clip, i.e. {idle_rate:.0f} "
-              f"clips/min on {run['workers']} idle cores; {run['mean_clip_kb']:.0f} kB per clip")
+              f"clips/min on {run['workers']} idle cores; {run['mean_clip_kb']:.0f} kB per clip; "
+              f"{run['networks_per_family']} networks per family")
         print(f"{tag}  per cause {run['per_cause']}")
     if "breakdown" in res:
         b = res["breakdown"]
@@ -165,7 +174,7 @@ def compare(args: argparse.Namespace) -> None:
     """Alternate runs of the baseline tree and this tree in subprocesses; print the ratios."""
     trees = {"baseline": Path(args.baseline).resolve(), "this": HERE.parents[1]}
     flags = [f"--clips={args.clips}", f"--workers={args.workers}", f"--seed={args.seed}",
-             f"--breakdown={args.breakdown}", "--json"]
+             f"--breakdown={args.breakdown}", f"--networks-per-family={args.networks}", "--json"]
     if args.no_render_run:
         flags.append("--no-render-run")
     results: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
@@ -190,6 +199,8 @@ def main() -> None:
     p.add_argument("--clips", type=int, default=300)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--networks-per-family", dest="networks", type=int, default=0,
+                   help="override the default networks per family (0 = keep the default)")
     p.add_argument("--no-render-run", action="store_true",
                    help="also time the pipeline without rendering")
     p.add_argument("--breakdown", type=int, default=0, metavar="M",

@@ -293,6 +293,8 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
         add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons, near)
     T, spf = cfg.num_frames, cfg.steps_per_frame
     go_key = int(rng.integers(T - 1, T + 25))
+    if sc.name == "go":  # the key frame is known: no search, one pass records the clip
+        return _go_episode(ts, sc, cfg, go_key)
     found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))
     if found is None:
         return None
@@ -317,6 +319,40 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
             if nxt:
                 next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())
     return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
+
+
+def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | None:
+    """A Go clip ending at ``key`` in one pass: what ``search`` and the replay would record.
+
+    None when the ego leaves the network by the key frame or is slower than ``stop_speed``
+    there (the search's conditions). The trace runs on to ``key`` + horizon like the search's.
+    """
+    T, spf = cfg.num_frames, cfg.steps_per_frame
+    horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
+    trace: list[EgoSample] = []
+    frames: list[FrameRecord] = []
+    light_cache: dict[str, list[tuple[int, float, float]]] = {}
+    step, next_tls = 0, None
+    for k in range(key + horizon + 1):
+        step, ego = advance(ts, sc, step, spf)
+        if ego is None:
+            if k <= key:
+                return None
+            trace.extend(trace[-1:] * (key + horizon + 1 - len(trace)))
+            break
+        trace.append(ego)
+        if k > key:
+            continue
+        if k >= key - T + 1:
+            frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
+                                      record_lights(ts, ego, light_cache)))
+        if k == key:
+            if ego.speed < cfg.stop_speed:
+                return None
+            nxt = ts.vehicle.getNextTLS(EGO)
+            if nxt:
+                next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())
+    return Episode(sc, "go", frames, trace, key, key, None, next_tls)
 
 
 def stimulus(ep: Episode, cfg: SimConfig) -> np.ndarray:
