@@ -15,7 +15,9 @@ wall clock of a shared machine depends on the other jobs; CPU time much less).
 other, and prints the CPU milliseconds per clip of each phase: network set-up (netconvert,
 parsing, SUMO start, renderer), simulation (episodes and all their forks), rendering, labels,
 saving. `--baseline DIR` runs the same measurements with the source tree DIR (e.g. a `git
-worktree` of main) and with this one, alternating, `--rounds` times, and prints the ratios.
+worktree` of main) and with this one, alternating, `--rounds` times, and prints the ratios;
+with `--concurrent` both run at the same time, so that both see the same load (their CPU
+seconds compare; their wall times do not).
 """
 
 from __future__ import annotations
@@ -96,6 +98,7 @@ def breakdown(clips: int, seed: int, networks: int) -> dict[str, Any]:
                                 "save"), 0.0)
         worker = Worker(cfg)
         nets: dict[str, tuple[Any, Any]] = {}
+        attempts = 0
         for i in order:
             spec = NetworkSpec(*clip_plan(cfg, i)[:2])
             c0 = _cpu()
@@ -112,6 +115,7 @@ def breakdown(clips: int, seed: int, networks: int) -> dict[str, Any]:
             phases["network set-up"] += c1 - c0
             cid, spec, ep, meta = worker.simulate(i)
             c2 = _cpu()
+            attempts += 1 + int(meta["failed_attempts"])
             info, renderer = nets[spec.name]
             ep.scenario.info = info
             cap = capture(ep.frames, K, cfg.width, cfg.height, renderer, cfg.track_range)
@@ -124,7 +128,7 @@ def breakdown(clips: int, seed: int, networks: int) -> dict[str, Any]:
                                 (c2 - c1, c3 - c2, c4 - c3, c5 - c4), strict=True):
                 phases[name] += dt
         worker.close()
-        return {"clips": clips, "networks": len(nets),
+        return {"clips": clips, "networks": len(nets), "attempts": attempts,
                 "ms_per_clip": {k: v / clips * 1e3 for k, v in phases.items()}}
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -166,8 +170,9 @@ def report(res: dict[str, Any], label: str = "") -> None:
         b = res["breakdown"]
         parts = ", ".join(f"{k} {v:.1f}" for k, v in b["ms_per_clip"].items())
         total = sum(b["ms_per_clip"].values())
-        print(f"{tag}breakdown ({b['clips']} clips, {b['networks']} networks, one process), CPU "
-              f"ms per clip: {parts}; total {total:.1f}")
+        print(f"{tag}breakdown ({b['clips']} clips, {b['networks']} networks, "
+              f"{b['attempts'] / b['clips']:.2f} attempts per clip, one process), CPU ms per "
+              f"clip: {parts}; total {total:.1f}")
 
 
 def compare(args: argparse.Namespace) -> None:
@@ -178,14 +183,28 @@ def compare(args: argparse.Namespace) -> None:
     if args.no_render_run:
         flags.append("--no-render-run")
     results: dict[str, list[dict[str, Any]]] = {k: [] for k in trees}
+
+    def start(tree: Path) -> subprocess.Popen[str]:
+        env = {**os.environ, "PYTHONPATH": str(tree / "src"), "OMP_NUM_THREADS": "1"}
+        return subprocess.Popen([sys.executable, str(HERE), *flags], env=env, text=True,
+                                stdout=subprocess.PIPE)
+
+    def finish(name: str, proc: subprocess.Popen[str], r: int) -> None:
+        out, _ = proc.communicate()
+        if proc.returncode:
+            raise SystemExit(f"the {name} run failed (exit {proc.returncode})")
+        res = json.loads(out.strip().splitlines()[-1])
+        results[name].append(res)
+        report(res, f"round {r + 1}, {name}")
+
     for r in range(args.rounds):
-        for name, tree in trees.items():
-            env = {**os.environ, "PYTHONPATH": str(tree / "src"), "OMP_NUM_THREADS": "1"}
-            out = subprocess.run([sys.executable, str(HERE), *flags], env=env, check=True,
-                                 capture_output=True, text=True).stdout
-            res = json.loads(out.strip().splitlines()[-1])
-            results[name].append(res)
-            report(res, f"round {r + 1}, {name}")
+        if args.concurrent:  # both under the same load; compare CPU, not wall time
+            procs = {name: start(tree) for name, tree in trees.items()}
+            for name, proc in procs.items():
+                finish(name, proc, r)
+        else:
+            for name, tree in trees.items():
+                finish(name, start(tree), r)
     for r in range(args.rounds):
         base, this = results["baseline"][r]["runs"][0], results["this"][r]["runs"][0]
         (bw, bc, _), (tw, tc, _) = _rate(base), _rate(this)
@@ -207,6 +226,8 @@ def main() -> None:
                    help="also time each phase on M clips in one process")
     p.add_argument("--baseline", metavar="DIR", help="source tree to compare with")
     p.add_argument("--rounds", type=int, default=1, help="with --baseline: alternations")
+    p.add_argument("--concurrent", action="store_true",
+                   help="with --baseline: run both trees at once (same load; CPU ratios only)")
     p.add_argument("--json", action="store_true", help="print one JSON line (for --baseline)")
     args = p.parse_args()
     if args.baseline:
