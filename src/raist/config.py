@@ -38,6 +38,11 @@ class ModelConfig:
     # its frame-to-frame displacement relative to the ego (zero where a neighbour frame is absent)
     category_features: bool = False  # on: each agent node's input also carries the one-hot
     # class of its track (what a detector reports; the ego's is all zeros)
+    motion_frame: str = "camera"  # frame of the positions that position_features and
+    # motion_features carry: "camera" = each frame's own camera frame (the paper's; an agent's
+    # steps then mix its motion with the ego's), "key" = the key frame's camera frame through
+    # Batch.ego_pose (a static agent does not move; the ego node carries its own pose). The
+    # graph's edges always use the camera frame of their frame.
     readout: str = "mean"  # pooling of the last layer into the heads: "mean" over all valid
     # (node, frame) entries (ST-GCN's global pooling), "max" over nodes then mean over frames,
     # "ego" (the ego node's features, mean over frames), "last" (mean over the nodes valid
@@ -117,6 +122,7 @@ class DemoConfig:
     average_from: int | None = 10  # average the weights of every epoch from this one on
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
+    motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
     dropout: float = 0.3  # before the heads
@@ -138,6 +144,8 @@ class DemoConfig:
             parts.append("motion")
         if self.category_features:
             parts.append("class")
+        if self.motion_frame != "camera":
+            parts.append(f"{self.motion_frame}frame")
         if self.readout != "mean":
             parts.append(self.readout.replace("+", ""))
         if self.counterfactual_training and self.counterfactual_others != 1:

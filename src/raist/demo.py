@@ -192,7 +192,8 @@ def model_config(cfg: DemoConfig) -> ModelConfig:
                        position_scale=cfg.position_scale,
                        position_features=cfg.position_features, context=cfg.context,
                        motion_features=cfg.motion_features,
-                       category_features=cfg.category_features, readout=cfg.readout,
+                       category_features=cfg.category_features,
+                       motion_frame=cfg.motion_frame, readout=cfg.readout,
                        dropout=cfg.dropout)
 
 
@@ -228,7 +229,8 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"D={cfg.hidden_dim}, mu={cfg.distance_threshold} m, position scale "
         f"{cfg.position_scale}, position features {'on' if cfg.position_features else 'off'}, "
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
-        f"motion features {'on' if cfg.motion_features else 'off'}, class features "
+        f"motion features {'on' if cfg.motion_features else 'off'} (in the "
+        f"{cfg.motion_frame} frame), class features "
         f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}, late entries "
         f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"

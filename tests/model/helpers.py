@@ -24,7 +24,7 @@ def tiny_model(seed: int = 0, **overrides: object) -> RAIST:
 def random_inputs(
     B: int = 2, D: int = 8, T: int = 5, V: int = 5, seed: int = 0, spread: float = 3.0
 ) -> dict[str, torch.Tensor]:
-    """Random tensors in the Batch layout; node 0 is the ego (present, origin)."""
+    """Random tensors in the Batch layout; node 0 is the ego (present, origin), turning."""
     gen = torch.Generator().manual_seed(seed)
     appearance = torch.randn(B, D, T, V, generator=gen)
     position = torch.randn(B, 3, T, V, generator=gen) * spread
@@ -41,5 +41,7 @@ def random_inputs(
     context = torch.randn(B, D, T, generator=gen)
     category = torch.randint(0, 6, (B, V), generator=gen)
     category[:, 0] = -1
+    ego_pose = torch.randn(B, T, 3, generator=gen) * torch.tensor([1.0, 4.0, 0.3])  # x, z, yaw
+    ego_pose[:, -1] = 0.0  # the key frame is the origin
     return dict(appearance=appearance, position=position, mask=mask, vulnerable=vulnerable,
-                context=context, category=category)
+                context=context, category=category, ego_pose=ego_pose)

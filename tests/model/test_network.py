@@ -51,10 +51,13 @@ def test_permuting_agents_permutes_nodes_and_keeps_logits(train):
 
 @pytest.mark.parametrize("readout", ["mean", "max", "ego", "last", "mean+last"])
 @pytest.mark.parametrize("train", [False, True])
-def test_removing_a_track_equals_masking_its_node(train, readout):
+@pytest.mark.parametrize("frame", ["camera", "key"])
+def test_removing_a_track_equals_masking_its_node(train, readout, frame):
     model = tiny_model(distance_threshold=30.0, readout=readout, motion_features=True,
-                       category_features=True)
+                       category_features=True, position_features=frame == "key",
+                       motion_frame=frame)
     clips = [make_clip("a", num_agents=4, seed=1), make_clip("b", num_agents=3, seed=2)]
+    clips[0].meta["yaw_rate"] = [0.0, 0.2, 0.4, 0.4, 0.3]  # the ego turns left [rad/s]
     for i in range(3):
         full = collate(clips)
         masked_mask = full.mask.clone()
@@ -63,12 +66,14 @@ def test_removing_a_track_equals_masking_its_node(train, readout):
         model.train(train)
         torch.manual_seed(0)
         masked = model.forward_tensors(full.appearance, full.position, masked_mask,
-                                       full.vulnerable, full.context, category=full.category)
+                                       full.vulnerable, full.context, category=full.category,
+                                       ego_pose=full.ego_pose)
         torch.manual_seed(0)
         ref = model(collate(removed))
         torch.testing.assert_close(_logits(masked), _logits(ref), atol=1e-5, rtol=1e-5)
         full_out = model.forward_tensors(full.appearance, full.position, full.mask,
-                                         full.vulnerable, full.context, category=full.category)
+                                         full.vulnerable, full.context, category=full.category,
+                                         ego_pose=full.ego_pose)
         assert not torch.allclose(_logits(full_out), _logits(ref), atol=1e-4)
 
 

@@ -30,6 +30,7 @@ def _masked_copies(inp: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor
         {"vulnerability_weights": False},
         {"distance_gate": False},
         {"temporal_kernel": 5, "num_layers": 3},
+        {"motion_features": True, "position_features": True, "motion_frame": "key"},
     ],
 )
 def test_reusing_the_full_forward_equals_plain_forwards(overrides):

@@ -45,10 +45,13 @@ def test_batched_removals_equal_the_looped_reference():
     {"readout": "last", "motion_features": True, "position_features": True},
     {"readout": "mean+last", "category_features": True, "motion_features": True},
     {"readout": "max", "distance_threshold": 4.0},
+    {"readout": "last", "motion_features": True, "position_features": True,
+     "motion_frame": "key"},
 ])
 def test_identify_risk_scores_and_groups_equal_rebuilt_clips(overrides):
     model = _model(1, **overrides)
     clips = [make_clip(f"c{i}", num_agents=n, seed=i) for i, n in enumerate((5, 2, 4))]
+    clips[0].meta["yaw_rate"] = [0.1, 0.3, 0.5, 0.5, 0.4]  # the ego turns left [rad/s]
     results = identify_risk(model, clips, delta=0.0, group_sizes=(2, 3), group_candidates=4,
                             batch_size=7)
     for clip, res in zip(clips, results, strict=True):

@@ -62,6 +62,19 @@ def test_checkpoint_errors(tmp_path):
         read_checkpoint(tmp_path / "other.pt")
 
 
+def test_checkpoints_record_the_motion_frame_and_old_ones_read_as_camera(tmp_path):
+    from raist.model import RAIST
+
+    key = dataclasses.replace(TINY, motion_features=True, motion_frame="key")
+    save_model(tmp_path / "key.pt", RAIST(key).state_dict(), key)
+    assert read_checkpoint(tmp_path / "key.pt")["model_config"].motion_frame == "key"
+    assert load_model(tmp_path / "key.pt")[0].config.motion_frame == "key"
+    old = torch.load(tmp_path / "key.pt", weights_only=True)
+    del old["model_config"]["motion_frame"]  # written before the setting existed
+    torch.save(old, tmp_path / "old.pt")
+    assert read_checkpoint(tmp_path / "old.pt")["model_config"].motion_frame == "camera"
+
+
 def test_fit_writes_run_and_resumes(tmp_path):
     clips = _clips(12)
     result = fit(clips[:8], clips[8:], tmp_path / "run", TINY, FAST)
@@ -220,11 +233,12 @@ def _removal_logit(model, batch, row, node):
             out = model.forward_tensors(
             batch.appearance[row : row + 1], batch.position[row : row + 1], mask,
             batch.vulnerable[row : row + 1], batch.context[row : row + 1],
-            category=batch.category[row : row + 1])
+            category=batch.category[row : row + 1], ego_pose=batch.ego_pose[row : row + 1])
     return float(out.stop_logits[0, 1] - out.stop_logits[0, 0])
 
 
-def test_removal_ranking_loss_is_the_softmax_over_single_removals():
+@pytest.mark.parametrize("frame", ["camera", "key"])
+def test_removal_ranking_loss_is_the_softmax_over_single_removals(frame):
     from raist.model import RAIST
     from raist.train.module import removal_ranking_loss
 
@@ -232,9 +246,11 @@ def test_removal_ranking_loss_is_the_softmax_over_single_removals():
     stop_risk.labels = dataclasses.replace(stop_risk.labels, risk_ids=(12,))  # node 3
     go = _clips(1)[0]  # Go: never ranked
     two = make_clip("b", num_agents=2, seed=4)  # Stop, risk object node 1
+    two.meta["yaw_rate"] = [0.2, 0.4, 0.4, 0.3, 0.3]  # the ego turns left [rad/s]
     batch = collate([stop_risk, go, two])
     torch.manual_seed(0)
-    model = RAIST(dataclasses.replace(TINY, context=True)).eval()
+    model = RAIST(dataclasses.replace(TINY, context=True, motion_frame=frame,
+                                      motion_features=frame == "key")).eval()
     with torch.no_grad():
         loss = removal_ranking_loss(model, batch, candidates=8)
 

@@ -28,6 +28,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="nodes carry their scaled position and step per frame")
     p.add_argument("--category-features", action=argparse.BooleanOptionalAction, default=None,
                    help="agent nodes carry their one-hot class")
+    p.add_argument("--motion-frame", default=None, choices=["camera", "key"],
+                   help="frame of the nodes' positions and steps: each frame's camera "
+                        "(default) or the key frame's, compensated for the ego's motion")
     p.add_argument("--readout", default=None, choices=["mean", "max", "ego", "last",
                                                        "mean+last"],
                    help="pooling of the last layer into the heads")
@@ -74,8 +77,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     cfg = QUICK if args.quick else DemoConfig()
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
-             "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
+             "category_features", "motion_frame", "readout", "counterfactual_others",
+             "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
         overrides["average_from"] = args.average_from
@@ -143,6 +146,11 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--category-features", action=argparse.BooleanOptionalAction,
                    default=m.category_features,
                    help="also give each agent node its one-hot class (default: off)")
+    g.add_argument("--motion-frame", default=m.motion_frame, choices=["camera", "key"],
+                   help="frame of the positions and steps of --position-features and "
+                        "--motion-features: 'camera' = each frame's camera frame (the paper's, "
+                        "default), 'key' = the key frame's camera frame, compensated for the "
+                        "ego's motion (raist.data.egomotion)")
     g.add_argument("--readout", default=m.readout, choices=["mean", "max", "ego", "last",
                                                             "mean+last"],
                    help=f"pooling of the last layer into the heads (default: {m.readout})")
@@ -217,7 +225,7 @@ def _run_train(args: argparse.Namespace) -> int:
         distance_threshold=args.distance_threshold, temporal_kernel=args.temporal_kernel,
         position_scale=args.position_scale, position_features=args.position_features,
         motion_features=args.motion_features, category_features=args.category_features,
-        readout=args.readout, dropout=args.dropout,
+        motion_frame=args.motion_frame, readout=args.readout, dropout=args.dropout,
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate)

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from raist.data.clip import Clip, ClipValidationError
+from raist.data.egomotion import clip_ego_pose
 from raist.data.vocab import CAUSE_CLASSES, GOALS
 
 
@@ -31,6 +32,10 @@ class Batch:
         vulnerable: (B, V) bool; m = 1 (person, bicycle).
         category: (B, V) int64; index into ``vocab.CATEGORIES``, -1 for ego and padding.
         track_ids: (B, V) int64; the clip's track id per node, -1 for ego and padding.
+        ego_pose: (B, T, 3) float; the ego camera's pose at each frame in the camera frame of
+            the clip's key frame: x right, z forward [m], yaw [rad, positive to the left]
+            (``raist.data.egomotion.clip_ego_pose``; zeros at the key frame). The network uses
+            it with ``ModelConfig.motion_frame = "key"``.
         stop: (B,) int64 or None; 1 = Stop (stop or deviate at the key frame), 0 = Go.
         goal: (B,) int64 or None; index into ``vocab.GOALS``.
         cause: (B,) int64 or None; index into ``vocab.CAUSE_CLASSES`` (0 = none).
@@ -46,6 +51,7 @@ class Batch:
     vulnerable: Tensor
     category: Tensor
     track_ids: Tensor
+    ego_pose: Tensor
     stop: Tensor | None
     goal: Tensor | None
     cause: Tensor | None
@@ -106,6 +112,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
     vulnerable = np.zeros((B, V), bool)
     category = np.full((B, V), -1, np.int64)
     track_ids = np.full((B, V), -1, np.int64)
+    ego_pose = np.zeros((B, T, 3), np.float32)
     has_context = all(c.features is not None and c.features.context is not None for c in clips)
     context = np.zeros((B, D, T), np.float32) if has_context else None
     labelled = all(c.labels is not None for c in clips)
@@ -135,6 +142,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         vulnerable[b, 1 : n + 1] = clip.tracks.vulnerable
         category[b, 1 : n + 1] = clip.tracks.category
         track_ids[b, 1 : n + 1] = clip.tracks.track_ids
+        ego_pose[b] = clip_ego_pose(clip)  # (T, 3)
         if context is not None:
             assert feats.context is not None
             context[b] = feats.context.T
@@ -153,6 +161,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         vulnerable=torch.from_numpy(vulnerable),
         category=torch.from_numpy(category),
         track_ids=torch.from_numpy(track_ids),
+        ego_pose=torch.from_numpy(ego_pose),
         stop=torch.from_numpy(stop) if labelled else None,
         goal=torch.from_numpy(goal) if labelled else None,
         cause=torch.from_numpy(cause) if labelled else None,

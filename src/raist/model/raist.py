@@ -4,6 +4,12 @@ Layout: ``(B, C, T, V)`` = batch, channels, frames, nodes. Node 0 is the ego: al
 non-vulnerable, at the origin, carrying the global video feature. Nodes 1.. are road agents;
 padding and absent (node, frame) entries are masked out everywhere (graph, batch-norm
 statistics, pooling), so masking node i is exactly removing track i from the clip.
+
+Positions enter in two places. The graph (the distance gate and f_p of every layer) always
+uses each frame's camera frame. The node inputs (``position_features``, ``motion_features``)
+use the frame ``ModelConfig.motion_frame`` names: each frame's camera frame (the paper's), or
+the key frame's camera frame (``key_frame_positions`` with the batch's ``ego_pose``), where the
+ego node sits at its own pose instead of the origin.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueE
 
 
 READOUTS = ("mean", "max", "ego", "last", "mean+last")
+MOTION_FRAMES = ("camera", "key")
 MOTION_DIM = 6  # scaled position (3) and displacement since the previous frame (3)
 
 
@@ -60,6 +67,23 @@ def motion_features(position: Tensor, mask: Tensor, scale: float) -> Tensor:
     step = torch.where(both, pos[:, 1:] - pos[:, :-1], 0.0)  # (B, T-1, V, 3)
     step = torch.cat([torch.zeros_like(pos[:, :1]), step], dim=1)  # (B, T, V, 3)
     return torch.cat([pos, step], dim=-1)  # (B, T, V, 6)
+
+
+def key_frame_positions(position: Tensor, ego_pose: Tensor) -> Tensor:
+    """Positions in each frame's camera frame moved into the key frame's camera frame.
+
+    A point (x, y, z) at frame t, with the ego pose (X, Z, yaw) at t, goes to
+    ``(X + x cos yaw - z sin yaw, y, Z + x sin yaw + z cos yaw)``
+    (``raist.data.egomotion``); the camera is level, so y stays. The origin (the ego node)
+    goes to the ego's own position (X, 0, Z).
+
+    Shape:
+        position (B, 3, T, V), ego_pose (B, T, 3) -> (B, 3, T, V).
+    """
+    shift_x, shift_z, yaw = (ego_pose[..., k, None] for k in range(3))  # (B, T, 1) each
+    cos, sin = torch.cos(yaw), torch.sin(yaw)
+    x, y, z = position.unbind(dim=1)  # (B, T, V) each
+    return torch.stack([shift_x + x * cos - z * sin, y, shift_z + x * sin + z * cos], dim=1)
 
 
 def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
@@ -86,6 +110,14 @@ class RAIST(nn.Module):
         if config.readout not in READOUTS:
             raise ValueError(f"ModelConfig.readout: expected one of {READOUTS}, got "
                              f"{config.readout!r}")
+        if config.motion_frame not in MOTION_FRAMES:
+            raise ValueError(f"ModelConfig.motion_frame: expected one of {MOTION_FRAMES}, got "
+                             f"{config.motion_frame!r}")
+        if config.motion_frame == "key" and not (config.position_features
+                                                 or config.motion_features):
+            raise ValueError(
+                "ModelConfig.motion_frame: 'key' moves only the positions of position_features "
+                "and motion_features, and both are off; turn one on or use 'camera'")
         pos_dim = 2 * config.fourier_features if config.position_features else 0
         pos_dim += MOTION_DIM if config.motion_features else 0
         pos_dim += len(CATEGORIES) if config.category_features else 0
@@ -113,6 +145,7 @@ class RAIST(nn.Module):
             batch.vulnerable,
             batch.context,
             category=batch.category,
+            ego_pose=batch.ego_pose,
             return_adjacency=return_adjacency,
         )
 
@@ -125,6 +158,7 @@ class RAIST(nn.Module):
         context: Tensor | None = None,
         *,
         category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
         return_adjacency: bool = False,
     ) -> ModelOutput:
         """Run the network on plain tensors.
@@ -138,6 +172,8 @@ class RAIST(nn.Module):
                 when ``config.context`` is on.
             category: each node's index into ``vocab.CATEGORIES`` (-1: ego, padding); needed
                 when ``config.category_features`` is on.
+            ego_pose: the ego's pose per frame in the key frame's camera frame (x, z, yaw;
+                ``Batch.ego_pose``); needed when ``config.motion_frame`` is "key".
             return_adjacency: also return the G of every layer.
 
         Raises:
@@ -145,11 +181,12 @@ class RAIST(nn.Module):
 
         Shape:
             appearance (B, D_in, T, V), position (B, 3, T, V), mask (B, T, V) bool,
-            vulnerable (B, V) bool, context (B, D_in, T), category (B, V) int -> logits
+            vulnerable (B, V) bool, context (B, D_in, T), category (B, V) int, ego_pose
+            (B, T, 3) -> logits
             (B, 2), (B, goals), (B, causes); adjacency (B, L, T, V, V).
         """
         features, adjacency = self.encode(appearance, position, mask, vulnerable, context,
-                                          category=category)
+                                          category=category, ego_pose=ego_pose)
         pooled = self.dropout(self.readout(features, mask))
         return ModelOutput(
             stop_logits=self.stop_head(pooled),
@@ -186,13 +223,14 @@ class RAIST(nn.Module):
         context: Tensor | None = None,
         *,
         category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
     ) -> tuple[Tensor, list[Tensor]]:
         """Node features after the last layer, and the G of every layer (before pooling).
 
         Shape:
             inputs as ``forward_tensors`` -> (B, D, T, V) and L x (B, T, V, V).
         """
-        self._check_inputs(appearance, position, mask, vulnerable, context, category)
+        self._check_inputs(appearance, position, mask, vulnerable, context, category, ego_pose)
         ego = torch.zeros_like(mask[:1, :1, :])  # (1, 1, V) bool
         ego[..., 0] = True
         position = torch.where(mask[:, None] & ~ego[:, None], position, 0.0)  # (B, 3, T, V)
@@ -203,13 +241,18 @@ class RAIST(nn.Module):
             factor = torch.where(ego_col, 1.0, context[..., None])  # (B, D_in, T, V)
             x = x * factor  # a * c on the agents, the ego's global feature unchanged
         if self.input_proj is not None:
+            node_position = position  # (B, 3, T, V) what the node inputs see
+            if self.config.motion_frame == "key":
+                assert ego_pose is not None  # checked in _check_inputs
+                node_position = torch.where(mask[:, None], key_frame_positions(
+                    position, ego_pose), 0.0)  # (B, 3, T, V)
             x = x.permute(0, 2, 3, 1)  # (B, T, V, D_in)
             if self.node_theta is not None:
-                pos = position.permute(0, 2, 3, 1) * self.config.position_scale  # (B, T, V, 3)
+                pos = node_position.permute(0, 2, 3, 1) * self.config.position_scale  # (B,T,V,3)
                 enc = graph.fourier_features(self.node_theta(pos), self.node_fourier)  # (.., 2k)
                 x = torch.cat([x, enc], dim=-1)  # (B, T, V, D_in + 2k)
             if self.config.motion_features:
-                motion = motion_features(position, mask, self.config.position_scale)
+                motion = motion_features(node_position, mask, self.config.position_scale)
                 x = torch.cat([x, motion], dim=-1)  # (B, T, V, .. + 6)
             if self.config.category_features:
                 assert category is not None  # checked in _check_inputs
@@ -234,6 +277,7 @@ class RAIST(nn.Module):
         vulnerable: Tensor,
         context: Tensor | None,
         category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
     ) -> None:
         din = self.config.input_dim
         if appearance.dim() != 4:
@@ -265,6 +309,15 @@ class RAIST(nn.Module):
             if bool((category >= len(CATEGORIES)).any()) or bool((category < -1).any()):
                 raise ValueError(f"RAIST input 'category': expected -1 or an index below "
                                  f"{len(CATEGORIES)} (vocab.CATEGORIES)")
+        if self.config.motion_frame == "key":
+            if ego_pose is None:
+                raise ValueError(
+                    "RAIST input 'ego_pose': ModelConfig.motion_frame is 'key' but no ego_pose "
+                    "was given; pass batch.ego_pose (raist.data.collate builds it)")
+            if tuple(ego_pose.shape) != (B, T, 3) or not ego_pose.is_floating_point():
+                raise _shape_error("ego_pose", f"float (B, T, 3) = {(B, T, 3)}", ego_pose)
+            if not bool(torch.isfinite(ego_pose).all()):
+                raise ValueError("RAIST input 'ego_pose': expected finite values, got NaN/inf")
         if context is not None and tuple(context.shape) != (B, din, T):
             raise _shape_error("context", f"(B, D_in, T) = {(B, din, T)} or None", context)
         if not bool(mask[:, :, 0].all()):

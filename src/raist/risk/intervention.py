@@ -66,6 +66,7 @@ def _go_probability(
         batch.vulnerable.index_select(0, rows),  # (R, V)
         context,
         category=batch.category.index_select(0, rows),  # (R, V)
+        ego_pose=batch.ego_pose.index_select(0, rows),  # (R, T, 3)
     )
     return torch.softmax(out.stop_logits, dim=1)[:, 0]  # (R,)
 

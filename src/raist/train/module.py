@@ -117,7 +117,8 @@ def removal_ranking_loss(model: RAIST, batch: Batch, candidates: int) -> Tensor 
         batch.appearance.index_select(0, clip_of), batch.position.index_select(0, clip_of),
         mask, batch.vulnerable.index_select(0, clip_of),
         None if batch.context is None else batch.context.index_select(0, clip_of),
-        category=batch.category.index_select(0, clip_of))
+        category=batch.category.index_select(0, clip_of),
+        ego_pose=batch.ego_pose.index_select(0, clip_of))
     freeing = -(out.stop_logits[:, 1] - out.stop_logits[:, 0])  # (M,) higher = frees more
     lowest = torch.finfo(freeing.dtype).min
     score = freeing.new_full(chosen.shape, lowest).masked_scatter(chosen, freeing)  # (S, k)
