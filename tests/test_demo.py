@@ -58,6 +58,7 @@ def test_variant_names_the_training_switches():
     assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
     assert dataclasses.replace(paper, train_seed=2).variant == "raist-posfeat-cf-s2"
     assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
+    assert dataclasses.replace(paper, motion_frame="key").variant == "raist-posfeat-cf-keyframe"
     assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-swa10-e2"
 
 

@@ -40,7 +40,8 @@ def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
             "--backbone-weights", "none", "--no-context", "--hidden-dim", "8", "--layers", "1",
             "--epochs", "2", "--batch-size", "4", "--distance-threshold", "20",
-            "--position-scale", "0.05", "--position-features", "--counterfactual-training",
+            "--position-scale", "0.05", "--position-features", "--motion-frame", "key",
+            "--counterfactual-training",
             "--monitor", "val/stop_loss", "--dropout", "0.2", "--weight-decay", "1e-4",
             "--accelerator", "cpu", "--devices", "1"]
     assert main(args) == 0
@@ -48,6 +49,7 @@ def test_train_then_identify(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     ckpt = read_checkpoint(run / "best.pt")
     cfg, record = ckpt["model_config"], ckpt["record"]
     assert cfg.position_features and cfg.position_scale == 0.05 and cfg.input_dim == 64
+    assert cfg.motion_frame == "key"
     assert cfg.dropout == 0.2 and record["train_config"]["monitor"] == "val/stop_loss"
     assert record["features"]["backbone"] == "small" and record["n_counterfactual"] > 0
     assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
