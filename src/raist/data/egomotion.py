@@ -17,7 +17,9 @@ Sources, the first a clip has (``clip_ego_pose``):
    positive to the left, integrated with ``clip.ego_speed`` [m/s] at the frame interval
    ``clip.meta["frame_interval_s"]`` (default ``DEFAULT_FRAME_INTERVAL_S``). Over each interval
    the speed and the yaw rate are the means of its two end frames and the ego drives a circle
-   arc (exact for a constant speed and yaw rate). The speed is that of a point
+   arc (exact for a constant speed and yaw rate; on simulated clips, whose SUMO steps advance
+   at each step's end speed, it is off by (v_0 - v_T) dt / 2 over a clip: 1.3 m for a stop from
+   8 m/s at 3 fps, which is why they use their poses). The speed is that of a point
    ``clip.meta["camera_forward_m"]`` [m] behind the camera along the heading (default 0: the
    camera's own speed; the simulator's footprint centre is ``CAMERA_FORWARD`` behind it).
 3. Neither: dead reckoning from ``clip.ego_speed`` alone, as a straight drive along the key
