@@ -87,11 +87,12 @@ class AttentionSelector(nn.Module):
         context: Tensor | None = None,
         *,
         category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
     ) -> StopGoOutput:
         """Stop/Go logits and the attention over the agents at every frame.
 
-        ``position``, ``vulnerable``, ``context`` and ``category`` are accepted for the common
-        calling convention (``raist.methods.spec.StopGoNetwork``) and not read.
+        ``position``, ``vulnerable``, ``context``, ``category`` and ``ego_pose`` are accepted
+        for the common calling convention (``raist.methods.spec.StopGoNetwork``) and not read.
 
         Shape:
             appearance (B, D_in, T, V), mask (B, T, V) bool -> stop_logits (B, 2), attention

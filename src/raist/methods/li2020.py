@@ -110,11 +110,12 @@ class Li2020(nn.Module):
         context: Tensor | None = None,
         *,
         category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
     ) -> StopGoOutput:
         """Stop/Go logits and the attention of the ego at the last frame.
 
-        ``position``, ``vulnerable``, ``context`` and ``category`` are accepted for the common
-        calling convention (``raist.methods.spec.StopGoNetwork``) and not read.
+        ``position``, ``vulnerable``, ``context``, ``category`` and ``ego_pose`` are accepted
+        for the common calling convention (``raist.methods.spec.StopGoNetwork``) and not read.
 
         Shape:
             appearance (B, D_in, T, V), mask (B, T, V) bool -> stop_logits (B, 2), attention

@@ -55,6 +55,7 @@ class StopGoNetwork(Protocol):
     def forward_tensors(  # noqa: D102
         self, appearance: Tensor, position: Tensor, mask: Tensor, vulnerable: Tensor,
         context: Tensor | None = None, *, category: Tensor | None = None,
+        ego_pose: Tensor | None = None,
     ) -> Any: ...
 
 
