@@ -70,7 +70,9 @@ def test_checkpoints_record_the_motion_frame_and_old_ones_read_as_camera(tmp_pat
     assert read_checkpoint(tmp_path / "key.pt")["model_config"].motion_frame == "key"
     assert load_model(tmp_path / "key.pt")[0].config.motion_frame == "key"
     old = torch.load(tmp_path / "key.pt", weights_only=True)
-    del old["model_config"]["motion_frame"]  # written before the setting existed
+    del old["model_config"]["motion_frame"]  # written before the setting existed,
+    old["version"] = 1  # by a version that wrote no digest
+    del old["digest"]
     torch.save(old, tmp_path / "old.pt")
     assert read_checkpoint(tmp_path / "old.pt")["model_config"].motion_frame == "camera"
 
