@@ -8,33 +8,36 @@ the same evaluator, and write the Table I layout with plots into the output fold
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm import tqdm
 
 from raist.config import DemoConfig, ModelConfig, RiskConfig, TrainConfig
-from raist.data.batch import collate
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.features.cache import build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.dataset import load_with_features
 from raist.io import write_json, write_text
+from raist.metrics.breakdown import breakdown_results
 from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
 from raist.risk.ensemble import identify_risk_ensemble
-from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.risk.predictions import write_predictions
 from raist.risk.threshold import choose_delta, with_threshold
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
+from raist.train.progress import FitEvent, TrainingBar
 from raist.train.run import fit
-from raist.viz.interactions import draw_interactions
-from raist.viz.plots import plot_macc_vs_iou
+from raist.viz.report import draw_examples, draw_pictures
+
+__all__ = ["QUICK", "draw_examples", "fit_in_processes", "member_configs", "model_config",
+           "run_demo", "summarize_beats", "train_config"]
 
 #: Method name of RAIST's predictions at the threshold chosen for validation F1.
 F1_METHOD = "raist@f1"
@@ -56,6 +59,11 @@ def _stage(name: str, log: Callable[[str], None]) -> Callable[[], float]:
     return lambda: time.perf_counter() - start
 
 
+def _bar(total: int, desc: str, unit: str) -> tqdm:
+    """The progress bar of one demo stage (rate and ETA)."""
+    return tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
+
+
 def run_demo(
     cfg: DemoConfig,
     out_dir: str | Path,
@@ -63,8 +71,12 @@ def run_demo(
     risk: RiskConfig | None = None,
     command: str = "raist demo",
     log: Callable[[str], None] = print,
+    verbose: bool = False,
 ) -> dict[str, Any]:
     """Run the whole demo into ``out_dir``; a rerun resumes simulation, features and training.
+
+    Every stage shows one progress bar; ``verbose`` lets Lightning's banners and tips and
+    torch's known deprecation warnings through (``raist.train.quiet``).
 
     Returns:
         The evaluation results (the ``results.json`` schema) plus ``"timings"`` [s].
@@ -83,8 +95,10 @@ def run_demo(
 
     done = _stage(f"features ({cfg.backbone}{' + context' if cfg.context else ''})", log)
     extractor = build_extractor(feature_config(cfg), out / "data" / "features", progress=False)
-    splits = {name: load_with_features(store, store.ids(name), extractor, desc=name)
-              for name in ("train", "val", "test")}
+    ids = {name: store.ids(name) for name in ("train", "val", "test")}
+    with _bar(sum(len(v) for v in ids.values()), "features", "clip") as bar:
+        splits = {name: load_with_features(store, split_ids, extractor, bar=bar)
+                  for name, split_ids in ids.items()}
     timings["features"] = done()
     log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
 
@@ -93,32 +107,40 @@ def run_demo(
                   + (f", {len(members)} networks)" if len(members) > 1 else ")"), log)
     record = {"data": str(out / "data"), "features": feature_config(cfg).as_dict()}
     run_dirs = [out / f"run-{member.variant}" for member in members]
+    names = [f"seed {train_config(m).seed}" for m in members]
     processes = min(cfg.workers, len(members))
-    if processes > 1:
-        log(f"   {len(members)} networks, {processes} at a time (one torch thread each), "
-            f"training seeds {', '.join(str(train_config(m).seed) for m in members)}")
-        best = fit_in_processes(
-            [(splits["train"], splits["val"], run_dir, model_config(m),
-              dataclasses.replace(train_config(m), progress_bar=False), record)
-             for m, run_dir in zip(members, run_dirs, strict=True)], processes)
-    else:
-        best = [fit(splits["train"], splits["val"], run_dir, model_config(m), train_config(m),
-                    record=record).best_model for m, run_dir in zip(members, run_dirs, strict=True)]
+    jobs: list[FitArgs] = [
+        (splits["train"], splits["val"], run_dir, model_config(m),
+         dataclasses.replace(train_config(m), progress_bar=False), record)
+        for m, run_dir in zip(members, run_dirs, strict=True)]
+    with TrainingBar(names, cfg.epochs, dynamic_ncols=True) as report:
+        if processes > 1:
+            report.bar.write(f"   {len(members)} networks, {processes} at a time (one torch "
+                             f"thread each), training seeds "
+                             f"{', '.join(str(train_config(m).seed) for m in members)}")
+            best = fit_in_processes(jobs, processes, names=names, report=report,
+                                    verbose=verbose)
+        else:
+            best = [fit(*job[:5], record=job[5], report=report, name=name,
+                        verbose=verbose).best_model for job, name in zip(jobs, names, strict=True)]
     models = [load_model(path)[0] for path in best]
-    shutil.copyfile(run_dirs[0] / "loss_curves.png", out / "loss_curves.png")
     timings["train"] = done()
 
     done = _stage("identify risk objects on the test split", log)
-    # The Table I row fires on every clip, as random and range do: mAcc never penalises firing
-    # (it can only fall as delta grows), so that row compares which object each method names.
-    # The second row (RiskBench's view) uses the delta with the best validation F1.
-    val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False)
-    delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
-    log(f"   delta = 0 (Table I row), {delta_f1:.2f} (best validation F1)")
     test = splits["test"]
-    scored = identify_risk_ensemble(
-        models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
-        group_candidates=risk.group_candidates, batch_size=risk.batch_size)
+    with _bar(len(models) * (len(splits["val"]) + len(test)), "identify", "clip") as bar:
+        # The Table I row fires on every clip, as random and range do: mAcc never penalises
+        # firing (it can only fall as delta grows), so that row compares which object each
+        # method names. The second row (RiskBench's view) uses the delta with the best
+        # validation F1.
+        val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False,
+                                            progress=bar.update)
+        delta_f1, _ = choose_delta(splits["val"], val_scored, objective="f1")
+        scored = identify_risk_ensemble(
+            models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
+            group_candidates=risk.group_candidates, batch_size=risk.batch_size,
+            progress=bar.update)
+    log(f"   delta = 0 (Table I row), {delta_f1:.2f} (best validation F1)")
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD) for p in with_threshold(scored, delta_f1)]
     preds = (raist_preds + f1_preds + run_baseline(test, "random", seed=cfg.seed)
@@ -127,48 +149,95 @@ def run_demo(
     timings["identify"] = done()
 
     done = _stage("evaluate", log)
-    results = evaluate_predictions(test, preds)
+    with _bar(3, "evaluate", "table") as bar:
+        results = evaluate_predictions(test, preds)
+        bar.update()
+        breakdowns = breakdown_results(test, preds, bar.update)
     table = format_table(results)
     markdown = _results_markdown(table, cfg, command, len(test))
     for suffix in ("", f"-{cfg.variant}"):  # the latest run, and one file per variant
-        write_json(out / f"results{suffix}.json", results)
+        write_json(out / f"results{suffix}.json", {**results, "breakdowns": breakdowns})
         write_text(out / f"results{suffix}.md", markdown)
-    plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
-                     out / "macc_vs_iou.png")
-    draw_examples(models[0], test, raist_preds, out / "examples", cfg.examples, store)
     timings["evaluate"] = done()
+
+    done = _stage("pictures", log)
+    pictures = draw_pictures(out, run_dirs[0], breakdowns, models[0], test, raist_preds,
+                             cfg.examples, store)
+    timings["pictures"] = done()
     log(table)
-    log(f"results in {out}: results.md, results.json, loss_curves.png, macc_vs_iou.png, "
-        "examples/")
+    files = dict.fromkeys(p.relative_to(out).parts[0] + ("/" if p.parent != out else "")
+                          for p in pictures)
+    log(f"results in {out}: results.md, results.json, predictions.jsonl, {', '.join(files)}")
     results["timings"] = timings
     return results
 
 
 FitArgs = tuple[Sequence[Clip], Sequence[Clip], Path, ModelConfig, TrainConfig, dict[str, Any]]
 
+#: Queue of the training events of a ``fit_in_processes`` worker (None: nobody listens).
+_EVENTS: Any = None
 
-def _fit_one_thread(args: FitArgs) -> Path:
+
+def _init_worker(events: Any) -> None:
+    global _EVENTS
+    _EVENTS = events
+
+
+def _fit_one_thread(args: FitArgs, name: str, verbose: bool) -> Path:
     torch.set_num_threads(1)
     train, val, run_dir, model_cfg, train_cfg, record = args
-    return fit(train, val, run_dir, model_cfg, train_cfg, record=record).best_model
+    report = None if _EVENTS is None else _EVENTS.put
+    return fit(train, val, run_dir, model_cfg, train_cfg, record=record, report=report,
+               name=name, verbose=verbose).best_model
 
 
-def fit_in_processes(jobs: Sequence[FitArgs], processes: int) -> list[Path]:
+def fit_in_processes(
+    jobs: Sequence[FitArgs],
+    processes: int,
+    *,
+    names: Sequence[str] | None = None,
+    report: Callable[[FitEvent], None] | None = None,
+    verbose: bool = False,
+) -> list[Path]:
     """``fit`` several networks at once, each in its own process with one torch thread.
 
     Small graph networks keep two threads only partly busy, so on a 2-core machine two
     one-thread trainings finish in 0.65 to 0.85 of the time of two two-thread trainings one
-    after the other (docs/benchmarks.md). Each run folder resumes as ``fit`` does.
+    after the other (docs/benchmarks.md). Each run folder resumes as ``fit`` does. The
+    processes send their epoch events (``raist.train.progress``) through a queue to
+    ``report``, in this process, under the run ``names`` (default: "net 1", "net 2", ...).
 
     Returns:
         The ``best.pt`` of each job, in order.
     """
     import multiprocessing
+    import queue as queues
     from concurrent.futures import ProcessPoolExecutor
 
+    names = list(names) if names is not None else [f"net {k + 1}" for k in range(len(jobs))]
+    if len(names) != len(jobs):
+        raise ValueError(f"fit_in_processes: {len(names)} names for {len(jobs)} jobs")
     context = multiprocessing.get_context("spawn")  # no forked torch / Lightning state
-    with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
-        return list(pool.map(_fit_one_thread, jobs))
+    events = context.Queue() if report is not None else None
+
+    def drain(timeout: float) -> None:
+        while events is not None and report is not None:
+            try:
+                report(events.get(timeout=timeout))
+            except queues.Empty:
+                return
+
+    with ProcessPoolExecutor(max_workers=processes, mp_context=context,
+                             initializer=_init_worker, initargs=(events,)) as pool:
+        futures = [pool.submit(_fit_one_thread, job, name, verbose)
+                   for job, name in zip(jobs, names, strict=True)]
+        while not all(f.done() for f in futures):
+            if events is None:
+                time.sleep(0.2)
+            drain(0.2)
+        paths = [f.result() for f in futures]
+    drain(0.0)  # the workers have exited and flushed their last events
+    return paths
 
 
 def member_configs(cfg: DemoConfig) -> list[DemoConfig]:
@@ -241,42 +310,6 @@ def _seeds(cfg: DemoConfig) -> str:
         return f"training seed {seeds[0]}"
     return (f"the mean of {len(seeds)} networks with training seeds "
             f"{', '.join(str(s) for s in seeds)}")
-
-
-def draw_examples(
-    model: torch.nn.Module,
-    clips: Sequence[Clip],
-    predictions: Sequence[RiskPrediction],
-    out_dir: Path,
-    count: int,
-    store: ClipStore | None = None,
-) -> list[Path]:
-    """Draw up to ``count`` fired test clips of distinct causes with scores and edges of G."""
-    by_id = {p.clip_id: p for p in predictions}
-    chosen: list[Clip] = []
-    causes: set[str | None] = set()
-    for clip in clips:
-        pred = by_id.get(clip.clip_id)
-        cause = clip.labels.cause if clip.labels else None
-        if pred is None or not pred.fired or cause in causes or clip.num_agents == 0:
-            continue
-        chosen.append(clip)
-        causes.add(cause)
-        if len(chosen) == count:
-            break
-    paths = []
-    for clip in chosen:
-        with torch.no_grad():
-            adjacency = model(collate([clip]), return_adjacency=True).adjacency
-        g = adjacency[0, -1, clip.key_frame].cpu().numpy()  # last layer, key frame: (V, V)
-        pred = by_id[clip.clip_id]
-        full = clip
-        if clip.frames is None and store is not None:
-            full = dataclasses.replace(clip, frames=store.load(clip.clip_id).frames)
-        paths.append(draw_interactions(full, g, out_dir / f"{clip.clip_id}.png",
-                                       risk_scores=pred.scores, chosen=pred.risk_id,
-                                       p_stop=pred.p_stop))
-    return paths
 
 
 def summarize_beats(results: dict[str, Any]) -> dict[str, bool]:

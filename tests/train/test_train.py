@@ -64,7 +64,9 @@ def test_checkpoint_errors(tmp_path):
 
 def test_fit_writes_run_and_resumes(tmp_path):
     clips = _clips(12)
-    result = fit(clips[:8], clips[8:], tmp_path / "run", TINY, FAST)
+    events = []
+    result = fit(clips[:8], clips[8:], tmp_path / "run", TINY, FAST, report=events.append,
+                 name="net")
     run = tmp_path / "run"
     for name in ("best.pt", "loss_curves.png", "train.json", "logs/fit-0/metrics.csv",
                  "checkpoints/last.ckpt"):
@@ -77,14 +79,27 @@ def test_fit_writes_run_and_resumes(tmp_path):
     assert record["n_train"] == 8 and np.isfinite(record["best_val_loss"])
     assert 0.0 < record["delta"] < 1.0  # chosen on the validation clips
     # resume: two more epochs continue from last.ckpt
-    more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
+    more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4),
+               report=events.append, name="net")
     assert more.epochs_run == 4
+    from raist.train.progress import EpochEnd, FitStart
     from raist.viz.plots import read_epoch_metrics
 
     first = read_epoch_metrics(run / "logs" / "fit-0" / "metrics.csv")
     second = read_epoch_metrics(run / "logs" / "fit-1" / "metrics.csv")
     assert sorted(first["val/loss"]) == [0, 1]
     assert sorted(second["val/loss"]) == [2, 3]  # resumed at epoch 2, not from scratch
+    # the progress events: where each fit starts, then every epoch with the logged metrics
+    assert [e for e in events if isinstance(e, FitStart)] == [FitStart("net", 0, 2),
+                                                              FitStart("net", 2, 4)]
+    ends = [e for e in events if isinstance(e, EpochEnd)]
+    assert [(e.name, e.epoch, e.epochs) for e in ends] == [("net", k, 2 if k < 2 else 4)
+                                                          for k in range(4)]
+    for e in ends:
+        metrics = first if e.epoch < 2 else second
+        assert set(e.metrics) == {"train/loss", "val/loss", "val/stop_loss", "val/stop_acc"}
+        for key, value in e.metrics.items():
+            assert value == pytest.approx(metrics[key][e.epoch], rel=1e-6), key
 
 
 def test_val_macc_picks_the_epoch_whose_removals_name_the_risk_best(tmp_path):

@@ -52,6 +52,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "identify with their mean (default: 1)")
     p.add_argument("--removal-ranking", type=float, default=None,
                    help="weight of the removal-ranking loss")
+    p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
+                   help="let Lightning's banners and tips and third-party deprecation warnings "
+                        "through (default: off)")
     p.set_defaults(func=_run_demo)
 
 
@@ -86,7 +89,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         f" {f}" for f in flags) + (
         f" --out {args.out}" if args.out != "runs/demo" else "")
     try:
-        results = run_demo(cfg, args.out, command=command)
+        results = run_demo(cfg, args.out, command=command, verbose=args.verbose)
     except (ValueError, OSError, KeyError) as err:
         raise CommandError(str(err)) from None
     beats = summarize_beats(results)
@@ -191,6 +194,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--precision", default=t.precision, help="Lightning precision")
     g.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="continue from OUT/checkpoints/last.ckpt when present (default: on)")
+    p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
+                   help="let Lightning's banners and tips and third-party deprecation warnings "
+                        "through, and show Lightning's own progress bar (default: off)")
     p.set_defaults(func=_run_train)
 
 
@@ -205,6 +211,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from raist.features.config import FeatureConfig
     from raist.features.dataset import default_cache_dir, load_with_features
     from raist.features.weights import WeightsUnavailableError
+    from raist.train.progress import TrainingBar
     from raist.train.run import fit
 
     feature_cfg = FeatureConfig(
@@ -230,7 +237,8 @@ def _run_train(args: argparse.Namespace) -> int:
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         monitor=args.monitor,
-        devices=args.devices, strategy=args.strategy, precision=args.precision)
+        devices=args.devices, strategy=args.strategy, precision=args.precision,
+        progress_bar=args.verbose)
     try:
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
@@ -238,8 +246,10 @@ def _run_train(args: argparse.Namespace) -> int:
         train = load_with_features(store, store.ids(args.train_split), extractor, desc="train")
         val = load_with_features(store, store.ids(args.val_split), extractor, desc="val")
         record = {"data": str(args.data), "features": feature_cfg.as_dict()}
-        result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
-                     resume=args.resume)
+        with TrainingBar([f"seed {args.seed}"], train_cfg.epochs) as bar:
+            result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
+                         resume=args.resume, report=bar, name=f"seed {args.seed}",
+                         verbose=args.verbose)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
     print(f"raist train: best {train_cfg.monitor} {result.best_val_loss:.4f}; "

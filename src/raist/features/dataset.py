@@ -22,6 +22,7 @@ def load_with_features(
     keep_images: bool = False,
     progress: bool = True,
     desc: str = "features",
+    bar: tqdm | None = None,
 ) -> list[Clip]:
     """Load clips, attach features (cached when the extractor has a cache), drop the images.
 
@@ -35,12 +36,16 @@ def load_with_features(
         keep_images: keep frames / depth / instance in the returned clips.
         progress: show a progress bar.
         desc: label of the progress bar.
+        bar: a progress bar to advance instead (e.g. one bar over several splits); it is
+            left open.
 
     Returns:
         The clips, with ``features`` filled.
     """
     out: list[Clip] = []
-    bar = tqdm(total=len(clip_ids), desc=desc, unit="clip", disable=not progress)
+    own = bar is None
+    if bar is None:
+        bar = tqdm(total=len(clip_ids), desc=desc, unit="clip", disable=not progress)
     try:
         for start in range(0, len(clip_ids), chunk):
             part = [store.load(cid) for cid in clip_ids[start : start + chunk]]
@@ -50,7 +55,8 @@ def load_with_features(
                 out.append(done)
             bar.update(len(part))
     finally:
-        bar.close()
+        if own:
+            bar.close()
     return out
 
 

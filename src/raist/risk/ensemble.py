@@ -9,7 +9,7 @@ training run carries over from its seed.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from raist.data.clip import Clip
 from raist.model import RAIST
@@ -72,19 +72,23 @@ def identify_risk_ensemble(
     group_sizes: Sequence[int] = (2, 3),
     group_candidates: int = 4,
     batch_size: int = 64,
+    progress: Callable[[int], object] | None = None,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 
     Every member runs ``identify_risk`` at delta = 0 (its groups on every clip), then
     ``average_predictions`` decides at ``delta``. One model is ``identify_risk`` itself.
+    ``progress`` is called with the number of clips each member has done after each chunk
+    (``len(models) * len(clips)`` in all).
     """
     if not models:
         raise ValueError("identify_risk_ensemble: no models")
     if len(models) == 1:
         return identify_risk(models[0], clips, delta=delta, groups=groups,
                              group_sizes=group_sizes, group_candidates=group_candidates,
-                             batch_size=batch_size)
+                             batch_size=batch_size, progress=progress)
     members = [identify_risk(m, clips, delta=0.0, groups=groups, group_sizes=group_sizes,
-                             group_candidates=group_candidates, batch_size=batch_size)
+                             group_candidates=group_candidates, batch_size=batch_size,
+                             progress=progress)
                for m in models]
     return average_predictions(clips, members, delta=delta)

@@ -15,7 +15,7 @@ every subset of the given sizes is removed in one manipulation (also batched).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
 import numpy as np
@@ -140,6 +140,7 @@ def identify_risk(
     group_sizes: Sequence[int] = (2, 3),
     group_candidates: int = 4,
     batch_size: int = 64,
+    progress: Callable[[int], object] | None = None,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -161,6 +162,8 @@ def identify_risk(
         group_sizes: sizes of the groups tried (sizes below 2 are ignored).
         group_candidates: how many of the strongest ego interactions form the groups.
         batch_size: clips per stage-1 forward and rows per stage-2 forward.
+        progress: called with the number of clips done after each chunk (e.g. a tqdm
+            bar's ``update``).
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
@@ -172,8 +175,11 @@ def identify_risk(
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     results: list[RiskPrediction] = []
     for start in range(0, len(clips), batch_size):
-        results.extend(_identify_chunk(model, clips[start : start + batch_size], delta, groups,
-                                       group_sizes, group_candidates, batch_size))
+        chunk = clips[start : start + batch_size]
+        results.extend(_identify_chunk(model, chunk, delta, groups, group_sizes,
+                                       group_candidates, batch_size))
+        if progress is not None:
+            progress(len(chunk))
     return results
 
 

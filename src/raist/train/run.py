@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,8 @@ from raist.train.module import (
     class_weights,
     module_from_configs,
 )
+from raist.train.progress import EpochReporter, FitEvent
+from raist.train.quiet import leafspec_deprecation_off, lightning_info_off, resume_warning_off
 
 
 @dataclasses.dataclass
@@ -108,6 +111,9 @@ def fit(
     *,
     record: dict[str, Any] | None = None,
     resume: bool = True,
+    report: Callable[[FitEvent], None] | None = None,
+    name: str = "train",
+    verbose: bool = False,
 ) -> TrainResult:
     """Train the network on clips that carry features; write the run folder.
 
@@ -116,6 +122,10 @@ def fit(
     ``best.pt`` (see ``raist.train.checkpoint``; its record holds the Stop threshold delta with
     the best validation F1 of risk identification), ``loss_curves.png``, ``train.json``.
     A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
+
+    ``report`` receives a ``FitStart`` and one ``EpochEnd`` per epoch of the run ``name``
+    (e.g. a ``raist.train.progress.TrainingBar``). Lightning's banners and tips and torch's
+    ``LeafSpec`` deprecation are silenced (``raist.train.quiet``) unless ``verbose``.
 
     Raises:
         ValueError: when a split is empty, clips lack features or labels, or a training
@@ -172,29 +182,35 @@ def fit(
     except ImportError:
         pass
     callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs()]
+    if report is not None:
+        callbacks.append(EpochReporter(name, report))
     if train_config.monitor == "val/macc":  # identification costs about a validation epoch
         callbacks.append(ValidationRiskIdentification(val_clips))
     averaging = None
     if train_config.average_from is not None:
         averaging = WeightAveraging(train_config.average_from)
         callbacks.append(averaging)
-    trainer = L.Trainer(
-        max_epochs=train_config.epochs,
-        accelerator=train_config.accelerator,
-        devices=_devices(train_config.devices),
-        strategy=train_config.strategy,
-        precision=train_config.precision,  # type: ignore[arg-type]
-        logger=loggers,
-        callbacks=callbacks,
-        enable_progress_bar=train_config.progress_bar,
-        enable_model_summary=False,
-        log_every_n_steps=1,
-        deterministic=False,
-        num_sanity_val_steps=0,
-    )
+    with lightning_info_off(verbose):
+        trainer = L.Trainer(
+            max_epochs=train_config.epochs,
+            accelerator=train_config.accelerator,
+            devices=_devices(train_config.devices),
+            strategy=train_config.strategy,
+            precision=train_config.precision,  # type: ignore[arg-type]
+            logger=loggers,
+            callbacks=callbacks,
+            enable_progress_bar=train_config.progress_bar,
+            enable_model_summary=False,
+            log_every_n_steps=1,
+            deterministic=False,
+            num_sanity_val_steps=0,
+        )
     last = ckpt_dir / "last.ckpt"
     start = time.perf_counter()
-    trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume and last.exists() else None)
+    resuming = resume and last.exists()
+    with lightning_info_off(verbose), leafspec_deprecation_off(verbose), (
+            resume_warning_off(ckpt_dir, verbose) if resuming else contextlib.nullcontext()):
+        trainer.fit(module, datamodule=data, ckpt_path=str(last) if resuming else None)
     seconds = time.perf_counter() - start
     best_path = Path(best_cb.best_model_path or last)
     score = best_cb.best_model_score

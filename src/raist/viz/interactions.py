@@ -35,6 +35,29 @@ def strongest_edges(adjacency: np.ndarray, k: int) -> list[tuple[int, int, float
             if g[i, j] > 0]
 
 
+def _removal_bars(
+    ax: plt.Axes, scores: Mapping[int, float], chosen: int | None, p_stop: float | None,
+    cmap: matplotlib.colors.Colormap,
+) -> None:
+    """Horizontal bars of P(Go | clip without track i), highest first."""
+    order = sorted(scores, key=lambda k: -scores[k])
+    ys = np.arange(len(order))
+    values = [float(scores[k]) for k in order]
+    ax.barh(ys, values, color=[cmap(float(np.clip(v, 0.0, 1.0))) for v in values],
+            edgecolor=["black" if k == chosen else "none" for k in order],
+            linewidth=[1.5 if k == chosen else 0.0 for k in order])
+    ax.set_yticks(ys, [str(k) for k in order], fontsize=6)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    if p_stop is not None:
+        ax.axvline(1.0 - p_stop, color="0.3", ls="--", lw=1.0, label="P(Go), no removal")
+        ax.legend(fontsize=6, loc="lower right")
+    ax.set_xlabel("P(Go) after removing the track", fontsize=7)
+    ax.set_ylabel("track", fontsize=7)
+    ax.tick_params(axis="x", labelsize=6)
+    ax.grid(axis="x", alpha=0.3)
+
+
 def draw_interactions(
     clip: Clip,
     adjacency: np.ndarray,
@@ -44,6 +67,7 @@ def draw_interactions(
     chosen: int | None = None,
     p_stop: float | None = None,
     num_edges: int = 8,
+    bars: bool = False,
 ) -> Path:
     """Draw the key frame with boxes coloured by risk score and the strongest edges of G.
 
@@ -55,6 +79,9 @@ def draw_interactions(
         chosen: track id of the identified risk object (drawn thick).
         p_stop: P(Stop) of the clip, shown in the title.
         num_edges: edges drawn.
+        bars: beside the frame, a bar chart of ``risk_scores`` (P(Go) after removing each
+            track), the chosen track's bar outlined, and the clip's own P(Go) = 1 - P(Stop)
+            as a dashed line.
 
     Returns:
         The path written.
@@ -67,7 +94,13 @@ def draw_interactions(
     K = clip.intrinsics
     width = int(round(2 * K[0, 2])) if clip.frames is None else clip.frames.shape[2]
     height = int(round(2 * K[1, 2])) if clip.frames is None else clip.frames.shape[1]
-    fig, ax = plt.subplots(figsize=(width / 50, height / 50), dpi=100)
+    side = bars and bool(risk_scores)
+    if side:
+        fig, (ax, bar_ax) = plt.subplots(
+            1, 2, figsize=(width / 50 + 3.2, max(height / 50, 0.28 * clip.num_agents + 1.2)),
+            dpi=100, gridspec_kw={"width_ratios": [width / 50, 3.0]})
+    else:
+        fig, ax = plt.subplots(figsize=(width / 50, height / 50), dpi=100)
     if clip.frames is not None:
         ax.imshow(clip.frames[t])
     else:
@@ -104,6 +137,10 @@ def draw_interactions(
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.axis("off")
+    if side:
+        assert risk_scores is not None
+        _removal_bars(bar_ax, risk_scores, chosen, p_stop, cmap)
+        fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", bbox_inches="tight")
     plt.close(fig)

@@ -9,6 +9,7 @@ import os
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -101,5 +102,53 @@ def plot_macc_vs_iou(
     for ax in list(axes.flat)[len(causes):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, out)
+
+
+def _bin_label(low: float, high: float, unit: str, integer: bool) -> str:
+    if integer:
+        low_i, high_i = int(math.ceil(low)), int(math.ceil(high)) - 1
+        return f"{low_i}" if high_i <= low_i else f"{low_i}-{high_i}"
+    return f"{low:g}-{high:g}{unit}"
+
+
+def plot_macc_by_bins(
+    breakdown: Mapping[str, Any],
+    out: str | os.PathLike[str],
+    *,
+    xlabel: str,
+    unit: str = "",
+    integer: bool = False,
+    titles: Mapping[str, str] | None = None,
+) -> None:
+    """The mAcc per bin of a clip property, one line per method (``raist.metrics.breakdown``).
+
+    Args:
+        breakdown: the result of ``macc_by_bins``: ``{"edges", "n", "methods"}``.
+        out: PNG path.
+        xlabel: what was binned (the axis title).
+        unit: appended to the bin labels (e.g. " m").
+        integer: the property is a count; bins [a, b) are labelled ``a-(b-1)``.
+        titles: display names of the methods.
+    """
+    edges = list(breakdown["edges"])
+    counts = list(breakdown["n"])
+    methods = dict(breakdown["methods"])
+    if len(edges) < 2 or not methods:
+        raise ValueError("no bins or no methods to plot")
+    x = list(range(len(edges) - 1))
+    labels = [f"{_bin_label(a, b, unit, integer)}\nn={n}"
+              for a, b, n in zip(edges, edges[1:], counts, strict=False)]
+    fig, ax = plt.subplots(figsize=(1.2 * len(x) + 3.0, 3.4))
+    for method, values in methods.items():
+        ys = [math.nan if v is None else v for v in values]
+        ax.plot(x, ys, marker="o", ms=4, label=(titles or {}).get(method, method))
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("mAcc (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     _save(fig, out)
