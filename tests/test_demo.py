@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,17 +16,41 @@ from raist.cli import main
 from raist.data.vocab import AGENT_CAUSES
 from raist.risk.predictions import read_predictions
 
+#: Third-party lines the demo must not print at its default verbosity.
+NOISE = re.compile(r"💡|litlogger|GPU available|TPU available|LeafSpec")
 
-def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+
+def _raist(*args: str) -> str:
+    """Run ``raist ARGS`` as a user would, in its own process; stdout and stderr together."""
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env.pop("PYTHONWARNINGS", None)
+    done = subprocess.run(
+        [sys.executable, "-c", "import sys; from raist.cli import main; sys.exit(main())", *args],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:]
+    return done.stdout
+
+
+def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-swa0"  # the quick network
     run = f"run-{variant}"
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    assert "| Method |" in printed and "Range" in printed
-    for name in ("results.md", "results.json", "loss_curves.png", "macc_vs_iou.png",
-                 "predictions.jsonl", f"{run}/best.pt", "data/manifest.jsonl"):
+    printed = _raist("demo", "--quick", "--out", str(out))
+    lines = printed.replace("\r", "\n").splitlines()
+    assert "| Method |" in printed and "| Range |" in printed
+    assert [line for line in lines if NOISE.search(line)] == []
+    for stage in ("simulate", "features", "train", "identify", "evaluate", "pictures"):
+        # a bar with elapsed<remaining and a rate (e.g. "[00:03<00:00, 4.64clip/s]")
+        bar = rf"{stage}: +100%\|.*\| [\d.]+/[\d.]+ \[[\d:]+<[\d:]+, +[\d.]+(\w+/s|s/\w+)"
+        assert any(re.match(bar, line) for line in lines), stage
+    assert any(line.startswith("seed 1 epoch 1/1  train loss ") for line in lines)
+    for name in ("results.md", "results.json", "loss_curves.png", "macc_vs_distance.png",
+                 "macc_vs_agents.png", "predictions.jsonl", f"{run}/best.pt",
+                 "data/manifest.jsonl"):
         assert (out / name).is_file(), name
+    assert not (out / "macc_vs_iou.png").exists()  # flat on simulated boxes
+    assert len(list((out / "examples").glob("*.png"))) == 1
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == {"raist", "raist@f1", "random", "range"}
     assert set(results["n_samples"]) == set(AGENT_CAUSES)
@@ -32,9 +60,11 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     methods = {p.method for p in read_predictions(out / "predictions.jsonl")}
     assert methods == {"raist", "raist@f1", "random", "range"}
     assert "raist demo --quick" in (out / "results.md").read_text()
-    # a rerun resumes: the simulated clips are reused and training continues from last.ckpt
+    # a rerun resumes: the simulated clips are reused and training continues from last.ckpt;
+    # --verbose lets Lightning's banners through (so the check above can see them)
     manifest = (out / "data" / "manifest.jsonl").read_text()
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    loud = _raist("demo", "--quick", "--verbose", "--out", str(out))
+    assert "GPU available" in loud and "litlogger" in loud
     assert (out / "data" / "manifest.jsonl").read_text() == manifest
     assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1
     # an ensemble of two reuses that network and trains a second one with the next seed

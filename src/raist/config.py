@@ -79,6 +79,8 @@ class TrainConfig:
     strategy: str = "auto"  # Lightning strategy: "auto", "ddp", ...
     precision: str = "32-true"  # Lightning precision, e.g. "16-mixed" on GPUs
     progress_bar: bool = True  # show Lightning's progress bar
+    size_pool: int = 0  # > 0: each batch holds clips of about one size (less padding), drawn
+    # from pools of this many shuffled batches (raist.train.sampler); 0: shuffled batches
 
 
 @dataclass(frozen=True)

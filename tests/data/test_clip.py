@@ -111,6 +111,11 @@ def test_save_load_round_trip(tmp_path, clip):
         assert getattr(back.labels, name) == getattr(clip.labels, name)
     assert back.meta == clip.meta
     assert load_clip(path, images=False).frames is None
+    only = load_clip(path, images=("frames",))
+    np.testing.assert_array_equal(only.frames, frames)
+    assert only.depth is None and only.instance is None
+    with pytest.raises(ValueError, match="unknown fields"):
+        load_clip(path, images=("rgb",))
     # readable without raist
     raw = np.load(path)
     assert json.loads(bytes(raw["meta"]))["clip_id"] == "c0"

@@ -121,6 +121,15 @@ def test_box_feature_follows_a_moving_object_over_time():
     assert moved < 1e-3 * stayed
 
 
+def test_preprocess_normalises_in_the_frames_memory_order():
+    bb = SmallVideoCNN(seed=0)
+    frames = torch.from_numpy(random_clip(T=3, seed=2).frames)[None]  # (1, T, H, W, 3)
+    x = bb.preprocess(frames)
+    assert x.is_contiguous(memory_format=torch.channels_last_3d)
+    plain = (frames.permute(0, 4, 1, 2, 3).contiguous().float() / 255.0 - bb._mean) / bb._std
+    assert torch.equal(x, plain)
+
+
 def test_small_cnn_trains_end_to_end_and_freezes():
     bb = SmallVideoCNN(seed=0).train()
     clip = random_clip(T=4)

@@ -41,6 +41,7 @@ import dataclasses
 import json
 import os
 import zipfile
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -424,8 +425,15 @@ def save_clip(
                                               allow_pickle=False)
 
 
-def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
+#: The image fields of a clip file.
+IMAGE_FIELDS: tuple[str, ...] = ("frames", "depth", "instance")
+
+
+def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = True) -> Clip:
     """Read a clip written by ``save_clip``.
+
+    ``images``: True reads every image field (``IMAGE_FIELDS``), False none, or a collection
+    of the names to read (e.g. ``("frames",)``: a file's fields are decompressed only when read).
 
     Raises:
         FileNotFoundError: when ``path`` does not exist.
@@ -451,8 +459,14 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
     def opt(name: str) -> np.ndarray | None:
         return data[name] if name in files else None
 
+    wanted = set(IMAGE_FIELDS if images is True else () if images is False else images)
+    unknown = wanted - set(IMAGE_FIELDS)
+    if unknown:
+        raise ValueError(f"load_clip: images names unknown fields {sorted(unknown)}; choose "
+                         f"among {IMAGE_FIELDS}")
+
     def image(name: str, dtype: type) -> np.ndarray | None:
-        value = opt(name) if images else None
+        value = opt(name) if name in wanted else None
         return None if value is None else value.astype(dtype, copy=False)
 
     tracks = Tracks(
@@ -484,7 +498,7 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
         ego_speed=data["ego_speed"],
         labels=labels,
         features=features,
-        frames=opt("frames") if images else None,
+        frames=opt("frames") if "frames" in wanted else None,
         depth=image("depth", np.float32),
         instance=image("instance", np.int32),
         meta=header.get("meta") or {},

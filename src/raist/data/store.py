@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +98,12 @@ class ClipStore:
         members = set(self.splits[split])
         return [r for r in self._rows if r["clip_id"] in members]
 
-    def load(self, clip_id: str, *, images: bool = True) -> Clip:
-        """Load one clip (without frames/depth/instance when ``images`` is False)."""
+    def load(self, clip_id: str, *, images: bool | Collection[str] = True) -> Clip:
+        """Load one clip.
+
+        ``images`` as in ``raist.data.clip.load_clip``: False for no frames, depth or instance,
+        or a collection of the fields to read.
+        """
         row = self._by_id.get(clip_id)
         if row is None:
             raise KeyError(f"clip {clip_id!r} is not in the manifest of {self.root}")

@@ -169,9 +169,10 @@ class VideoBackbone(nn.Module):
                 f"frames: expected uint8 (B, T, H, W, 3) RGB, got shape {tuple(frames.shape)}; "
                 "stack clip.frames (each [T, H, W, 3]) along a new first axis"
             )
-        x = frames.permute(0, 4, 1, 2, 3).float().div_(255.0)  # (B, 3, T, H, W)
-        x = x.to(self._mean.device)
-        return (x - self._mean) / self._std
+        # (B, 3, T, H, W) in torch.channels_last_3d: the frames' own memory order (the
+        # conversion keeps it), which the 3-D convolutions read fastest; normalised in place
+        x = frames.permute(0, 4, 1, 2, 3).to(self._mean.device).float()
+        return x.div_(255.0).sub_(self._mean).div_(self._std)
 
     def forward(self, frames: Tensor) -> Tensor:
         """Feature map of normalised frames.

@@ -118,6 +118,15 @@ class FeatureExtractor:
         self.computed = 0
         self._key: str | None = None
 
+    @property
+    def image_fields(self) -> tuple[str, ...]:
+        """The image fields of a clip that the features are computed from.
+
+        The frames, and the instance map for the context's agent masks; they are also what
+        the cache fingerprints (``clip_fingerprint``).
+        """
+        return ("frames",) if self.context_encoder is None else ("frames", "instance")
+
     # ------------------------------------------------------------------ keys
     @property
     def backbone_key(self) -> str:

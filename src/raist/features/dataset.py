@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 from tqdm import tqdm
 
-from raist.data.clip import Clip
+from raist.data.clip import IMAGE_FIELDS, Clip
 from raist.data.store import ClipStore
 from raist.features.cache import FeatureExtractor
 
@@ -26,7 +27,9 @@ def load_with_features(
 ) -> list[Clip]:
     """Load clips, attach features (cached when the extractor has a cache), drop the images.
 
-    Clips are loaded ``chunk`` at a time so that only a few clips' frames are in memory at once.
+    Clips are loaded ``chunk`` at a time, the next chunk in a background thread while the
+    extractor works on this one, so that only two chunks' frames are in memory at once. Only
+    the image fields the extractor reads are loaded (``FeatureExtractor.image_fields``).
 
     Args:
         store: the dataset.
@@ -42,21 +45,33 @@ def load_with_features(
     Returns:
         The clips, with ``features`` filled.
     """
+    fields = IMAGE_FIELDS if keep_images else extractor.image_fields
+    parts = [clip_ids[start : start + chunk] for start in range(0, len(clip_ids), chunk)]
+
+    def read(part: Sequence[str]) -> list[Clip]:
+        return [store.load(cid, images=fields) for cid in part]
+
     out: list[Clip] = []
     own = bar is None
     if bar is None:
         bar = tqdm(total=len(clip_ids), desc=desc, unit="clip", disable=not progress)
-    try:
-        for start in range(0, len(clip_ids), chunk):
-            part = [store.load(cid) for cid in clip_ids[start : start + chunk]]
-            for done in extractor.with_features(part):
-                if not keep_images:
-                    done = dataclasses.replace(done, frames=None, depth=None, instance=None)
-                out.append(done)
-            bar.update(len(part))
-    finally:
-        if own:
-            bar.close()
+    # the next chunk is read (zlib and numpy release the GIL) while this one is extracted
+    with ThreadPoolExecutor(max_workers=1) as reader:
+        try:
+            pending = reader.submit(read, parts[0]) if parts else None
+            for k in range(len(parts)):
+                assert pending is not None
+                loaded = pending.result()
+                pending = reader.submit(read, parts[k + 1]) if k + 1 < len(parts) else None
+                for done in extractor.with_features(loaded):
+                    if not keep_images:
+                        done = dataclasses.replace(done, frames=None, depth=None,
+                                                   instance=None)
+                    out.append(done)
+                bar.update(len(loaded))
+        finally:
+            if own:
+                bar.close()
     return out
 
 

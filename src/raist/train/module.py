@@ -17,6 +17,7 @@ from raist.config import ModelConfig, TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
+from raist.train.sampler import PooledBatchSampler
 
 if TYPE_CHECKING:
     from raist.model import RAIST
@@ -176,6 +177,16 @@ class CounterfactualDataset(Dataset[Clip]):
         """All items of the current epoch, built (e.g. to count labels)."""
         return [self[i] for i in range(len(self))]
 
+    def item_agents(self, item: int) -> int:
+        """Agents of item ``item`` (without building it)."""
+        n, m = len(self.clips), len(self.freed)
+        if item < n:
+            return self.clips[item].num_agents
+        if item < n + m:
+            index, ids = self.freed[item - n]
+            return self.clips[index].num_agents - len(set(ids))
+        return self.clips[self.others[item - n - m][0]].num_agents - 1
+
     def __getitem__(self, item: int) -> Clip:
         n, m = len(self.clips), len(self.freed)
         if item < n:
@@ -246,6 +257,10 @@ class LateEntryDataset(Dataset[Clip]):
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
+
+    def item_agents(self, item: int) -> int:
+        """Agents of item ``item`` (late entries hide frames, never tracks)."""
+        return item_agents(self.base, item)
 
     def __getitem__(self, item: int) -> Clip:
         rng = np.random.default_rng((self.seed, self.epoch, item, 1))
@@ -334,6 +349,12 @@ class ValidationRiskIdentification(L.Callback):
         pl_module.log("val/macc", value, on_epoch=True, sync_dist=True)
 
 
+def item_agents(dataset: Sequence[Clip] | Dataset[Clip], item: int) -> int:
+    """Agents of item ``item`` of a training set, without building it where it can tell."""
+    size = getattr(dataset, "item_agents", None)
+    return int(size(item)) if callable(size) else dataset[item].num_agents
+
+
 class ClipDataset(Dataset[Clip]):
     """Clips with features, in memory."""
 
@@ -342,6 +363,10 @@ class ClipDataset(Dataset[Clip]):
 
     def __len__(self) -> int:
         return len(self.clips)
+
+    def item_agents(self, item: int) -> int:
+        """Agents of clip ``item``."""
+        return self.clips[item].num_agents
 
     def __getitem__(self, index: int) -> Clip:
         return self.clips[index]
@@ -360,15 +385,38 @@ class ClipDataModule(L.LightningDataModule):
         self.config = config
 
     def train_dataloader(self) -> DataLoader[Clip]:
-        """Shuffled, seeded."""
-        gen = torch.Generator().manual_seed(self.config.seed)
-        return DataLoader(self.train_set, batch_size=self.config.batch_size, shuffle=True,
-                          collate_fn=collate, num_workers=self.config.num_workers, generator=gen)
+        """Shuffled, seeded.
+
+        With ``TrainConfig.size_pool`` > 0 each batch holds clips of about one size
+        (``raist.train.sampler.PooledBatchSampler``).
+        """
+        cfg = self.config
+        if cfg.size_pool > 0:
+            train_set = self.train_set
+            sampler = PooledBatchSampler(lambda i: item_agents(train_set, i),
+                                         len(train_set),  # type: ignore[arg-type]
+                                         cfg.batch_size, cfg.size_pool, seed=cfg.seed)
+            return DataLoader(self.train_set, batch_sampler=sampler, collate_fn=collate,
+                              num_workers=cfg.num_workers)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        return DataLoader(self.train_set, batch_size=cfg.batch_size, shuffle=True,
+                          collate_fn=collate, num_workers=cfg.num_workers, generator=gen)
 
     def val_dataloader(self) -> DataLoader[Clip]:
         """In order."""
         return DataLoader(self.val_set, batch_size=self.config.batch_size, shuffle=False,
                           collate_fn=collate, num_workers=self.config.num_workers)
+
+    def transfer_batch_to_device(self, batch: Any, device: torch.device,
+                                 dataloader_idx: int) -> Any:
+        """Move a ``Batch`` with ``Batch.to``.
+
+        Lightning's generic walk over the batch's fields costs more per step than the
+        optimiser does on the demo's small network.
+        """
+        if isinstance(batch, Batch):
+            return batch.to(device)
+        return super().transfer_batch_to_device(batch, device, dataloader_idx)
 
 
 class RaistModule(L.LightningModule):
