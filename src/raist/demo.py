@@ -53,6 +53,11 @@ def feature_config(cfg: DemoConfig) -> FeatureConfig:
                          context_weights=None, seed=cfg.seed)
 
 
+def _say(message: str) -> None:
+    """Print at once, so that a log file keeps the order of these lines and the bars."""
+    print(message, flush=True)
+
+
 def _stage(name: str, log: Callable[[str], None]) -> Callable[[], float]:
     log(f"== {name}")
     start = time.perf_counter()
@@ -70,17 +75,20 @@ def run_demo(
     *,
     risk: RiskConfig | None = None,
     command: str = "raist demo",
-    log: Callable[[str], None] = print,
+    log: Callable[[str], None] | None = None,
     verbose: bool = False,
 ) -> dict[str, Any]:
     """Run the whole demo into ``out_dir``; a rerun resumes simulation, features and training.
 
-    Every stage shows one progress bar; ``verbose`` lets Lightning's banners and tips and
-    torch's known deprecation warnings through (``raist.train.quiet``).
+    Every stage shows one progress bar (on stderr); ``log`` (default: print) gets the stage
+    headers and the table. ``verbose`` lets Lightning's banners and tips and torch's known
+    deprecation warnings through (``raist.train.quiet``).
 
     Returns:
-        The evaluation results (the ``results.json`` schema) plus ``"timings"`` [s].
+        The evaluation results (the ``results.json`` schema) plus ``"timings"``: the wall time
+        of each stage [s], also written to ``timings.json``.
     """
+    log = log or _say
     risk = risk or RiskConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -113,11 +121,11 @@ def run_demo(
         (splits["train"], splits["val"], run_dir, model_config(m),
          dataclasses.replace(train_config(m), progress_bar=False), record)
         for m, run_dir in zip(members, run_dirs, strict=True)]
+    if processes > 1:
+        log(f"   {len(members)} networks, {processes} at a time (one torch thread each), "
+            f"training seeds {', '.join(str(train_config(m).seed) for m in members)}")
     with TrainingBar(names, cfg.epochs, dynamic_ncols=True) as report:
         if processes > 1:
-            report.bar.write(f"   {len(members)} networks, {processes} at a time (one torch "
-                             f"thread each), training seeds "
-                             f"{', '.join(str(train_config(m).seed) for m in members)}")
             best = fit_in_processes(jobs, processes, names=names, report=report,
                                     verbose=verbose)
         else:
@@ -168,6 +176,7 @@ def run_demo(
     files = dict.fromkeys(p.relative_to(out).parts[0] + ("/" if p.parent != out else "")
                           for p in pictures)
     log(f"results in {out}: results.md, results.json, predictions.jsonl, {', '.join(files)}")
+    write_json(out / "timings.json", timings)  # benchmarks/bench_demo.py reads it
     results["timings"] = timings
     return results
 

@@ -47,8 +47,10 @@ def test_baseline_then_evaluate(tmp_path, capsys):
         assert rc == 0
     out_json, out_md = tmp_path / "res.json", tmp_path / "res.md"
     rc = main(["evaluate", "--data", str(data), "--predictions", str(tmp_path / "range.jsonl"),
-               str(tmp_path / "random.jsonl"), "--json", str(out_json), "--md", str(out_md)])
+               str(tmp_path / "random.jsonl"), "--json", str(out_json), "--md", str(out_md),
+               "--iou-plot", str(tmp_path / "iou.png")])
     assert rc == 0
+    assert (tmp_path / "iou.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = json.loads(out_json.read_text())
     assert list(res["methods"]) == ["range", "random"]
     assert res["n_samples"] == {"crossing_vehicle": 1, "crossing_pedestrian": 1,

@@ -67,6 +67,10 @@ def add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--split", default="test", help="split to evaluate (default: test)")
     p.add_argument("--json", default=None, help="write the results as JSON here")
     p.add_argument("--md", default=None, help="write the markdown table here")
+    p.add_argument("--iou-plot", default=None, metavar="PNG",
+                   help="draw mAcc against the IoU threshold per cause here: informative for "
+                        "detected boxes (video); on simulated data the boxes come from the "
+                        "true tracks and the curve is flat")
     p.set_defaults(func=_run_evaluate)
 
 
@@ -99,6 +103,11 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         write_json(args.json, results)
     if args.md:
         write_text(args.md, table)
+    if args.iou_plot:
+        from raist.viz.plots import plot_macc_vs_iou
+
+        plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
+                         args.iou_plot)
     return 0
 
 

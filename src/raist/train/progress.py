@@ -11,6 +11,7 @@ one line per epoch and run above it, which reads the same in a terminal and in a
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -98,7 +99,7 @@ class TrainingBar:
         names: the runs (their ``EpochReporter`` names).
         epochs: epochs of each run.
         desc: the bar's label.
-        file: where to write (default: tqdm's, stderr).
+        file: where the bar and the lines go (default: stderr).
         bar_kwargs: further tqdm arguments (e.g. ``disable``).
     """
 
@@ -123,7 +124,7 @@ class TrainingBar:
             self.bar.set_postfix_str(", ".join(
                 f"{name} val stop loss {m['val/stop_loss']:.3f}" for name, m in self.last.items()
                 if "val/stop_loss" in m))
-        self.bar.write(format_epoch(event), file=self.file)
+        self.bar.write(format_epoch(event), file=self.file or sys.stderr)
 
     def close(self, *, finished: bool = False) -> None:
         """Close the bar.
