@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from raist.data.clip import Clip  # noqa: E402
+from raist.data.vocab import CATEGORIES  # noqa: E402
 from raist.io import atomic_write  # noqa: E402
 
 
@@ -36,17 +37,20 @@ def strongest_edges(adjacency: np.ndarray, k: int) -> list[tuple[int, int, float
 
 
 def _removal_bars(
-    ax: plt.Axes, scores: Mapping[int, float], chosen: int | None, p_stop: float | None,
-    cmap: matplotlib.colors.Colormap,
+    ax: plt.Axes, clip: Clip, scores: Mapping[int, float], chosen: int | None,
+    p_stop: float | None, cmap: matplotlib.colors.Colormap,
 ) -> None:
-    """Horizontal bars of P(Go | clip without track i), highest first."""
+    """Horizontal bars of P(Go | clip without track i), highest first, named by id and class."""
     order = sorted(scores, key=lambda k: -scores[k])
+    tracks = clip.tracks
+    names = {int(t): CATEGORIES[int(c)] for t, c in zip(tracks.track_ids, tracks.category,
+                                                         strict=True)}
     ys = np.arange(len(order))
     values = [float(scores[k]) for k in order]
     ax.barh(ys, values, color=[cmap(float(np.clip(v, 0.0, 1.0))) for v in values],
             edgecolor=["black" if k == chosen else "none" for k in order],
             linewidth=[1.5 if k == chosen else 0.0 for k in order])
-    ax.set_yticks(ys, [str(k) for k in order], fontsize=6)
+    ax.set_yticks(ys, [f"{k} {names.get(k, '')}" for k in order], fontsize=6)
     ax.invert_yaxis()
     ax.set_xlim(0, 1)
     if p_stop is not None:
@@ -139,7 +143,7 @@ def draw_interactions(
     ax.axis("off")
     if side:
         assert risk_scores is not None
-        _removal_bars(bar_ax, risk_scores, chosen, p_stop, cmap)
+        _removal_bars(bar_ax, clip, risk_scores, chosen, p_stop, cmap)
         fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", bbox_inches="tight")
