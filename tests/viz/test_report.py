@@ -39,6 +39,9 @@ def test_examples_are_fired_clips_with_agents_of_distinct_causes():
     preds = [RiskPrediction(c.clip_id, "raist", k != 2) for k, c in enumerate(clips)]
     chosen = choose_examples(clips, preds, 3)
     assert [c.clip_id for c in chosen] == ["c0", "c3"]  # c1 repeats a cause, c2 did not fire
+    # clips whose risk object is an agent come first, the Go clip after them
+    fired = [RiskPrediction(c.clip_id, "raist", True) for c in clips]
+    assert [c.clip_id for c in choose_examples(clips[::-1], fired, 3)] == ["c2", "c1", "c3"]
 
 
 def test_draw_pictures_writes_the_demo_files(tmp_path):

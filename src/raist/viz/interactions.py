@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 
 import matplotlib
@@ -38,7 +38,7 @@ def strongest_edges(adjacency: np.ndarray, k: int) -> list[tuple[int, int, float
 
 def _removal_bars(
     ax: plt.Axes, clip: Clip, scores: Mapping[int, float], chosen: int | None,
-    p_stop: float | None, cmap: matplotlib.colors.Colormap,
+    p_stop: float | None, cmap: matplotlib.colors.Colormap, truth: Collection[int] = (),
 ) -> None:
     """Horizontal bars of P(Go | clip without track i), highest first, named by id and class."""
     order = sorted(scores, key=lambda k: -scores[k])
@@ -51,6 +51,9 @@ def _removal_bars(
             edgecolor=["black" if k == chosen else "none" for k in order],
             linewidth=[1.5 if k == chosen else 0.0 for k in order])
     ax.set_yticks(ys, [f"{k} {names.get(k, '')}" for k in order], fontsize=6)
+    for label, k in zip(ax.get_yticklabels(), order, strict=True):
+        if k in truth:
+            label.set_fontweight("bold")
     ax.invert_yaxis()
     ax.set_xlim(0, 1)
     if p_stop is not None:
@@ -72,6 +75,8 @@ def draw_interactions(
     p_stop: float | None = None,
     num_edges: int = 8,
     bars: bool = False,
+    truth: Collection[int] = (),
+    note: str | None = None,
 ) -> Path:
     """Draw the key frame with boxes coloured by risk score and the strongest edges of G.
 
@@ -86,6 +91,8 @@ def draw_interactions(
         bars: beside the frame, a bar chart of ``risk_scores`` (P(Go) after removing each
             track), the chosen track's bar outlined, and the clip's own P(Go) = 1 - P(Stop)
             as a dashed line.
+        truth: the true risk objects' track ids (their bars' names in bold).
+        note: appended to the title (e.g. the cause).
 
     Returns:
         The path written.
@@ -137,13 +144,15 @@ def draw_interactions(
     title = f"{clip.clip_id}  t={t}"
     if p_stop is not None:
         title += f"  P(stop)={p_stop:.2f}"
+    if note:
+        title += f"  ({note})"
     ax.set_title(title, fontsize=8)
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.axis("off")
     if side:
         assert risk_scores is not None
-        _removal_bars(bar_ax, clip, risk_scores, chosen, p_stop, cmap)
+        _removal_bars(bar_ax, clip, risk_scores, chosen, p_stop, cmap, truth)
         fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", bbox_inches="tight")

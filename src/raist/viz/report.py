@@ -5,9 +5,9 @@ What each file shows (``draw_pictures``):
 - ``loss_curves.png``: training and validation losses per epoch of the first network;
 - ``macc_vs_distance.png``: mAcc per method against the risk object's distance to the ego;
 - ``macc_vs_agents.png``: mAcc per method against the number of agents in view;
-- ``examples/<clip>.png``: a few test clips of distinct causes: the key frame with boxes
-  coloured by removal score, the strongest edges of G, and beside it a bar chart of P(Go)
-  after removing each track.
+- ``examples/<clip>.png``: a few test clips of distinct causes (agent causes first): the key
+  frame with boxes coloured by removal score, the strongest edges of G, and beside it a bar
+  chart of P(Go) after removing each track, the true risk objects' names in bold.
 
 The mAcc-against-IoU curve (``plot_macc_vs_iou``) is not drawn here: on simulated data the
 predicted and true boxes come from the same tracks, so IoU is 1 or about 0 and the curve is
@@ -28,7 +28,8 @@ from tqdm import tqdm
 from raist.data.batch import collate
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
-from raist.metrics.evaluate import METHOD_TITLES
+from raist.data.vocab import AGENT_CAUSES
+from raist.metrics.evaluate import METHOD_TITLES, gt_risk_ids
 from raist.risk.predictions import RiskPrediction
 from raist.viz.interactions import draw_interactions
 from raist.viz.plots import plot_macc_by_bins
@@ -44,19 +45,25 @@ BREAKDOWN_PLOTS: dict[str, tuple[str, str, str, bool]] = {
 def choose_examples(
     clips: Sequence[Clip], predictions: Sequence[RiskPrediction], count: int
 ) -> list[Clip]:
-    """Up to ``count`` fired clips with agents, of distinct causes, in clip order."""
+    """Up to ``count`` fired clips with agents, of distinct causes, in clip order.
+
+    Clips whose risk object is an agent (the causes of Table I) come first: their removal
+    scores say which agent frees the ego; other clips fill the rest.
+    """
     by_id = {p.clip_id: p for p in predictions}
     chosen: list[Clip] = []
     causes: set[str | None] = set()
-    for clip in clips:
-        pred = by_id.get(clip.clip_id)
-        cause = clip.labels.cause if clip.labels else None
-        if pred is None or not pred.fired or cause in causes or clip.num_agents == 0:
-            continue
-        chosen.append(clip)
-        causes.add(cause)
-        if len(chosen) == count:
-            break
+    for agent_first in (True, False):
+        for clip in clips:
+            pred = by_id.get(clip.clip_id)
+            cause = clip.labels.cause if clip.labels else None
+            if (pred is None or not pred.fired or cause in causes or clip.num_agents == 0
+                    or (cause in AGENT_CAUSES and bool(gt_risk_ids(clip))) != agent_first):
+                continue
+            chosen.append(clip)
+            causes.add(cause)
+            if len(chosen) == count:
+                return chosen
     return chosen
 
 
@@ -74,8 +81,17 @@ def draw_example(
     full = clip
     if clip.frames is None and store is not None:
         full = dataclasses.replace(clip, frames=store.load(clip.clip_id).frames)
+    lab = clip.labels
+    truth = gt_risk_ids(clip) if lab is not None else ()
+    note = None
+    if lab is not None:
+        note = (lab.cause or "go").replace("_", " ")
+        if truth:
+            note += (f", risk object{'s' if len(truth) > 1 else ''} "
+                     f"{', '.join(map(str, truth))}")
     return draw_interactions(full, g, out, risk_scores=prediction.scores,
-                             chosen=prediction.risk_id, p_stop=prediction.p_stop, bars=True)
+                             chosen=prediction.risk_id, p_stop=prediction.p_stop, bars=True,
+                             truth=truth, note=note)
 
 
 def draw_examples(
