@@ -195,3 +195,31 @@ def test_bad_inputs_give_clear_errors():
     with pytest.raises(ValueError, match="boxes"):
         pool_features(torch.zeros(1, 2, 2, 8, 8), torch.zeros(1, 3, 4), torch.ones(1, 3),
                       spatial_stride=8)
+
+
+def test_folded_batch_norm_equals_the_plain_trunk():
+    bb = SmallVideoCNN(seed=3)
+    for module in bb.trunk.modules():  # batch norms with statistics, not the init's 0 and 1
+        if isinstance(module, torch.nn.BatchNorm3d):
+            gen = torch.Generator().manual_seed(module.num_features)
+            module.running_mean.copy_(torch.randn(module.num_features, generator=gen))
+            module.running_var.copy_(torch.rand(module.num_features, generator=gen) + 0.5)
+            module.weight.data.copy_(torch.rand(module.num_features, generator=gen) + 0.5)
+    bb.freeze()
+    x = bb.preprocess(torch.from_numpy(random_clip(T=4, seed=5).frames)[None])
+    with torch.no_grad():
+        folded = bb(x)
+        bb.fold_batch_norm = False
+        plain = bb(x)
+    torch.testing.assert_close(folded, plain, rtol=1e-5, atol=1e-5)
+    assert bb.compute_id == "plain"
+    bb.fold_batch_norm = True
+    assert bb.compute_id == "bn-folded"
+
+
+def test_the_cache_keeps_folded_and_plain_features_apart():
+    from raist.features.cache import FeatureExtractor
+
+    folded = FeatureExtractor(SmallVideoCNN(seed=0).freeze())
+    plain = FeatureExtractor(SmallVideoCNN(seed=0, fold_batch_norm=False).freeze())
+    assert folded.backbone_key != plain.backbone_key

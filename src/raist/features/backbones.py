@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 from torchvision.ops import roi_align
 
 from raist.features.weights import (
@@ -118,6 +119,8 @@ class VideoBackbone(nn.Module):
     """
 
     name: str = "backbone"
+    #: how ``run_trunk`` computes the map, part of the feature cache key
+    compute_id: str = "plain"
     out_channels: int = 0
     temporal_stride: int = 1
     spatial_stride: int = 1
@@ -190,6 +193,10 @@ class VideoBackbone(nn.Module):
                 f"frames: expected a float tensor, got dtype {frames.dtype}; "
                 "use backbone.preprocess() on uint8 frames"
             )
+        return self.run_trunk(frames)
+
+    def run_trunk(self, frames: Tensor) -> Tensor:
+        """The trunk on checked input (subclasses may compute it another way)."""
         return self.trunk(frames)
 
     def extract(self, frames: Tensor, boxes: Tensor, present: Tensor) -> tuple[Tensor, Tensor]:
@@ -243,6 +250,12 @@ class SmallVideoCNN(VideoBackbone):
     The default widths cost 5.4 GFLOP per paper-size clip (T=20, 200 x 356), a quarter of
     (32, 64, 128) (21.6 GFLOP), see docs/benchmarks.md "Feature extraction (CPU)".
 
+    With ``fold_batch_norm`` a frozen network folds each eval-mode batch norm into its
+    convolution (``w' = w * g / sqrt(v + eps)``, ``b' = b - m * g / sqrt(v + eps)``), which
+    saves a pass over every activation; the map equals the plain ``trunk``'s up to float
+    rounding (about 1e-6 relative). Training, or ``fold_batch_norm=False``, runs the plain
+    modules.
+
     **Shape:** (B, 3, T, H, W) -> (B, channels[-1], T, ceil(H/8), ceil(W/8)).
     """
 
@@ -257,8 +270,10 @@ class SmallVideoCNN(VideoBackbone):
         channels: tuple[int, int, int] = (16, 32, 64),
         roi_output_size: int = 7,
         seed: int = 0,
+        fold_batch_norm: bool = True,
     ) -> None:
         super().__init__(roi_output_size=roi_output_size)
+        self.fold_batch_norm = fold_batch_norm
         if len(channels) != 3:
             raise ValueError(f"channels: expected 3 block widths, got {channels}")
         self.out_channels = int(channels[-1])
@@ -274,6 +289,26 @@ class SmallVideoCNN(VideoBackbone):
             state = load_state_dict_file(weights, what="SmallVideoCNN", flag="--backbone-weights")
             self.trunk.load_state_dict(strip_prefix(state, "trunk."))
             self.weights_id = f"file-{file_digest(Path(weights))}"
+
+    @property
+    def compute_id(self) -> str:  # type: ignore[override]
+        """``bn-folded`` when ``run_trunk`` folds the batch norms, else ``plain``."""
+        return "bn-folded" if self.fold_batch_norm else "plain"
+
+    def run_trunk(self, frames: Tensor) -> Tensor:
+        """The trunk, its batch norms folded into the convolutions when frozen (class docstring)."""
+        if not (self.fold_batch_norm and self.frozen and not self.training):
+            return self.trunk(frames)
+        x = frames
+        for block in self.trunk.children():
+            conv, norm, _ = block.children()  # Conv3d, BatchNorm3d, ReLU
+            assert isinstance(conv, nn.Conv3d) and isinstance(norm, nn.BatchNorm3d)
+            assert norm.running_mean is not None and norm.running_var is not None
+            scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)  # (C_out,)
+            shift = norm.bias - norm.running_mean * scale  # (C_out,)
+            weight = conv.weight * scale[:, None, None, None, None]  # (C_out, C_in, 3, 3, 3)
+            x = F.conv3d(x, weight, shift, conv.stride, conv.padding).relu_()
+        return x
 
 
 class S3DBackbone(VideoBackbone):

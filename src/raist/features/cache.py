@@ -137,6 +137,8 @@ class FeatureExtractor:
                 f"v{CACHE_VERSION}", bb.name, bb.weights_id, f"roi{bb.roi_output_size}",
                 type(bb).__name__, module_digest(bb),
             ]
+            if bb.compute_id != "plain":  # keys of the plain computation stay as they were
+                parts.append(bb.compute_id)
             if ce is None:
                 parts.append("context-none")
             else:
