@@ -34,7 +34,7 @@ def _raist(*args: str) -> str:
 
 def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-swa0"  # the quick network
+    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa0"  # the quick network
     run = f"run-{variant}"
     printed = _raist("demo", "--quick", "--out", str(out))
     lines = printed.replace("\r", "\n").splitlines()
@@ -74,6 +74,7 @@ def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     report = (out / f"results-{variant}-e2.md").read_text()
     assert "the mean of 2 networks with training seeds 1, 2" in report
     assert "weights averaged from epoch 0 on" in report
+    assert "batches of 8 clips of about one size from pools of 8 batches" in report
     assert "raist demo --quick --ensemble 2" in report
 
 
@@ -81,14 +82,16 @@ def test_variant_names_the_training_switches():
     from raist.config import DemoConfig
 
     paper = DemoConfig(counterfactual_others=1, late_entry=0.0, motion_features=False,
-                       category_features=False, readout="mean", average_from=None, ensemble=1)
+                       category_features=False, readout="mean", average_from=None, ensemble=1,
+                       size_pool=0)
     assert paper.variant == "raist-posfeat-cf"
     cfg = dataclasses.replace(paper, counterfactual_others=2, late_entry=0.3,
                               removal_ranking=0.5)
     assert cfg.variant == "raist-posfeat-cf-o2-late0.3-rank0.5"
     assert dataclasses.replace(paper, train_seed=2).variant == "raist-posfeat-cf-s2"
     assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
-    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-swa10-e2"
+    assert dataclasses.replace(paper, size_pool=4).variant == "raist-posfeat-cf-pool4"
+    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa10-e2"
 
 
 def test_ensemble_members_take_consecutive_training_seeds():

@@ -123,6 +123,8 @@ class DemoConfig:
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
     dropout: float = 0.3  # before the heads
     weight_decay: float = 1e-4  # Adam L2 penalty
+    size_pool: int = 8  # batches of clips of about one size, from pools of this many batches
+    # (TrainConfig.size_pool; 0: shuffled batches); 1.3x faster steps (docs/benchmarks.md)
     monitor: str = "val/stop_loss"  # picks the best checkpoint
     backbone: str = "small"  # video backbone (the small 3-D CNN, frozen at its seeded init)
     context: bool = False  # static-scene context (inpainting + ResNet-18); off: CPU budget
@@ -150,6 +152,8 @@ class DemoConfig:
             parts.append(f"late{self.late_entry:g}")
         if self.removal_ranking > 0:
             parts.append(f"rank{self.removal_ranking:g}")
+        if self.size_pool > 0:
+            parts.append(f"pool{self.size_pool}")
         if self.train_seed is not None:
             parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:

@@ -283,7 +283,7 @@ def train_config(cfg: DemoConfig) -> TrainConfig:
                        counterfactual_others=cfg.counterfactual_others,
                        others_near=cfg.others_near, late_entry=cfg.late_entry,
                        removal_ranking=cfg.removal_ranking, average_from=cfg.average_from,
-                       accelerator="cpu", devices="1")
+                       size_pool=cfg.size_pool, accelerator="cpu", devices="1")
 
 
 def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) -> str:
@@ -308,9 +308,17 @@ def _results_markdown(table: str, cfg: DemoConfig, command: str, n_test: int) ->
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
         f"motion features {'on' if cfg.motion_features else 'off'}, class features "
         f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}, late entries "
-        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}; backbone "
+        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}, "
+        f"{_batches(cfg)}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
+
+
+def _batches(cfg: DemoConfig) -> str:
+    if cfg.size_pool > 0:
+        return (f"batches of {cfg.batch_size} clips of about one size from pools of "
+                f"{cfg.size_pool} batches")
+    return f"shuffled batches of {cfg.batch_size} clips"
 
 
 def _seeds(cfg: DemoConfig) -> str:

@@ -162,6 +162,8 @@ def test_fit_rejects_empty_split(tmp_path):
     ({"others_near": -5.0}, "others-near"),
     ({"monitor": "val/acc"}, "--monitor"),
     ({"average_from": 2}, "--average-from"),
+    ({"size_pool": -1}, "--size-pool"),
+    ({"size_pool": 2, "strategy": "ddp"}, "--size-pool 0"),
 ])
 def test_fit_rejects_out_of_range_settings(tmp_path, change, match):
     with pytest.raises(ValueError, match=match):

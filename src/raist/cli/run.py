@@ -52,6 +52,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "identify with their mean (default: 1)")
     p.add_argument("--removal-ranking", type=float, default=None,
                    help="weight of the removal-ranking loss")
+    p.add_argument("--size-pool", type=int, default=None,
+                   help="batches of clips of about one size, drawn from pools of this many "
+                        "shuffled batches; 0 for shuffled batches (default: 8)")
     p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
                    help="let Lightning's banners and tips and third-party deprecation warnings "
                         "through (default: off)")
@@ -78,7 +81,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "readout", "counterfactual_others", "late_entry",
-             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
+             "removal_ranking", "train_seed", "ensemble", "others_near", "monitor",
+             "size_pool")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
         overrides["average_from"] = args.average_from
@@ -184,6 +188,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         f"its single removals (default: {t.removal_ranking}, off)")
     g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
                    help=f"removals ranked per clip (default: {t.ranking_candidates})")
+    g.add_argument("--size-pool", type=int, default=t.size_pool,
+                   help="each batch holds clips of about one size (less padding), drawn from "
+                        "pools of this many shuffled batches; 0: shuffled batches (default: "
+                        f"{t.size_pool})")
     g.add_argument("--average-from", type=_epoch_or_none, default=t.average_from,
                    help="stochastic weight averaging: best.pt is the mean of the weights after "
                         "every epoch from this one on (default: off, the best checkpoint)")
@@ -236,6 +244,7 @@ def _run_train(args: argparse.Namespace) -> int:
         weight_decay=args.weight_decay,
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
+        size_pool=args.size_pool,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)

@@ -97,6 +97,12 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.others_near < 0:
         raise ValueError(f"TrainConfig.others_near (--others-near) is a distance scale >= 0 "
                          f"(0: uniform draws), got {cfg.others_near}")
+    if cfg.size_pool < 0:
+        raise ValueError(f"TrainConfig.size_pool (--size-pool) is a number of batches >= 0 "
+                         f"(0: shuffled batches), got {cfg.size_pool}")
+    if cfg.size_pool > 0 and "ddp" in cfg.strategy:
+        raise ValueError(f"TrainConfig.size_pool (--size-pool) {cfg.size_pool} pools batches "
+                         f"in one process; with --strategy {cfg.strategy} use --size-pool 0")
     if cfg.counterfactual_others < 0:
         raise ValueError(f"TrainConfig.counterfactual_others (--counterfactual-others) must be "
                          f">= 0, got {cfg.counterfactual_others}")
