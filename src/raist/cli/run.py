@@ -252,8 +252,9 @@ def _run_train(args: argparse.Namespace) -> int:
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
                                     progress=False)
-        train = load_with_features(store, store.ids(args.train_split), extractor, desc="train")
-        val = load_with_features(store, store.ids(args.val_split), extractor, desc="val")
+        train = load_with_features(store, store.ids(args.train_split), extractor,
+                                   desc="features (train)")
+        val = load_with_features(store, store.ids(args.val_split), extractor, desc="features (val)")
         record = {"data": str(args.data), "features": feature_cfg.as_dict()}
         with TrainingBar([f"seed {args.seed}"], train_cfg.epochs) as bar:
             result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
