@@ -91,16 +91,16 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, train_seed=2).variant == "raist-posfeat-cf-s2"
     assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
     assert dataclasses.replace(paper, size_pool=4).variant == "raist-posfeat-cf-pool4"
-    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa10-e2"
+    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa8-e2"
 
 
 def test_ensemble_members_take_consecutive_training_seeds():
     from raist.config import DemoConfig
     from raist.demo import member_configs
 
-    base = DemoConfig(ensemble=3).variant.removesuffix("-swa10-e3")
+    base = DemoConfig(ensemble=3).variant.removesuffix("-swa8-e3")
     variants = [m.variant for m in member_configs(DemoConfig(ensemble=3))]
-    assert variants == [f"{base}-swa10", f"{base}-s2-swa10", f"{base}-s3-swa10"]
+    assert variants == [f"{base}-swa8", f"{base}-s2-swa8", f"{base}-s3-swa8"]
     seeded = member_configs(DemoConfig(ensemble=2, train_seed=5))
     assert [m.train_seed for m in seeded] == [5, 6]
     with pytest.raises(ValueError, match="--ensemble"):

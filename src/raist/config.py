@@ -105,7 +105,7 @@ class DemoConfig:
     ensemble: int = 2  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes, and networks of the ensemble trained at once
-    epochs: int = 25  # training epochs
+    epochs: int = 20  # training epochs (25 before the size-pooled batches; docs/benchmarks.md)
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
     distance_threshold: float = 40.0  # mu [m], chosen on validation F1 among 10, 20, 40, 60
@@ -116,7 +116,7 @@ class DemoConfig:
     others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
     late_entry: float = 0.3  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
-    average_from: int | None = 10  # average the weights of every epoch from this one on
+    average_from: int | None = 8  # average the weights of every epoch from this one on
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
     readout: str = "last"  # pooling of the last layer into the heads: the key frame

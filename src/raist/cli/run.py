@@ -15,7 +15,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
                    help="tiny version (about a minute), as the tests run it")
     p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 1000)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 25)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 20)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
@@ -39,7 +39,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--average-from", type=_epoch_or_none, default=False,
                    help="stochastic weight averaging: each network is the mean of the weights "
                         "after every epoch from this one on; 'none' for the best checkpoint "
-                        "(default: 10)")
+                        "(default: 8)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
