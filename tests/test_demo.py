@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,18 +16,42 @@ from raist.cli import main
 from raist.data.vocab import AGENT_CAUSES
 from raist.risk.predictions import read_predictions
 
+#: Third-party lines the demo must not print at its default verbosity.
+NOISE = re.compile(r"💡|litlogger|GPU available|TPU available|LeafSpec")
 
-def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+
+def _raist(*args: str) -> str:
+    """Run ``raist ARGS`` as a user would, in its own process; stdout and stderr together."""
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env.pop("PYTHONWARNINGS", None)
+    done = subprocess.run(
+        [sys.executable, "-c", "import sys; from raist.cli import main; sys.exit(main())", *args],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:]
+    return done.stdout
+
+
+def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-swa0"  # the quick network
+    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa0"  # the quick network
     run = f"run-{variant}"
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    assert "| Method |" in printed and "Range" in printed
-    for name in ("results.md", "results.json", "loss_curves.png", "macc_vs_iou.png",
-                 "macc_per_cause.png",
-                 "predictions.jsonl", f"{run}/best.pt", "data/manifest.jsonl"):
+    printed = _raist("demo", "--quick", "--out", str(out))
+    lines = printed.replace("\r", "\n").splitlines()
+    assert "| Method |" in printed and "| Range |" in printed
+    assert [line for line in lines if NOISE.search(line)] == []
+    for stage in ("simulate", "features", "train", "identify", "evaluate", "pictures"):
+        # a bar with elapsed<remaining and a rate (e.g. "[00:03<00:00, 4.64clip/s]")
+        bar = rf"{stage}: +100%\|.*\| [\d.]+/[\d.]+ \[[\d:]+<[\d:]+, +[\d.]+(\w+/s|s/\w+)"
+        assert any(re.match(bar, line) for line in lines), stage
+    assert any(line.startswith("seed 1 epoch 1/1  train loss ") for line in lines)
+    for name in ("results.md", "results.json", "loss_curves.png", "macc_per_cause.png",
+                 "macc_vs_distance.png",
+                 "macc_vs_agents.png", "predictions.jsonl", f"{run}/best.pt",
+                 "data/manifest.jsonl"):
         assert (out / name).is_file(), name
+    assert not (out / "macc_vs_iou.png").exists()  # flat on simulated boxes
+    assert len(list((out / "examples").glob("*.png"))) == 1
     results = json.loads((out / "results.json").read_text())
     assert set(results["methods"]) == {"raist", "raist@f1", "random", "range"}
     assert set(results["n_samples"]) == set(AGENT_CAUSES)
@@ -36,9 +64,11 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     assert set(results["comparisons"]) == {"range", "random"}
     assert "RAIST (ours)" in printed and "paired 95 % bootstrap intervals" in printed
     assert "paired 95 % bootstrap intervals" in (out / "results.md").read_text()
-    # a rerun resumes: the simulated clips are reused and training continues from last.ckpt
+    # a rerun resumes: the simulated clips are reused and training continues from last.ckpt;
+    # --verbose lets Lightning's banners through (so the check above can see them)
     manifest = (out / "data" / "manifest.jsonl").read_text()
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    loud = _raist("demo", "--quick", "--verbose", "--out", str(out))
+    assert "GPU available" in loud and "litlogger" in loud
     assert (out / "data" / "manifest.jsonl").read_text() == manifest
     assert json.loads((out / run / "train.json").read_text())["epochs_run"] == 1
     # an ensemble of two reuses that network and trains a second one with the next seed
@@ -48,6 +78,7 @@ def test_demo_quick_writes_every_report(tmp_path: Path, capsys) -> None:  # type
     report = (out / f"results-{variant}-e2.md").read_text()
     assert "the mean of 2 networks with training seeds 1, 2" in report
     assert "weights averaged from epoch 0 on" in report
+    assert "batches of 8 clips of about one size from pools of 8 batches" in report
     assert "raist demo --quick --ensemble 2" in report
 
 
@@ -55,7 +86,8 @@ def test_variant_names_the_training_switches():
     from raist.config import DemoConfig
 
     paper = DemoConfig(counterfactual_others=1, late_entry=0.0, motion_features=False,
-                       category_features=False, readout="mean", average_from=None, ensemble=1)
+                       category_features=False, readout="mean", average_from=None, ensemble=1,
+                       size_pool=0)
     assert paper.variant == "raist-posfeat-cf"
     cfg = dataclasses.replace(paper, counterfactual_others=2, late_entry=0.3,
                               removal_ranking=0.5)
@@ -63,16 +95,17 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, train_seed=2).variant == "raist-posfeat-cf-s2"
     assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
     assert dataclasses.replace(paper, motion_frame="key").variant == "raist-posfeat-cf-keyframe"
-    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-swa10-e2"
+    assert dataclasses.replace(paper, size_pool=4).variant == "raist-posfeat-cf-pool4"
+    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa8-e2"
 
 
 def test_ensemble_members_take_consecutive_training_seeds():
     from raist.config import DemoConfig
     from raist.demo import member_configs
 
-    base = DemoConfig(ensemble=3).variant.removesuffix("-swa10-e3")
+    base = DemoConfig(ensemble=3).variant.removesuffix("-swa8-e3")
     variants = [m.variant for m in member_configs(DemoConfig(ensemble=3))]
-    assert variants == [f"{base}-swa10", f"{base}-s2-swa10", f"{base}-s3-swa10"]
+    assert variants == [f"{base}-swa8", f"{base}-s2-swa8", f"{base}-s3-swa8"]
     seeded = member_configs(DemoConfig(ensemble=2, train_seed=5))
     assert [m.train_seed for m in seeded] == [5, 6]
     with pytest.raises(ValueError, match="--ensemble"):

@@ -87,6 +87,8 @@ class TrainConfig:
     strategy: str = "auto"  # Lightning strategy: "auto", "ddp", ...
     precision: str = "32-true"  # Lightning precision, e.g. "16-mixed" on GPUs
     progress_bar: bool = True  # show Lightning's progress bar
+    size_pool: int = 0  # > 0: each batch holds clips of about one size (less padding), drawn
+    # from pools of this many shuffled batches (raist.train.sampler); 0: shuffled batches
 
 
 @dataclass(frozen=True)
@@ -111,7 +113,7 @@ class DemoConfig:
     ensemble: int = 2  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes, and networks of the ensemble trained at once
-    epochs: int = 25  # training epochs
+    epochs: int = 20  # training epochs (25 before the size-pooled batches; docs/benchmarks.md)
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
     distance_threshold: float = 40.0  # mu [m], chosen on validation F1 among 10, 20, 40, 60
@@ -122,7 +124,7 @@ class DemoConfig:
     others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
     late_entry: float = 0.3  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
-    average_from: int | None = 10  # average the weights of every epoch from this one on
+    average_from: int | None = 8  # average the weights of every epoch from this one on
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
@@ -130,6 +132,8 @@ class DemoConfig:
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
     dropout: float = 0.3  # before the heads
     weight_decay: float = 1e-4  # Adam L2 penalty
+    size_pool: int = 8  # batches of clips of about one size, from pools of this many batches
+    # (TrainConfig.size_pool; 0: shuffled batches); 1.3x faster steps (docs/benchmarks.md)
     monitor: str = "val/stop_loss"  # picks the best checkpoint
     backbone: str = "small"  # video backbone (the small 3-D CNN, frozen at its seeded init)
     context: bool = False  # static-scene context (inpainting + ResNet-18); off: CPU budget
@@ -159,6 +163,8 @@ class DemoConfig:
             parts.append(f"late{self.late_entry:g}")
         if self.removal_ranking > 0:
             parts.append(f"rank{self.removal_ranking:g}")
+        if self.size_pool > 0:
+            parts.append(f"pool{self.size_pool}")
         if self.train_seed is not None:
             parts.append(f"s{self.train_seed}")
         if self.distance_threshold != DemoConfig.distance_threshold:

@@ -121,6 +121,15 @@ def test_box_feature_follows_a_moving_object_over_time():
     assert moved < 1e-3 * stayed
 
 
+def test_preprocess_normalises_in_the_frames_memory_order():
+    bb = SmallVideoCNN(seed=0)
+    frames = torch.from_numpy(random_clip(T=3, seed=2).frames)[None]  # (1, T, H, W, 3)
+    x = bb.preprocess(frames)
+    assert x.is_contiguous(memory_format=torch.channels_last_3d)
+    plain = (frames.permute(0, 4, 1, 2, 3).contiguous().float() / 255.0 - bb._mean) / bb._std
+    assert torch.equal(x, plain)
+
+
 def test_small_cnn_trains_end_to_end_and_freezes():
     bb = SmallVideoCNN(seed=0).train()
     clip = random_clip(T=4)
@@ -186,3 +195,31 @@ def test_bad_inputs_give_clear_errors():
     with pytest.raises(ValueError, match="boxes"):
         pool_features(torch.zeros(1, 2, 2, 8, 8), torch.zeros(1, 3, 4), torch.ones(1, 3),
                       spatial_stride=8)
+
+
+def test_folded_batch_norm_equals_the_plain_trunk():
+    bb = SmallVideoCNN(seed=3)
+    for module in bb.trunk.modules():  # batch norms with statistics, not the init's 0 and 1
+        if isinstance(module, torch.nn.BatchNorm3d):
+            gen = torch.Generator().manual_seed(module.num_features)
+            module.running_mean.copy_(torch.randn(module.num_features, generator=gen))
+            module.running_var.copy_(torch.rand(module.num_features, generator=gen) + 0.5)
+            module.weight.data.copy_(torch.rand(module.num_features, generator=gen) + 0.5)
+    bb.freeze()
+    x = bb.preprocess(torch.from_numpy(random_clip(T=4, seed=5).frames)[None])
+    with torch.no_grad():
+        folded = bb(x)
+        bb.fold_batch_norm = False
+        plain = bb(x)
+    torch.testing.assert_close(folded, plain, rtol=1e-5, atol=1e-5)
+    assert bb.compute_id == "plain"
+    bb.fold_batch_norm = True
+    assert bb.compute_id == "bn-folded"
+
+
+def test_the_cache_keeps_folded_and_plain_features_apart():
+    from raist.features.cache import FeatureExtractor
+
+    folded = FeatureExtractor(SmallVideoCNN(seed=0).freeze())
+    plain = FeatureExtractor(SmallVideoCNN(seed=0, fold_batch_norm=False).freeze())
+    assert folded.backbone_key != plain.backbone_key

@@ -74,6 +74,10 @@ def add_evaluate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--resamples", type=int, default=1000,
                    help="bootstrap resamples of the 95 %% intervals (default: 1000; 0: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default: 0)")
+    p.add_argument("--iou-plot", default=None, metavar="PNG",
+                   help="draw mAcc against the IoU threshold per cause here: informative for "
+                        "detected boxes (video); on simulated data the boxes come from the "
+                        "true tracks and the curve is flat")
     p.set_defaults(func=_run_evaluate)
 
 
@@ -125,6 +129,11 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         write_json(args.json, results)
     if args.md:
         write_text(args.md, table)
+    if args.iou_plot:
+        from raist.viz.plots import plot_macc_vs_iou
+
+        plot_macc_vs_iou({m: r["mAcc_by_threshold"] for m, r in results["methods"].items()},
+                         args.iou_plot)
     return 0
 
 

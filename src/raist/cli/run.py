@@ -16,7 +16,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
                    help="tiny version (about a minute), as the tests run it")
     p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 1000)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 25)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 20)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
@@ -43,7 +43,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--average-from", type=_epoch_or_none, default=False,
                    help="stochastic weight averaging: each network is the mean of the weights "
                         "after every epoch from this one on; 'none' for the best checkpoint "
-                        "(default: 10)")
+                        "(default: 8)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
@@ -56,6 +56,12 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "identify with their mean (default: 1)")
     p.add_argument("--removal-ranking", type=float, default=None,
                    help="weight of the removal-ranking loss")
+    p.add_argument("--size-pool", type=int, default=None,
+                   help="batches of clips of about one size, drawn from pools of this many "
+                        "shuffled batches; 0 for shuffled batches (default: 8)")
+    p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
+                   help="let Lightning's banners and tips and third-party deprecation warnings "
+                        "through (default: off)")
     p.set_defaults(func=_run_demo)
 
 
@@ -79,7 +85,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "motion_frame", "readout", "counterfactual_others",
-             "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor")
+             "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor",
+             "size_pool")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
         overrides["average_from"] = args.average_from
@@ -90,7 +97,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         f" {f}" for f in flags) + (
         f" --out {args.out}" if args.out != "runs/demo" else "")
     try:
-        results = run_demo(cfg, args.out, command=command)
+        results = run_demo(cfg, args.out, command=command, verbose=args.verbose)
     except (ValueError, OSError, KeyError) as err:
         raise CommandError(str(err)) from None
     beats = summarize_beats(results)
@@ -200,6 +207,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         f"its single removals (default: {t.removal_ranking}, off)")
     g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
                    help=f"removals ranked per clip (default: {t.ranking_candidates})")
+    g.add_argument("--size-pool", type=int, default=t.size_pool,
+                   help="each batch holds clips of about one size (less padding), drawn from "
+                        "pools of this many shuffled batches; 0: shuffled batches (default: "
+                        f"{t.size_pool})")
     g.add_argument("--average-from", type=_epoch_or_none, default=t.average_from,
                    help="stochastic weight averaging: best.pt is the mean of the weights after "
                         "every epoch from this one on (default: off, the best checkpoint)")
@@ -210,6 +221,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--precision", default=t.precision, help="Lightning precision")
     g.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="continue from OUT/checkpoints/last.ckpt when present (default: on)")
+    p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
+                   help="let Lightning's banners and tips and third-party deprecation warnings "
+                        "through, and show Lightning's own progress bar (default: off)")
     p.set_defaults(func=_run_train)
 
 
@@ -241,6 +255,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from raist.features.dataset import default_cache_dir, load_with_features
     from raist.features.weights import WeightsUnavailableError
     from raist.methods import network_config, network_methods
+    from raist.train.progress import TrainingBar
     from raist.train.run import fit
 
     feature_cfg = FeatureConfig(
@@ -261,17 +276,22 @@ def _run_train(args: argparse.Namespace) -> int:
         weight_decay=args.weight_decay,
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
+        size_pool=args.size_pool,
         monitor=args.monitor,
-        devices=args.devices, strategy=args.strategy, precision=args.precision)
+        devices=args.devices, strategy=args.strategy, precision=args.precision,
+        progress_bar=args.verbose)
     try:
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
                                     progress=False)
-        train = load_with_features(store, store.ids(args.train_split), extractor, desc="train")
-        val = load_with_features(store, store.ids(args.val_split), extractor, desc="val")
+        train = load_with_features(store, store.ids(args.train_split), extractor,
+                                   desc="features (train)")
+        val = load_with_features(store, store.ids(args.val_split), extractor, desc="features (val)")
         record = {"data": str(args.data), "features": feature_cfg.as_dict()}
-        result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
-                     resume=args.resume)
+        with TrainingBar([f"seed {args.seed}"], train_cfg.epochs) as bar:
+            result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
+                         resume=args.resume, report=bar, name=f"seed {args.seed}",
+                         verbose=args.verbose)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
     print(f"raist train: best {result.monitor} {result.best_monitor:.4f}; "

@@ -15,6 +15,7 @@ import json
 import math
 import os
 import zipfile
+from collections.abc import Collection
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -32,8 +33,8 @@ CLIP_FORMAT_VERSION = 1
 #: Largest finite float16 value: depth is stored as float16 only when it stays below.
 _FLOAT16_MAX = 65504.0
 
-#: Members that hold images (not read by ``load_clip(images=False)``).
-_IMAGES = ("frames", "depth", "instance")
+#: The image fields of a clip file (read by ``load_clip`` only when asked for).
+IMAGE_FIELDS: tuple[str, ...] = ("frames", "depth", "instance")
 
 #: Members every clip file has.
 _REQUIRED = ("meta", "intrinsics", "ego_speed", "track_ids", "category", "boxes", "present",
@@ -133,7 +134,7 @@ def save_clip(
         if clip.features.context is not None:
             arrays["feat_context"] = _float32(cid, "features.context", clip.features.context)
     if include_images:
-        for name in _IMAGES:
+        for name in IMAGE_FIELDS:
             value = getattr(clip, name)
             if value is not None:
                 arrays[name] = np.asarray(value)
@@ -184,8 +185,8 @@ def _read_array(raw: bytes) -> np.ndarray:
     return flat.reshape(shape, order="F" if fortran else "C").copy()
 
 
-def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
-    """Every ``.npy`` member of the ``.npz`` at ``p`` (image members only with ``images``).
+def _read_members(p: Path, images: frozenset[str]) -> dict[str, np.ndarray]:
+    """Every ``.npy`` member of the ``.npz`` at ``p`` (of the image members, those in ``images``).
 
     Each member is read whole, which checks its zip CRC, so a truncated or bit-flipped file
     fails here rather than later.
@@ -205,7 +206,7 @@ def _read_members(p: Path, images: bool) -> dict[str, np.ndarray]:
                 name = info.filename.removesuffix(".npy")
                 if name == info.filename:
                     raise ValueError(f"member {info.filename!r} is not an .npy array")
-                if images or name not in _IMAGES:
+                if name in images or name not in IMAGE_FIELDS:
                     arrays[name] = _read_array(archive.read(info))
     except Exception as err:  # zipfile, zlib and numpy raise many types for damaged files
         first = str(err).splitlines()[0] if str(err) else ""
@@ -294,8 +295,11 @@ def _image(arrays: dict[str, np.ndarray], name: str) -> np.ndarray | None:
     return value  # left as stored: the validator names the field
 
 
-def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
-    """Read a clip written by ``save_clip`` (without frames/depth/instance unless ``images``).
+def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = True) -> Clip:
+    """Read a clip written by ``save_clip``.
+
+    ``images``: True reads every image field (``IMAGE_FIELDS``), False none, or a collection of
+    the names to read (e.g. ``("frames",)``: the other image members are not decompressed).
 
     Raises:
         FileNotFoundError: when ``path`` does not exist.
@@ -307,7 +311,12 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"clip file {p} does not exist")
-    arrays = _read_members(p, images)
+    wanted = frozenset(IMAGE_FIELDS if images is True else () if images is False else images)
+    unknown = wanted - set(IMAGE_FIELDS)
+    if unknown:
+        raise ValueError(f"load_clip: images names unknown fields {sorted(unknown)}; choose "
+                         f"among {IMAGE_FIELDS}")
+    arrays = _read_members(p, wanted)
     missing = [name for name in _REQUIRED if name not in arrays]
     if missing:
         _bad(p, missing[0], "a member of every clip file", f"nothing (missing {missing})")
@@ -323,7 +332,6 @@ def load_clip(path: str | os.PathLike[str], *, images: bool = True) -> Clip:
                     position=arrays["position"], visibility=arrays.get("visibility"))
     return Clip(clip_id=header["clip_id"], intrinsics=arrays["intrinsics"], tracks=tracks,
                 ego_speed=arrays["ego_speed"], labels=labels, features=features,
-                frames=arrays.get("frames") if images else None,
-                depth=_image(arrays, "depth") if images else None,
-                instance=_image(arrays, "instance") if images else None,
+                frames=arrays.get("frames"), depth=_image(arrays, "depth"),
+                instance=_image(arrays, "instance"),
                 meta=header.get("meta") or {})

@@ -136,6 +136,15 @@ class FeatureExtractor:
         self.computed = 0
         self._key: str | None = None
 
+    @property
+    def image_fields(self) -> tuple[str, ...]:
+        """The image fields of a clip that the features are computed from.
+
+        The frames, and the instance map for the context's agent masks; they are also what
+        the cache fingerprints (``clip_fingerprint``).
+        """
+        return ("frames",) if self.context_encoder is None else ("frames", "instance")
+
     # ------------------------------------------------------------------ keys
     @property
     def backbone_key(self) -> str:
@@ -146,6 +155,8 @@ class FeatureExtractor:
                 f"v{CACHE_VERSION}", bb.name, bb.weights_id, f"roi{bb.roi_output_size}",
                 type(bb).__name__, module_digest(bb),
             ]
+            if bb.compute_id != "plain":  # keys of the plain computation stay as they were
+                parts.append(bb.compute_id)
             if ce is None:
                 parts.append("context-none")
             else:

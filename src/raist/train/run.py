@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,8 @@ from raist.train.module import (
     class_weights,
     module_from_configs,
 )
+from raist.train.progress import EpochReporter, FitEvent
+from raist.train.quiet import leafspec_deprecation_off, lightning_info_off, resume_warning_off
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +109,12 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.others_near < 0:
         raise ValueError(f"TrainConfig.others_near (--others-near) is a distance scale >= 0 "
                          f"(0: uniform draws), got {cfg.others_near}")
+    if cfg.size_pool < 0:
+        raise ValueError(f"TrainConfig.size_pool (--size-pool) is a number of batches >= 0 "
+                         f"(0: shuffled batches), got {cfg.size_pool}")
+    if cfg.size_pool > 0 and "ddp" in cfg.strategy:
+        raise ValueError(f"TrainConfig.size_pool (--size-pool) {cfg.size_pool} pools batches "
+                         f"in one process; with --strategy {cfg.strategy} use --size-pool 0")
     if cfg.counterfactual_others < 0:
         raise ValueError(f"TrainConfig.counterfactual_others (--counterfactual-others) must be "
                          f">= 0, got {cfg.counterfactual_others}")
@@ -120,6 +129,9 @@ def fit(
     *,
     record: dict[str, Any] | None = None,
     resume: bool = True,
+    report: Callable[[FitEvent], None] | None = None,
+    name: str = "train",
+    verbose: bool = False,
 ) -> TrainResult:
     """Train a method's network on clips that carry features; write the run folder.
 
@@ -137,6 +149,9 @@ def fit(
     ``train_config.monitor`` picks ``best-*.ckpt``; ``best.pt`` holds those weights, or with
     ``average_from`` the averaged weights whatever the monitor (``raist.train.averaging``).
     A NaN or Inf loss stops the run before any checkpoint holds it (``raist.train.guards``).
+    ``report`` receives a ``FitStart`` and one ``EpochEnd`` per epoch of the run ``name``
+    (e.g. a ``raist.train.progress.TrainingBar``). Lightning's banners and tips and torch's
+    ``LeafSpec`` deprecation are silenced (``raist.train.quiet``) unless ``verbose``.
 
     Raises:
         ValueError: when a split is empty, clips lack features or labels or have features
@@ -204,30 +219,36 @@ def fit(
     except ImportError:
         pass
     callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs(), FiniteWeights()]
+    if report is not None:
+        callbacks.append(EpochReporter(name, report))
     if train_config.monitor == "val/macc":  # identification costs about a validation epoch
         callbacks.append(ValidationRiskIdentification(val_clips))
     averaging = None
     if train_config.average_from is not None:
         averaging = WeightAveraging(train_config.average_from)
         callbacks.append(averaging)
-    trainer = L.Trainer(
-        max_epochs=train_config.epochs,
-        accelerator=train_config.accelerator,
-        devices=_devices(train_config.devices),
-        strategy=train_config.strategy,
-        precision=train_config.precision,  # type: ignore[arg-type]
-        logger=loggers,
-        callbacks=callbacks,
-        enable_progress_bar=train_config.progress_bar,
-        enable_model_summary=False,
-        log_every_n_steps=1,
-        deterministic=False,
-        num_sanity_val_steps=0,
-        plugins=[atomic_checkpoint_io()],
-    )
+    with lightning_info_off(verbose):
+        trainer = L.Trainer(
+            max_epochs=train_config.epochs,
+            accelerator=train_config.accelerator,
+            devices=_devices(train_config.devices),
+            strategy=train_config.strategy,
+            precision=train_config.precision,  # type: ignore[arg-type]
+            logger=loggers,
+            callbacks=callbacks,
+            enable_progress_bar=train_config.progress_bar,
+            enable_model_summary=False,
+            log_every_n_steps=1,
+            deterministic=False,
+            num_sanity_val_steps=0,
+            plugins=[atomic_checkpoint_io()],
+        )
     last = ckpt_dir / "last.ckpt"
     start = time.perf_counter()
-    trainer.fit(module, datamodule=data, ckpt_path=str(last) if resume and last.exists() else None)
+    resuming = resume and last.exists()
+    with lightning_info_off(verbose), leafspec_deprecation_off(verbose), (
+            resume_warning_off(ckpt_dir, verbose) if resuming else contextlib.nullcontext()):
+        trainer.fit(module, datamodule=data, ckpt_path=str(last) if resuming else None)
     seconds = time.perf_counter() - start
     best_path = Path(best_cb.best_model_path or last)
     score = best_cb.best_model_score

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 
 import matplotlib
@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from raist.data.clip import Clip  # noqa: E402
+from raist.data.vocab import CATEGORIES  # noqa: E402
 from raist.io import atomic_write  # noqa: E402
 
 
@@ -35,6 +36,35 @@ def strongest_edges(adjacency: np.ndarray, k: int) -> list[tuple[int, int, float
             if g[i, j] > 0]
 
 
+def _removal_bars(
+    ax: plt.Axes, clip: Clip, scores: Mapping[int, float], chosen: int | None,
+    p_stop: float | None, cmap: matplotlib.colors.Colormap, truth: Collection[int] = (),
+) -> None:
+    """Horizontal bars of P(Go | clip without track i), highest first, named by id and class."""
+    order = sorted(scores, key=lambda k: -scores[k])
+    tracks = clip.tracks
+    names = {int(t): CATEGORIES[int(c)] for t, c in zip(tracks.track_ids, tracks.category,
+                                                         strict=True)}
+    ys = np.arange(len(order))
+    values = [float(scores[k]) for k in order]
+    ax.barh(ys, values, color=[cmap(float(np.clip(v, 0.0, 1.0))) for v in values],
+            edgecolor=["black" if k == chosen else "none" for k in order],
+            linewidth=[1.5 if k == chosen else 0.0 for k in order])
+    ax.set_yticks(ys, [f"{k} {names.get(k, '')}" for k in order], fontsize=6)
+    for label, k in zip(ax.get_yticklabels(), order, strict=True):
+        if k in truth:
+            label.set_fontweight("bold")
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    if p_stop is not None:
+        ax.axvline(1.0 - p_stop, color="0.3", ls="--", lw=1.0, label="P(Go), no removal")
+        ax.legend(fontsize=6, loc="lower right")
+    ax.set_xlabel("P(Go) after removing the track", fontsize=7)
+    ax.set_ylabel("track", fontsize=7)
+    ax.tick_params(axis="x", labelsize=6)
+    ax.grid(axis="x", alpha=0.3)
+
+
 def draw_interactions(
     clip: Clip,
     adjacency: np.ndarray,
@@ -44,6 +74,9 @@ def draw_interactions(
     chosen: int | None = None,
     p_stop: float | None = None,
     num_edges: int = 8,
+    bars: bool = False,
+    truth: Collection[int] = (),
+    note: str | None = None,
 ) -> Path:
     """Draw the key frame with boxes coloured by risk score and the strongest edges of G.
 
@@ -55,6 +88,11 @@ def draw_interactions(
         chosen: track id of the identified risk object (drawn thick).
         p_stop: P(Stop) of the clip, shown in the title.
         num_edges: edges drawn.
+        bars: beside the frame, a bar chart of ``risk_scores`` (P(Go) after removing each
+            track), the chosen track's bar outlined, and the clip's own P(Go) = 1 - P(Stop)
+            as a dashed line.
+        truth: the true risk objects' track ids (their bars' names in bold).
+        note: appended to the title (e.g. the cause).
 
     Returns:
         The path written.
@@ -67,7 +105,13 @@ def draw_interactions(
     K = clip.intrinsics
     width = int(round(2 * K[0, 2])) if clip.frames is None else clip.frames.shape[2]
     height = int(round(2 * K[1, 2])) if clip.frames is None else clip.frames.shape[1]
-    fig, ax = plt.subplots(figsize=(width / 50, height / 50), dpi=100)
+    side = bars and bool(risk_scores)
+    if side:
+        fig, (ax, bar_ax) = plt.subplots(
+            1, 2, figsize=(width / 50 + 3.2, max(height / 50, 0.28 * clip.num_agents + 1.2)),
+            dpi=100, gridspec_kw={"width_ratios": [width / 50, 3.0]})
+    else:
+        fig, ax = plt.subplots(figsize=(width / 50, height / 50), dpi=100)
     if clip.frames is not None:
         ax.imshow(clip.frames[t])
     else:
@@ -100,10 +144,16 @@ def draw_interactions(
     title = f"{clip.clip_id}  t={t}"
     if p_stop is not None:
         title += f"  P(stop)={p_stop:.2f}"
+    if note:
+        title += f"  ({note})"
     ax.set_title(title, fontsize=8)
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.axis("off")
+    if side:
+        assert risk_scores is not None
+        _removal_bars(bar_ax, clip, risk_scores, chosen, p_stop, cmap, truth)
+        fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", bbox_inches="tight")
     plt.close(fig)
