@@ -5,7 +5,7 @@ finished prediction file is not made again. Every choice (delta, epsilon for the
 on the validation split; the test split is evaluated once per configuration.
 
     python benchmarks/standard_comparison.py --data data/standard --out runs/standard \
-        --epochs 12 --average-from 5 --seeds 1
+        --epochs 20 --average-from 8 --seeds 1
 
 Writes ``OUT/val.md`` (the validation table every configuration was tried on), ``OUT/results.md``
 and ``OUT/results.json`` (the test table with 95 % intervals, paired comparisons against range and
@@ -29,7 +29,7 @@ from typing import Any
 #: seeded initialisation, no static-scene context, D = 64).
 COMMON = ["--backbone", "small", "--backbone-weights", "none", "--no-context", "--feature-seed",
           "1", "--hidden-dim", "64", "--distance-threshold", "40", "--position-scale", "0.05",
-          "--dropout", "0.3", "--weight-decay", "1e-4"]
+          "--dropout", "0.3", "--weight-decay", "1e-4", "--batch-size", "16", "--size-pool", "8"]
 
 #: The RAIST variants: the paper's training (Stop/Go, behaviour and cause labels only; risk by
 #: intervention) and the counterfactual-trained network of ``raist demo``.
@@ -38,6 +38,11 @@ VARIANTS: dict[str, list[str]] = {
     "raist-cf": ["--position-features", "--motion-features", "--category-features",
                  "--readout", "last", "--counterfactual-training",
                  "--counterfactual-others", "2", "--late-entry", "0.3"],
+    # the same with positions and steps in the key frame's camera frame (ego motion removed)
+    "raist-cf-key": ["--position-features", "--motion-features", "--category-features",
+                     "--readout", "last", "--counterfactual-training",
+                     "--counterfactual-others", "2", "--late-entry", "0.3",
+                     "--motion-frame", "key"],
 }
 
 
@@ -81,8 +86,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--epochs", type=int, default=12)
-    p.add_argument("--average-from", type=int, default=5)
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--average-from", type=int, default=8)
     p.add_argument("--seeds", type=int, default=1, help="training seeds 1 .. N per variant")
     p.add_argument("--variants", nargs="*", default=list(VARIANTS),
                    help="RAIST variants to train (none: the baselines alone)")

@@ -388,7 +388,7 @@ class Clip:
 # --------------------------------------------------------------------------- save / load
 # (in raist.data.clipfile; imported here last, because that module builds Clip objects)
 
-from raist.data.clipfile import IMAGE_FIELDS as IMAGE_FIELDS  # noqa: E402
 from raist.data.clipfile import CLIP_FORMAT_VERSION as CLIP_FORMAT_VERSION  # noqa: E402
+from raist.data.clipfile import IMAGE_FIELDS as IMAGE_FIELDS  # noqa: E402
 from raist.data.clipfile import load_clip as load_clip  # noqa: E402
 from raist.data.clipfile import save_clip as save_clip  # noqa: E402
