@@ -76,3 +76,27 @@ def test_train_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["train", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "r"),
                  "--backbone", "s3d", "--backbone-weights", str(tmp_path / "missing.pth")]) == 2
     assert "missing.pth" in capsys.readouterr().err
+
+
+def test_train_with_track_cues_then_identify(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from raist.features.cues import CUE_DIM
+
+    data, run = tmp_path / "data", tmp_path / "run"
+    _dataset(data)
+    args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+            "--backbone-weights", "none", "--no-context", "--track-cues", "--hidden-dim", "8",
+            "--layers", "1", "--epochs", "1", "--batch-size", "4", "--accelerator", "cpu"]
+    assert main(args) == 0
+    ckpt = read_checkpoint(run / "best.pt")
+    assert ckpt["model_config"].input_dim == 64 + CUE_DIM
+    assert ckpt["record"]["features"]["track_cues"] is True
+    # identify rebuilds the cues from the model file's record
+    assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+                 "--out", str(tmp_path / "p.jsonl")]) == 0
+    assert len(read_predictions(tmp_path / "p.jsonl")) == 3
+    capsys.readouterr()
+    # with the context the cues cannot be multiplied in: a one-line error
+    with_context = [a if a != "--no-context" else "--context" for a in args]
+    assert main([*with_context, "--out", str(tmp_path / "r2")]) == 2
+    assert "--no-context" in capsys.readouterr().err

@@ -142,6 +142,11 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--feature-seed", type=int, default=None,
                    help="seed of a randomly initialised backbone (default: --seed); keep it "
                         "fixed across the networks of an ensemble, which must share features")
+    g.add_argument("--track-cues", action=argparse.BooleanOptionalAction, default=f.track_cues,
+                   help="append each track's kinematic cues (velocity in the world frame, time "
+                        "and distance of closest approach, path crossing and offset; "
+                        "raist.features.cues) to its node features; needs --no-context "
+                        "(default: off, as the paper)")
     g = p.add_argument_group("model")
     g.add_argument("--hidden-dim", type=int, default=None,
                    help=f"D (default: the method's; {m.hidden_dim} for raist)")
@@ -262,7 +267,7 @@ def _run_train(args: argparse.Namespace) -> int:
         backbone=args.backbone, weights=_none(args.backbone_weights), context=args.context,
         context_weights=_none(args.context_weights),
         seed=args.seed if args.feature_seed is None else args.feature_seed,
-        device=args.feature_device)
+        device=args.feature_device, track_cues=args.track_cues)
     if args.method not in network_methods():
         raise CommandError(f"--method {args.method}: expected a method with a network to "
                            f"train, one of {network_methods()} (raist.methods)")

@@ -32,6 +32,7 @@ from raist.data.clip import Clip, Features
 from raist.features.backbones import VideoBackbone, get_backbone
 from raist.features.config import FeatureConfig
 from raist.features.context import ContextEncoder, opencv_inpainter
+from raist.features.cues import with_track_cues
 from raist.io import atomic_write
 
 #: Bumped when the meaning of cached arrays changes.
@@ -108,6 +109,8 @@ class FeatureExtractor:
         cache_dir: folder of the cache; None disables caching.
         batch_size: clips per backbone forward (clips with equal frame shapes are batched).
         progress: show a tqdm bar in ``with_features``.
+        track_cues: append each track's kinematic cues to the features it returns
+            (``raist.features.cues``; computed from the tracks, never cached).
     """
 
     def __init__(
@@ -118,6 +121,7 @@ class FeatureExtractor:
         *,
         batch_size: int = 4,
         progress: bool = True,
+        track_cues: bool = False,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -133,6 +137,12 @@ class FeatureExtractor:
         self.batch_size = batch_size
         self.progress = progress
         #: clips whose features were computed (not read from the cache) by this extractor
+        self.track_cues = track_cues
+        if track_cues and context_encoder is not None:
+            raise ValueError(
+                "FeatureExtractor: track cues cannot be combined with the static-scene context "
+                "(its channels multiply the appearance ones one to one); turn one of them off "
+                "(--no-context or no --track-cues)")
         self.computed = 0
         self._key: str | None = None
 
@@ -267,7 +277,10 @@ class FeatureExtractor:
                     result[i] = feats
                 if bar is not None:
                     bar.update(len(chunk))
-        return [f for f in result if f is not None]
+        done = [f for f in result if f is not None]
+        if self.track_cues:
+            done = [with_track_cues(c, f) for c, f in zip(clips, done, strict=True)]
+        return done
 
     def with_features(self, clips: Sequence[Clip]) -> list[Clip]:
         """Copies of ``clips`` with ``.features`` filled (the inputs are not modified).
@@ -297,7 +310,12 @@ def build_extractor(
 
     Raises:
         WeightsUnavailableError: pretrained weights are asked for but not available offline.
+        ValueError: track cues asked for with the static-scene context.
     """
+    if config.track_cues and config.context:
+        raise ValueError("track cues (--track-cues) cannot be combined with the static-scene "
+                         "context, whose channels multiply the appearance ones one to one; "
+                         "add --no-context or drop --track-cues")
     backbone = get_backbone(config.backbone, weights=config.weights,
                             roi_output_size=config.roi_output_size, seed=config.seed)
     backbone.freeze().to(config.device)
@@ -315,4 +333,4 @@ def build_extractor(
             seed=config.seed,
         ).to(config.device)
     return FeatureExtractor(backbone, context, cache_dir, batch_size=config.batch_size,
-                            progress=progress)
+                            progress=progress, track_cues=config.track_cues)

@@ -26,6 +26,7 @@ class FeatureConfig:
     seed: int = 0  # seed of random initialisations and of the context projection
     batch_size: int = 4  # clips per backbone forward [clips]
     device: str = "cpu"  # torch device of the extraction ("cpu", "cuda", "cuda:1", ...)
+    track_cues: bool = False  # append each track's kinematic cues (raist.features.cues)
 
     def as_dict(self) -> dict[str, object]:
         """The fields as a plain dict (for cache keys and checkpoints)."""
