@@ -43,6 +43,11 @@ VARIANTS: dict[str, list[str]] = {
                      "--readout", "last", "--counterfactual-training",
                      "--counterfactual-others", "2", "--late-entry", "0.3",
                      "--motion-frame", "key"],
+    # the counterfactual-trained network with each track's kinematic cues (--track-cues)
+    "raist-cf-cues": ["--position-features", "--motion-features", "--category-features",
+                      "--readout", "last", "--counterfactual-training",
+                      "--counterfactual-others", "2", "--late-entry", "0.3",
+                      "--track-cues"],
 }
 
 
@@ -75,6 +80,11 @@ def _features(data: Path) -> float:
     return time.perf_counter() - t0
 
 
+def run_name(variant: str, seed: int, clips: int | None = None) -> str:
+    """The run folder (and method name) of a training: ``raist-cf-s1``, ``raist-cf-n1000-s1``."""
+    return f"{variant}-s{seed}" if clips is None else f"{variant}-n{clips}-s{seed}"
+
+
 def _renamed(src: Path, dst: Path, method: str) -> None:
     from raist.risk.predictions import read_predictions, write_predictions
 
@@ -92,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--variants", nargs="*", default=list(VARIANTS),
                    help="RAIST variants to train (none: the baselines alone)")
     p.add_argument("--parallel", type=int, default=2, help="trainings at once (1 thread each)")
+    p.add_argument("--train-clips", type=int, nargs="*", default=[],
+                   help="also train each variant on these numbers of training clips (nested "
+                        "subsets, raist train --train-clips): the learning curve")
     args = p.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -105,18 +118,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.variants:
         timings.setdefault("features_s", _features(args.data))
 
-    runs = [(v, s) for v in args.variants for s in range(1, args.seeds + 1)]
-    todo = [(v, s) for v, s in runs if not (out / f"{v}-s{s}" / "best.pt").is_file()]
+    sizes: list[int | None] = [None, *args.train_clips]
+    runs = [(v, s, n) for n in sizes for v in args.variants for s in range(1, args.seeds + 1)]
+    todo = [r for r in runs if not (out / run_name(*r) / "best.pt").is_file()]
     while todo:
         batch, todo = todo[:args.parallel], todo[args.parallel:]
         t0 = time.perf_counter()
-        procs = [_raist("train", "--data", str(args.data), "--out", str(out / f"{v}-s{s}"),
+        procs = [_raist("train", "--data", str(args.data), "--out", str(out / run_name(v, s, n)),
                         "--seed", str(s), "--epochs", str(args.epochs),
                         "--average-from", str(args.average_from), *COMMON, *VARIANTS[v],
-                        threads=1, log=out / f"{v}-s{s}.log") for v, s in batch]
+                        *([] if n is None else ["--train-clips", str(n)]),
+                        threads=1, log=out / f"{run_name(v, s, n)}.log") for v, s, n in batch]
         _wait(procs, "train")
-        for v, s in batch:
-            timings[f"train_{v}-s{s}_s"] = time.perf_counter() - t0
+        for r in batch:
+            timings[f"train_{run_name(*r)}_s"] = time.perf_counter() - t0
         (timings_path).write_text(json.dumps(timings, indent=2) + "\n")
 
     preds: dict[str, dict[str, Path]] = {"val": {}, "test": {}}
@@ -143,8 +158,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     print(f"baseline {method} unavailable (see {out / 'baseline.log'})")
                     continue
             preds[split][method] = path
-        for v, s in runs:
-            name = f"{v}-s{s}"
+        for r in runs:
+            name = run_name(*r)
             raw = out / f"{name}.{split}.raw.jsonl"
             if not raw.is_file():
                 t0 = time.perf_counter()
@@ -155,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             preds[split][name] = out / f"{name}.{split}.jsonl"
             _renamed(raw, preds[split][name], name)
     timings_path.write_text(json.dumps(timings, indent=2) + "\n")
-    report(args.data, out, preds, [f"{v}-s{s}" for v, s in runs])
+    report(args.data, out, preds, [run_name(*r) for r in runs])
     return 0
 
 

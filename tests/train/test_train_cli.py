@@ -100,3 +100,17 @@ def test_train_with_track_cues_then_identify(tmp_path: Path,
     with_context = [a if a != "--no-context" else "--context" for a in args]
     assert main([*with_context, "--out", str(tmp_path / "r2")]) == 2
     assert "--no-context" in capsys.readouterr().err
+
+
+def test_training_subsets_are_nested_and_checked() -> None:
+    from raist.cli.errors import CommandError
+    from raist.cli.run import training_subset
+
+    ids = [f"c{i:03d}" for i in range(50)]
+    small, large = training_subset(ids, 10), training_subset(ids, 30)
+    assert len(small) == 10 and len(set(small)) == 10 and set(small) <= set(large)
+    assert small == sorted(small, key=ids.index)  # the split's order is kept
+    assert training_subset(ids, None) == ids and training_subset(ids, 50) == ids
+    for bad in (0, 51):
+        with pytest.raises(CommandError, match="choose 1 to 50"):
+            training_subset(ids, bad)

@@ -127,6 +127,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--out", required=True, help="run folder (a rerun resumes it)")
     p.add_argument("--train-split", default="train", help="training split (default: train)")
     p.add_argument("--val-split", default="val", help="validation split (default: val)")
+    p.add_argument("--train-clips", type=int, default=None, metavar="N",
+                   help="train on N clips of the training split only: the first N of one fixed "
+                        "random order (seed 0), so smaller subsets are inside larger ones, for "
+                        "learning curves (default: every clip)")
     g = p.add_argument_group("features")
     g.add_argument("--backbone", default=f.backbone, choices=["s3d", "small"],
                    help=f"video backbone (default: {f.backbone})")
@@ -289,10 +293,11 @@ def _run_train(args: argparse.Namespace) -> int:
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
                                     progress=False)
-        train = load_with_features(store, store.ids(args.train_split), extractor,
-                                   desc="features (train)")
+        train_ids = training_subset(store.ids(args.train_split), args.train_clips)
+        train = load_with_features(store, train_ids, extractor, desc="features (train)")
         val = load_with_features(store, store.ids(args.val_split), extractor, desc="features (val)")
-        record = {"data": str(args.data), "features": feature_cfg.as_dict()}
+        record = {"data": str(args.data), "features": feature_cfg.as_dict(),
+                  "train_split": args.train_split, "train_clips": len(train_ids)}
         with TrainingBar([f"seed {args.seed}"], train_cfg.epochs) as bar:
             result = fit(train, val, args.out, model_cfg, train_cfg, record=record,
                          resume=args.resume, report=bar, name=f"seed {args.seed}",
@@ -302,6 +307,26 @@ def _run_train(args: argparse.Namespace) -> int:
     print(f"raist train: best {result.monitor} {result.best_monitor:.4f}; "
           f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
     return 0
+
+
+def training_subset(ids: list[str], count: int | None) -> list[str]:
+    """The first ``count`` of ``ids`` in one fixed random order (all of them for None).
+
+    The order depends on the ids alone (seed 0), so the subset of 1000 clips lies inside the
+    subset of 2000, whatever the training seed.
+
+    Raises:
+        CommandError: ``count`` is below 1 or above the number of clips.
+    """
+    if count is None:
+        return list(ids)
+    if not 1 <= count <= len(ids):
+        raise CommandError(f"--train-clips {count}: the training split has {len(ids)} clips; "
+                           f"choose 1 to {len(ids)}")
+    import numpy as np
+
+    order = np.random.default_rng(0).permutation(len(ids))
+    return [ids[k] for k in sorted(order[:count].tolist())]
 
 
 def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
