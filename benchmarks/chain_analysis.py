@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -64,17 +64,21 @@ def analyse(clips: Sequence[Clip], predictions: Sequence[RiskPrediction], cause:
         by_method.setdefault(p.method, {})[p.clip_id] = p
     chain = [c for c in of_cause if blockers[c.clip_id]]
     plain = [c for c in of_cause if not blockers[c.clip_id]]
+
+    def named(preds: dict[str, RiskPrediction], group: Sequence[Clip],
+              ids_of: Callable[[Clip], Sequence[int]]) -> float:
+        hits = [preds[c.clip_id].risk_id in ids_of(c) for c in group if c.clip_id in preds]
+        return 100.0 * float(np.mean(hits)) if hits else float("nan")
+
+    def blockers_of(c: Clip) -> Sequence[int]:
+        return blockers[c.clip_id]
+
     table: dict[str, dict[str, float]] = {}
     for method, preds in by_method.items():
-        def named(group: Sequence[Clip], ids_of: object) -> float:
-            hits = [preds[c.clip_id].risk_id in ids_of(c)  # type: ignore[operator]
-                    for c in group if c.clip_id in preds]
-            return 100.0 * float(np.mean(hits)) if hits else float("nan")
-
         table[method] = {
-            "risk_with_blocker": named(chain, gt_risk_ids),
-            "blocker_with_blocker": named(chain, lambda c: blockers[c.clip_id]),
-            "risk_without_blocker": named(plain, gt_risk_ids),
+            "risk_with_blocker": named(preds, chain, gt_risk_ids),
+            "blocker_with_blocker": named(preds, chain, blockers_of),
+            "risk_without_blocker": named(preds, plain, gt_risk_ids),
         }
     return table, len(chain), len(plain)
 
