@@ -105,6 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--train-clips", type=int, nargs="*", default=[],
                    help="also train each variant on these numbers of training clips (nested "
                         "subsets, raist train --train-clips): the learning curve")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: identify and report the runs whose best.pt exists")
     args = p.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -115,11 +117,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (args.data / "splits.json").is_file():
         _wait([_raist("simulate", "--preset", "standard", "--out", str(args.data),
                       "--workers", "2")], "simulate")
-    if args.variants:
+    if args.variants and not args.report_only:
         timings.setdefault("features_s", _features(args.data))
 
     sizes: list[int | None] = [None, *args.train_clips]
     runs = [(v, s, n) for n in sizes for v in args.variants for s in range(1, args.seeds + 1)]
+    if args.report_only:
+        runs = [r for r in runs if (out / run_name(*r) / "best.pt").is_file()]
     todo = [r for r in runs if not (out / run_name(*r) / "best.pt").is_file()]
     while todo:
         batch, todo = todo[:args.parallel], todo[args.parallel:]
