@@ -117,8 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (args.data / "splits.json").is_file():
         _wait([_raist("simulate", "--preset", "standard", "--out", str(args.data),
                       "--workers", "2")], "simulate")
-    if args.variants and not args.report_only:
-        timings.setdefault("features_s", _features(args.data))
+    if args.variants and not args.report_only and "features_s" not in timings:
+        timings["features_s"] = _features(args.data)
 
     sizes: list[int | None] = [None, *args.train_clips]
     runs = [(v, s, n) for n in sizes for v in args.variants for s in range(1, args.seeds + 1)]
