@@ -114,3 +114,22 @@ def test_training_subsets_are_nested_and_checked() -> None:
     for bad in (0, 51):
         with pytest.raises(CommandError, match="choose 1 to 50"):
             training_subset(ids, bad)
+
+
+def test_train_with_the_mobilenet_backbone(tmp_path: Path) -> None:
+    data, run = tmp_path / "data", tmp_path / "run"
+    _dataset(data)
+    args = ["train", "--data", str(data), "--out", str(run), "--backbone", "mobilenetv2",
+            "--no-context", "--hidden-dim", "8", "--layers", "1", "--epochs", "1",
+            "--batch-size", "4", "--accelerator", "cpu"]
+    assert main(args) == 0
+    ckpt = read_checkpoint(run / "best.pt")
+    assert ckpt["model_config"].input_dim == 96
+    features = ckpt["record"]["features"]
+    assert features["backbone"] == "mobilenetv2" and features["weights"] == "imagenet"
+    cached = list((data / "features").iterdir())
+    assert len(cached) == 1 and cached[0].name.startswith("mobilenetv2-")
+    assert len(list(cached[0].glob("*.npz"))) == 11  # train and val clips
+    assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+                 "--out", str(tmp_path / "p.jsonl")]) == 0
+    assert len(read_predictions(tmp_path / "p.jsonl")) == 3

@@ -8,12 +8,13 @@ Typical use::
     clips = extractor.with_features(clips)  # copies with clip.features filled
 
 Feature sizes D (the network projects ``input_dim`` -> 256 when they differ): ``s3d`` 480,
-``small`` 64 (``SmallVideoCNN(channels=...)``: the last width); the context c^t is projected to
-the backbone's D so that ``a * c`` matches.
+``small`` 64 (``SmallVideoCNN(channels=...)``: the last width), ``mobilenetv2`` 96; the context
+c^t is projected to the backbone's D so that ``a * c`` matches.
 """
 
 from raist.features.backbones import (
     BACKBONES,
+    DEFAULT_WEIGHTS,
     S3DBackbone,
     SmallVideoCNN,
     VideoBackbone,
@@ -31,19 +32,23 @@ from raist.features.context import (
     inpaint_clip,
     opencv_inpainter,
 )
+from raist.features.mobilenet import MobileNetV2Backbone, causal_mean
 
 __all__ = [
     "BACKBONES",
+    "DEFAULT_WEIGHTS",
     "ContextEncoder",
     "FeatureConfig",
     "FeatureExtractor",
     "Inpainter",
+    "MobileNetV2Backbone",
     "S3DBackbone",
     "SmallVideoCNN",
     "VideoBackbone",
     "WeightsUnavailableError",
     "agent_masks",
     "build_extractor",
+    "causal_mean",
     "clip_fingerprint",
     "get_backbone",
     "inpaint_clip",

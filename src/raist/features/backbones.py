@@ -7,12 +7,17 @@ average pooling of the map at each frame gives the ego node's feature.
 Backbones (``get_backbone(name)``), D = their natural channel count (the network projects
 ``input_dim`` -> 256 when they differ):
 
-=========  =====  ========  =========  ===============================================
-name       D      t-stride  s-stride   what
-=========  =====  ========  =========  ===============================================
-``s3d``    480    2         8          torchvision S3D (Kinetics-400) cut after Mixed_3c
-``small``  64     1         8          ``SmallVideoCNN``, 3 x (Conv3d + BN + ReLU), from scratch
-=========  =====  ========  =========  ===============================================
+===============  =====  ========  =========  =========================================
+name             D      t-stride  s-stride   what
+===============  =====  ========  =========  =========================================
+``s3d``          480    2         8          torchvision S3D (Kinetics-400) cut after
+                                             Mixed_3c
+``small``        64     1         8          ``SmallVideoCNN``, 3 x (Conv3d + BN + ReLU),
+                                             from scratch
+``mobilenetv2``  96     1         16         per-frame ImageNet MobileNetV2 cut at stride
+                                             16, causal mean over 3 frames
+                                             (``raist.features.mobilenet``)
+===============  =====  ========  =========  =========================================
 
 Frames are fed at their native size (paper: 200 x 356), without the 224 x 224 crop of the
 Kinetics recipe, so that every box stays in the map; only the colour normalisation is kept.
@@ -119,7 +124,8 @@ class VideoBackbone(nn.Module):
     """
 
     name: str = "backbone"
-    #: how ``run_trunk`` computes the map, part of the feature cache key
+    #: how the features are computed beyond the weights (the trunk's computation, the
+    #: read-out), part of the feature cache key
     compute_id: str = "plain"
     out_channels: int = 0
     temporal_stride: int = 1
@@ -397,7 +403,7 @@ def get_backbone(
     roi_output_size: int = 7,
     seed: int = 0,
 ) -> VideoBackbone:
-    """Build a backbone by table name: ``"s3d"`` or ``"small"``.
+    """Build a backbone by table name: ``"s3d"``, ``"small"`` or ``"mobilenetv2"``.
 
     Raises:
         ValueError: unknown name (the message lists the known ones).
@@ -406,8 +412,17 @@ def get_backbone(
         return S3DBackbone(weights=weights, roi_output_size=roi_output_size, seed=seed)
     if name == "small":
         return SmallVideoCNN(weights=weights, roi_output_size=roi_output_size, seed=seed)
+    if name == "mobilenetv2":
+        from raist.features.mobilenet import MobileNetV2Backbone  # it subclasses VideoBackbone
+
+        return MobileNetV2Backbone(weights=weights, roi_output_size=roi_output_size, seed=seed)
     raise ValueError(f"backbone: unknown name {name!r}; choose one of {BACKBONES}")
 
 
 #: Names accepted by ``get_backbone``.
-BACKBONES = ("s3d", "small")
+BACKBONES = ("s3d", "small", "mobilenetv2")
+
+#: The weights each backbone gets unless told otherwise (``raist train --backbone-weights``):
+#: its pretrained ones, or None (random init) for the small CNN, which has none.
+DEFAULT_WEIGHTS: dict[str, str | None] = {
+    "s3d": "kinetics", "small": None, "mobilenetv2": "imagenet"}

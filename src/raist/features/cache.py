@@ -105,7 +105,7 @@ class FeatureExtractor:
 
     Args:
         backbone: the video backbone (put in eval mode, run without gradients).
-        context_encoder: ResNet-18 context; None gives ``Features.context = None``.
+        context_encoder: the static-scene context; None gives ``Features.context = None``.
         cache_dir: folder of the cache; None disables caching.
         batch_size: clips per backbone forward (clips with equal frame shapes are batched).
         progress: show a tqdm bar in ``with_features``.
@@ -331,6 +331,7 @@ def build_extractor(
             mask_dilation=config.mask_dilation,
             scale=config.context_scale,
             seed=config.seed,
+            network=config.context_backbone,
         ).to(config.device)
     return FeatureExtractor(backbone, context, cache_dir, batch_size=config.batch_size,
                             progress=progress, track_cues=config.track_cues)

@@ -10,6 +10,10 @@ import torch
 from torch import Tensor
 from torchvision.models import WeightsEnum
 
+#: Colour statistics of torchvision's ImageNet recipe (RGB, in [0, 1]).
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
 
 class WeightsUnavailableError(RuntimeError):
     """Pretrained weights were asked for but cannot be found or loaded; the message says how."""
