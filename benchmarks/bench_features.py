@@ -8,8 +8,12 @@ Paper-size clips (T=20 frames of 200 x 356, N=20 tracks). Stages, timed interlea
 - ``small``: SmallVideoCNN (default widths 16-32-64, D=64) + ROIAlign (eval, no_grad);
 - ``small-128``: SmallVideoCNN with widths 32-64-128 (D=128);
 - ``small-train``: the default SmallVideoCNN, forward + backward in train mode (end to end);
+- ``mobilenetv2``: per-frame ImageNet MobileNetV2 cut at stride 16 (D=96, batch norms folded)
+  + ROIAlign + causal mean over 3 frames (``raist.features.mobilenet``), eval, no_grad;
+- ``mobilenetv2-plain``: the same with the batch norms run as modules (``fold_batch_norm=False``);
 - ``inpaint``: cv2.inpaint (Telea) of the agents in all T frames;
 - ``resnet18``: the context ResNet-18 on the T inpainted frames;
+- ``mnv2-context``: the context MobileNetV2 (19 blocks, 1280-d) on the T inpainted frames;
 - ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``), D=480;
 - ``context-0.5``: the same on frames resized by 0.5 (``FeatureConfig.context_scale``).
 
@@ -17,6 +21,9 @@ It also reports the FLOPs of each network per clip (torch FlopCounterMode) and t
 GFLOP/s of a 1024^2 float32 matmul loop, so that a time can be set against the machine's rate.
 
     .venv/bin/python benchmarks/bench_features.py --rounds 3 --batch 1
+    .venv/bin/python benchmarks/bench_features.py --rounds 2 --stages small,mobilenetv2
+
+``--stages`` picks a subset (``small`` is always timed: the ratios are against it).
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from common import matmul_gflops
 from raist.data.clip import Clip, Tracks
 from raist.features import (
     ContextEncoder,
+    MobileNetV2Backbone,
     SmallVideoCNN,
     agent_masks,
     get_backbone,
@@ -79,6 +87,8 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1, help="clips per backbone forward")
     parser.add_argument("--rounds", type=int, default=3, help="timed rounds per stage")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    parser.add_argument("--stages", default="",
+                        help="comma-separated stages to time (default: all; small always)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -89,6 +99,10 @@ def main() -> None:
     small = get_backbone("small", weights=None).freeze()
     small128 = SmallVideoCNN(channels=(32, 64, 128)).freeze()
     trainable = SmallVideoCNN().train()
+    mobilenet = MobileNetV2Backbone(weights="imagenet")
+    mobilenet_plain = MobileNetV2Backbone(weights="imagenet", fold_batch_norm=False)
+    mnv2_context = ContextEncoder(out_dim=s3d.out_channels, weights="imagenet",
+                                  network="mobilenetv2")
     context = ContextEncoder(out_dim=s3d.out_channels, weights=None)
     context_half = ContextEncoder(out_dim=s3d.out_channels, weights=None, scale=0.5)
     inpainter = opencv_inpainter("telea")
@@ -121,17 +135,23 @@ def main() -> None:
         "small": backbone_stage(small),
         "small-128": backbone_stage(small128),
         "small-train": train_stage,
+        "mobilenetv2": backbone_stage(mobilenet),
+        "mobilenetv2-plain": backbone_stage(mobilenet_plain),
         "inpaint": inpaint_stage,
         "resnet18": lambda: [context.encode_frames(scenes) for _ in range(B)],
+        "mnv2-context": lambda: [mnv2_context.encode_frames(scenes) for _ in range(B)],
         "context": lambda: [context.encode(clip) for _ in range(B)],
         "context-0.5": lambda: [context_half.encode(clip) for _ in range(B)],
     }
-    flops = {
-        "s3d": count_flops(stages["s3d"]) / B,
-        "small": count_flops(stages["small"]) / B,
-        "small-128": count_flops(stages["small-128"]) / B,
-        "resnet18": count_flops(stages["resnet18"]) / B,
-    }
+    if args.stages:
+        chosen = {"small", *args.stages.split(",")}
+        unknown = sorted(chosen - set(stages))
+        if unknown:
+            parser.error(f"--stages: unknown {unknown}; choose from {sorted(stages)}")
+        stages = {k: v for k, v in stages.items() if k in chosen}
+    counted = ("s3d", "small", "small-128", "mobilenetv2", "mobilenetv2-plain", "resnet18",
+               "mnv2-context")
+    flops = {k: count_flops(stages[k]) / B for k in counted if k in stages}
     for fn in stages.values():  # warm-up
         fn()
     times: dict[str, list[float]] = {k: [] for k in stages}
@@ -147,14 +167,14 @@ def main() -> None:
     print(f"T={T} HxW={args.height}x{args.width} N={args.agents} batch={B} "
           f"threads={torch.get_num_threads()} rounds={args.rounds} "
           f"agent mask = {mask_frac:.0%} of the frame; matmul {gflops:.1f} GFLOP/s")
-    print(f"{'stage':<12} {'s/clip':>8} {'clips/s':>8} {'GFLOP/clip':>11} {'GFLOP/s':>8} "
+    print(f"{'stage':<18} {'s/clip':>8} {'clips/s':>8} {'GFLOP/clip':>11} {'GFLOP/s':>8} "
           f"{'vs small':>9}")
     ref = statistics.median(times["small"])
     for name, ts in times.items():
         sec = statistics.median(ts)
         g = flops.get(name)
         gtxt = f"{g / 1e9:11.2f} {g / 1e9 / sec:8.1f}" if g else f"{'-':>11} {'-':>8}"
-        print(f"{name:<12} {sec:8.3f} {1 / sec:8.2f} {gtxt} {sec / ref:8.1f}x")
+        print(f"{name:<18} {sec:8.3f} {1 / sec:8.2f} {gtxt} {sec / ref:8.1f}x")
 
 
 if __name__ == "__main__":

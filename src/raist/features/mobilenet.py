@@ -29,8 +29,8 @@ k-th leaf module of the same block in torchvision's nested one), which then load
   causality keeps a_i^t free of future frames, as an online system needs. Entries where the
   track is absent stay exactly zero. ``temporal_window=1`` gives the per-frame features.
 - **Batch norms folded.** In eval mode every batch norm is folded into its convolution
-  (``w' = w * g / sqrt(v + eps)``, ``b' = b - m * g / sqrt(v + eps)``), 1.7x faster on a CPU;
-  the map equals the plain modules' up to float rounding (tested). ``fold_batch_norm=False``
+  (``w' = w * g / sqrt(v + eps)``, ``b' = b - m * g / sqrt(v + eps)``), 1.4-1.7x faster on a
+  CPU; the map equals the plain modules' up to float rounding (tested). ``fold_batch_norm=False``
   or train mode runs the plain modules.
 """
 
