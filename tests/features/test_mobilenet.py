@@ -244,3 +244,18 @@ def test_mobilenet_context_encoder(shipped):
     assert not enc.train().training and not any(p.requires_grad for p in enc.parameters())
     with pytest.raises(ValueError, match="context network: expected one of"):
         ContextEncoder(network="vgg")
+
+
+def test_build_extractor_with_the_mobilenet_context():
+    from raist.features import FeatureConfig, build_extractor
+
+    cfg = FeatureConfig(backbone="mobilenetv2", weights="imagenet", context_backbone="mobilenetv2",
+                        context_weights="imagenet", inpaint="none")
+    ex = build_extractor(cfg, progress=False)
+    assert ex.context_encoder is not None and ex.context_encoder.network == "mobilenetv2"
+    feats = ex.features(random_clip(T=3, seed=2))
+    assert feats.agent.shape == (2, 3, 96) and feats.context.shape == (3, 96)
+    resnet = build_extractor(FeatureConfig(backbone="mobilenetv2", weights="imagenet",
+                                           context_weights=None, inpaint="none"), progress=False)
+    assert resnet.context_encoder.network == "resnet18"
+    assert resnet.backbone_key != ex.backbone_key
