@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from raist.metrics.evaluate import evaluate_predictions, format_table, gt_box, gt_risk_ids
+from raist.metrics.evaluate import (
+    evaluate_predictions,
+    format_table,
+    gt_box,
+    gt_boxes,
+    gt_pair_ids,
+    gt_risk_ids,
+)
 from tests.metrics.helpers import (
     always_right,
     always_wrong,
@@ -158,3 +165,31 @@ def test_false_alarms_count_only_clips_that_blame_no_agent():
     # pairs: the crossing vehicle (TP) and the Go clip (FP); the unscorable clips are left out
     assert (m["precision"], m["recall"]) == (50.0, 100.0)
     assert "2 clip(s) with an agent cause but no visible risk object" in format_table(res)
+
+
+def test_annotated_boxes_are_the_ground_truth():
+    # track 1's detected box is [0, 0, 100, 100]; the annotated box is [0, 0, 100, 80]
+    matched = hand_clip("cv", {1: [0, 0, 100, 100], 2: [200, 0, 300, 100]}, "crossing_vehicle",
+                        (1,))
+    matched.meta.update(risk_boxes=[[0, 0, 100, 80]], risk_box_track_ids=[1])
+    # an annotated box that no track matched: an mAcc sample and a ground-truth pair all the same
+    missed = hand_clip("pv", {3: [0, 0, 10, 10]}, "parked_vehicle")
+    missed.meta.update(risk_boxes=[[100, 100, 150, 150]], risk_box_track_ids=[None])
+    assert gt_pair_ids(missed) == (-1,) and gt_pair_ids(matched) == (1,)
+    np.testing.assert_array_equal(gt_boxes(missed), [[100, 100, 150, 150]])
+    preds = [pred("cv", "m", True, 1, (0, 0, 100, 100)), pred("pv", "m", True, 3, (0, 0, 10, 10))]
+    res = evaluate_predictions([matched, missed], preds)
+    assert res["n_samples"]["parked_vehicle"] == 1 and res["n_unscorable"] == 0
+    m = res["methods"]["m"]
+    # IoU 0.8 with the annotated box: right at 0.50 .. 0.75 (6 of 10 thresholds)
+    assert m["mAcc"]["crossing_vehicle"] == pytest.approx(60.0)
+    assert m["mAcc"]["parked_vehicle"] == 0.0
+    # pairs: predicted {cv:1, pv:3}, ground truth {cv:1, pv:unmatched box}
+    assert m["precision"] == pytest.approx(50.0) and m["recall"] == pytest.approx(50.0)
+
+
+def test_malformed_annotated_boxes_name_the_field():
+    c = hand_clip("cv", {1: [0, 0, 10, 10]}, "crossing_vehicle", (1,))
+    c.meta["risk_boxes"] = [[0, 0, 10]]
+    with pytest.raises(ValueError, match="meta.risk_boxes"):
+        gt_boxes(c)

@@ -9,11 +9,14 @@ from raist.metrics.behaviour import (
 from raist.metrics.bootstrap import Bootstrap, ClipScores, percentile_interval
 from raist.metrics.compare import compare_methods, describe_comparison, format_comparison
 from raist.metrics.evaluate import (
+    annotated_boxes,
     clip_stratum,
     evaluate_clips,
     evaluate_predictions,
     format_table,
     gt_box,
+    gt_boxes,
+    gt_pair_ids,
     gt_risk_ids,
 )
 from raist.metrics.risk import (
@@ -40,6 +43,7 @@ __all__ = [
     "PairF1",
     "average_precision",
     "box_iou",
+    "annotated_boxes",
     "clip_stratum",
     "compare_methods",
     "describe_comparison",
@@ -48,6 +52,8 @@ __all__ = [
     "format_comparison",
     "format_table",
     "gt_box",
+    "gt_boxes",
+    "gt_pair_ids",
     "gt_risk_ids",
     "percentile_interval",
 ]

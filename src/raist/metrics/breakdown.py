@@ -18,7 +18,7 @@ import numpy as np
 
 from raist.data.clip import Clip
 from raist.data.vocab import AGENT_CAUSES
-from raist.metrics.evaluate import gt_box, gt_risk_ids
+from raist.metrics.evaluate import gt_boxes, gt_risk_ids
 from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
 from raist.risk.predictions import RiskPrediction
 
@@ -123,7 +123,7 @@ def macc_by_bins(
             for clip in members:
                 pred = by_clip.get(clip.clip_id)
                 box = pred.risk_box if pred is not None and pred.fired else None
-                macc.update(box, np.stack([gt_box(clip, i) for i in gt_risk_ids(clip)]))
+                macc.update(box, gt_boxes(clip))
             mean = macc.compute().mean
             row.append(None if mean is None else 100.0 * mean)
         methods[name] = row

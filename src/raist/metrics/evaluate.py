@@ -5,7 +5,12 @@ Ground truth per clip (``Clip.labels``):
 - the risk objects are ``labels.risk_ids``; a clip that has only ``labels.risk_groups`` takes the
   members of all its groups (naming any member of a group counts as finding the risk);
 - a ground-truth box is the risk object's box at ``labels.key_frame``, or, where the object is not
-  present there, at the nearest frame where it is (the earlier one on a tie).
+  present there, at the nearest frame where it is (the earlier one on a tie);
+- a clip with annotated boxes (``meta["risk_boxes"]``, HDD's risk-object lists matched to tracks
+  by ``raist.data.risk_match``) uses those boxes instead: mAcc is then the IoU of the named track's
+  detected box with the annotated box. Such a clip is an mAcc sample even where no track matched
+  an annotated box (it cannot be found, so it counts as wrong unless a named box overlaps it), and
+  each annotated box without a track is a ground-truth (clip, agent) pair that no method can hit.
 
 Each clip falls in one of three kinds (``clip_stratum``):
 
@@ -81,6 +86,52 @@ def gt_risk_ids(clip: Clip) -> tuple[int, ...]:
     return tuple(sorted({i for g in lab.risk_groups for i in g}))
 
 
+def annotated_boxes(clip: Clip) -> np.ndarray | None:
+    """The clip's annotated risk boxes (``meta["risk_boxes"]``), or None where it has none.
+
+    **Shape**: -> [K, 4] (``x1, y1, x2, y2`` in pixels, float64), K >= 1.
+
+    Raises:
+        ValueError: naming the clip when ``meta.risk_boxes`` is not a list of 4 numbers per box.
+    """
+    raw = clip.meta.get("risk_boxes")
+    if not raw:
+        return None
+    try:
+        boxes = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        boxes = np.zeros((0,))
+    if boxes.ndim != 2 or boxes.shape[1] != 4 or not np.isfinite(boxes).all():
+        raise ValueError(f"clip {clip.clip_id!r}: field 'meta.risk_boxes' expected a list of "
+                         f"[x1, y1, x2, y2] pixel boxes, got {raw!r:.80}; fix or drop it")
+    return boxes
+
+
+def gt_boxes(clip: Clip) -> np.ndarray:
+    """The ground-truth boxes of a clip: its annotated boxes, else its risk objects' boxes.
+
+    **Shape**: -> [K, 4] (float64); K = 0 for a clip without a risk object.
+    """
+    boxes = annotated_boxes(clip)
+    if boxes is not None:
+        return boxes
+    ids = gt_risk_ids(clip)
+    return np.stack([gt_box(clip, i) for i in ids]) if ids else np.zeros((0, 4))
+
+
+def gt_pair_ids(clip: Clip) -> tuple[int, ...]:
+    """Ground-truth ids of the clip's (clip, agent) pairs.
+
+    They are the risk ids, and one id per annotated box without a track (negative, so that no
+    named track equals it).
+    """
+    ids = gt_risk_ids(clip)
+    if annotated_boxes(clip) is None:
+        return ids
+    unmatched = sum(1 for t in clip.meta.get("risk_box_track_ids", []) if t is None)
+    return ids + tuple(-1 - k for k in range(unmatched))
+
+
 def gt_box(clip: Clip, track_id: int) -> np.ndarray:
     """Box of ``track_id`` at the key frame, or at the nearest frame where the track is present.
 
@@ -131,7 +182,8 @@ def clip_stratum(clip: Clip) -> int:
     cause = _labels(clip).cause
     if cause not in AGENT_CAUSES:
         return NO_AGENT
-    return AGENT_CAUSES.index(cause) if gt_risk_ids(clip) else UNSCORABLE
+    scorable = bool(gt_risk_ids(clip)) or annotated_boxes(clip) is not None
+    return AGENT_CAUSES.index(cause) if scorable else UNSCORABLE
 
 
 def score_method(
@@ -164,10 +216,10 @@ def score_method(
         if kind == UNSCORABLE:
             continue
         fired = pred is not None and pred.fired
-        ids = gt_risk_ids(clip)
+        ids = gt_pair_ids(clip)
         if kind >= 0:
             box = pred.risk_box if pred is not None and fired else None
-            iou = macc[lab.cause].update(box, np.stack([gt_box(clip, i) for i in ids]))
+            iou = macc[lab.cause].update(box, gt_boxes(clip))
             accuracy[j] = float(np.mean(iou > thresholds))
         named = [pred.risk_id] if pred is not None and fired and pred.risk_id is not None else []
         tp[j], npred[j], ngt[j] = pairs.update(named, ids)
