@@ -25,34 +25,49 @@ def add_extract(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.set_defaults(func=_run_extract)
 
 
-def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """Flags of the video front end (decoding, detector, tracker, depth, camera)."""
+def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup, *,
+                        depth_maps: bool = True) -> None:
+    """Flags of the video front end (profile, decoding, detector, tracker, depth, camera).
+
+    Flags left out keep the value of ``--profile`` (``raist.perception.config.profile_config``).
+    """
+    p.add_argument("--profile", choices=["accurate", "cpu"], default="accurate",
+                   help="front-end settings: 'accurate' (ResNet-50 Faster R-CNN at 800 px, "
+                        "DPT-Hybrid-sized depth at 384 px, MobileNetV2 embedder on 224 px crops;"
+                        " default) or 'cpu' (MobileNetV3 Faster R-CNN at 320 px, "
+                        "Depth-Anything-V2-Small at 196 x 350, embedder on 128 px crops)")
     p.add_argument("--fps", type=float, default=3.0, help="sampling rate [frames/s] (default: 3)")
     p.add_argument("--height", type=int, default=200, help="frame height [px] (default: 200)")
     p.add_argument("--width", type=int, default=356, help="frame width [px] (default: 356)")
     p.add_argument("--clip-len", type=int, default=20, help="frames per clip T (default: 20)")
     p.add_argument("--stride", type=int, default=20, help="frames between clips (default: 20)")
     p.add_argument("--max-seconds", type=float, default=None, help="decode at most this many s")
-    p.add_argument("--detector", choices=["mobilenet", "resnet50"], default="resnet50",
-                   help="Faster R-CNN backbone (default: resnet50)")
+    p.add_argument("--detector", choices=["mobilenet", "mobilenet320", "resnet50"], default=None,
+                   help="Faster R-CNN backbone (default: the profile's: resnet50 / mobilenet320)")
     p.add_argument("--detector-weights", default=None,
                    help="state dict of the detector (default: torchvision's COCO weights cache)")
     p.add_argument("--download", action=argparse.BooleanOptionalAction, default=False,
                    help="let torchvision download the detector weights when not cached")
-    p.add_argument("--score-threshold", type=float, default=0.5, help="detection score cut")
+    p.add_argument("--score-threshold", type=float, default=None,
+                   help="detection score cut (default: 0.5)")
     p.add_argument("--min-size", type=int, default=None,
                    help="short side the detector resizes frames to [px] (default: torchvision's)")
     p.add_argument("--tracker", choices=["deepsort", "iou"], default="deepsort",
                    help="tracker (default: deepsort)")
-    p.add_argument("--embedder", choices=["auto", "mobilenet", "histogram"], default="auto",
-                   help="Deep SORT appearance embedder (default: auto)")
+    p.add_argument("--embedder", choices=["auto", "mobilenet", "histogram"], default=None,
+                   help="Deep SORT appearance embedder (default: the profile's: auto / "
+                        "mobilenet)")
     p.add_argument("--embedder-weights", default=None, help="MobileNetV2 embedder weights (.pt)")
-    depth = p.add_mutually_exclusive_group()
+    p.add_argument("--embedder-size", type=int, default=None,
+                   help="side of the embedder's square crops [px] (default: 224 / 128)")
+    depth = p.add_mutually_exclusive_group() if depth_maps else p
     depth.add_argument("--depth-weights", default=None,
                        help="folder of a transformers depth model (DPT / MiDaS / Depth Anything)")
-    depth.add_argument("--depth-maps", default=None,
-                       help=".npy float [F, H, W] depth [m] per resampled frame (e.g. rendered)")
-    p.add_argument("--depth-output", choices=["inverse", "metric"], default="inverse",
+    if depth_maps:
+        depth.add_argument("--depth-maps", default=None,
+                           help=".npy float [F, H, W] depth [m] per resampled frame (e.g. "
+                                "rendered)")
+    p.add_argument("--depth-output", choices=["inverse", "metric"], default=None,
                    help="what the depth model predicts (default: inverse = relative, MiDaS)")
     p.add_argument("--random-weights", action=argparse.BooleanOptionalAction, default=False,
                    help="random detector and depth networks: checks the plumbing only")
@@ -64,25 +79,23 @@ def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup) ->
 
 def front_end_config(args: argparse.Namespace) -> ExtractConfig:
     """The ``ExtractConfig`` of the flags added by ``add_front_end_flags``."""
-    from raist.perception.config import (
-        DepthConfig,
-        DetectorConfig,
-        ExtractConfig,
-        TrackerConfig,
-        VideoConfig,
-    )
+    import dataclasses
 
-    return ExtractConfig(
-        video=VideoConfig(fps=args.fps, height=args.height, width=args.width,
-                          clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
-                          max_seconds=args.max_seconds),
-        detector=DetectorConfig(arch=args.detector, score_threshold=args.score_threshold,
-                                min_size=args.min_size),
-        tracker=TrackerConfig(embedder=args.embedder, embedder_weights=args.embedder_weights),
-        depth=DepthConfig(output=args.depth_output),
-        include_frames=getattr(args, "frames", True),
-        include_depth=getattr(args, "store_depth", False),
-    )
+    from raist.perception.config import VideoConfig, profile_config, replace_nested
+
+    base = profile_config(args.profile)
+    video = VideoConfig(fps=args.fps, height=args.height, width=args.width,
+                        clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
+                        max_seconds=args.max_seconds)
+    cfg = replace_nested(
+        base,
+        detector={"arch": args.detector, "score_threshold": args.score_threshold,
+                  "min_size": args.min_size},
+        tracker={"embedder": args.embedder, "embedder_weights": args.embedder_weights,
+                 "embedder_size": args.embedder_size},
+        depth={"output": args.depth_output})
+    return dataclasses.replace(cfg, video=video, include_frames=getattr(args, "frames", True),
+                               include_depth=getattr(args, "store_depth", False))
 
 
 def _run_extract(args: argparse.Namespace) -> int:
@@ -109,7 +122,8 @@ def _run_extract(args: argparse.Namespace) -> int:
         raise CommandError(str(err)) from None
     info = {"source": "video", "source_video": str(args.video), "fps": args.fps,
             "height": args.height, "width": args.width, "clip_len": args.clip_len,
-            "stride": args.stride, "detector": args.detector, "tracker": args.tracker,
+            "stride": args.stride, "profile": args.profile, "detector": cfg.detector.arch,
+            "tracker": args.tracker,
             "embedder": getattr(tracker, "embedder_name", None), "depth_units": depth.units,
             "random_weights": args.random_weights, "split": args.split,
             "intrinsics": K.tolist()}

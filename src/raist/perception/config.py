@@ -1,11 +1,13 @@
 """Config dataclasses of the perception front end (video -> detect -> track -> depth -> lift).
 
 Defaults are the paper's where it states them (3 fps, 200 x 356 frames, T = 20, Faster R-CNN,
-Deep SORT) and the libraries' published settings elsewhere.
+Deep SORT) and the libraries' published settings elsewhere; they are the ``accurate`` profile.
+``profile_config("cpu")`` gives the fast CPU profile (``PROFILES``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 
@@ -26,7 +28,8 @@ class VideoConfig:
 class DetectorConfig:
     """Faster R-CNN detection (torchvision)."""
 
-    arch: str = "resnet50"  # "resnet50" (fasterrcnn_resnet50_fpn_v2, paper) or "mobilenet"
+    arch: str = "resnet50"  # "resnet50" (fasterrcnn_resnet50_fpn_v2, paper), "mobilenet"
+    # (fasterrcnn_mobilenet_v3_large_fpn) or "mobilenet320" (..._large_320_fpn, 320 px input)
     score_threshold: float = 0.5  # keep detections with score >= this [0, 1]
     nms_iou: float = 0.5  # IoU threshold of the per-class NMS inside the detector [0, 1]
     max_detections: int = 100  # detections kept per frame (before the class filter)
@@ -46,6 +49,7 @@ class TrackerConfig:
     nn_budget: int | None = 100  # appearance descriptors kept per track; None = all
     embedder: str = "auto"  # "mobilenet" (learned), "histogram" (colour, offline) or "auto"
     embedder_weights: str | None = None  # path of the MobileNetV2 embedder weights (.pt)
+    embedder_size: int = 224  # side of the square crops the MobileNetV2 embedder sees [px]
     position_noise_scale: float = 3.0  # x Deep SORT's Kalman position noise (tuned at 30 fps)
     velocity_noise_scale: float = 10.0  # x Deep SORT's Kalman velocity noise (3 fps: larger)
     min_iou: float = 0.1  # IoU tracker: least IoU to continue a track [0, 1]
@@ -74,3 +78,48 @@ class ExtractConfig:
     depth: DepthConfig = field(default_factory=DepthConfig)  # depth and lifting
     include_frames: bool = True  # store the RGB frames in every clip
     include_depth: bool = False  # store the per-pixel depth maps in every clip
+
+
+#: Names of the front-end profiles (``profile_config``).
+PROFILES: tuple[str, ...] = ("accurate", "cpu")
+
+#: The released depth model each profile is meant for (``raist.perception.depth``'s
+#: ``random_depth_model`` builds a random network of its shape for timing).
+PROFILE_DEPTH_MODELS: dict[str, str] = {"accurate": "dpt-hybrid",
+                                        "cpu": "depth-anything-small"}
+
+
+def profile_config(name: str) -> ExtractConfig:
+    """The front-end settings of a profile.
+
+    * ``"accurate"``: the defaults above: Faster R-CNN ResNet-50-FPN v2 at torchvision's input
+      size (short side 800), a DPT-Hybrid-MiDaS-sized depth network at 384 x 384, Deep SORT with
+      the MobileNetV2 embedder on 224 px crops where its weights are present.
+    * ``"cpu"``: Faster R-CNN MobileNetV3-Large-FPN at 320 px (``mobilenet320``), a
+      Depth-Anything-V2-Small-sized network at 196 x 350 (the frames' aspect ratio; sides are
+      multiples of its 14 px patches), Deep SORT with the MobileNetV2 embedder on 128 px crops.
+
+    Raises:
+        ValueError: an unknown name.
+    """
+    if name == "accurate":
+        return ExtractConfig()
+    if name == "cpu":
+        return ExtractConfig(
+            detector=DetectorConfig(arch="mobilenet320"),
+            tracker=TrackerConfig(embedder="mobilenet", embedder_size=128),
+            depth=DepthConfig(input_height=196, input_width=350, batch_size=4))
+    raise ValueError(f"--profile: expected one of {PROFILES}, got {name!r}")
+
+
+def replace_nested(config: ExtractConfig, **parts: dict[str, object]) -> ExtractConfig:
+    """``config`` with fields of its parts replaced, e.g. ``detector={"min_size": 200}``.
+
+    Keys with the value None are left as they are (a flag that was not given).
+    """
+    changes = {}
+    for part, values in parts.items():
+        given = {k: v for k, v in values.items() if v is not None}
+        if given:
+            changes[part] = dataclasses.replace(getattr(config, part), **given)
+    return dataclasses.replace(config, **changes)

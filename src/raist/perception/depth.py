@@ -18,7 +18,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -186,3 +186,46 @@ def tiny_dpt(seed: int = 0) -> nn.Module:
                     neck_hidden_sizes=[8, 16, 32, 32], fusion_hidden_size=16,
                     backbone_out_indices=[0, 1, 2, 3])
     return DPTForDepthEstimation(cfg)
+
+
+#: ``DepthConfig.random_arch`` values.
+RANDOM_ARCHS: tuple[str, ...] = ("dpt-hybrid", "depth-anything-small", "tiny")
+
+
+def random_depth_model(arch: str, seed: int = 0) -> nn.Module:
+    """A randomly initialised depth network shaped like a released one (timing, plumbing).
+
+    ``"dpt-hybrid"`` has the configuration of ``Intel/dpt-hybrid-midas`` (ViT-Base on a
+    ResNet-50 stem, 122 M parameters), ``"depth-anything-small"`` that of
+    ``depth-anything/Depth-Anything-V2-Small-hf`` (DINOv2 ViT-S/14, 25 M parameters), ``"tiny"``
+    is ``tiny_dpt``. Random weights cost the same operations as trained ones; their output is
+    meaningless.
+
+    Raises:
+        ValueError: an unknown ``arch``.
+    """
+    from transformers import (
+        DepthAnythingConfig,
+        DepthAnythingForDepthEstimation,
+        Dinov2Config,
+        DPTConfig,
+        DPTForDepthEstimation,
+    )
+
+    torch.manual_seed(seed)
+    if arch == "tiny":
+        return tiny_dpt(seed)
+    if arch == "dpt-hybrid":
+        return DPTForDepthEstimation(DPTConfig(
+            is_hybrid=True, neck_hidden_sizes=[256, 512, 768, 768],
+            reassemble_factors=[1, 1, 1, 0.5], backbone_out_indices=[2, 5, 8, 11]))
+    if arch == "depth-anything-small":
+        stages: dict[str, Any] = {"out_features": ["stage3", "stage6", "stage9", "stage12"],
+                                  "out_indices": [3, 6, 9, 12]}
+        backbone = Dinov2Config(
+            hidden_size=384, num_hidden_layers=12, num_attention_heads=6, patch_size=14,
+            image_size=518, layerscale_value=1.0, reshape_hidden_states=False, **stages)
+        return DepthAnythingForDepthEstimation(DepthAnythingConfig(
+            backbone_config=backbone, neck_hidden_sizes=[48, 96, 192, 384],
+            fusion_hidden_size=64, head_hidden_size=32, reassemble_factors=[4, 2, 1, 0.5]))
+    raise ValueError(f"DepthConfig.random_arch: expected one of {RANDOM_ARCHS}, got {arch!r}")

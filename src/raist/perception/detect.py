@@ -1,9 +1,11 @@
 """Road-agent detection: a small ``Detector`` protocol and torchvision's Faster R-CNN.
 
-The paper detects road agents with Faster R-CNN. Two torchvision builders are offered:
-``fasterrcnn_resnet50_fpn_v2`` (``arch="resnet50"``, the paper's detector family) and
-``fasterrcnn_mobilenet_v3_large_fpn`` (``arch="mobilenet"``, for CPUs). Their COCO labels are mapped
-onto ``raist.data.vocab.CATEGORIES``; other COCO classes are dropped.
+The paper detects road agents with Faster R-CNN. Three torchvision builders are offered:
+``fasterrcnn_resnet50_fpn_v2`` (``arch="resnet50"``, the paper's detector family),
+``fasterrcnn_mobilenet_v3_large_fpn`` (``arch="mobilenet"``) and
+``fasterrcnn_mobilenet_v3_large_320_fpn`` (``arch="mobilenet320"``: the same network at a 320 px
+short side with 150 proposals, the CPU profile's). Their COCO labels are mapped onto
+``raist.data.vocab.CATEGORIES``; other COCO classes are dropped.
 
 Weights: ``weights=None`` builds a randomly initialised network (tests, timing);
 ``weights="default"`` takes torchvision's COCO weights from the torch hub cache
@@ -43,7 +45,7 @@ COCO_TO_CATEGORY: dict[int, int] = {
 }
 
 #: ``DetectorConfig.arch`` values.
-ARCHS: tuple[str, ...] = ("resnet50", "mobilenet")
+ARCHS: tuple[str, ...] = ("resnet50", "mobilenet", "mobilenet320")
 
 
 @dataclass
@@ -94,6 +96,9 @@ def _builder(arch: str) -> tuple[Any, Any]:
     if arch == "mobilenet":
         return (tvd.fasterrcnn_mobilenet_v3_large_fpn,
                 tvd.FasterRCNN_MobileNet_V3_Large_FPN_Weights.DEFAULT)
+    if arch == "mobilenet320":
+        return (tvd.fasterrcnn_mobilenet_v3_large_320_fpn,
+                tvd.FasterRCNN_MobileNet_V3_Large_320_FPN_Weights.DEFAULT)
     raise ValueError(f"detector arch must be one of {ARCHS}, got {arch!r}")
 
 
@@ -130,9 +135,9 @@ def build_faster_rcnn(
         cached = _checkpoint_file(default.url)
         if not cached.is_file() and not allow_download:
             raise WeightsNotFoundError(
-                f"no Faster R-CNN ({config.arch}) weights in the torch cache ({cached}); "
-                "pass --detector-weights PATH (a state dict), copy the file there, "
-                "or allow the download"
+                f"no Faster R-CNN ({config.arch}) weights in the torch cache: {cached} is "
+                f"missing; copy {default.url} there (set $TORCH_HOME to move the cache), "
+                "pass --detector-weights PATH (a state dict), or allow the download (--download)"
             )
         try:
             return build(weights=default, weights_backbone=None, **kwargs)
@@ -213,6 +218,18 @@ def _to_detections(res: dict[str, torch.Tensor], threshold: float) -> Detections
     return Detections(boxes[keep].astype(np.float32), scores[keep].astype(np.float32), cat)
 
 
+class NoDetector:
+    """The detector of a run whose detections come from files; it must not be called."""
+
+    def detect(self, frames: np.ndarray) -> list[Detections]:
+        """Never returns.
+
+        Raises:
+            RuntimeError: always.
+        """
+        raise RuntimeError("no detector was built: detections were to come from files")
+
+
 class GivenDetector:
     """``Detector`` that returns boxes known in advance (ground truth, another detector's file).
 
@@ -234,3 +251,60 @@ class GivenDetector:
                              f"detections, {frames.shape[0]} frames were given")
         return self.detections[: frames.shape[0]]
 
+
+
+def read_detections_csv(path: str | os.PathLike[str], frame_numbers: Sequence[int] | np.ndarray,
+                        scale: tuple[float, float] = (1.0, 1.0)) -> list[Detections]:
+    """Detections made elsewhere, for the given camera frames (e.g. a detector run on a GPU).
+
+    The file is a csv with the header ``frame,x1,y1,x2,y2,score,category``: a camera frame
+    number, a box in the pixels of the source image, a score in [0, 1] and a class name of
+    ``CATEGORIES`` (rows of other classes are skipped, as the detector skips them). Frames
+    without rows have no detections.
+
+    Args:
+        path: the csv file.
+        frame_numbers: the camera frame of each resampled frame, in order.
+        scale: (x, y) factors from source pixels to output pixels (W / W0, H / H0).
+
+    Returns:
+        One ``Detections`` per entry of ``frame_numbers``.
+
+    Raises:
+        ValueError: naming the file, the line and the field of a malformed row.
+    """
+    import csv
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"detections file {p} does not exist; expected a csv "
+                                "'frame,x1,y1,x2,y2,score,category' per session")
+    rows: dict[int, list[tuple[list[float], float, int]]] = {}
+    with p.open(newline="", encoding="utf-8") as handle:
+        for n, row in enumerate(csv.DictReader(handle, skipinitialspace=True), start=2):
+            try:
+                name = str(row["category"]).strip()
+                frame = int(row["frame"])
+                box = [float(row[k]) for k in ("x1", "y1", "x2", "y2")]
+                score = float(row["score"])
+            except (KeyError, TypeError, ValueError) as err:
+                raise ValueError(f"{p}:{n}: expected columns frame,x1,y1,x2,y2,score,category "
+                                 f"with numbers and a class name ({err})") from None
+            if name not in CATEGORIES:
+                continue
+            if not np.isfinite(box).all() or box[2] <= box[0] or box[3] <= box[1]:
+                raise ValueError(f"{p}:{n}: field 'x1,y1,x2,y2' expected a box with x2 > x1 "
+                                 f"and y2 > y1 in pixels, got {box}")
+            rows.setdefault(frame, []).append((box, score, CATEGORIES.index(name)))
+    sx, sy = scale
+    out = []
+    for f in frame_numbers:
+        items = rows.get(int(f), [])
+        if not items:
+            out.append(Detections.empty())
+            continue
+        factor = np.array([sx, sy, sx, sy], np.float32)
+        boxes = np.array([b for b, _, _ in items], np.float32) * factor
+        out.append(Detections(boxes, np.array([s for _, s, _ in items], np.float32),
+                              np.array([c for _, _, c in items], np.int64)))
+    return out

@@ -34,7 +34,7 @@ from raist.data.store import DATASET_FORMAT_VERSION
 from raist.io import atomic_write, write_json
 from raist.perception.config import ExtractConfig
 from raist.perception.depth import DepthSource, GivenDepth, TransformersDepth, tiny_dpt
-from raist.perception.detect import Detector, FasterRCNNDetector
+from raist.perception.detect import Detector, FasterRCNNDetector, NoDetector
 from raist.perception.lift import lift_tracks
 from raist.perception.track import Tracker, tracker_from_name
 from raist.perception.video import (
@@ -62,6 +62,116 @@ def resolve_intrinsics(video: DecodedVideo, config: ExtractConfig, *,
     return intrinsics_from_hfov(*out_size, config.video.hfov_deg, video.source_size)
 
 
+#: Frames per call of a depth network in ``perceive`` (bounds the depth maps held at once).
+DEPTH_CHUNK = 64
+
+
+@dataclass
+class Perceived:
+    """The front end's output over a whole video or session (F frames, N tracks).
+
+    Attributes:
+        video: the decoded frames and their times.
+        K: float32 [3, 3] intrinsics at the output size.
+        track_ids: int64 [N] (1, 2, ... in order of first appearance).
+        category: int64 [N] index into ``CATEGORIES``.
+        boxes: float32 [N, F, 4] x1, y1, x2, y2 [px]; 0 where not tracked.
+        present: bool [N, F] tracked and given a depth.
+        position: float32 [N, F, 3] Eq. 1 in ``units``.
+        no_depth: bool [N, F] tracked but without a valid depth (so not present).
+        depth: float32 [F, H, W] maps, only with ``ExtractConfig.include_depth``.
+        units: ``"relative"`` or ``"m"``.
+        detector: class name of the detector; tracker: of the tracker.
+    """
+
+    video: DecodedVideo
+    K: np.ndarray
+    track_ids: np.ndarray
+    category: np.ndarray
+    boxes: np.ndarray
+    present: np.ndarray
+    position: np.ndarray
+    no_depth: np.ndarray
+    depth: np.ndarray | None
+    units: str
+    detector: str
+    tracker: str
+
+
+def perceive(
+    video: DecodedVideo,
+    config: ExtractConfig,
+    detector: Detector,
+    tracker: Tracker,
+    depth: DepthSource,
+    K: np.ndarray,
+) -> Perceived:
+    """Detect, track, estimate depth and lift (Eq. 1) over all frames of ``video``.
+
+    Tracking runs over the whole video, so a track keeps its id across clips. A depth network
+    sees ``DEPTH_CHUNK`` frames at a time and only the tracks' depths are kept (given maps are
+    used as they are).
+    """
+    frames = video.frames
+    detections = detector.detect(frames)
+    tracks = tracker.track(frames, detections)
+    boxes = np.nan_to_num(tracks.boxes, nan=0.0)
+    F = frames.shape[0]
+    position = np.zeros((tracks.num_tracks, F, 3), np.float32)
+    valid = np.zeros((tracks.num_tracks, F), bool)
+    keep: list[np.ndarray] | None = [] if config.include_depth else None
+    step = F if isinstance(depth, GivenDepth) else DEPTH_CHUNK
+    for s in range(0, F, max(1, step)):
+        maps = depth.estimate(frames[s:s + step])
+        position[:, s:s + step], valid[:, s:s + step] = lift_tracks(
+            boxes[:, s:s + step], tracks.present[:, s:s + step], maps, K, config.depth.window)
+        if keep is not None:
+            keep.append(maps.astype(np.float32))
+    return Perceived(
+        video=video, K=np.asarray(K, np.float32), track_ids=tracks.track_ids.astype(np.int64),
+        category=tracks.category.astype(np.int64), boxes=boxes.astype(np.float32),
+        present=tracks.present & valid, position=position, no_depth=tracks.present & ~valid,
+        depth=np.concatenate(keep) if keep else None, units=depth.units,
+        detector=type(detector).__name__, tracker=type(tracker).__name__)
+
+
+def cut_clip(p: Perceived, start: int, end: int, config: ExtractConfig, clip_id: str) -> Clip:
+    """The clip of frames ``[start, end)``: the tracks present in at least one of them."""
+    vc, video = config.video, p.video
+    rows = np.flatnonzero(p.present[:, start:end].any(axis=1))
+    T = end - start
+    tr = Tracks(
+        track_ids=p.track_ids[rows],
+        category=p.category[rows],
+        boxes=p.boxes[rows, start:end].copy(),
+        present=p.present[rows, start:end].copy(),
+        position=p.position[rows, start:end].copy(),
+    )
+    meta: dict[str, Any] = {
+        "source": "video",
+        "source_video": str(video.path),
+        "start_time": float(video.times[start]),
+        "end_time": float(video.times[end - 1]),
+        "frame_times": [float(t) for t in video.times[start:end]],
+        "source_times": [float(t) for t in video.source_times[start:end]],
+        "fps": vc.fps,
+        "depth_units": p.units,
+        "detector": p.detector,
+        "tracker": p.tracker,
+        "dropped_no_depth": int(p.no_depth[:, start:end].sum()),
+    }
+    return Clip(
+        clip_id=clip_id,
+        intrinsics=p.K,
+        tracks=tr,
+        ego_speed=np.full(T, np.nan, np.float32),
+        labels=None,
+        frames=video.frames[start:end].copy() if config.include_frames else None,
+        depth=p.depth[start:end].copy() if p.depth is not None else None,
+        meta=meta,
+    )
+
+
 def clips_from_video(
     video: DecodedVideo,
     config: ExtractConfig,
@@ -72,53 +182,14 @@ def clips_from_video(
     *,
     progress: bool = True,
 ) -> list[Clip]:
-    """Run the front end on decoded frames (see ``extract_clips``)."""
+    """Run the front end on decoded frames and cut clips (see ``extract_clips``)."""
     vc = config.video
     windows = clip_windows(video.num_frames, vc.clip_len, vc.stride, source=str(video.path),
                            fps=vc.fps)
-    frames = video.frames
-    detections = detector.detect(frames)
-    tracks = tracker.track(frames, detections)
-    depth_maps = depth.estimate(frames)
-    boxes = np.nan_to_num(tracks.boxes, nan=0.0)
-    position, valid = lift_tracks(boxes, tracks.present, depth_maps, K, config.depth.window)
-    present = tracks.present & valid
+    p = perceive(video, config, detector, tracker, depth, K)
     stem = _slug(video.path.stem)
-    clips: list[Clip] = []
-    for start, end in tqdm(windows, desc="clips", unit="clip", disable=not progress):
-        rows = np.flatnonzero(present[:, start:end].any(axis=1))
-        T = end - start
-        tr = Tracks(
-            track_ids=tracks.track_ids[rows].astype(np.int64),
-            category=tracks.category[rows].astype(np.int64),
-            boxes=boxes[rows, start:end].astype(np.float32),
-            present=present[rows, start:end].copy(),
-            position=position[rows, start:end].astype(np.float32),
-        )
-        meta: dict[str, Any] = {
-            "source": "video",
-            "source_video": str(video.path),
-            "start_time": float(video.times[start]),
-            "end_time": float(video.times[end - 1]),
-            "frame_times": [float(t) for t in video.times[start:end]],
-            "source_times": [float(t) for t in video.source_times[start:end]],
-            "fps": vc.fps,
-            "depth_units": depth.units,
-            "detector": type(detector).__name__,
-            "tracker": type(tracker).__name__,
-            "dropped_no_depth": int((tracks.present[:, start:end] & ~valid[:, start:end]).sum()),
-        }
-        clips.append(Clip(
-            clip_id=f"{stem}_{start:06d}",
-            intrinsics=np.asarray(K, np.float32),
-            tracks=tr,
-            ego_speed=np.full(T, np.nan, np.float32),
-            labels=None,
-            frames=frames[start:end].copy() if config.include_frames else None,
-            depth=depth_maps[start:end].astype(np.float32) if config.include_depth else None,
-            meta=meta,
-        ))
-    return clips
+    return [cut_clip(p, start, end, config, f"{stem}_{start:06d}")
+            for start, end in tqdm(windows, desc="clips", unit="clip", disable=not progress)]
 
 
 def extract_clips(
@@ -171,6 +242,7 @@ def build_front_end(
     tracker: str = "deepsort",
     depth_weights: str | os.PathLike[str] | None = None,
     depth_maps: str | os.PathLike[str] | np.ndarray | None = None,
+    detector: bool = True,
     progress: bool = True,
 ) -> FrontEnd:
     """Detector, tracker and depth source from paths, as ``raist extract`` builds them.
@@ -183,6 +255,7 @@ def build_front_end(
         tracker: ``"deepsort"`` or ``"iou"``.
         depth_weights: a ``transformers`` depth-model folder.
         depth_maps: depth [F, H, W] in metres per resampled frame (array or ``.npy`` path).
+        detector: build the detector (False: detections come from files; ``NoDetector``).
         progress: show tqdm bars in the models.
 
     Raises:
@@ -206,13 +279,17 @@ def build_front_end(
         small = dataclasses.replace(config.depth, input_height=64, input_width=64)
         depth = TransformersDepth(tiny_dpt(), small, progress=progress)
     else:
-        raise ValueError("no depth source: pass --depth-weights DIR (a transformers DPT / "
-                         "Depth Anything folder) or --depth-maps FILE.npy")
+        raise ValueError(
+            "no depth source: pass --depth-weights DIR, a transformers depth-model folder "
+            "(accurate profile: Intel/dpt-hybrid-midas; cpu profile: "
+            "depth-anything/Depth-Anything-V2-Small-hf; on a machine with internet: "
+            "`huggingface-cli download <name> --local-dir DIR`), or --depth-maps FILE.npy")
     weights = None if random_weights else (detector_weights or "default")
-    detector = FasterRCNNDetector(config.detector, weights=weights,
-                                  allow_download=allow_download, progress=progress)
-    trk = tracker_from_name(tracker, config.tracker)
-    return FrontEnd(detector, trk, depth)
+    det: Detector = FasterRCNNDetector(
+        config.detector, weights=weights, allow_download=allow_download,
+        progress=progress) if detector else NoDetector()
+    trk = tracker_from_name(tracker, config.tracker, progress=progress)
+    return FrontEnd(det, trk, depth)
 
 
 def manifest_entry(clip: Clip, rel_path: str, split: str = "test", index: int = 0
