@@ -56,6 +56,9 @@ class HDDLayout:
     time_column: str = "timestamp"  # CAN column holding unix time [s]
     num_train: int = 100  # sessions in the train split (Li et al.)
     num_test: int = 36  # sessions in the test split (Li et al.)
+    risk_dir: str = "risk_lists"  # folder of Li et al.'s risk-object lists (one .txt per cause)
+    risk_frame: str = "frame"  # what a list's frame_id counts: "frame" = the session's camera
+    # frame number (timestamps.csv's "frame" column), "tick" = the index of the resampled frame
 
 
 def _norm(label: str) -> str:
@@ -318,6 +321,11 @@ class HDDSession:
         times: float64 [K] tick times [s] from the first frame.
         ego_speed: float32 [K] [m/s] (linear interpolation of the CAN speed; NaN outside it).
         labels: per-tick labels.
+        frame_numbers: int64 [K] camera frame number of each tick's frame.
+        source_frames: int64 [F] every camera frame number of the session, in time order.
+        source_times: float64 [F] their times [s] from the first frame.
+        yaw_rate: float32 [K] [rad/s, positive to the left] (the CAN yaw rate interpolated at
+            each tick; NaN outside it), or None when the CAN file has no yaw-rate column.
     """
 
     session_id: str
@@ -325,6 +333,16 @@ class HDDSession:
     times: np.ndarray
     ego_speed: np.ndarray
     labels: FrameLabels
+    frame_numbers: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    source_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    source_times: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float64))
+    yaw_rate: np.ndarray | None = None
+
+    def frame_path(self, frame_number: int, layout: HDDLayout = DEFAULT_LAYOUT) -> Path:
+        """The image of a camera frame, named as the session's other frames."""
+        first = self.frame_paths[0]
+        width = len(first.stem)
+        return first.with_name(f"{int(frame_number):0{width}d}{layout.frame_suffix}")
 
 
 def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
@@ -352,7 +370,9 @@ def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
     speed = np.interp(stamps[0] + ticks, can_t, can_v, left=np.nan, right=np.nan)
     eaf = base / layout.eaf_dir / f"{session_id}.eaf"
     labels = labels_at(read_eaf(eaf), ticks, label_map, source=str(eaf))
-    return HDDSession(session_id, paths, ticks, speed.astype(np.float32), labels)
+    return HDDSession(session_id, paths, ticks, speed.astype(np.float32), labels,
+                      frame_numbers=frames[pick].astype(np.int64), source_frames=frames,
+                      source_times=rel)
 
 
 def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
