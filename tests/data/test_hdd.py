@@ -11,6 +11,7 @@ from raist.data.hdd import (
     HDDLayout,
     load_session,
     nearest_indices,
+    read_can_signals,
     read_eaf,
     read_risk_list,
     read_risk_lists,
@@ -158,3 +159,34 @@ def test_risk_lists_exact(tmp_path: Path) -> None:
 def test_nearest_indices() -> None:
     assert nearest_indices(np.array([0.0, 0.1, 0.2, 0.3]), np.array([0.05, 0.16, 1.0])
                            ).tolist() == [0, 2, 3]
+
+
+def test_can_yaw_rate_units_and_sign(tmp_path: Path) -> None:
+    p = tmp_path / "can.csv"
+    p.write_text("timestamp,speed,yaw_rate\n2.0,36,-90\n1.0,18,45\n")
+    can = read_can_signals(p)
+    np.testing.assert_allclose(can.time, [1.0, 2.0])  # sorted by time
+    np.testing.assert_allclose(can.speed, [5.0, 10.0])
+    assert can.yaw_rate is not None
+    np.testing.assert_allclose(can.yaw_rate, [np.pi / 4, -np.pi / 2])
+    right = read_can_signals(p, HDDLayout(yaw_rate_sign=-1.0, yaw_rate_unit="rad/s"))
+    assert right.yaw_rate is not None
+    np.testing.assert_allclose(right.yaw_rate, [-45.0, 90.0])
+    assert read_can_signals(p, HDDLayout(yaw_rate_column="yaw")).yaw_rate is None
+    with pytest.raises(HDDFormatError, match="yaw_rate_unit"):
+        read_can_signals(p, HDDLayout(yaw_rate_unit="rpm"))
+    p.write_text("timestamp,speed,yaw_rate\n1.0,18,nan\n")
+    with pytest.raises(HDDFormatError, match="column 'yaw_rate' expected a finite number"):
+        read_can_signals(p)
+
+
+def test_load_session_reads_the_yaw_rate_at_the_ticks(tmp_path: Path) -> None:
+    _write_session(tmp_path)
+    assert load_session(tmp_path, SESSION).yaw_rate is None  # the fixture's CAN has none
+    t0 = 1488219420.0
+    (tmp_path / "can" / f"{SESSION}.csv").write_text("timestamp,speed,yaw_rate\n" + "".join(
+        f"{t0 + k * 0.5:.3f},{36.0 * k * 0.5:.2f},{10.0 * k:.1f}\n" for k in range(7)))
+    s = load_session(tmp_path, SESSION)
+    assert s.yaw_rate is not None  # 20 deg/s per s, to 3 s
+    np.testing.assert_allclose(s.yaw_rate[:10], np.radians(20.0 * s.times[:10]), atol=1e-6)
+    assert np.isnan(s.yaw_rate[10])

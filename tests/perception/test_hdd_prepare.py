@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from raist.cli import main
+from raist.data.egomotion import clip_ego_pose, pose_source
 from raist.data.risk_match import pairwise_iou
 from raist.data.store import ClipStore
 from raist.data.vocab import STIMULI
@@ -20,6 +21,7 @@ from tests.perception.hdd_fixture import (
     VAL,
     Fixture,
     ego_speed,
+    ego_x,
     write_hdd_tree,
 )
 
@@ -61,6 +63,11 @@ def test_clips_splits_and_labels(prepared: tuple[Fixture, Path]) -> None:
     np.testing.assert_allclose(stop.ego_speed, ego_speed(np.arange(8, 16) / 3), atol=1e-4)
     assert stop.meta["source"] == "hdd" and stop.meta["session"] == TEST
     assert stop.meta["frame_interval_s"] == pytest.approx(1 / 3)
+    # the CAN's speed and yaw rate (0: a straight road) are the ego's odometry
+    assert pose_source(stop) == "odometry" and stop.meta["yaw_rate"] == [0.0] * 8
+    t = np.arange(8, 16) / 3
+    np.testing.assert_allclose(clip_ego_pose(stop), np.stack(
+        [np.zeros(8), ego_x(t) - ego_x(t[-1]), np.zeros(8)], axis=1), atol=1e-4)
 
 
 def test_risk_boxes_are_matched_to_the_tracks_at_the_annotated_frame(

@@ -3,15 +3,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
+from raist.data.batch import collate
+from raist.data.clip import Features
+from raist.data.egomotion import clip_ego_pose, pose_source
 from raist.data.vocab import GOALS, STIMULI
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
-from raist.perception.detect import GivenDetector
+from raist.perception.detect import Detections, GivenDetector
 from raist.perception.extract import FrontEnd
-from raist.perception.sessions import session_clips
-from raist.perception.track import DeepSortTracker
+from raist.perception.sessions import prepare_session, session_clips
+from raist.perception.track import DeepSortTracker, IouTracker
 from tests.data.test_hdd import SESSION, _write_session
 from tests.perception.synth import three_agents
 
@@ -44,3 +48,28 @@ def test_session_clips_labels_and_positions(tmp_path: Path) -> None:
     np.testing.assert_allclose(a.ego_speed, 10 * np.arange(5) / 3, atol=1e-4)
     np.testing.assert_allclose(b.tracks.position, scene.centres[:, idx[5:10]], atol=1e-3)
     assert a.meta["session"] == SESSION and a.frames is not None
+
+
+def test_can_speed_and_yaw_rate_give_the_ego_poses(tmp_path: Path) -> None:
+    """A constant 5 m/s and 0.3 rad/s to the left: the poses are arcs of a 16.7 m circle."""
+    _write_session(tmp_path)
+    t0 = 1488219420.0
+    v, w = 5.0, 0.3
+    (tmp_path / "can" / f"{SESSION}.csv").write_text("timestamp,speed,yaw_rate\n" + "".join(
+        f"{t0 + k * 0.1:.3f},{3.6 * v},{np.degrees(w)}\n" for k in range(40)))
+    cam = tmp_path / "camera" / SESSION
+    for i in range(36):
+        Image.fromarray(np.zeros((20, 36, 3), np.uint8)).save(cam / f"{i:06d}.jpg")
+    front = FrontEnd(GivenDetector([Detections.empty()] * 11), IouTracker(),
+                     GivenDepth(np.ones((11, 200, 356), np.float32)))
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=5))
+    result = prepare_session(tmp_path, SESSION, cfg, front, progress=False)
+    clip = result.clips[1]
+    assert pose_source(clip) == "odometry" and clip.meta["yaw_rate"] == [pytest.approx(w)] * 5
+    R = v / w
+    theta = w * (np.arange(5) - 4) / 3  # heading at each frame relative to the key frame
+    expected = np.stack([-R * (1 - np.cos(theta)), R * np.sin(theta), theta], axis=1)
+    np.testing.assert_allclose(clip_ego_pose(clip), expected, atol=1e-5)
+    clip.features = Features(np.zeros((0, 5, 2), np.float32), np.zeros((5, 2), np.float32))
+    np.testing.assert_allclose(collate([clip]).ego_pose[0].numpy(), expected, atol=1e-5)
+    assert result.unused == []

@@ -4,8 +4,9 @@ Assumed layout (the release is distributed on request; names are configurable in
 
     ROOT/camera/<session>/<frame>.jpg        front-camera frames, <frame> an integer (zero-padded)
     ROOT/camera/<session>/timestamps.csv     header "frame,timestamp": frame number, unix time [s]
-    ROOT/can/<session>.csv                   CAN bus, header with "timestamp" [s, unix] and
-                                             "speed" [km/h] columns (others are kept, unused)
+    ROOT/can/<session>.csv                   CAN bus, header with "timestamp" [s, unix],
+                                             "speed" [km/h] and (optional) "yaw_rate" [deg/s,
+                                             positive to the left] columns; others unused
     ROOT/eaf/<session>.eaf                   ELAN annotations; times [ms] from the first frame
     ROOT/splits/train.txt, splits/test.txt   one session id per line (100 and 36 sessions)
 
@@ -16,7 +17,7 @@ case, ``-``/``_`` -> space) and mapped onto ``raist.data.vocab``: goals by ``HDD
 ``deviate...``/``avoid...`` -> deviate, no annotation -> go), causes by ``HDDLabelMap.cause``
 (``cause_ignore`` -> None). Any other label raises ``HDDFormatError``.
 
-Risk-object lists (Li et al., CVPR 2020): one text file per cause named after it
+Risk-object lists (Li et al., ``raist.data.hdd_risk``): one text file per cause named after it
 (``crossing_vehicle.txt``, ...), one object per line: ``session clip_folder frame_id cx cy w h``,
 whitespace- or comma-separated, the box normalised to [0, 1] by the image width and height.
 """
@@ -54,6 +55,12 @@ class HDDLayout:
     speed_column: str = "speed"  # CAN column holding the ego speed
     speed_unit: str = "km/h"  # unit of that column: "km/h" or "m/s"
     time_column: str = "timestamp"  # CAN column holding unix time [s]
+    yaw_rate_column: str = "yaw_rate"  # CAN column holding the yaw rate (absent: straight drive)
+    yaw_rate_unit: str = "deg/s"  # unit of that column: "deg/s" or "rad/s"
+    yaw_rate_sign: float = 1.0  # +1 when the column counts turns to the left positive, -1 if
+    # to the right
+    camera_forward_m: float = 0.0  # how far the camera sits ahead of the point whose speed the
+    # CAN gives [m] (the ego pose's lever arm; 0 = the camera's own speed)
     num_train: int = 100  # sessions in the train split (Li et al.)
     num_test: int = 36  # sessions in the test split (Li et al.)
     risk_dir: str = "risk_lists"  # folder of Li et al.'s risk-object lists (one .txt per cause)
@@ -120,8 +127,8 @@ class HDDLabelMap:
 
 
 #: Default layout and label map.
-DEFAULT_LAYOUT = HDDLayout()
-DEFAULT_LABELS = HDDLabelMap()
+DEFAULT_LAYOUT: HDDLayout = HDDLayout()
+DEFAULT_LABELS: HDDLabelMap = HDDLabelMap()
 
 
 @dataclass(frozen=True)
@@ -269,33 +276,69 @@ def read_timestamps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return frames, times
 
 
-def read_can(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """``(unix times [s], ego speed [m/s])`` from a CAN csv."""
+@dataclass
+class CanSignals:
+    """The CAN signals raist reads, sorted by time.
+
+    Attributes:
+        time: float64 [R] unix time [s].
+        speed: float64 [R] ego speed [m/s].
+        yaw_rate: float64 [R] yaw rate [rad/s, positive to the left], or None when the file has
+            no ``HDDLayout.yaw_rate_column``.
+    """
+
+    time: np.ndarray
+    speed: np.ndarray
+    yaw_rate: np.ndarray | None
+
+
+def read_can_signals(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT) -> CanSignals:
+    """Time, speed and (where the column exists) yaw rate of a CAN csv, in SI units.
+
+    Raises:
+        HDDFormatError: a missing file or column, a non-number, or an unknown unit.
+    """
     p = Path(path)
     if not p.is_file():
         raise HDDFormatError(f"CAN file {p} does not exist")
     rows = _csv_rows(p, "CAN file", skipinitialspace=True)
+    has_yaw = bool(rows) and layout.yaw_rate_column in rows[0]
+    columns = [layout.time_column, layout.speed_column] + (
+        [layout.yaw_rate_column] if has_yaw else [])
     try:
-        t = np.array([float(r[layout.time_column]) for r in rows], np.float64)
-        v = np.array([float(r[layout.speed_column]) for r in rows], np.float64)
+        values = [np.array([float(r[c]) for r in rows], np.float64) for c in columns]
     except (KeyError, ValueError, TypeError, OverflowError) as err:
         raise HDDFormatError(f"{p}: expected columns {layout.time_column!r} and "
                              f"{layout.speed_column!r} with numbers ({err})") from err
-    if t.size == 0:
+    if values[0].size == 0:
         raise HDDFormatError(f"{p}: expected at least one row of CAN data")
-    for name, values in ((layout.time_column, t), (layout.speed_column, v)):
-        if not np.isfinite(values).all():
-            row = int(np.flatnonzero(~np.isfinite(values))[0]) + 2
+    for name, column in zip(columns, values, strict=True):
+        if not np.isfinite(column).all():
+            row = int(np.flatnonzero(~np.isfinite(column))[0]) + 2
             raise HDDFormatError(f"{p}:{row}: column {name!r} expected a finite number, got "
-                                 f"{values[row - 2]}; drop that row")
+                                 f"{column[row - 2]}; drop that row")
+    t, v = values[0], values[1]
     if layout.speed_unit == "km/h":
         v = v / 3.6
     elif layout.speed_unit != "m/s":
         raise HDDFormatError(f"{p}: HDDLayout.speed_unit must be 'km/h' or 'm/s', got "
                              f"{layout.speed_unit!r}")
+    yaw = None
+    if has_yaw:
+        if layout.yaw_rate_unit not in ("deg/s", "rad/s"):
+            raise HDDFormatError(f"{p}: HDDLayout.yaw_rate_unit must be 'deg/s' or 'rad/s', "
+                                 f"got {layout.yaw_rate_unit!r}")
+        yaw = values[2] * (math.pi / 180.0 if layout.yaw_rate_unit == "deg/s" else 1.0)
+        yaw = yaw * float(layout.yaw_rate_sign)
     order = np.argsort(t, kind="stable")
-    return t[order], v[order]
+    return CanSignals(t[order], v[order], None if yaw is None else yaw[order])
+
+
+def read_can(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``(unix times [s], ego speed [m/s])`` from a CAN csv (see ``read_can_signals``)."""
+    can = read_can_signals(path, layout)
+    return can.time, can.speed
 
 
 def nearest_indices(times: np.ndarray, ticks: np.ndarray) -> np.ndarray:
@@ -366,13 +409,15 @@ def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
     if missing:
         raise HDDFormatError(f"session {session_id}: {len(missing)} frame images missing, e.g. "
                              f"{missing[0]}")
-    can_t, can_v = read_can(base / layout.can_dir / f"{session_id}.csv", layout)
-    speed = np.interp(stamps[0] + ticks, can_t, can_v, left=np.nan, right=np.nan)
+    can = read_can_signals(base / layout.can_dir / f"{session_id}.csv", layout)
+    speed = np.interp(stamps[0] + ticks, can.time, can.speed, left=np.nan, right=np.nan)
+    yaw = None if can.yaw_rate is None else np.interp(
+        stamps[0] + ticks, can.time, can.yaw_rate, left=np.nan, right=np.nan).astype(np.float32)
     eaf = base / layout.eaf_dir / f"{session_id}.eaf"
     labels = labels_at(read_eaf(eaf), ticks, label_map, source=str(eaf))
     return HDDSession(session_id, paths, ticks, speed.astype(np.float32), labels,
                       frame_numbers=frames[pick].astype(np.int64), source_frames=frames,
-                      source_times=rel)
+                      source_times=rel, yaw_rate=yaw)
 
 
 def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
@@ -399,70 +444,9 @@ def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
     return out
 
 
-@dataclass(frozen=True)
-class RiskObjectSample:
-    """One annotated risk object: normalised centre box at a frame of a clip of a session."""
+# --------------------------------------------------------------------------- risk-object lists
+# (in raist.data.hdd_risk; imported here last, because that module uses the names above)
 
-    session: str
-    clip: str
-    frame: int
-    cause: str
-    cx: float
-    cy: float
-    w: float
-    h: float
-
-    def box_xyxy(self, width: int, height: int) -> np.ndarray:
-        """The box in pixels, x1, y1, x2, y2 (float32 [4])."""
-        return np.array([(self.cx - self.w / 2) * width, (self.cy - self.h / 2) * height,
-                         (self.cx + self.w / 2) * width, (self.cy + self.h / 2) * height],
-                        np.float32)
-
-
-def read_risk_list(path: str | Path, cause: str | None = None,
-                   label_map: HDDLabelMap = DEFAULT_LABELS) -> list[RiskObjectSample]:
-    """Read one risk-object list; ``cause`` defaults to the file name (e.g. parked_vehicle.txt).
-
-    Raises:
-        HDDFormatError: naming the file and line of a malformed entry.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise HDDFormatError(f"risk-object list {p} does not exist")
-    name = cause if cause is not None else label_map.cause_of(p.stem, str(p))
-    if name is None or name not in CAUSES:
-        raise HDDFormatError(f"{p}: cause {p.stem!r} is not one of {CAUSES}")
-    out = []
-    for n, line in enumerate(_text_lines(p, "risk-object list"), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        parts = [x for x in re.split(r"[\s,]+", line.strip()) if x]
-        try:
-            if len(parts) != 7:
-                raise ValueError(f"{len(parts)} fields")
-            box = [float(x) for x in parts[3:]]
-            frame = int(parts[2])
-            if not all(0.0 <= b <= 1.0 for b in box):
-                raise ValueError("box values outside [0, 1]")
-            if frame < 0:
-                raise ValueError("a negative frame_id")
-        except ValueError as err:
-            raise HDDFormatError(f"{p}:{n}: expected 'session clip_folder frame_id cx cy w h' "
-                                 f"with a normalised box, got {line.strip()!r} ({err})") from err
-        out.append(RiskObjectSample(parts[0], parts[1], frame, name, *box))
-    return out
-
-
-def read_risk_lists(folder: str | Path, label_map: HDDLabelMap = DEFAULT_LABELS
-                    ) -> dict[str, list[RiskObjectSample]]:
-    """All ``*.txt`` risk-object lists of ``folder``, keyed by cause."""
-    p = Path(folder)
-    files = sorted(p.glob("*.txt"))
-    if not files:
-        raise HDDFormatError(f"no risk-object lists (*.txt) in {p}")
-    out: dict[str, list[RiskObjectSample]] = {}
-    for f in files:
-        samples = read_risk_list(f, label_map=label_map)
-        if samples:
-            out.setdefault(samples[0].cause, []).extend(samples)
-    return out
+from raist.data.hdd_risk import RiskObjectSample as RiskObjectSample  # noqa: E402
+from raist.data.hdd_risk import read_risk_list as read_risk_list  # noqa: E402
+from raist.data.hdd_risk import read_risk_lists as read_risk_lists  # noqa: E402

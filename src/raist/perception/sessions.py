@@ -29,6 +29,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -147,11 +148,13 @@ def _labels(session: HDDSession, start: int, end: int, cause: str | None) -> Lab
     return Labels(stimulus=stim, goal=GOALS[int(lab.goal[key])], cause=cause, key_frame=-1)
 
 
-def _session_meta(clip: Clip, session: HDDSession, start: int, end: int, kind: str) -> dict:
+def _session_meta(clip: Clip, session: HDDSession, start: int, end: int, kind: str,
+                  config: ExtractConfig, layout: HDDLayout) -> dict[str, Any]:
+    """The clip's meta: provenance, and the odometry ``raist.data.egomotion`` integrates."""
     meta = {**clip.meta, "source": "hdd", "session": session.session_id, "kind": kind,
             "source_frames": [int(f) for f in session.frame_numbers[start:end]],
-            "frame_interval_s": float(session.times[1] - session.times[0])
-            if len(session.times) > 1 else 1.0 / 3.0}
+            "frame_interval_s": 1.0 / config.video.fps,
+            "camera_forward_m": float(layout.camera_forward_m)}
     yaw = session.yaw_rate
     if yaw is not None:
         meta["yaw_rate"] = [None if not np.isfinite(v) else float(v) for v in yaw[start:end]]
@@ -235,13 +238,18 @@ def prepare_session(
         stim = session.labels.stimulus[end - 1]
         cause = session.labels.cause[end - 1] if int(stim) != go else None
         result.clips.append(_clip(perceived, session, start, end, config, cause, "grid",
-                                  f"{session_id}_{start:06d}"))
+                                  f"{session_id}_{start:06d}", layout))
     for k in sorted(keys):
         by_cause: dict[str, list[RiskObjectSample]] = {}
         for s in keys[k]:
             by_cause.setdefault(s.cause, []).append(s)
         for cause, samples in by_cause.items():
-            _risk_clip(perceived, session, k, cause, samples, config, match, result)
+            _risk_clip(perceived, session, k, cause, samples, config, match, result, layout)
+    if session.yaw_rate is None:
+        result.unused.append(Unused(
+            "session", session_id, f"kept, but its CAN file has no column "
+            f"{layout.yaw_rate_column!r}: ego poses are a straight drive at the CAN speed "
+            "(HDDLayout.yaw_rate_column names the column)"))
     return result
 
 
@@ -259,17 +267,18 @@ def _truncate(session: HDDSession, K: int) -> None:
 
 
 def _clip(perceived: Perceived, session: HDDSession, start: int, end: int,
-          config: ExtractConfig, cause: str | None, kind: str, clip_id: str) -> Clip:
+          config: ExtractConfig, cause: str | None, kind: str, clip_id: str,
+          layout: HDDLayout) -> Clip:
     clip = cut_clip(perceived, start, end, config, clip_id)
     return dataclasses.replace(
         clip, labels=_labels(session, start, end, cause),
-        meta=_session_meta(clip, session, start, end, kind),
+        meta=_session_meta(clip, session, start, end, kind, config, layout),
         ego_speed=session.ego_speed[start:end].astype(np.float32))
 
 
 def _risk_clip(perceived: Perceived, session: HDDSession, k: int, cause: str,
                samples: list[RiskObjectSample], config: ExtractConfig, match: MatchConfig,
-               result: SessionResult) -> None:
+               result: SessionResult, layout: HDDLayout) -> None:
     T = config.video.clip_len
     start, end = k - T + 1, k + 1
     if start < 0:
@@ -279,7 +288,7 @@ def _risk_clip(perceived: Perceived, session: HDDSession, k: int, cause: str,
                                         f"frames ending there would start before the session"))
         return
     clip = _clip(perceived, session, start, end, config, cause, "risk",
-                 f"{session.session_id}_risk_{k:06d}_{cause}")
+                 f"{session.session_id}_risk_{k:06d}_{cause}", layout)
     H, W = config.video.height, config.video.width
     boxes = np.stack([s.box_xyxy(W, H) for s in samples])
     clip, matches = annotate_clip(clip, boxes, match)
