@@ -154,3 +154,39 @@ def test_missing_weights_say_what_is_missing_and_how_to_supply_it(
     assert "fasterrcnn_mobilenet_v3_large_320_fpn" in err and "--detector-weights" in err
     assert str(tmp_path / "torch") in err
     shutil.rmtree(tmp_path / "dpt")
+
+
+def test_prepare_train_identify_evaluate_gives_table_one(prepared: tuple[Fixture, Path],
+                                                         tmp_path: Path) -> None:
+    """The whole path on the fixture, random weights: Table I scored on the annotated boxes."""
+    fx, data = prepared
+    run, preds, table, res = (tmp_path / x for x in ("run", "p.jsonl", "t1.md", "t1.json"))
+    assert main(["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+                 "--backbone-weights", "none", "--no-context", "--hidden-dim", "8", "--layers",
+                 "1", "--epochs", "1", "--batch-size", "4", "--size-pool", "0",
+                 "--accelerator", "cpu", "--devices", "1"]) == 0
+    assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data), "--split",
+                 "test", "--out", str(preds)]) == 0
+    assert main(["evaluate", "--data", str(data), "--predictions", str(preds), "--split", "test",
+                 "--md", str(table), "--json", str(res), "--resamples", "20"]) == 0
+    md = table.read_text()
+    assert md.startswith("| Method | Crossing Vehicle | Crossing Pedestrian | Parked Vehicle | "
+                         "Congestion | F1 (%) | False alarm (%) |")
+    assert "| *n samples* | 1 | 0 | 0 | 1 |" in md
+    out = json.loads(res.read_text())
+    assert out["n_unscorable"] == 2  # the stopped grid clips of the test session: no risk list
+    # mAcc is the IoU of the named track's box with the *annotated* box, by Li et al.'s rule
+    store = ClipStore(data)
+    by_clip = {json.loads(x)["clip_id"]: json.loads(x) for x in preds.read_text().splitlines()}
+    assert sorted(by_clip) == sorted(store.ids("test"))
+    for cause in ("congestion", "crossing_vehicle"):
+        clip = store.load(f"{TEST}_risk_000021_{cause}", images=False)
+        p = by_clip[clip.clip_id]
+        iou = 0.0
+        if p["fired"] and p.get("risk_box") is not None:
+            iou = float(pairwise_iou(np.array([p["risk_box"]]),
+                                     np.array(clip.meta["risk_boxes"]))[0].max())
+        thresholds = [0.5 + 0.05 * k for k in range(10)]  # the paper's 0.50:0.05:0.95
+        expected = 100 * float(np.mean([iou > t for t in thresholds]))
+        got = out["methods"][p["method"]]["mAcc"][cause]
+        assert got == pytest.approx(expected)
