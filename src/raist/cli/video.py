@@ -71,6 +71,9 @@ def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup, *,
                    help="what the depth model predicts (default: inverse = relative, MiDaS)")
     p.add_argument("--random-weights", action=argparse.BooleanOptionalAction, default=False,
                    help="random detector and depth networks: checks the plumbing only")
+    p.add_argument("--device", default=None,
+                   help="torch device of the detector and the depth network, e.g. cuda "
+                        "(default: cpu)")
     cam = p.add_mutually_exclusive_group()
     cam.add_argument("--intrinsics", default=None, help="K as JSON or a 3x3 text file")
     cam.add_argument("--hfov", type=float, default=90.0,
@@ -90,10 +93,10 @@ def front_end_config(args: argparse.Namespace) -> ExtractConfig:
     cfg = replace_nested(
         base,
         detector={"arch": args.detector, "score_threshold": args.score_threshold,
-                  "min_size": args.min_size},
+                  "min_size": args.min_size, "device": args.device},
         tracker={"embedder": args.embedder, "embedder_weights": args.embedder_weights,
                  "embedder_size": args.embedder_size},
-        depth={"output": args.depth_output})
+        depth={"output": args.depth_output, "device": args.device})
     return dataclasses.replace(cfg, video=video, include_frames=getattr(args, "frames", True),
                                include_depth=getattr(args, "store_depth", False))
 
