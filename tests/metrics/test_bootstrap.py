@@ -11,7 +11,7 @@ from raist.metrics.bootstrap import (
     percentile_interval,
 )
 from raist.metrics.evaluate import evaluate_predictions, group_by_method, score_method
-from tests.metrics.helpers import always_wrong, name, two_agent_set
+from tests.metrics.helpers import always_right, always_wrong, name, two_agent_set
 
 
 def mixed(clips, method="mixed"):
@@ -96,3 +96,31 @@ def test_differences_of_a_method_with_itself_are_zero():
         np.testing.assert_array_equal(diff, 0.0, err_msg=key)
     dist = boot.distribution(scores)
     assert {k: v.shape for k, v in dist.items()} == {k: (200,) for k in dist}
+
+
+def test_the_mean_over_runs_is_the_mean_of_their_cells_on_every_resample():
+    clips = two_agent_set(per_cause=(6, 5, 0, 7))
+    grouped = group_by_method(mixed(clips) + always_wrong(clips) + always_right(clips))
+    scores = [score_method(clips, grouped[m])[1] for m in ("mixed", "wrong", "right")]
+    boot = Bootstrap(scores[0].stratum, resamples=120, seed=4)
+    one = boot.mean_distribution(scores[:1])
+    for key, values in boot.distribution(scores[0]).items():
+        np.testing.assert_array_equal(one[key], values, err_msg=key)
+    mean = boot.mean_distribution(scores)
+    dists = [boot.distribution(s) for s in scores]
+    for key in mean:
+        np.testing.assert_allclose(mean[key], np.mean([d[key] for d in dists], axis=0),
+                                   err_msg=key)
+    # right and wrong on every mAcc sample: their mean is 0.5 on every resample
+    np.testing.assert_array_equal(boot.mean_distribution(scores[1:])["congestion"], 0.5)
+    assert np.isnan(mean["parked_vehicle"]).all()  # no sample of that cause
+    diff = boot.mean_differences(scores[2:], scores[1:])  # right - mean(wrong, right)
+    np.testing.assert_array_equal(diff["crossing_vehicle"], 0.5)
+    plain = boot.differences(scores[0], scores[1])
+    paired = boot.mean_differences(scores[:1], scores[1:2])
+    for key in plain:
+        np.testing.assert_array_equal(paired[key], plain[key], err_msg=key)
+    with pytest.raises(ValueError, match="no run"):
+        boot.mean_distribution([])
+    with pytest.raises(ValueError, match="b holds no run"):
+        boot.mean_differences(scores, [])

@@ -101,3 +101,25 @@ def test_unknown_methods_are_named():
         p.clip_id = "elsewhere-" + p.clip_id
     with pytest.raises(ValueError, match="another split"):
         compare_methods(clips, always_right(clips) + other, "right", "x")
+
+
+def test_seed_means_average_each_side_and_one_run_is_compare_methods():
+    from raist.metrics.compare import compare_seed_means
+
+    clips = two_agent_set(per_cause=(10, 11, 0, 12), no_agent=NO_AGENT)
+    preds = (always_right(clips, "a/s1") + always_wrong(clips, "a/s2")
+             + always_wrong(clips, "b"))
+    single = compare_seed_means(clips, preds, ["a/s1"], ["b"], seed=3, resamples=200)
+    assert single == compare_methods(clips, preds, "a/s1", "b", seed=3, resamples=200)
+    cmp = compare_seed_means(clips, preds, ["a/s1", "a/s2"], ["b"], label_a="a", seed=3,
+                             resamples=200)
+    assert (cmp["a"], cmp["b"]) == ("a", "b")
+    cell = cmp["cells"]["congestion"]  # seeds at 100 and 0 against 0: +50 on every resample
+    assert (cell["a"], cell["b"], cell["diff"], cell["ci"]) == (50.0, 0.0, 50.0, [50.0, 50.0])
+    assert cell["winner"] == "a" and cmp["cells"]["parked_vehicle"]["a"] is None
+    # false alarms: a/s1 never names one on the 10 no-agent clips, a/s2 always, b always
+    assert cmp["cells"]["false_alarm"]["a"] == 50.0 and cmp["cells"]["false_alarm"]["diff"] == -50.0
+    with pytest.raises(ValueError, match="side b names no run"):
+        compare_seed_means(clips, preds, ["a/s1"], [])
+    with pytest.raises(ValueError, match="method 'a/s3' has no prediction"):
+        compare_seed_means(clips, preds, ["a/s1", "a/s3"], ["b"])

@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from raist import __version__
+from raist.cli.bench import add_benchmark
 from raist.cli.errors import CommandError
 from raist.cli.evaluate import add_baseline, add_evaluate
 from raist.cli.run import add_demo, add_identify, add_train
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_merge_shards(sub)
     add_evaluate(sub)
     add_baseline(sub)
+    add_benchmark(sub)
     add_extract(sub)
     add_show(sub)
     return parser
@@ -45,6 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``raist`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.command_line = ["raist", *(sys.argv[1:] if argv is None else argv)]
     try:
         return int(args.func(args) or 0)
     except CommandError as err:

@@ -24,7 +24,7 @@ from raist.risk.predictions import RiskPrediction
 METHODS: dict[str, MethodSpec] = {
     "random": builtin.RANDOM_SPEC,
     "range": builtin.RANGE_SPEC,
-    # "supervised-tracks": ...,  # raist.risk.supervised (raist baseline --method supervised-tracks)
+    "supervised-tracks": builtin.SUPERVISED_SPEC,
     "raist": builtin.RAIST_SPEC,
     "li2020": li2020.SPEC,
     "attention-selector": attention_selector.SPEC,

@@ -88,6 +88,8 @@ class MethodSpec:
     # third stage of ``raist.risk.threshold`` (epsilon, the least rise of P(Go)) applies
     fit: Callable[[Sequence[Clip], Sequence[Clip]], Any] | None = None  # (train, val) -> the
     # model ``identify`` takes, for a method trained without ``raist train``
+    seeded: bool = True  # its predictions depend on the seed (a network's training seed, a
+    # random draw); False: one run stands for every seed (``raist benchmark`` runs it once)
 
 
 def check_network_inputs(network: str, input_dim: int, appearance: Tensor, mask: Tensor) -> None:

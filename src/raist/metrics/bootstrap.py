@@ -25,7 +25,7 @@ percent.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,7 +183,52 @@ class Bootstrap:
             chunks.append({key: va[key] - vb[key] for key in va})
         return {key: np.concatenate([c[key] for c in chunks]) for key in chunks[0]}
 
+    def mean_distribution(self, runs: Sequence[ClipScores]) -> dict[str, np.ndarray]:
+        """Every cell of ``cell_values`` averaged over ``runs`` (e.g. seeds), on every resample.
+
+        Each resample draws the clips once for all runs, so the interval of the mean over
+        seeds holds both the clips' noise and what the seeds share. A cell undefined for one
+        run on a resample is undefined (NaN) for the mean there. ``mean_distribution([s])`` is
+        ``distribution(s)``.
+
+        **Shape**: -> each value [resamples].
+        """
+        return self._means(runs, ())
+
+    def mean_differences(self, a: Sequence[ClipScores],
+                         b: Sequence[ClipScores]) -> dict[str, np.ndarray]:
+        """Paired differences mean(a) - mean(b) of every cell, the same resample for all runs.
+
+        ``mean_differences([a], [b])`` is ``differences(a, b)``.
+
+        **Shape**: -> each value [resamples].
+        """
+        if not b:
+            raise ValueError("mean_differences: b holds no run; give the ClipScores of each "
+                             "run (seed) of method b")
+        return self._means(a, b)
+
+    def _means(self, a: Sequence[ClipScores], b: Sequence[ClipScores]) -> dict[str, np.ndarray]:
+        if not a:
+            raise ValueError("Bootstrap: no run to average; give the ClipScores of each run "
+                             "(seed) of the method")
+        for scores in (*a, *b):
+            self._check(scores)
+        chunks = []
+        for idx in self.indices():
+            mean_a = _mean_cells([cell_values(s, idx) for s in a])
+            if b:
+                mean_b = _mean_cells([cell_values(s, idx) for s in b])
+                mean_a = {key: mean_a[key] - mean_b[key] for key in mean_a}
+            chunks.append(mean_a)
+        return {key: np.concatenate([c[key] for c in chunks]) for key in chunks[0]}
+
     def _check(self, scores: ClipScores) -> None:
         if not np.array_equal(scores.stratum, self.strata):
             raise ValueError("ClipScores.stratum: expected the strata the Bootstrap was built on "
                              "(the same clips in the same order); build one Bootstrap per clip set")
+
+
+def _mean_cells(cells: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The mean over runs of each cell, per resample (NaN where any run's cell is NaN)."""
+    return {key: np.mean(np.stack([c[key] for c in cells]), axis=0) for key in cells[0]}

@@ -93,36 +93,78 @@ def compare_methods(
     Raises:
         ValueError: when ``a`` or ``b`` has no prediction, or as ``evaluate_predictions``.
     """
+    return compare_seed_means(clips, predictions, [a], [b], seed=seed, resamples=resamples)
+
+
+def compare_seed_means(
+    clips: Iterable[Clip],
+    predictions: Iterable[RiskPrediction],
+    a: Sequence[str],
+    b: Sequence[str],
+    *,
+    label_a: str | None = None,
+    label_b: str | None = None,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> dict[str, Any]:
+    """Paired bootstrap of the mean over runs ``a`` against the mean over runs ``b``.
+
+    ``a`` and ``b`` name the runs of two methods (e.g. ``["raist/s1", "raist/s2"]``, one per
+    training seed); every cell of a side is the mean of its runs' cells, on the point
+    estimate and on every resample (``Bootstrap.mean_differences``: one draw of the clips for
+    all runs). With one run a side it is ``compare_methods``.
+
+    Returns:
+        ``compare_methods``' schema, with ``"a"`` = ``label_a`` (default: ``a[0]``) and
+        ``"b"`` = ``label_b``; a cell undefined for any run of a side has ``None`` values.
+
+    Raises:
+        ValueError: an empty side, a run without predictions, or as ``evaluate_predictions``.
+    """
     clip_list = list(clips)
     grouped = group_by_method(predictions)
-    for name in (a, b):
+    for side, runs in (("a", a), ("b", b)):
+        if not runs:
+            raise ValueError(f"compare: side {side} names no run; give the method name of each "
+                             "run (seed) to average")
+    for name in (*a, *b):
         if name not in grouped:
             raise ValueError(f"compare: method {name!r} has no prediction; the predictions hold "
                              f"{sorted(grouped)}")
     strata = np.array([clip_stratum(c) for c in clip_list], dtype=np.int64)
     boot = Bootstrap(strata, resamples, seed)
-    (point_a, scores_a), (point_b, scores_b) = (score_method(clip_list, grouped[name])
-                                                for name in (a, b))
-    for name, point in ((a, point_a), (b, point_b)):
+    scored = {name: score_method(clip_list, grouped[name]) for name in dict.fromkeys((*a, *b))}
+    for name, (point, _) in scored.items():
         if clip_list and point["n_predictions"] == 0:
             raise ValueError(f"compare: no prediction of method {name!r} matches a clip of the "
                              f"evaluated set; were its predictions made on another split?")
-    diffs = boot.differences(scores_a, scores_b)
+    diffs = boot.mean_differences([scored[n][1] for n in a], [scored[n][1] for n in b])
     counts = {cause: int(np.sum(strata == k)) for k, cause in enumerate(AGENT_CAUSES)}
     n_pairs = int(np.sum(strata != UNSCORABLE))
     cells: dict[str, dict[str, Any]] = {}
     for cell in (*AGENT_CAUSES, *OTHER_CELLS):
         if cell in counts:
-            va, vb, lower, n = point_a["mAcc"][cell], point_b["mAcc"][cell], False, counts[cell]
+            lower, n = False, counts[cell]
         else:
-            va, vb, lower = point_a[cell], point_b[cell], OTHER_CELLS[cell][1]
+            lower = OTHER_CELLS[cell][1]
             n = n_pairs if cell == "f1" else int(np.sum(strata == NO_AGENT))
+        va, vb = (_mean_point([scored[name][0] for name in side], cell) for side in (a, b))
         ci = percentile_interval(diffs[cell]) if va is not None and vb is not None else None
         interval = None if ci is None else [100.0 * ci[0], 100.0 * ci[1]]
-        cells[cell] = {"a": va, "b": vb, "diff": None if interval is None else va - vb,
+        cells[cell] = {"a": va, "b": vb,
+                       "diff": None if interval is None or va is None or vb is None
+                       else va - vb,
                        "ci": interval, "winner": _verdict(interval, lower, n), "n": n}
-    return {"a": a, "b": b, "resamples": int(resamples), "seed": int(seed),
-            "confidence": CONFIDENCE, "cells": cells}
+    return {"a": label_a or a[0], "b": label_b or b[0], "resamples": int(resamples),
+            "seed": int(seed), "confidence": CONFIDENCE, "cells": cells}
+
+
+def _mean_point(points: Sequence[dict[str, Any]], cell: str) -> float | None:
+    """The mean over runs of one cell's point estimate (percent); None if any run lacks it."""
+    values = [p["mAcc"][cell] if cell in p["mAcc"] else p[cell] for p in points]
+    if any(v is None for v in values):
+        return None
+    return values[0] if len(values) == 1 else float(np.mean(values))
 
 
 def _title(name: str) -> str:

@@ -1,4 +1,7 @@
-"""Plots of a run: loss curves (the paper's Fig. 3), mAcc against the IoU threshold, per cause."""
+"""Plots of a run: loss curves (the paper's Fig. 3), mAcc against the IoU threshold, per cause.
+
+``plot_methods_for_cause`` draws one cause across the methods of ``raist benchmark``.
+"""
 
 from __future__ import annotations
 
@@ -143,6 +146,44 @@ def plot_macc_per_cause(results: Mapping[str, Any], out: str | os.PathLike[str])
     ax.grid(axis="y", alpha=0.3)
     ax.set_title("mAcc per cause, 95 % bootstrap intervals", fontsize=10)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    _save(fig, out)
+
+
+def plot_methods_for_cause(
+    bars: Sequence[tuple[str, float | None, Sequence[float] | None, Sequence[float]]],
+    title: str,
+    out: str | os.PathLike[str],
+) -> None:
+    """One horizontal bar per method for one cause: its mean over seeds, interval, each seed.
+
+    Args:
+        bars: ``(method title, mean mAcc, 95 % interval [lo, hi] or None, per-seed values)``
+            in table order (top to bottom); a method without a value has no bar.
+        title: the plot's title (the cause and its sample count).
+        out: PNG path.
+
+    Raises:
+        ValueError: when ``bars`` is empty.
+    """
+    if not bars:
+        raise ValueError("plot_methods_for_cause: no method to plot; give one bar per method")
+    y = np.arange(len(bars), dtype=np.float64)
+    means = np.array([np.nan if m is None else m for _, m, _, _ in bars])
+    err = np.array([[0.0, 0.0] if m is None or ci is None else [m - ci[0], ci[1] - m]
+                    for _, m, ci, _ in bars]).T.clip(0.0)  # (2, methods)
+    fig, ax = plt.subplots(figsize=(7.0, 0.9 + 0.32 * len(bars)))
+    ax.barh(y, means, 0.7, xerr=err, capsize=3, color="#8fb3d9", error_kw={"elinewidth": 1})
+    for k, (_, mean, _, values) in enumerate(bars):
+        if len(values) > 1:
+            ax.plot(values, np.full(len(values), y[k] + 0.18), "o", ms=3, color="#d9822b")
+        if mean is not None:
+            ax.text(1.0, y[k], f"{mean:.1f}", va="center", fontsize=7)
+    ax.set_yticks(y, [name for name, _, _, _ in bars], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 102)
+    ax.set_xlabel("mAcc (%): mean over seeds (bar), each seed (dots), 95 % interval")
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_title(title, fontsize=10)
     _save(fig, out)
 
 

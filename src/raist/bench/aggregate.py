@@ -1,0 +1,235 @@
+"""From the runs' predictions to the benchmark's numbers: thresholds, evaluation, seed means.
+
+Two rules make each method's rows (``docs/../PROTOCOL.md``, "Numbers"):
+
+- ``every clip`` (Table I's rule): the predictions at delta = 0; every clip with agents fires
+  and names one, as random and range do, so the mAcc columns compare which object each method
+  names;
+- ``f1``: the (delta, epsilon) with the best F1 on the validation split, chosen per run
+  (``raist.risk.threshold.choose_thresholds``; epsilon only for methods whose scores are
+  removals, ``MethodSpec.removal_scores``), applied to its test predictions. Methods without a
+  P(Stop) (random, range) have no such row.
+
+Every run is an entry of ``evaluate_predictions``' schema (``results["methods"]``, names
+``raist/s1`` and ``raist@f1/s1``). A row's aggregate over its runs is the mean and the standard
+deviation (ddof = 1) of each cell over the seeds, and the 95 % bootstrap interval of that mean
+(``Bootstrap.mean_distribution``: one draw of the test clips for all seeds, so the interval
+holds the clips' noise; the std is the seeds'). Comparisons of RAIST against each other row are
+paired bootstraps of those means (``raist.metrics.compare.compare_seed_means``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from raist.bench.config import Row, Run
+from raist.data.clip import Clip
+from raist.data.vocab import AGENT_CAUSES
+from raist.metrics.bootstrap import Bootstrap, percentile_interval
+from raist.metrics.compare import compare_seed_means
+from raist.metrics.evaluate import (
+    clip_stratum,
+    evaluate_predictions,
+    group_by_method,
+    score_method,
+)
+from raist.risk.predictions import RiskPrediction
+
+#: The rules of a method's rows: name suffix ("" for every clip) and description.
+RULES: dict[str, str] = {
+    "": "every clip fires (delta = 0)",
+    "@f1": "delta and epsilon chosen for the best validation F1",
+}
+
+#: Cells of Table I besides the causes' mAcc.
+OTHER_CELLS: tuple[str, ...] = ("f1", "false_alarm")
+
+
+def entry_name(run: Run, rule: str) -> str:
+    """The name of ``run``'s entry under ``rule``: ``raist/s1``, ``raist@f1/s1``, ``range``."""
+    base = run.row.name + rule
+    return base if run.seed is None else f"{base}/s{run.seed}"
+
+
+def threshold_runs(
+    runs: Sequence[Run],
+    val: Sequence[Clip],
+    predictions: dict[str, dict[str, list[RiskPrediction]]],
+) -> tuple[dict[str, list[RiskPrediction]], dict[str, dict[str, float]]]:
+    """Each run with a P(Stop) at its validation-F1 thresholds, on test.
+
+    Args:
+        runs: the runs.
+        val: the labelled validation clips.
+        predictions: ``{split: {run name: predictions at delta 0}}`` for "val" and "test".
+
+    Returns:
+        ``({entry name: test predictions}, {run name: {"delta", "epsilon", "val_f1"}})``.
+    """
+    from raist.methods import get_method
+    from raist.risk.threshold import EPSILON_GRID, choose_thresholds, with_threshold
+
+    chosen: dict[str, dict[str, float]] = {}
+    out: dict[str, list[RiskPrediction]] = {}
+    for run in runs:
+        scored = predictions["val"][run.name]
+        if not scored or any(p.p_stop is None for p in scored):
+            continue
+        removals = get_method(run.row.method).removal_scores
+        delta, epsilon, f1 = choose_thresholds(val, scored,
+                                               epsilons=EPSILON_GRID if removals else (0.0,),
+                                               objective="f1")
+        chosen[run.name] = {"delta": delta, "epsilon": epsilon, "val_f1": f1}
+        name = entry_name(run, "@f1")
+        out[name] = [dataclasses.replace(p, method=name) for p in
+                     with_threshold(predictions["test"][run.name], delta, epsilon)]
+    return out, chosen
+
+
+def spread(values: Sequence[float | None]) -> dict[str, Any]:
+    """``{"mean", "std", "values"}`` over the seeds (None where any run lacks the value)."""
+    if not values or any(v is None for v in values):
+        return {"mean": None, "std": None, "values": list(values)}
+    arr = np.asarray(values, dtype=np.float64)
+    return {"mean": float(arr.mean()), "std": float(arr.std(ddof=1)) if arr.size > 1 else None,
+            "values": [float(v) for v in arr]}
+
+
+def aggregate_rows(
+    rows: Sequence[Row],
+    runs: Sequence[Run],
+    clips: Sequence[Clip],
+    predictions: Sequence[RiskPrediction],
+    results: dict[str, Any],
+    *,
+    resamples: int,
+    seed: int,
+) -> dict[str, dict[str, Any]]:
+    """Every (row, rule) over its runs: the mean, std and interval of each cell (module doc).
+
+    Args:
+        rows: the table's rows.
+        runs: their runs.
+        clips: the labelled clips the results are on.
+        predictions: every entry's predictions on ``clips``.
+        results: ``evaluate_predictions(clips, predictions)``.
+        resamples: bootstrap resamples of the intervals (0: none).
+        seed: their seed.
+
+    Returns:
+        ``{row name + rule: {"row", "title", "rule", "runs": [entry names], "seeds",
+        "mAcc": {cause: cell}, "f1": cell, "false_alarm": cell}}`` with ``cell = {"mean",
+        "std", "values", "ci"}`` (percent), in row order, the rules of each row together.
+    """
+    grouped = group_by_method(predictions)
+    strata = np.array([clip_stratum(c) for c in clips], dtype=np.int64)
+    boot = Bootstrap(strata, resamples, seed) if resamples else None
+    out: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        mine = [r for r in runs if r.row == row]
+        for rule in RULES:
+            names = [entry_name(r, rule) for r in mine if entry_name(r, rule) in grouped]
+            if not names:
+                continue
+            points = [results["methods"][n] for n in names]
+            dist = (boot.mean_distribution([score_method(clips, grouped[n])[1] for n in names])
+                    if boot is not None else None)
+
+            def cell(values: list[float | None], key: str,
+                     dist: dict[str, np.ndarray] | None = dist) -> dict[str, Any]:
+                over = spread(values)
+                ci = (percentile_interval(dist[key])
+                      if dist is not None and over["mean"] is not None else None)
+                over["ci"] = None if ci is None else [100.0 * ci[0], 100.0 * ci[1]]
+                return over
+
+            out[row.name + rule] = {
+                "row": row.name, "title": row.title, "rule": rule or "every clip",
+                "runs": names, "seeds": [r.seed for r in mine if entry_name(r, rule) in names],
+                "mAcc": {c: cell([p["mAcc"][c] for p in points], c) for c in AGENT_CAUSES},
+                **{k: cell([p[k] for p in points], k) for k in OTHER_CELLS},
+            }
+    return out
+
+
+def row_label(row: dict[str, Any]) -> str:
+    """A row's title in the comparisons' sentences."""
+    return row["title"] + ("" if row["rule"] == "every clip" else ", delta for F1")
+
+
+def compare_to_raist(
+    aggregate: dict[str, dict[str, Any]],
+    clips: Sequence[Clip],
+    predictions: Sequence[RiskPrediction],
+    *,
+    resamples: int,
+    seed: int,
+    lead: str = "raist",
+) -> dict[str, dict[str, Any]]:
+    """Paired comparisons of row ``lead``'s seed mean against every other row's, per rule.
+
+    Returns:
+        ``{"raist vs li2020": compare_seed_means(...), "raist@f1 vs li2020@f1": ...}``, the
+        sides labelled with the rows' titles and ``"rule"`` added; empty without the lead row
+        or without resamples.
+    """
+    if not resamples:
+        return {}
+    out = {}
+    for rule in RULES:
+        a = aggregate.get(lead + rule)
+        if a is None:
+            continue
+        for key, b in aggregate.items():
+            if b["row"] == lead or (b["rule"] == "every clip") != (rule == ""):
+                continue
+            cmp = compare_seed_means(clips, predictions, a["runs"], b["runs"],
+                                     label_a=row_label(a), label_b=row_label(b), seed=seed,
+                                     resamples=resamples)
+            out[f"{lead + rule} vs {key}"] = {**cmp, "rule": a["rule"]}
+    return out
+
+
+def evaluate_benchmark(
+    rows: Sequence[Row],
+    runs: Sequence[Run],
+    clips: dict[str, list[Clip]],
+    predictions: dict[str, dict[str, list[RiskPrediction]]],
+    *,
+    resamples: int,
+    seed: int,
+) -> dict[str, Any]:
+    """Thresholds on validation, then test evaluated once: the whole results dictionary.
+
+    Args:
+        rows: the table's rows.
+        runs: their runs.
+        clips: the labelled "val" and "test" clips.
+        predictions: ``{split: {run name: predictions at delta 0}}``.
+        resamples: bootstrap resamples of the test intervals and comparisons.
+        seed: their seed.
+
+    Returns:
+        ``evaluate_predictions``' schema of the test split with one entry per run and rule,
+        plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_to_raist``),
+        ``"thresholds"`` (per run) and ``"validation"``: the same on validation at delta = 0
+        (the entries and their aggregate, without intervals).
+    """
+    at_f1, thresholds = threshold_runs(runs, clips["val"], predictions)
+    test = [p for preds in predictions["test"].values() for p in preds]
+    test += [p for preds in at_f1.values() for p in preds]
+    results = evaluate_predictions(clips["test"], test, resamples=resamples, seed=seed)
+    aggregate = aggregate_rows(rows, runs, clips["test"], test, results, resamples=resamples,
+                               seed=seed)
+    val_preds = [p for preds in predictions["val"].values() for p in preds]
+    val = evaluate_predictions(clips["val"], val_preds, resamples=0)
+    val["aggregate"] = aggregate_rows(rows, runs, clips["val"], val_preds, val, resamples=0,
+                                      seed=seed)
+    return {**results, "aggregate": aggregate, "thresholds": thresholds,
+            "comparisons": compare_to_raist(aggregate, clips["test"], test,
+                                            resamples=resamples, seed=seed),
+            "validation": val}

@@ -1,0 +1,174 @@
+"""``raist benchmark`` end to end: data, features, trainings, predictions, the table.
+
+Every stage resumes: the dataset (``raist.sim.generate``), the feature cache, each training
+run (``raist.bench.train``), each run's predictions (``raist.bench.predict``); the table is
+made again from the predictions each time, which is cheap.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from raist.bench.aggregate import RULES, evaluate_benchmark, spread
+from raist.bench.config import (
+    RAIST_RECIPE,
+    BenchmarkConfig,
+    Run,
+    feature_config,
+    plan_rows,
+    plan_runs,
+)
+from raist.bench.predict import SPLITS, predict_runs, prediction_path
+from raist.bench.report import machine, plot_causes, results_markdown
+from raist.bench.timings import Timings
+from raist.bench.train import BenchmarkError, run_dir, train_runs
+from raist.data.clip import Clip
+from raist.io import write_json, write_text
+
+
+def _say(message: str) -> None:
+    print(message, flush=True)
+
+
+def prepare_data(cfg: BenchmarkConfig, out: Path, timings: Timings,
+                 log: Callable[[str], None]) -> Path:
+    """The dataset folder: ``cfg.data`` as it is, or a preset simulated (resumed) into it.
+
+    Raises:
+        BenchmarkError: ``cfg.data`` is not a dataset and no preset is to be simulated there.
+    """
+    data = Path(cfg.data) if cfg.data is not None else out / "data"
+    preset = cfg.preset or (None if cfg.data is not None else "standard")
+    if preset is None:
+        if not (data / "splits.json").is_file():
+            raise BenchmarkError(f"--data {data}: no dataset there (no splits.json); give a "
+                                 "folder made by raist simulate, or add --preset standard to "
+                                 "simulate the benchmark into it")
+        return data
+    from raist.sim.config import preset_config
+    from raist.sim.generate import generate_dataset
+
+    overrides: dict[str, Any] = {"out": str(data), "workers": cfg.sim_workers}
+    if cfg.clips is not None:
+        overrides["clips"] = cfg.clips
+    sim = preset_config(preset, **overrides)
+    log(f"== simulate the {preset} preset ({sim.clips} clips) into {data}")
+    start = time.perf_counter()
+    generate_dataset(sim, progress=True)
+    timings.stage("simulate_s", time.perf_counter() - start)
+    return data
+
+
+def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings) -> dict[str, list[Clip]]:
+    """The train, val and test clips with the benchmark's features (extracted once, cached)."""
+    from tqdm import tqdm
+
+    from raist.data.store import ClipStore
+    from raist.features.cache import build_extractor
+    from raist.features.dataset import default_cache_dir, load_with_features
+
+    store = ClipStore(data)
+    extractor = build_extractor(feature_config(cfg), default_cache_dir(data), progress=False)
+    ids = {name: store.ids(name) for name in ("train", "val", "test")}
+    empty = [name for name, v in ids.items() if not v]
+    if empty:
+        raise BenchmarkError(f"--data {data}: split(s) {empty} hold no clips; the benchmark "
+                             "trains on train, chooses on val and reports test")
+    start = time.perf_counter()
+    with tqdm(total=sum(len(v) for v in ids.values()), desc="features", unit="clip",
+              dynamic_ncols=True) as bar:
+        splits = {name: load_with_features(store, v, extractor, bar=bar)
+                  for name, v in ids.items()}
+    if extractor.computed:
+        timings.stage("features_s", time.perf_counter() - start)
+    return splits
+
+
+def _timing(runs: list[Run], out: Path, timings: Timings,
+            aggregate: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per aggregate row: training seconds and identification ms per clip, over its runs."""
+    from raist.methods import get_method
+
+    out_rows: dict[str, dict[str, Any]] = {}
+    for key, a in aggregate.items():
+        mine = [r for r in runs if r.row.name == a["row"]]
+        network = get_method(mine[0].row.method).network is not None
+        trained = [timings.training_seconds(r.stem, run_dir(out, r) if network else None)
+                   for r in mine]
+        ident = [timings.data["identify"].get(r.name, {}) for r in mine]
+        ms = [1000.0 * t["test_s"] / t["test_clips"] if t.get("test_clips") else None
+              for t in ident]
+        out_rows[key] = {"train_s": spread(trained), "identify_ms": spread(ms)}
+    return out_rows
+
+
+def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]]) -> str:
+    sizes = ", ".join(f"{k} {len(v)}" for k, v in splits.items())
+    averaging = ("the best checkpoint by " + cfg.monitor if cfg.average_from is None
+                 else f"weights averaged from epoch {cfg.average_from}")
+    return (f"Clips: {sizes}. {cfg.seeds} seed(s) per learned method. Every network: "
+            f"{cfg.epochs} epoch{'s' if cfg.epochs != 1 else ''}, batches of {cfg.batch_size}, "
+            f"D = {cfg.hidden_dim}, dropout "
+            f"{cfg.dropout:g}, Adam lr {cfg.learning_rate:g} with weight decay "
+            f"{cfg.weight_decay:g}, {averaging}; features of the `{cfg.backbone}` backbone "
+            f"(weights: {cfg.backbone_weights}, seed {cfg.feature_seed}), static-scene context "
+            f"{'on' if cfg.context else 'off'}. RAIST's recipe: "
+            f"`{' '.join(RAIST_RECIPE)}`.")
+
+
+def run_benchmark(cfg: BenchmarkConfig, *,
+                  log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the whole benchmark into ``cfg.out`` (see the module docstring).
+
+    Returns:
+        The results (``OUT/results.json``): ``evaluate_predictions``' schema of the test split
+        with one entry per run and rule, plus ``aggregate``, ``comparisons``, ``thresholds``,
+        ``validation``, ``timing`` and ``timings`` (see ``raist.bench.aggregate``).
+
+    Raises:
+        ValueError: unknown methods or ablations, bad settings.
+        BenchmarkError: no dataset, a failed training, a run trained with other settings.
+    """
+    from raist.risk.predictions import read_predictions
+
+    log = log or _say
+    out = Path(cfg.out)
+    rows, notes = plan_rows(cfg)
+    runs = plan_runs(rows, cfg.seeds)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = Timings(out / "timings.json")
+    data = prepare_data(cfg, out, timings, log)
+
+    log(f"== features ({cfg.backbone}{' + context' if cfg.context else ''}), once for all")
+    splits = load_splits(cfg, data, timings)
+    log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
+
+    from raist.methods import get_method
+
+    networks = [r for r in runs if get_method(r.row.method).network is not None]
+    log(f"== train {len(networks)} networks ({cfg.epochs} epoch"
+        f"{'s' if cfg.epochs != 1 else ''} each)")
+    train_runs(cfg, data, out, networks, timings, log)
+
+    log(f"== identify val and test with {len(runs)} runs")
+    predict_runs(cfg, data, out, runs, splits, timings, log)
+
+    log("== thresholds on val, evaluate test")
+    predictions = {s: {r.name: read_predictions(prediction_path(out, r, s)) for r in runs}
+                   for s in SPLITS}
+    results = evaluate_benchmark(rows, runs, {s: splits[s] for s in SPLITS}, predictions,
+                                 resamples=cfg.resamples, seed=cfg.bootstrap_seed)
+    results["timing"] = _timing(runs, out, timings, results["aggregate"])
+    results["timings"] = timings.data
+    results["rules"] = RULES
+    plots = plot_causes(results, out)
+    info = {"command": cfg.command, "machine": machine(), "data": str(data),
+            "settings": _settings(cfg, splits), "notes": notes, "plots": plots}
+    write_json(out / "results.json", results)
+    write_text(out / "results.md", results_markdown(results, info))
+    log(f"results in {out}: results.md, results.json, {', '.join(plots)}; runs/, "
+        "predictions/, timings.json")
+    return results

@@ -1,0 +1,183 @@
+"""``raist benchmark``: every method and ablation, several seeds, the paper's Table I."""
+
+from __future__ import annotations
+
+import argparse
+
+from raist.cli.errors import CommandError
+
+
+def _epoch_or_none(value: str) -> int | None:
+    if value.lower() == "none":
+        return None
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an epoch number or 'none', got {value!r}") from None
+
+
+def add_benchmark(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist benchmark``."""
+    from raist.bench.config import ABLATIONS, QUICK, BenchmarkConfig
+
+    d = BenchmarkConfig()
+    p = sub.add_parser(
+        "benchmark", help="train and evaluate every method and ablation (Table I, several seeds)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="""\
+Simulate the benchmark (or reuse a dataset) and extract its features once; train every
+network method of raist.methods and every RAIST ablation for each seed with the same
+budget, side by side with one torch thread each; identify the validation and test splits
+with every method, choose the thresholds on validation and evaluate test once.
+
+Writes OUT/results.md (the Table I layout: mean ± std over seeds with 95 % bootstrap
+intervals, F1, false alarms, training and identification times; paired comparisons
+against RAIST), OUT/results.json (the raist evaluate schema, one entry per run, plus the
+aggregates) and OUT/macc_<cause>.png. A rerun resumes: a trained network is not trained
+again, an interrupted training goes on from its last checkpoint.""",
+        epilog="""\
+examples:
+  raist benchmark --out runs/standard --preset standard --seeds 3
+  raist benchmark --out runs/quick --quick
+  raist benchmark --out runs/gpu --data data/standard --accelerator gpu --parallel 4
+  raist benchmark --out runs/mine --data data/standard --methods range raist li2020 \\
+      --ablations no-distance-gate""")
+    p.add_argument("--out", required=True, help="output folder (a rerun resumes it)")
+    g = p.add_argument_group("data")
+    g.add_argument("--data", default=None,
+                   help="a dataset to reuse as it is (default: OUT/data, simulated)")
+    g.add_argument("--preset", default=None,
+                   help="simulate this preset into the dataset folder first, resuming it "
+                        "(default: standard, unless --data is given)")
+    g.add_argument("--clips", type=int, default=None,
+                   help="simulated clips (default: the preset's; 24 with --quick)")
+    g.add_argument("--workers", type=int, default=d.sim_workers,
+                   help=f"simulation processes (default: {d.sim_workers})")
+    g = p.add_argument_group("what runs")
+    g.add_argument("--methods", nargs="*", default=None, metavar="METHOD",
+                   help="rows from the registry raist.methods.METHODS (default: all of them; "
+                        f"--quick: {' '.join(QUICK['methods'])})")  # type: ignore[arg-type]
+    g.add_argument("--ablations", nargs="*", default=None, metavar="ABLATION",
+                   choices=list(ABLATIONS),
+                   help="RAIST's ablations, one switch each (default: all: "
+                        f"{', '.join(ABLATIONS)}; --quick: "
+                        f"{' '.join(QUICK['ablations'])}; "  # type: ignore[arg-type]
+                        "none: give the flag alone)")
+    g.add_argument("--seeds", type=int, default=None,
+                   help=f"training seeds 1 .. N of every learned method (default: {d.seeds}; "
+                        f"--quick: {QUICK['seeds']})")
+    g.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
+                   help="tiny version (a minute on a tiny dataset), as the tests run it: "
+                        "1 epoch, D = 8, a few methods, one ablation, 2 seeds; flags given "
+                        "beside it win")
+    g = p.add_argument_group("budget of every network")
+    g.add_argument("--epochs", type=int, default=None,
+                   help=f"training epochs (default: {d.epochs}; --quick: 1)")
+    g.add_argument("--average-from", type=_epoch_or_none, default=False,
+                   help="best.pt is the mean of the weights after every epoch from this one on; "
+                        f"'none' for the best checkpoint (default: {d.average_from})")
+    g.add_argument("--batch-size", type=int, default=None,
+                   help=f"clips per step (default: {d.batch_size})")
+    g.add_argument("--size-pool", type=int, default=None,
+                   help=f"batches of clips of about one size (default: {d.size_pool}; 0: "
+                        "shuffled)")
+    g.add_argument("--hidden-dim", type=int, default=None,
+                   help=f"D of every network (default: {d.hidden_dim}; --quick: 8)")
+    g.add_argument("--dropout", type=float, default=d.dropout,
+                   help=f"before the heads (default: {d.dropout})")
+    g.add_argument("--lr", type=float, default=d.learning_rate,
+                   help=f"Adam learning rate (default: {d.learning_rate})")
+    g.add_argument("--weight-decay", type=float, default=d.weight_decay,
+                   help=f"Adam L2 penalty (default: {d.weight_decay})")
+    g.add_argument("--monitor", default=d.monitor,
+                   choices=["val/loss", "val/stop_loss", "val/macc"],
+                   help=f"picks the best checkpoint without averaging (default: {d.monitor})")
+    g = p.add_argument_group("features (shared by every network)")
+    g.add_argument("--backbone", default=d.backbone, choices=["s3d", "small"],
+                   help=f"video backbone (default: {d.backbone})")
+    g.add_argument("--backbone-weights", default=d.backbone_weights,
+                   help="'none' (its seeded initialisation), 'kinetics' or a .pth path "
+                        f"(default: {d.backbone_weights})")
+    g.add_argument("--feature-seed", type=int, default=d.feature_seed,
+                   help=f"seed of that initialisation (default: {d.feature_seed})")
+    g.add_argument("--context", action=argparse.BooleanOptionalAction, default=d.context,
+                   help="static-scene context features; the no-context ablation needs them "
+                        "(default: off)")
+    g.add_argument("--context-weights", default=d.context_weights,
+                   help=f"context encoder weights (default: {d.context_weights})")
+    g = p.add_argument_group("where it runs")
+    g.add_argument("--parallel", type=int, default=d.parallel,
+                   help="trainings and identifications at once, one torch thread each "
+                        f"(default: {d.parallel}; 1 when each training takes all --devices)")
+    g.add_argument("--accelerator", default=d.accelerator,
+                   help="Lightning accelerator of every training, e.g. cpu or gpu; "
+                        f"identification uses the same device (default: {d.accelerator})")
+    g.add_argument("--devices", default=d.devices,
+                   help=f"Lightning devices of every training, e.g. 4 (default: {d.devices})")
+    g.add_argument("--strategy", default=d.strategy,
+                   help=f"Lightning strategy of every training, e.g. ddp (default: {d.strategy})")
+    g = p.add_argument_group("evaluation")
+    g.add_argument("--groups", action=argparse.BooleanOptionalAction, default=d.groups,
+                   help="RAIST also removes candidate risk groups (default: on)")
+    g.add_argument("--resamples", type=int, default=None,
+                   help=f"bootstrap resamples of the intervals (default: {d.resamples}; "
+                        f"--quick: {QUICK['resamples']})")
+    g.add_argument("--bootstrap-seed", type=int, default=d.bootstrap_seed,
+                   help=f"seed of the resamples (default: {d.bootstrap_seed})")
+    p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
+                   help="let Lightning's banners through into the runs' train.log (default: off)")
+    p.set_defaults(func=_run_benchmark)
+
+
+def identify_device(accelerator: str) -> str:
+    """The torch device of identification for a Lightning ``accelerator``."""
+    import torch
+
+    if accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available()):
+        return "cuda"
+    if accelerator == "mps":
+        return "mps"
+    return "cpu"
+
+
+def _run_benchmark(args: argparse.Namespace) -> int:
+    import dataclasses
+    import shlex
+
+    from raist.bench import QUICK, BenchmarkConfig, BenchmarkError, run_benchmark
+
+    fields = {"out": args.out, "data": args.data, "preset": args.preset,
+              "sim_workers": args.workers, "dropout": args.dropout,
+              "learning_rate": args.lr, "weight_decay": args.weight_decay,
+              "monitor": args.monitor, "backbone": args.backbone,
+              "backbone_weights": args.backbone_weights, "feature_seed": args.feature_seed,
+              "context": args.context, "context_weights": args.context_weights,
+              "parallel": args.parallel, "accelerator": args.accelerator,
+              "devices": args.devices, "strategy": args.strategy,
+              "identify_device": identify_device(args.accelerator), "groups": args.groups,
+              "bootstrap_seed": args.bootstrap_seed, "verbose": args.verbose,
+              "command": shlex.join(getattr(args, "command_line", ["raist", "benchmark"]))}
+    cfg = BenchmarkConfig(**{**(QUICK if args.quick else {}), **fields})
+    overrides = {k: getattr(args, k) for k in ("clips", "seeds", "epochs", "batch_size",
+                                               "size_pool", "hidden_dim", "resamples")
+                 if getattr(args, k) is not None}
+    if args.methods is not None:
+        overrides["methods"] = tuple(args.methods)
+    if args.ablations is not None:
+        overrides["ablations"] = tuple(args.ablations)
+    if args.average_from is not False:
+        overrides["average_from"] = args.average_from
+    cfg = dataclasses.replace(cfg, **overrides)
+    for name in ("seeds", "epochs", "parallel", "batch_size"):
+        if getattr(cfg, name) < 1:
+            raise CommandError(f"--{name.replace('_', '-')}: expected a number >= 1, got "
+                               f"{getattr(cfg, name)}")
+    if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
+        raise CommandError(f"--average-from: expected an epoch in [0, {cfg.epochs}) (the "
+                           f"epochs), or 'none', got {cfg.average_from}")
+    try:
+        run_benchmark(cfg)
+    except (BenchmarkError, ValueError, OSError, KeyError) as err:
+        raise CommandError(err.args[0] if err.args else str(err)) from None
+    return 0

@@ -1,0 +1,98 @@
+"""The benchmark's rows, runs and raist train flags; its aggregates on hand-built predictions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from raist.bench.aggregate import aggregate_rows, compare_to_raist, entry_name
+from raist.bench.config import (
+    ABLATIONS,
+    BenchmarkConfig,
+    Row,
+    plan_rows,
+    plan_runs,
+    train_flags,
+    what_it_trains,
+)
+from raist.metrics.evaluate import evaluate_predictions
+from tests.metrics.helpers import always_right, always_wrong, two_agent_set
+
+
+def test_rows_follow_the_registry_and_the_ablations_and_runs_follow_the_seeds():
+    cfg = BenchmarkConfig(methods=("range", "raist", "li2020", "random"),
+                          ablations=("no-distance-gate", "no-context"), seeds=3)
+    rows, notes = plan_rows(cfg)
+    assert [r.name for r in rows] == ["range", "raist", "li2020", "random",
+                                      "raist-no-distance-gate"]
+    assert len(notes) == 1 and "no-context" in notes[0]  # the features have no context
+    runs = plan_runs(rows, cfg.seeds)
+    assert [r.name for r in runs if r.row.name in ("range", "random")] == [
+        "range", "random/s1", "random/s2", "random/s3"]  # range does not depend on the seed
+    assert [r.stem for r in runs if r.row.name == "raist-no-distance-gate"] == [
+        "raist-no-distance-gate-s1", "raist-no-distance-gate-s2", "raist-no-distance-gate-s3"]
+    with_context, _ = plan_rows(BenchmarkConfig(context=True, ablations=("no-context",)))
+    assert with_context[-1].name == "raist-no-context"
+    every, _ = plan_rows(BenchmarkConfig())
+    assert {"supervised-tracks", "attention-selector", "raist-no-ego-feature"} <= {
+        r.name for r in every}
+    with pytest.raises(ValueError, match="unknown method.*'nope'.*li2020"):
+        plan_rows(BenchmarkConfig(methods=("nope",)))
+    with pytest.raises(ValueError, match="unknown ablation.*no-distance-gate"):
+        plan_rows(BenchmarkConfig(ablations=("no-gate",)))
+    with pytest.raises(ValueError, match="--seeds"):
+        plan_runs(rows, 0)
+
+
+def test_an_ablation_is_raists_recipe_with_its_switch_last():
+    cfg = BenchmarkConfig(epochs=3, hidden_dim=16, accelerator="gpu", devices="2",
+                          strategy="ddp")
+    rows, _ = plan_rows(BenchmarkConfig(methods=("raist", "li2020"),
+                                        ablations=("no-counterfactual-training",)))
+    raist, li, ablation = (plan_runs([row], 1)[0] for row in rows)
+    flags = train_flags(cfg, ablation)
+    assert flags[:4] == ["--method", "raist", "--seed", "1"]
+    assert flags[-1] == "--no-counterfactual-training"
+    assert flags.index("--counterfactual-training") < flags.index("--no-counterfactual-training")
+    assert train_flags(cfg, raist) == flags[:-1]
+    li_flags = train_flags(cfg, li)
+    assert "--counterfactual-training" not in li_flags  # Li et al.: Stop/Go on the clips
+    for shared in (["--epochs", "3"], ["--hidden-dim", "16"], ["--devices", "2"]):
+        at = li_flags.index(shared[0])
+        assert li_flags[at:at + 2] == shared and shared[0] in flags
+    placement = flags.index("--accelerator")
+    assert flags[placement:placement + 6] == ["--accelerator", "gpu", "--devices", "2",
+                                              "--strategy", "ddp"]
+    assert what_it_trains(flags) == flags[:placement] + flags[placement + 6:]
+    assert set(ABLATIONS) == {"no-temporal-conv", "no-context", "no-vulnerability-weights",
+                              "no-fourier-mapping", "no-distance-gate", "no-ego-feature",
+                              "no-counterfactual-training"}
+
+
+def test_aggregates_are_the_seed_means_with_the_interval_of_the_mean():
+    clips = two_agent_set(per_cause=(10, 11, 0, 12), no_agent=(None, "sign") * 5)
+    rows = [Row("raist", "raist", "RAIST (ours)"), Row("range", "range", "Range", seeded=False)]
+    runs = plan_runs(rows, 2)
+    preds = (always_right(clips, "raist/s1") + always_wrong(clips, "raist/s2")
+             + always_wrong(clips, "range"))
+    results = evaluate_predictions(clips, preds, resamples=100, seed=1)
+    agg = aggregate_rows(rows, runs, clips, preds, results, resamples=100, seed=1)
+    assert list(agg) == ["raist", "range"]  # no @f1 predictions here
+    raist = agg["raist"]
+    assert raist["runs"] == ["raist/s1", "raist/s2"] and raist["seeds"] == [1, 2]
+    cell = raist["mAcc"]["crossing_vehicle"]
+    assert cell["values"] == [100.0, 0.0] and cell["mean"] == 50.0
+    assert cell["std"] == pytest.approx(np.std([100.0, 0.0], ddof=1))
+    assert cell["ci"] == [50.0, 50.0]  # right and wrong on the same resampled clips
+    assert raist["mAcc"]["parked_vehicle"] == {"mean": None, "std": None,
+                                               "values": [None, None], "ci": None}
+    assert raist["false_alarm"]["values"] == [0.0, 100.0]
+    rng = agg["range"]
+    assert rng["runs"] == ["range"] and rng["f1"]["std"] is None  # one run: no std
+    assert rng["mAcc"]["congestion"]["mean"] == results["methods"]["range"]["mAcc"][
+        "congestion"]
+    cmp = compare_to_raist(agg, clips, preds, resamples=100, seed=1)
+    assert list(cmp) == ["raist vs range"]
+    assert cmp["raist vs range"]["cells"]["congestion"]["diff"] == 50.0
+    assert cmp["raist vs range"]["rule"] == "every clip"
+    assert entry_name(runs[0], "@f1") == "raist@f1/s1" and entry_name(runs[-1], "") == "range"
