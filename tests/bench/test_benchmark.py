@@ -21,7 +21,7 @@ NETWORKS = [f"{row}-s{s}" for row in ("raist", "li2020", "raist-no-temporal-conv
 
 
 def _mtimes(out: Path) -> dict[str, float]:
-    files = [*(out / "runs").glob("*/best.pt"), *(out / "predictions").glob("*.jsonl")]
+    files = [*out.glob("*/best.pt"), *(out / "predictions").glob("*.jsonl")]
     return {str(f.relative_to(out)): f.stat().st_mtime_ns for f in files}
 
 
@@ -35,7 +35,7 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     assert "6 networks to train, 2 at a time" in capsys.readouterr().out
     for name in ("results.json", "results.md", "timings.json", "macc_congestion.png"):
         assert (out / name).is_file(), name
-    assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(NETWORKS)
+    assert sorted(p.parent.name for p in out.glob("*/best.pt")) == sorted(NETWORKS)
     results = json.loads((out / "results.json").read_text())
 
     # one entry per run (the raist evaluate schema), every row aggregated under both rules
@@ -88,15 +88,15 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     assert again["aggregate"] == results["aggregate"]
 
     # an interrupted training (a checkpoint, no best.pt) resumes; only its predictions change
-    (out / "runs" / "raist-s1" / "best.pt").unlink()
+    (out / "raist-s1" / "best.pt").unlink()
     assert main(args) == 0
     said = capsys.readouterr().out
     assert "5 of 6 networks already trained" in said and "9 of 10 runs already identified" in said
-    assert (out / "runs" / "raist-s1" / "logs" / "fit-1").is_dir()  # a second session
+    assert (out / "raist-s1" / "logs" / "fit-1").is_dir()  # a second session
     after = _mtimes(out)
     changed = sorted(k for k in after if after[k] != before.get(k))
     assert changed == ["predictions/raist-s1.test.jsonl", "predictions/raist-s1.val.jsonl",
-                       "runs/raist-s1/best.pt"]
+                       "raist-s1/best.pt"]
     assert [p.method for p in read_predictions(out / "predictions" / "raist-s1.test.jsonl")] \
         == ["raist/s1"] * len(test)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raist.bench.aggregate import aggregate_rows, compare_to_raist, entry_name
+from raist.bench.aggregate import aggregate_rows, compare_rows, entry_name
 from raist.bench.config import (
     ABLATIONS,
     BenchmarkConfig,
@@ -91,8 +91,22 @@ def test_aggregates_are_the_seed_means_with_the_interval_of_the_mean():
     assert rng["runs"] == ["range"] and rng["f1"]["std"] is None  # one run: no std
     assert rng["mAcc"]["congestion"]["mean"] == results["methods"]["range"]["mAcc"][
         "congestion"]
-    cmp = compare_to_raist(agg, clips, preds, resamples=100, seed=1)
+    cmp = compare_rows(agg, clips, preds, resamples=100, seed=1)
     assert list(cmp) == ["raist vs range"]
     assert cmp["raist vs range"]["cells"]["congestion"]["diff"] == 50.0
     assert cmp["raist vs range"]["rule"] == "every clip"
     assert entry_name(runs[0], "@f1") == "raist@f1/s1" and entry_name(runs[-1], "") == "range"
+
+
+def test_command_errors_are_one_line(tmp_path, capsys):
+    from raist.cli import main
+
+    out = str(tmp_path / "out")
+    assert main(["benchmark", "--out", out, "--data", str(tmp_path / "none")]) == 2
+    assert "no dataset there (no splits.json)" in capsys.readouterr().err
+    assert main(["benchmark", "--out", out, "--data", out, "--methods", "nope"]) == 2
+    assert "unknown method(s) ['nope']" in capsys.readouterr().err
+    assert main(["benchmark", "--out", out, "--epochs", "3", "--average-from", "3"]) == 2
+    assert "--average-from: expected an epoch in [0, 3)" in capsys.readouterr().err
+    assert main(["benchmark", "--out", out, "--seeds", "0"]) == 2
+    assert "--seeds: expected a number >= 1" in capsys.readouterr().err

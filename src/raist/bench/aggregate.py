@@ -14,8 +14,9 @@ Every run is an entry of ``evaluate_predictions``' schema (``results["methods"]`
 ``raist/s1`` and ``raist@f1/s1``). A row's aggregate over its runs is the mean and the standard
 deviation (ddof = 1) of each cell over the seeds, and the 95 % bootstrap interval of that mean
 (``Bootstrap.mean_distribution``: one draw of the test clips for all seeds, so the interval
-holds the clips' noise; the std is the seeds'). Comparisons of RAIST against each other row are
-paired bootstraps of those means (``raist.metrics.compare.compare_seed_means``).
+holds the clips' noise; the std is the seeds'). Comparisons of RAIST (or other lead rows)
+against each other row are paired bootstraps of those means
+(``raist.metrics.compare.compare_seed_means``).
 """
 
 from __future__ import annotations
@@ -161,36 +162,40 @@ def row_label(row: dict[str, Any]) -> str:
     return row["title"] + ("" if row["rule"] == "every clip" else ", delta for F1")
 
 
-def compare_to_raist(
+def compare_rows(
     aggregate: dict[str, dict[str, Any]],
     clips: Sequence[Clip],
     predictions: Sequence[RiskPrediction],
     *,
     resamples: int,
     seed: int,
-    lead: str = "raist",
+    leads: Sequence[str] = ("raist",),
 ) -> dict[str, dict[str, Any]]:
-    """Paired comparisons of row ``lead``'s seed mean against every other row's, per rule.
+    """Paired comparisons of each lead row's seed mean against every other row's, per rule.
+
+    Two leads are compared once (the first named against the second).
 
     Returns:
         ``{"raist vs li2020": compare_seed_means(...), "raist@f1 vs li2020@f1": ...}``, the
-        sides labelled with the rows' titles and ``"rule"`` added; empty without the lead row
-        or without resamples.
+        sides labelled with the rows' titles and ``"rule"`` added; empty without a lead row or
+        without resamples.
     """
     if not resamples:
         return {}
     out = {}
-    for rule in RULES:
-        a = aggregate.get(lead + rule)
-        if a is None:
-            continue
-        for key, b in aggregate.items():
-            if b["row"] == lead or (b["rule"] == "every clip") != (rule == ""):
+    for k, lead in enumerate(leads):
+        for rule in RULES:
+            a = aggregate.get(lead + rule)
+            if a is None:
                 continue
-            cmp = compare_seed_means(clips, predictions, a["runs"], b["runs"],
-                                     label_a=row_label(a), label_b=row_label(b), seed=seed,
-                                     resamples=resamples)
-            out[f"{lead + rule} vs {key}"] = {**cmp, "rule": a["rule"]}
+            for key, b in aggregate.items():
+                if (b["row"] in leads[:k + 1]
+                        or (b["rule"] == "every clip") != (rule == "")):
+                    continue
+                cmp = compare_seed_means(clips, predictions, a["runs"], b["runs"],
+                                         label_a=row_label(a), label_b=row_label(b), seed=seed,
+                                         resamples=resamples)
+                out[f"{lead + rule} vs {key}"] = {**cmp, "rule": a["rule"]}
     return out
 
 
@@ -202,6 +207,7 @@ def evaluate_benchmark(
     *,
     resamples: int,
     seed: int,
+    leads: Sequence[str] = ("raist",),
 ) -> dict[str, Any]:
     """Thresholds on validation, then test evaluated once: the whole results dictionary.
 
@@ -212,10 +218,11 @@ def evaluate_benchmark(
         predictions: ``{split: {run name: predictions at delta 0}}``.
         resamples: bootstrap resamples of the test intervals and comparisons.
         seed: their seed.
+        leads: the rows compared with every other row.
 
     Returns:
         ``evaluate_predictions``' schema of the test split with one entry per run and rule,
-        plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_to_raist``),
+        plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_rows``),
         ``"thresholds"`` (per run) and ``"validation"``: the same on validation at delta = 0
         (the entries and their aggregate, without intervals).
     """
@@ -230,6 +237,6 @@ def evaluate_benchmark(
     val["aggregate"] = aggregate_rows(rows, runs, clips["val"], val_preds, val, resamples=0,
                                       seed=seed)
     return {**results, "aggregate": aggregate, "thresholds": thresholds,
-            "comparisons": compare_to_raist(aggregate, clips["test"], test,
-                                            resamples=resamples, seed=seed),
+            "comparisons": compare_rows(aggregate, clips["test"], test,
+                                        resamples=resamples, seed=seed, leads=leads),
             "validation": val}

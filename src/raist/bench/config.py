@@ -1,9 +1,11 @@
 """What ``raist benchmark`` runs: its settings, RAIST's ablations, the rows and runs of the table.
 
-A **row** of the table is a method of ``raist.methods.METHODS`` or an ablation of RAIST (RAIST
-with one switch of ``raist train`` turned). A **run** is a row with one seed: the training seed
-of a network (seeds 1 .. ``BenchmarkConfig.seeds``), the draw of a random method; a method
-whose spec is not ``seeded`` (range, the supervised reference) has one run for every seed.
+A **row** of the table is a method of ``raist.methods.METHODS``, an ablation of RAIST (RAIST
+with one switch of ``raist train`` turned) or a variant of RAIST (its own ``raist train``
+flags in place of RAIST's recipe, ``BenchmarkConfig.variants``). A **run** is a row with one
+seed: the training seed of a network (seeds 1 .. ``BenchmarkConfig.seeds``), the draw of a
+random method; a method whose spec is not ``seeded`` (range, the supervised reference) has one
+run for every seed.
 
 Every network is trained by ``raist train`` with the same budget and the same features
 (``shared_train_flags``). A network method may add its own training recipe (``RECIPES``):
@@ -55,6 +57,8 @@ RECIPES: dict[str, tuple[str, ...]] = {"raist": RAIST_RECIPE}
 
 #: Flags whose value may change between a run's sessions (where it trains, not what).
 PLACEMENT_FLAGS: tuple[str, ...] = ("--accelerator", "--devices", "--strategy")
+#: Flags without a value that may change between sessions (what the log shows).
+OUTPUT_FLAGS: tuple[str, ...] = ("--verbose", "--no-verbose")
 
 
 @dataclass(frozen=True)
@@ -64,12 +68,19 @@ class BenchmarkConfig:
     out: str = "runs/benchmark"  # output folder; a rerun resumes it
     data: str | None = None  # dataset folder to reuse (None: OUT/data, simulated)
     preset: str | None = None  # simulate this preset of raist.sim into the dataset folder
-    # first, resuming it (None: "standard" when ``data`` is None, else reuse ``data`` as is)
+    # first, resuming it (None: ``default_preset`` when ``data`` is None, else reuse ``data``)
+    default_preset: str = "standard"  # the preset simulated when neither is given
     clips: int | None = None  # simulated clips (None: the preset's)
     sim_workers: int = 2  # simulation processes
     seeds: int = 3  # training seeds 1 .. seeds of every learned method
     methods: tuple[str, ...] | None = None  # rows from raist.methods.METHODS (None: all)
     ablations: tuple[str, ...] = tuple(ABLATIONS)  # RAIST's ablations (keys of ABLATIONS)
+    variants: tuple[tuple[str, tuple[str, ...]], ...] = ()  # more RAIST rows: (name, raist
+    # train flags in place of RAIST's recipe), e.g. ("raist-cf-cues", (..., "--track-cues"))
+    compare: tuple[str, ...] = ("raist",)  # rows compared (paired bootstrap) with every other
+    train_clips: int | None = None  # networks train on the first N clips of one fixed random
+    # order of the training split (raist train --train-clips; a point of a learning curve); a
+    # method fitted here (supervised-tracks) uses the whole split
     epochs: int = 12  # training epochs of every network
     average_from: int | None = 5  # best.pt = the mean of the weights from this epoch on
     batch_size: int = 16  # clips per optimisation step
@@ -99,8 +110,8 @@ class BenchmarkConfig:
 
 #: ``raist benchmark --quick``: a tiny budget, a few methods and one ablation (the tests').
 QUICK: dict[str, object] = {
-    "clips": 24, "seeds": 2, "epochs": 1, "average_from": None, "batch_size": 4,
-    "size_pool": 0, "hidden_dim": 8, "resamples": 200,
+    "default_preset": "demo", "clips": 16, "seeds": 2, "epochs": 1, "average_from": None,
+    "batch_size": 4, "size_pool": 0, "hidden_dim": 8, "resamples": 200,
     "methods": ("random", "range", "supervised-tracks", "raist", "li2020"),
     "ablations": ("no-temporal-conv",),
 }
@@ -113,8 +124,10 @@ class Row:
     name: str  # "li2020", "raist-no-temporal-conv"; the prefix of its runs' names
     method: str  # its key in raist.methods.METHODS
     title: str  # shown in the table
-    flags: tuple[str, ...] = ()  # the ablation's raist train flags
+    flags: tuple[str, ...] = ()  # the ablation's raist train flags, after the recipe
     seeded: bool = True  # one run per seed (False: one run)
+    recipe: tuple[str, ...] | None = None  # raist train flags in place of its method's recipe
+    # (RECIPES; None: that one)
 
 
 @dataclass(frozen=True)
@@ -136,7 +149,7 @@ class Run:
 
 
 def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
-    """The rows of ``cfg`` in table order, and notes on what was left out and why.
+    """The rows of ``cfg`` in table order, and notes for the table (what was left out, why).
 
     Raises:
         ValueError: an unknown method or ablation, naming the known ones.
@@ -164,6 +177,18 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
                          "is the RAIST row.")
             continue
         rows.append(Row(f"raist-{name}", "raist", ABLATIONS[name].title, ABLATIONS[name].flags))
+    taken = {row.name for row in rows}
+    for name, flags in cfg.variants:
+        if name in taken or name in ("data", "predictions"):
+            raise ValueError(f"variant {name!r}: the name of another row or of a folder of the "
+                             "benchmark; give the variant its own name")
+        taken.add(name)
+        rows.append(Row(name, "raist", name, recipe=tuple(flags)))
+        notes.append(f"`{name}`: RAIST trained with `{' '.join(flags)}` in place of its "
+                     "recipe.")
+    if cfg.train_clips is not None:
+        notes.append(f"Every network trains on {cfg.train_clips} clips of the training split "
+                     "(`raist train --train-clips`); a method fitted here uses all of them.")
     return rows, notes
 
 
@@ -186,6 +211,8 @@ def shared_train_flags(cfg: BenchmarkConfig) -> list[str]:
              "--lr", str(cfg.learning_rate), "--weight-decay", str(cfg.weight_decay),
              "--monitor", cfg.monitor,
              "--average-from", "none" if cfg.average_from is None else str(cfg.average_from)]
+    if cfg.train_clips is not None:
+        flags += ["--train-clips", str(cfg.train_clips)]
     return flags + ["--accelerator", cfg.accelerator, "--devices", cfg.devices,
                     "--strategy", cfg.strategy] + (["--verbose"] if cfg.verbose else [])
 
@@ -205,18 +232,19 @@ def feature_config(cfg: BenchmarkConfig) -> FeatureConfig:
 def train_flags(cfg: BenchmarkConfig, run: Run) -> list[str]:
     """The ``raist train`` flags of one run, after ``--data`` and ``--out``."""
     assert run.seed is not None, "every network run has a seed"
+    recipe = RECIPES.get(run.row.method, ()) if run.row.recipe is None else run.row.recipe
     return ["--method", run.row.method, "--seed", str(run.seed), *shared_train_flags(cfg),
-            *RECIPES.get(run.row.method, ()), *run.row.flags]
+            *recipe, *run.row.flags]
 
 
 def what_it_trains(flags: list[str]) -> list[str]:
-    """``flags`` without the placement flags (what a resumed run may change)."""
+    """``flags`` without the placement and output flags (what a resumed run may change)."""
     out, skip = [], False
     for flag in flags:
         if skip:
             skip = False
         elif flag in PLACEMENT_FLAGS:
             skip = True
-        else:
+        elif flag not in OUTPUT_FLAGS:
             out.append(flag)
     return out

@@ -16,6 +16,7 @@ from raist.bench.aggregate import RULES, evaluate_benchmark, spread
 from raist.bench.config import (
     RAIST_RECIPE,
     BenchmarkConfig,
+    Row,
     Run,
     feature_config,
     plan_rows,
@@ -41,7 +42,7 @@ def prepare_data(cfg: BenchmarkConfig, out: Path, timings: Timings,
         BenchmarkError: ``cfg.data`` is not a dataset and no preset is to be simulated there.
     """
     data = Path(cfg.data) if cfg.data is not None else out / "data"
-    preset = cfg.preset or (None if cfg.data is not None else "standard")
+    preset = cfg.preset or (None if cfg.data is not None else cfg.default_preset)
     if preset is None:
         if not (data / "splits.json").is_file():
             raise BenchmarkError(f"--data {data}: no dataset there (no splits.json); give a "
@@ -105,7 +106,7 @@ def _timing(runs: list[Run], out: Path, timings: Timings,
     return out_rows
 
 
-def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]]) -> str:
+def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]], rows: list[Row]) -> str:
     sizes = ", ".join(f"{k} {len(v)}" for k, v in splits.items())
     averaging = ("the best checkpoint by " + cfg.monitor if cfg.average_from is None
                  else f"weights averaged from epoch {cfg.average_from}")
@@ -115,8 +116,9 @@ def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]]) -> str:
             f"{cfg.dropout:g}, Adam lr {cfg.learning_rate:g} with weight decay "
             f"{cfg.weight_decay:g}, {averaging}; features of the `{cfg.backbone}` backbone "
             f"(weights: {cfg.backbone_weights}, seed {cfg.feature_seed}), static-scene context "
-            f"{'on' if cfg.context else 'off'}. RAIST's recipe: "
-            f"`{' '.join(RAIST_RECIPE)}`.")
+            f"{'on' if cfg.context else 'off'}."
+            + (f" RAIST's recipe: `{' '.join(RAIST_RECIPE)}`."
+               if any(r.method == "raist" and r.recipe is None for r in rows) else ""))
 
 
 def run_benchmark(cfg: BenchmarkConfig, *,
@@ -160,15 +162,16 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     predictions = {s: {r.name: read_predictions(prediction_path(out, r, s)) for r in runs}
                    for s in SPLITS}
     results = evaluate_benchmark(rows, runs, {s: splits[s] for s in SPLITS}, predictions,
-                                 resamples=cfg.resamples, seed=cfg.bootstrap_seed)
+                                 resamples=cfg.resamples, seed=cfg.bootstrap_seed,
+                                 leads=cfg.compare)
     results["timing"] = _timing(runs, out, timings, results["aggregate"])
     results["timings"] = timings.data
     results["rules"] = RULES
     plots = plot_causes(results, out)
     info = {"command": cfg.command, "machine": machine(), "data": str(data),
-            "settings": _settings(cfg, splits), "notes": notes, "plots": plots}
+            "settings": _settings(cfg, splits, rows), "notes": notes, "plots": plots}
     write_json(out / "results.json", results)
     write_text(out / "results.md", results_markdown(results, info))
-    log(f"results in {out}: results.md, results.json, {', '.join(plots)}; runs/, "
-        "predictions/, timings.json")
+    log(f"results in {out}: results.md, results.json, {', '.join(plots)}; predictions/, "
+        "timings.json, a folder per training run")
     return results

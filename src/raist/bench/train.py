@@ -4,7 +4,7 @@ Each run trains in its own process (``python -m raist train``), so ``--strategy 
 launch its own processes as it does from the command line, with one torch thread
 (``OMP_NUM_THREADS=1``): two small graph networks side by side on 2 cores finish sooner than
 one after the other with two threads each (docs/benchmarks.md). A run is its folder
-``OUT/runs/<run>``:
+``OUT/<run>`` (``OUT/raist-s1``, ``OUT/li2020-s2``):
 
 - with ``best.pt`` it is finished and not trained again; ``bench.json`` there holds the flags
   it was trained with, and a rerun that would train it with other flags (placement aside:
@@ -13,7 +13,7 @@ one after the other with two threads each (docs/benchmarks.md). A run is its fol
 - without it, ``raist train`` resumes from ``checkpoints/last.ckpt`` where an interrupted
   session left one.
 
-The process's output goes to ``OUT/runs/<run>/train.log``; the wall time of each finished
+The process's output goes to ``OUT/<run>/train.log``; the wall time of each finished
 process is added to ``timings.json`` (``train_s``).
 """
 
@@ -42,8 +42,8 @@ class BenchmarkError(Exception):
 
 
 def run_dir(out: Path, run: Run) -> Path:
-    """The training run folder of ``run``."""
-    return out / "runs" / run.stem
+    """The training run folder of ``run``: ``OUT/<run>`` (``OUT/raist-s1``)."""
+    return out / run.stem
 
 
 def train_command(cfg: BenchmarkConfig, data: Path, out: Path, run: Run) -> list[str]:
@@ -135,7 +135,7 @@ def train_runs(
     if not todo:
         return
     log(f"   {len(todo)} networks to train, {min(cfg.parallel, len(todo))} at a time (one "
-        f"torch thread each); logs in {out / 'runs'}/<run>/train.log")
+        f"torch thread each); logs in {out}/<run>/train.log")
     running: list[_Training] = []
     failed: list[str] = []
     waiting = list(todo)

@@ -49,9 +49,9 @@ examples:
                    help="a dataset to reuse as it is (default: OUT/data, simulated)")
     g.add_argument("--preset", default=None,
                    help="simulate this preset into the dataset folder first, resuming it "
-                        "(default: standard, unless --data is given)")
+                        "(default: standard, demo with --quick, unless --data is given)")
     g.add_argument("--clips", type=int, default=None,
-                   help="simulated clips (default: the preset's; 24 with --quick)")
+                   help="simulated clips (default: the preset's; 16 with --quick)")
     g.add_argument("--workers", type=int, default=d.sim_workers,
                    help=f"simulation processes (default: {d.sim_workers})")
     g = p.add_argument_group("what runs")
@@ -72,6 +72,9 @@ examples:
                         "1 epoch, D = 8, a few methods, one ablation, 2 seeds; flags given "
                         "beside it win")
     g = p.add_argument_group("budget of every network")
+    g.add_argument("--train-clips", type=int, default=None, metavar="N",
+                   help="train every network on N clips of the training split (raist train "
+                        "--train-clips: nested subsets, for a learning curve; default: all)")
     g.add_argument("--epochs", type=int, default=None,
                    help=f"training epochs (default: {d.epochs}; --quick: 1)")
     g.add_argument("--average-from", type=_epoch_or_none, default=False,
@@ -160,7 +163,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
               "command": shlex.join(getattr(args, "command_line", ["raist", "benchmark"]))}
     cfg = BenchmarkConfig(**{**(QUICK if args.quick else {}), **fields})
     overrides = {k: getattr(args, k) for k in ("clips", "seeds", "epochs", "batch_size",
-                                               "size_pool", "hidden_dim", "resamples")
+                                               "size_pool", "hidden_dim", "resamples",
+                                               "train_clips")
                  if getattr(args, k) is not None}
     if args.methods is not None:
         overrides["methods"] = tuple(args.methods)
