@@ -146,10 +146,12 @@ def _one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def _fresh(out: Path, run: Run, timings: Timings) -> bool:
-    """Whether ``run``'s predictions are complete and newer than its model."""
+def _fresh(out: Path, run: Run, timings: Timings, groups: bool) -> bool:
+    """Whether ``run``'s predictions are complete, made with ``groups``, newer than its model."""
     paths = [prediction_path(out, run, s) for s in SPLITS]
     if not timings.identified(run.name) or not all(p.is_file() for p in paths):
+        return False
+    if timings.data["identify"][run.name].get("groups", groups) != groups:
         return False
     model = run_dir(out, run) / "best.pt"
     return not model.is_file() or model.stat().st_mtime <= min(p.stat().st_mtime for p in paths)
@@ -172,7 +174,7 @@ def predict_runs(
     from raist.bench.config import feature_config
     from raist.methods import get_method
 
-    todo = [run for run in runs if not _fresh(out, run, timings)]
+    todo = [run for run in runs if not _fresh(out, run, timings, cfg.groups)]
     if len(todo) < len(runs):
         log(f"   {len(runs) - len(todo)} of {len(runs)} runs already identified, not again")
     if not todo:
@@ -183,6 +185,16 @@ def predict_runs(
         _CLIPS[(str(data), split, features)] = splits[split]
     per_run = sum(len(splits[s]) for s in SPLITS)
     networks = [run for run in todo if get_method(run.row.method).network is not None]
+    try:
+        _predict(cfg, data, out, todo, networks, splits, timings, per_run)
+    finally:
+        _CLIPS.clear()
+
+
+def _predict(cfg: BenchmarkConfig, data: Path, out: Path, todo: Sequence[Run],
+             networks: Sequence[Run], splits: dict[str, list[Clip]], timings: Timings,
+             per_run: int) -> None:
+    """``predict_runs``' work: the runs without a network here, then the networks."""
     with tqdm(total=per_run * len(todo), desc="identify", unit="clip",
               dynamic_ncols=True) as bar, _one_thread():
         for run in todo:
@@ -194,7 +206,7 @@ def predict_runs(
                             str(data), cfg.identify_device, cfg.groups) for run in networks]
         processes = cfg.parallel if per_run >= MIN_CLIPS_FOR_PROCESSES else 1
         for job, timing in _identify_all(jobs, processes):
-            timings.add_identification(job.name, timing)
+            timings.add_identification(job.name, {**timing, "groups": job.groups})
             bar.update(per_run)
 
 

@@ -25,7 +25,7 @@ from raist.bench.config import (
 from raist.bench.predict import SPLITS, predict_runs, prediction_path
 from raist.bench.report import machine, plot_causes, results_markdown
 from raist.bench.timings import Timings
-from raist.bench.train import BenchmarkError, run_dir, train_runs
+from raist.bench.train import BenchmarkError, plural, run_dir, train_runs
 from raist.data.clip import Clip
 from raist.io import write_json, write_text
 
@@ -111,7 +111,7 @@ def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]], rows: list[Ro
     averaging = ("the best checkpoint by " + cfg.monitor if cfg.average_from is None
                  else f"weights averaged from epoch {cfg.average_from}")
     return (f"Clips: {sizes}. {cfg.seeds} seed(s) per learned method. Every network: "
-            f"{cfg.epochs} epoch{'s' if cfg.epochs != 1 else ''}, batches of {cfg.batch_size}, "
+            f"{plural(cfg.epochs, 'epoch')}, batches of {cfg.batch_size}, "
             f"D = {cfg.hidden_dim}, dropout "
             f"{cfg.dropout:g}, Adam lr {cfg.learning_rate:g} with weight decay "
             f"{cfg.weight_decay:g}, {averaging}; features of the `{cfg.backbone}` backbone "
@@ -151,8 +151,7 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     from raist.methods import get_method
 
     networks = [r for r in runs if get_method(r.row.method).network is not None]
-    log(f"== train {len(networks)} networks ({cfg.epochs} epoch"
-        f"{'s' if cfg.epochs != 1 else ''} each)")
+    log(f"== train {plural(len(networks), 'network')} ({plural(cfg.epochs, 'epoch')} each)")
     train_runs(cfg, data, out, networks, timings, log)
 
     log(f"== identify val and test with {len(runs)} runs")

@@ -46,8 +46,8 @@ class Timings:
         self.data["fit_s"][run] = seconds
         self.save()
 
-    def add_identification(self, run: str, record: dict[str, float]) -> None:
-        """Record a run's identification (``{split}_s`` and ``{split}_clips``), and save."""
+    def add_identification(self, run: str, record: dict[str, Any]) -> None:
+        """Record a run's identification (``{split}_s``, ``{split}_clips``, ...), and save."""
         self.data["identify"][run] = record
         self.save()
 

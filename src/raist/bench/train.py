@@ -36,6 +36,14 @@ from raist.bench.config import BenchmarkConfig, Run, train_flags, what_it_trains
 from raist.bench.timings import Timings
 from raist.io import write_json
 
+#: Seconds between redraws of the training bar when no epoch ended (its elapsed time).
+REFRESH_S = 10.0
+
+
+def plural(n: int, word: str) -> str:
+    """``1 network``, ``2 networks``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
 
 class BenchmarkError(Exception):
     """A failure of the benchmark the user can act on (a run that failed, mixed settings)."""
@@ -134,7 +142,8 @@ def train_runs(
             "not trained again")
     if not todo:
         return
-    log(f"   {len(todo)} networks to train, {min(cfg.parallel, len(todo))} at a time (one "
+    at_once = min(cfg.parallel, len(todo))
+    log(f"   {plural(len(todo), 'network')} to train, {at_once} at a time (one "
         f"torch thread each); logs in {out}/<run>/train.log")
     running: list[_Training] = []
     failed: list[str] = []
@@ -142,6 +151,7 @@ def train_runs(
     env = _environment()
     bar = tqdm(total=len(todo) * cfg.epochs, desc="train", unit="epoch", dynamic_ncols=True)
     finished: set[str] = set()
+    shown = time.perf_counter()
     try:
         while waiting or running:
             while waiting and len(running) < max(1, cfg.parallel) and not failed:
@@ -170,10 +180,13 @@ def train_runs(
                 else:
                     failed.append(f"{job.run.name} (exit status {code}; see "
                                   f"{run_dir(out, job.run) / 'train.log'})")
-            bar.n = sum(cfg.epochs if r.stem in finished else
-                        min(cfg.epochs, _epochs_done(run_dir(out, r))) for r in todo)
-            bar.set_postfix_str(f"{len(finished)}/{len(todo)} networks", refresh=False)
-            bar.refresh()
+            done = sum(cfg.epochs if r.stem in finished else
+                       min(cfg.epochs, _epochs_done(run_dir(out, r))) for r in todo)
+            if done != bar.n or time.perf_counter() - shown > REFRESH_S:
+                bar.n = done
+                bar.set_postfix_str(f"{len(finished)}/{len(todo)} networks", refresh=False)
+                bar.refresh()
+                shown = time.perf_counter()
     finally:
         bar.close()
         for job in running:  # interrupted: stop the trainings; they resume from last.ckpt
