@@ -66,6 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="also train each variant on these numbers of training clips (nested "
                         "subsets, raist train --train-clips), rows <variant>-n<N>: the "
                         "learning curve")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: identify and report the runs whose best.pt exists")
     args = p.parse_args(argv)
     variants = tuple((v, (*COMMON, *VARIANTS[v])) for v in args.variants)
     variants += tuple((f"{v}-n{n}", (*COMMON, *VARIANTS[v], "--train-clips", str(n)))
@@ -75,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         preset=None if (args.data / "splits.json").is_file() else "standard",
         seeds=args.seeds, methods=BASELINES, ablations=(), variants=variants,
         compare=tuple(args.variants), epochs=args.epochs, average_from=args.average_from,
-        parallel=args.parallel, accelerator="cpu",
+        parallel=args.parallel, accelerator="cpu", report_only=args.report_only,
         command=shlex.join(["python", "benchmarks/standard_comparison.py",
                             *(sys.argv[1:] if argv is None else argv)]))
     try:

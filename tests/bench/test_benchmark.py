@@ -87,8 +87,17 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     again = json.loads((out / "results.json").read_text())
     assert again["aggregate"] == results["aggregate"]
 
-    # an interrupted training (a checkpoint, no best.pt) resumes; only its predictions change
+    # a network without best.pt is left out of a report, and not trained for it
     (out / "raist-s1" / "best.pt").unlink()
+    assert main([*args, "--report-only"]) == 0
+    assert "1 network run without a trained model left out (`--report-only`): raist/s1." in (
+        out / "results.md").read_text()
+    partial = json.loads((out / "results.json").read_text())
+    assert partial["aggregate"]["raist"]["runs"] == ["raist/s2"]
+    assert "raist/s1" not in partial["methods"] and not (out / "raist-s1" / "best.pt").exists()
+
+    # an interrupted training (a checkpoint, no best.pt) resumes; only its predictions change
+    capsys.readouterr()
     assert main(args) == 0
     said = capsys.readouterr().out
     assert "5 of 6 networks already trained" in said and "9 of 10 runs already identified" in said

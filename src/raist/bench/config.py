@@ -91,11 +91,12 @@ class BenchmarkConfig:
     dropout: float = 0.3  # before the heads
     monitor: str = "val/stop_loss"  # picks the best checkpoint (without weight averaging)
     backbone: str = "small"  # video backbone of every network's features (frozen)
-    backbone_weights: str = "none"  # its weights: "none" (its seeded initialisation),
-    # "kinetics" or a .pth path
-    feature_seed: int = 1  # seed of that initialisation (one set of features for all)
+    backbone_weights: str | None = None  # its weights: "none" (a seeded initialisation),
+    # "kinetics", "imagenet" or a .pth path (None: the backbone's own, as raist train)
+    feature_seed: int = 1  # seed of a random initialisation (one set of features for all)
     context: bool = False  # static-scene context features (off: the CPU budget)
-    context_weights: str = "imagenet"  # weights of the context encoder, with ``context``
+    context_backbone: str = "resnet18"  # network of the context, with ``context``
+    context_weights: str = "imagenet"  # weights of the context network, with ``context``
     parallel: int = 2  # trainings (and identifications) at once, one torch thread each
     accelerator: str = "auto"  # Lightning accelerator of every training
     devices: str = "1"  # Lightning devices of every training, e.g. 4 (with --strategy ddp)
@@ -105,6 +106,8 @@ class BenchmarkConfig:
     resamples: int = 1000  # bootstrap resamples of the 95 % intervals
     bootstrap_seed: int = 0  # seed of those resamples
     verbose: bool = False  # let Lightning's banners through (in the runs' logs)
+    report_only: bool = False  # train nothing: identify and report the runs whose network
+    # has its best.pt (the others are left out, and the table names them)
     command: str = "raist benchmark"  # the command line, for results.md
 
 
@@ -202,9 +205,10 @@ def plan_runs(rows: list[Row], seeds: int) -> list[Run]:
 
 def shared_train_flags(cfg: BenchmarkConfig) -> list[str]:
     """``raist train`` flags of every network: features, size, budget, placement."""
-    flags = ["--backbone", cfg.backbone, "--backbone-weights", cfg.backbone_weights,
+    weights = [] if cfg.backbone_weights is None else ["--backbone-weights", cfg.backbone_weights]
+    flags = ["--backbone", cfg.backbone, *weights,
              "--context" if cfg.context else "--no-context",
-             "--context-weights", cfg.context_weights,
+             "--context-backbone", cfg.context_backbone, "--context-weights", cfg.context_weights,
              "--feature-seed", str(cfg.feature_seed), "--hidden-dim", str(cfg.hidden_dim),
              "--dropout", str(cfg.dropout), "--epochs", str(cfg.epochs),
              "--batch-size", str(cfg.batch_size), "--size-pool", str(cfg.size_pool),
@@ -219,14 +223,17 @@ def shared_train_flags(cfg: BenchmarkConfig) -> list[str]:
 
 def feature_config(cfg: BenchmarkConfig) -> FeatureConfig:
     """The features every network reads: what ``raist train`` builds from the shared flags."""
+    from raist.features.backbones import DEFAULT_WEIGHTS
     from raist.features.config import FeatureConfig
 
     def weights(value: str) -> str | None:
-        return None if value.lower() == "none" else value
+        return None if value.lower() in ("none", "") else value
 
-    return FeatureConfig(backbone=cfg.backbone, weights=weights(cfg.backbone_weights),
-                         context=cfg.context, context_weights=weights(cfg.context_weights),
-                         seed=cfg.feature_seed)
+    backbone = (DEFAULT_WEIGHTS.get(cfg.backbone) if cfg.backbone_weights is None
+                else weights(cfg.backbone_weights))
+    return FeatureConfig(backbone=cfg.backbone, weights=backbone, context=cfg.context,
+                         context_backbone=cfg.context_backbone,
+                         context_weights=weights(cfg.context_weights), seed=cfg.feature_seed)
 
 
 def train_flags(cfg: BenchmarkConfig, run: Run) -> list[str]:

@@ -146,7 +146,7 @@ def _one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def _fresh(out: Path, run: Run, timings: Timings, groups: bool) -> bool:
+def is_predicted(out: Path, run: Run, timings: Timings, groups: bool) -> bool:
     """Whether ``run``'s predictions are complete, made with ``groups``, newer than its model."""
     paths = [prediction_path(out, run, s) for s in SPLITS]
     if not timings.identified(run.name) or not all(p.is_file() for p in paths):
@@ -174,7 +174,7 @@ def predict_runs(
     from raist.bench.config import feature_config
     from raist.methods import get_method
 
-    todo = [run for run in runs if not _fresh(out, run, timings, cfg.groups)]
+    todo = [run for run in runs if not is_predicted(out, run, timings, cfg.groups)]
     if len(todo) < len(runs):
         log(f"   {len(runs) - len(todo)} of {len(runs)} runs already identified, not again")
     if not todo:

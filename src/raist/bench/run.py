@@ -8,7 +8,7 @@ made again from the predictions each time, which is cheap.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from raist.bench.config import (
     plan_rows,
     plan_runs,
 )
-from raist.bench.predict import SPLITS, predict_runs, prediction_path
+from raist.bench.predict import SPLITS, is_predicted, predict_runs, prediction_path
 from raist.bench.report import machine, plot_causes, results_markdown
 from raist.bench.timings import Timings
 from raist.bench.train import BenchmarkError, plural, run_dir, train_runs
@@ -63,8 +63,17 @@ def prepare_data(cfg: BenchmarkConfig, out: Path, timings: Timings,
     return data
 
 
-def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings) -> dict[str, list[Clip]]:
-    """The train, val and test clips with the benchmark's features (extracted once, cached)."""
+def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings, *,
+                features: bool) -> tuple[dict[str, list[Clip]], dict[str, int]]:
+    """The clips of the benchmark, and the size of every split.
+
+    With ``features``: the train, val and test clips with the benchmark's features (extracted
+    once into the dataset's cache, which every training reads). Without (nothing left to train
+    or identify): the val and test clips alone, their labels and tracks, for the table.
+
+    Raises:
+        BenchmarkError: a split without clips.
+    """
     from tqdm import tqdm
 
     from raist.data.store import ClipStore
@@ -72,20 +81,34 @@ def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings) -> dict[str,
     from raist.features.dataset import default_cache_dir, load_with_features
 
     store = ClipStore(data)
-    extractor = build_extractor(feature_config(cfg), default_cache_dir(data), progress=False)
     ids = {name: store.ids(name) for name in ("train", "val", "test")}
     empty = [name for name, v in ids.items() if not v]
     if empty:
         raise BenchmarkError(f"--data {data}: split(s) {empty} hold no clips; the benchmark "
                              "trains on train, chooses on val and reports test")
+    sizes = {name: len(v) for name, v in ids.items()}
+    if not features:
+        wanted = {name: ids[name] for name in SPLITS}
+        with tqdm(total=sum(len(v) for v in wanted.values()), desc="clips", unit="clip",
+                  dynamic_ncols=True) as bar:
+            return {name: [store.load(i, images=False) for i in bar_over(bar, v)]
+                    for name, v in wanted.items()}, sizes
+    extractor = build_extractor(feature_config(cfg), default_cache_dir(data), progress=False)
     start = time.perf_counter()
-    with tqdm(total=sum(len(v) for v in ids.values()), desc="features", unit="clip",
+    with tqdm(total=sum(sizes.values()), desc="features", unit="clip",
               dynamic_ncols=True) as bar:
         splits = {name: load_with_features(store, v, extractor, bar=bar)
                   for name, v in ids.items()}
     if extractor.computed:
         timings.stage("features_s", time.perf_counter() - start)
-    return splits
+    return splits, sizes
+
+
+def bar_over(bar: Any, items: list[str]) -> Iterator[str]:
+    """``items``, advancing ``bar`` by one for each."""
+    for item in items:
+        yield item
+        bar.update()
 
 
 def _timing(runs: list[Run], out: Path, timings: Timings,
@@ -106,8 +129,8 @@ def _timing(runs: list[Run], out: Path, timings: Timings,
     return out_rows
 
 
-def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]], rows: list[Row]) -> str:
-    sizes = ", ".join(f"{k} {len(v)}" for k, v in splits.items())
+def _settings(cfg: BenchmarkConfig, split_sizes: dict[str, int], rows: list[Row]) -> str:
+    sizes = ", ".join(f"{k} {n}" for k, n in split_sizes.items())
     averaging = ("the best checkpoint by " + cfg.monitor if cfg.average_from is None
                  else f"weights averaged from epoch {cfg.average_from}")
     return (f"Clips: {sizes}. {cfg.seeds} seed(s) per learned method. Every network: "
@@ -115,7 +138,8 @@ def _settings(cfg: BenchmarkConfig, splits: dict[str, list[Clip]], rows: list[Ro
             f"D = {cfg.hidden_dim}, dropout "
             f"{cfg.dropout:g}, Adam lr {cfg.learning_rate:g} with weight decay "
             f"{cfg.weight_decay:g}, {averaging}; features of the `{cfg.backbone}` backbone "
-            f"(weights: {cfg.backbone_weights}, seed {cfg.feature_seed}), static-scene context "
+            f"(weights: {feature_config(cfg).weights or 'none'}, seed {cfg.feature_seed}), "
+            "static-scene context "
             f"{'on' if cfg.context else 'off'}."
             + (f" RAIST's recipe: `{' '.join(RAIST_RECIPE)}`."
                if any(r.method == "raist" and r.recipe is None for r in rows) else ""))
@@ -144,17 +168,27 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     timings = Timings(out / "timings.json")
     data = prepare_data(cfg, out, timings, log)
 
-    log(f"== features ({cfg.backbone}{' + context' if cfg.context else ''}), once for all")
-    splits = load_splits(cfg, data, timings)
-    log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
-
     from raist.methods import get_method
 
     networks = [r for r in runs if get_method(r.row.method).network is not None]
+    if cfg.report_only:
+        untrained = [r for r in networks if not (run_dir(out, r) / "best.pt").is_file()]
+        if untrained:
+            notes.append(f"{plural(len(untrained), 'network run')} without a trained model "
+                         f"left out (`--report-only`): {', '.join(r.name for r in untrained)}.")
+        runs = [r for r in runs if r not in untrained]
+        networks = [r for r in networks if r not in untrained]
+    to_train = [r for r in networks if not (run_dir(out, r) / "best.pt").is_file()]
+    to_predict = [r for r in runs if not is_predicted(out, r, timings, cfg.groups)]
+    log(f"== features ({cfg.backbone}{' + context' if cfg.context else ''}), once for all"
+        if to_train or to_predict else "== clips (every run trained and identified)")
+    splits, sizes = load_splits(cfg, data, timings, features=bool(to_train or to_predict))
+    log("   clips: " + ", ".join(f"{k} {n}" for k, n in sizes.items()))
+
     log(f"== train {plural(len(networks), 'network')} ({plural(cfg.epochs, 'epoch')} each)")
     train_runs(cfg, data, out, networks, timings, log)
 
-    log(f"== identify val and test with {len(runs)} runs")
+    log(f"== identify val and test with {plural(len(runs), 'run')}")
     predict_runs(cfg, data, out, runs, splits, timings, log)
 
     log("== thresholds on val, evaluate test")
@@ -168,7 +202,7 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     results["rules"] = RULES
     plots = plot_causes(results, out)
     info = {"command": cfg.command, "machine": machine(), "data": str(data),
-            "settings": _settings(cfg, splits, rows), "notes": notes, "plots": plots}
+            "settings": _settings(cfg, sizes, rows), "notes": notes, "plots": plots}
     write_json(out / "results.json", results)
     write_text(out / "results.md", results_markdown(results, info))
     log(f"results in {out}: results.md, results.json, {', '.join(plots)}; predictions/, "

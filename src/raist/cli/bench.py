@@ -20,6 +20,8 @@ def _epoch_or_none(value: str) -> int | None:
 def add_benchmark(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Declare ``raist benchmark``."""
     from raist.bench.config import ABLATIONS, QUICK, BenchmarkConfig
+    from raist.features.backbones import BACKBONES, DEFAULT_WEIGHTS
+    from raist.features.context import CONTEXT_NETWORKS
 
     d = BenchmarkConfig()
     p = sub.add_parser(
@@ -67,6 +69,10 @@ examples:
     g.add_argument("--seeds", type=int, default=None,
                    help=f"training seeds 1 .. N of every learned method (default: {d.seeds}; "
                         f"--quick: {QUICK['seeds']})")
+    g.add_argument("--report-only", action=argparse.BooleanOptionalAction, default=False,
+                   help="train nothing: identify and report the runs whose network is trained "
+                        "(e.g. while the others still train elsewhere); the table names those "
+                        "left out")
     g.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
                    help="tiny version (a minute on a tiny dataset), as the tests run it: "
                         "1 epoch, D = 8, a few methods, one ablation, 2 seeds; flags given "
@@ -97,18 +103,23 @@ examples:
                    choices=["val/loss", "val/stop_loss", "val/macc"],
                    help=f"picks the best checkpoint without averaging (default: {d.monitor})")
     g = p.add_argument_group("features (shared by every network)")
-    g.add_argument("--backbone", default=d.backbone, choices=["s3d", "small"],
-                   help=f"video backbone (default: {d.backbone})")
+    g.add_argument("--backbone", default=d.backbone, choices=list(BACKBONES),
+                   help=f"video backbone, as raist train's (default: {d.backbone})")
     g.add_argument("--backbone-weights", default=d.backbone_weights,
-                   help="'none' (its seeded initialisation), 'kinetics' or a .pth path "
-                        f"(default: {d.backbone_weights})")
+                   help="'none' (a seeded initialisation), 'kinetics', 'imagenet' or a .pth "
+                        "path (default: the backbone's own: "
+                        + ", ".join(f"{k} {v or 'none'}" for k, v in DEFAULT_WEIGHTS.items())
+                        + ")")
     g.add_argument("--feature-seed", type=int, default=d.feature_seed,
-                   help=f"seed of that initialisation (default: {d.feature_seed})")
+                   help=f"seed of a random initialisation (default: {d.feature_seed})")
     g.add_argument("--context", action=argparse.BooleanOptionalAction, default=d.context,
                    help="static-scene context features; the no-context ablation needs them "
                         "(default: off)")
+    g.add_argument("--context-backbone", default=d.context_backbone,
+                   choices=list(CONTEXT_NETWORKS),
+                   help=f"network of the context (default: {d.context_backbone})")
     g.add_argument("--context-weights", default=d.context_weights,
-                   help=f"context encoder weights (default: {d.context_weights})")
+                   help=f"weights of the context network (default: {d.context_weights})")
     g = p.add_argument_group("where it runs")
     g.add_argument("--parallel", type=int, default=d.parallel,
                    help="trainings and identifications at once, one torch thread each "
@@ -155,7 +166,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
               "learning_rate": args.lr, "weight_decay": args.weight_decay,
               "monitor": args.monitor, "backbone": args.backbone,
               "backbone_weights": args.backbone_weights, "feature_seed": args.feature_seed,
-              "context": args.context, "context_weights": args.context_weights,
+              "context": args.context, "context_backbone": args.context_backbone,
+              "context_weights": args.context_weights, "report_only": args.report_only,
               "parallel": args.parallel, "accelerator": args.accelerator,
               "devices": args.devices, "strategy": args.strategy,
               "identify_device": identify_device(args.accelerator), "groups": args.groups,
