@@ -1,7 +1,8 @@
 """Mean ± std over training seeds and the learning curve, from standard_comparison's results.
 
 Reads ``OUT/results.json`` of ``benchmarks/standard_comparison.py`` (run names
-``<variant>-s<seed>`` and ``<variant>-n<clips>-s<seed>``), prints per variant and split the mean
+``<variant>/s<seed>`` and ``<variant>-n<clips>/s<seed>``, or ``<variant>-s<seed>`` in the
+files it wrote before it ran through ``raist benchmark``), prints per variant and split the mean
 ± std over seeds of every cause's mAcc, F1 and false alarm (plain rows and ``@f1`` rows), and
 draws ``OUT/learning_curve.png``: test mAcc per cause against the number of training clips, one
 line per variant, with the 95 % bootstrap interval of each run as a band.
@@ -22,7 +23,27 @@ from typing import Any
 
 import numpy as np
 
-RUN = re.compile(r"^(?P<variant>.+?)(?:-n(?P<clips>\d+))?-s(?P<seed>\d+)(?P<f1>@f1)?$")
+#: A run's name: ``raist benchmark``'s (``raist-cf-n1000@f1/s1``), or the one of
+#: standard_comparison before it ran through ``raist benchmark`` (``raist-cf-n1000-s1@f1``).
+RUN = re.compile(r"^(?P<variant>.+?)(?:-n(?P<clips>\d+))?(?:(?P<f1>@f1)?/s(?P<seed>\d+)"
+                 r"|-s(?P<old_seed>\d+)(?P<old_f1>@f1)?)$")
+
+
+def _match(name: str) -> dict[str, str | None] | None:
+    """``{"variant", "clips", "seed", "f1"}`` of a run's name, None for other rows."""
+    m = RUN.match(name)
+    if m is None:
+        return None
+    return {"variant": m["variant"], "clips": m["clips"], "seed": m["seed"] or m["old_seed"],
+            "f1": m["f1"] or m["old_f1"]}
+
+
+def _split(results: dict[str, Any], split: str) -> dict[str, Any]:
+    """One split's evaluation: test is the top level of ``raist benchmark``'s results, val its
+    ``validation``; the older files had ``val`` and ``test``."""
+    if split in results:
+        return results[split]
+    return results if split == "test" else results["validation"]
 
 
 def _cells(method: dict[str, Any]) -> dict[str, float]:
@@ -35,8 +56,8 @@ def _cells(method: dict[str, Any]) -> dict[str, float]:
 def seed_table(results: dict[str, Any], split: str) -> str:
     """Markdown rows: variant (and @f1), mean ± std over its full-data seeds, per column."""
     groups: dict[str, list[dict[str, float]]] = defaultdict(list)
-    for name, method in results[split]["methods"].items():
-        m = RUN.match(name)
+    for name, method in _split(results, split)["methods"].items():
+        m = _match(name)
         if m is None or m["clips"] is not None:
             continue
         groups[m["variant"] + (m["f1"] or "")].append(_cells(method))
@@ -63,15 +84,15 @@ def learning_curve(results: dict[str, Any], full_clips: int, out: Path) -> str:
     import matplotlib.pyplot as plt
 
     points: dict[str, dict[int, dict[str, Any]]] = defaultdict(dict)
-    for name, method in results["test"]["methods"].items():
-        m = RUN.match(name)
+    for name, method in _split(results, "test")["methods"].items():
+        m = _match(name)
         if m is None or m["f1"] or m["seed"] != "1":
             continue
         points[m["variant"]][int(m["clips"]) if m["clips"] else full_clips] = method
     points = {v: p for v, p in points.items() if len(p) > 1}
     if not points:
         return ""
-    causes = list(results["test"]["n_samples"])
+    causes = [c for c, n in _split(results, "test")["n_samples"].items() if n]
     fig, axes = plt.subplots(1, len(causes), figsize=(3.2 * len(causes), 3.2), sharey=True)
     lines = ["| Variant | training clips | " + " | ".join(causes) + " |",
              "|---|:-:|" + ":-:|" * len(causes)]
