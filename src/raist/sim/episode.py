@@ -24,6 +24,7 @@ from raist.sim import counterfactual
 from raist.sim.config import SimConfig
 from raist.sim.forking import fork_call
 from raist.sim.netinfo import NetInfo
+from raist.sim.reach import KeyReach
 from raist.sim.scenarios import EGO, Scenario, plan
 from raist.sim.scene import TrafficLight, heading_from_sumo_angle
 from raist.sim.traffic import EGO_CLASS, TYPE_SIZE, VEHICLE_CLASSES, add_background
@@ -224,11 +225,18 @@ def _held_by(ts: Any, protagonists: list[str], reach: float = 45.0) -> bool:
     return False
 
 
-def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
-           ) -> tuple[int, str, list[EgoSample], int] | None:
-    """Run the world forward: key frame, its kind, the ego trace to K + horizon, trigger step."""
+def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int,
+           early_stop: bool = True) -> tuple[int, str, list[EgoSample], int] | None:
+    """Run the world forward: key frame, its kind, the ego trace to K + horizon, trigger step.
+
+    With ``early_stop`` the search gives up as soon as no key frame can come by ``max_frames``
+    (``raist.sim.reach``); the answer is the same as without it.
+    """
     T, spf = cfg.num_frames, cfg.steps_per_frame
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
+    vmax = min(EGO_CLASS.max_speed, max(e.speed for e in sc.info.edges.values()))
+    reach = KeyReach(sc, float(ts.vehicletype.getAccel(EGO_CLASS.type_id)), vmax, cfg.step_length,
+                     spf)
     trace: list[EgoSample] = []
     step, key, kind = 0, -1, "go"
     run = 0
@@ -256,7 +264,8 @@ def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
             key, kind = k, "deviate"
         elif cond == "stop" and k >= T - 1 and (run >= 2 or sc.name == "sign"):
             key, kind = k, "stop"
-        elif k >= max_frames:
+        elif k >= max_frames or (
+                early_stop and reach.hopeless(k, ego.road, ego.pos, ego.speed, max_frames)):
             return None
     if key < 0 or len(trace) < key + horizon + 1:
         return None
@@ -269,6 +278,25 @@ def fork_frame(trace: list[EgoSample], key: int, start: int, trigger_frame: int)
     while k > start and trace[k - 1].speed > trace[k].speed + 0.05:
         k -= 1
     return int(min(max(k - 1, start, trigger_frame + 1), key - 1))
+
+
+def prepare(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> tuple[Scenario, int]:
+    """Plan template ``name`` and add it and the background to the world (at time 0).
+
+    Returns:
+        The scenario and the key frame a Go clip would end at.
+
+    Raises:
+        NoFitError: when the network has no place for the template.
+    """
+    rng = np.random.default_rng(seed)
+    sc = plan(name, info, rng)
+    sc.setup(ts)
+    if not sc.params.get("empty"):
+        near = info.node_xy[sc.junction] if cfg.background_near else None
+        add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons, near)
+    T = cfg.num_frames
+    return sc, int(rng.integers(T - 1, T + 25))
 
 
 def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> Episode | None:
@@ -285,14 +313,8 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     Raises:
         NoFitError: when the network has no place for the template.
     """
-    rng = np.random.default_rng(seed)
-    sc = plan(name, info, rng)
-    sc.setup(ts)
-    if not sc.params.get("empty"):
-        near = info.node_xy[sc.junction] if cfg.background_near else None
-        add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons, near)
+    sc, go_key = prepare(ts, info, name, cfg, seed)
     T, spf = cfg.num_frames, cfg.steps_per_frame
-    go_key = int(rng.integers(T - 1, T + 25))
     if sc.name == "go":  # the key frame is known: no search, one pass records the clip
         return _go_episode(ts, sc, cfg, go_key)
     found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))

@@ -18,6 +18,11 @@ from raist.sim.netinfo import EdgeInfo, NetInfo, turn_angle
 from raist.sim.traffic import random_color
 
 EGO = "ego"
+#: Route distance to J within which a slow ego may be a key frame, per template [m]
+#: (``Scenario.key_ready``; the others use ``DEFAULT_KEY_RANGE``).
+KEY_RANGE: dict[str, float] = {"sign": 12.0, "red_light": 45.0}
+#: Key range of the crossing templates [m].
+DEFAULT_KEY_RANGE = 30.0
 
 
 class NoFitError(Exception):
@@ -153,7 +158,7 @@ class Scenario:
         d = self.dist_to(road, pos, target)
         if junction_road:
             return self.name in ("crossing_vehicle", "crossing_pedestrian")
-        limit = {"sign": 12.0, "red_light": 45.0}.get(self.name, 30.0)
+        limit = KEY_RANGE.get(self.name, DEFAULT_KEY_RANGE)
         return d is not None and -2.0 <= d <= limit
 
     # ------------------------------------------------------------------ protagonists
