@@ -55,12 +55,16 @@ class RoadRaster:
         self.x0, self.y0 = xmin, ymin
         w = max(1, int(math.ceil((xmax - xmin) / self.res)))
         h = max(1, int(math.ceil((ymax - ymin) / self.res)))
-        img = np.empty((h, w, 3), np.uint8)
-        cv2.rectangle(img, (0, 0), (w, h), cfg.terrain, -1)  # 10x faster than img[:] = ...
+        # painted as RGBA (4 bytes a pixel: the renderer samples one uint32 each); every
+        # colour has alpha 255, so the alpha plane stays 255 and the RGB planes are what a
+        # 3-channel painting would give
+        img = np.empty((h, w, 4), np.uint8)
+        cv2.rectangle(img, (0, 0), (w, h), _rgba(cfg.terrain), -1)  # 10x faster than img[:] =
         for poly in road.roads:
-            cv2.fillPoly(img, [self._px(poly)], cfg.asphalt, lineType=cv2.LINE_AA, shift=4)
+            cv2.fillPoly(img, [self._px(poly)], _rgba(cfg.asphalt), lineType=cv2.LINE_AA, shift=4)
         for poly in road.sidewalks:
-            cv2.fillPoly(img, [self._px(poly)], cfg.sidewalk, lineType=cv2.LINE_AA, shift=4)
+            cv2.fillPoly(img, [self._px(poly)], _rgba(cfg.sidewalk), lineType=cv2.LINE_AA,
+                         shift=4)
         for poly in road.crossings:
             self._zebra(img, np.asarray(poly, np.float64))
         lw = max(1, round(cfg.marking_width / self.res))
@@ -69,18 +73,22 @@ class RoadRaster:
             parts = _dashes(np.asarray(line, np.float64), cfg.dash_length, cfg.dash_gap)
             dashes.extend(self._px(parts.reshape(-1, 2)).reshape(parts.shape))
         if dashes:
-            cv2.polylines(img, dashes, False, cfg.paint, lw, cv2.LINE_AA, shift=4)
+            cv2.polylines(img, dashes, False, _rgba(cfg.paint), lw, cv2.LINE_AA, shift=4)
         sw = max(1, round(cfg.stop_line_width / self.res))
         for line in road.stop_lines:
-            cv2.polylines(img, [self._px(line)], False, cfg.paint, sw, cv2.LINE_AA, shift=4)
+            cv2.polylines(img, [self._px(line)], False, _rgba(cfg.paint), sw, cv2.LINE_AA,
+                          shift=4)
         if cfg.texture > 0:  # grain: a tiled noise patch, added with saturation
             noise = rng.normal(0.0, cfg.texture / 2.0, size=(256, 256, 1))
-            noise = np.repeat(np.round(noise), 3, axis=2)
-            reps = (math.ceil(h / 256), math.ceil(w / 256), 1)
+            noise = np.concatenate([np.repeat(np.round(noise), 3, axis=2),
+                                    np.zeros((256, 256, 1))], axis=2)  # alpha untouched
             for sign, op in ((1.0, cv2.add), (-1.0, cv2.subtract)):
                 part = np.clip(sign * noise, 0, 255).astype(np.uint8)
-                op(img, np.tile(part, reps)[:h, :w], dst=img)
-        self.image = cv2.cvtColor(img, cv2.COLOR_RGB2RGBA)  # 4 bytes a pixel: one uint32 each
+                band = np.tile(part, (1, math.ceil(w / 256), 1))[:, :w]  # one row of patches
+                for i in range(0, h, 256):  # band by band, in place (rows are contiguous)
+                    rows = img[i:i + 256]
+                    op(rows, band[:rows.shape[0]], dst=rows)
+        self.image = img
         self._border = (*(float(v) for v in cfg.terrain), 255.0)
 
     def _px(self, pts: np.ndarray) -> np.ndarray:
@@ -94,7 +102,7 @@ class RoadRaster:
     def _zebra(self, img: np.ndarray, poly: np.ndarray) -> None:
         """Asphalt crossing with stripes parallel to its short side, repeated along the long one."""
         cfg = self.config
-        cv2.fillPoly(img, [self._px(poly)], cfg.asphalt, lineType=cv2.LINE_AA, shift=4)
+        cv2.fillPoly(img, [self._px(poly)], _rgba(cfg.asphalt), lineType=cv2.LINE_AA, shift=4)
         (cx, cy), (a, b), ang = cv2.minAreaRect(poly.astype(np.float32))
         t = math.radians(ang)
         e1 = np.array([math.cos(t), math.sin(t)])  # rect side of length a
@@ -111,7 +119,7 @@ class RoadRaster:
         quads = np.stack([a0 - e2 * half_short, a1 - e2 * half_short,
                           a1 + e2 * half_short, a0 + e2 * half_short], axis=1)  # [n, 4, 2]
         pts = self._px(quads.reshape(-1, 2)).reshape(n, 4, 2)
-        cv2.fillPoly(img, list(pts), cfg.paint, lineType=cv2.LINE_AA, shift=4)  # disjoint
+        cv2.fillPoly(img, list(pts), _rgba(cfg.paint), lineType=cv2.LINE_AA, shift=4)  # disjoint
 
     def sample(self, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
         """Colours at world points (bilinear; terrain outside the raster), RGBA with alpha 255.
@@ -124,6 +132,11 @@ class RoadRaster:
         my = (wy - np.float32(self.y0)) * np.float32(inv) - np.float32(0.5)
         return cv2.remap(self.image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=self._border)
+
+
+def _rgba(rgb: tuple[int, int, int]) -> tuple[int, int, int, int]:
+    """An opaque paint colour."""
+    return (*rgb, 255)
 
 
 def _bounds(road: RoadGeometry) -> tuple[float, float, float, float]:
