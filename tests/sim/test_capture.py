@@ -9,7 +9,7 @@ import pytest
 
 from raist.sim.camera import default_intrinsics
 from raist.sim.capture import capture
-from raist.sim.episode import AgentSample, EgoSample, FrameRecord
+from raist.sim.record import AgentSample, EgoSample, FrameRecord
 from raist.sim.render import Renderer
 from raist.sim.scene import RoadGeometry
 

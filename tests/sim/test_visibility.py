@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from raist.sim import camera
-from raist.sim.episode import AgentSample, EgoSample, FrameRecord
+from raist.sim.record import AgentSample, EgoSample, FrameRecord
 from raist.sim.visibility import visible_agents
 
 K = camera.default_intrinsics(356, 200, 90.0)

@@ -8,7 +8,7 @@ import numpy as np
 
 from raist.data.clip import Tracks
 from raist.sim import camera
-from raist.sim.episode import FrameRecord
+from raist.sim.record import FrameRecord
 from raist.sim.scene import AgentState, EgoState, FrameScene
 from raist.sim.traffic import TYPE_CATEGORY, TYPE_SIZE
 

@@ -20,7 +20,7 @@ from raist.sim.forking import fork_call
 from raist.sim.scenarios import EGO, Scenario
 
 if TYPE_CHECKING:
-    from raist.sim.episode import EgoSample, FrameRecord
+    from raist.sim.record import EgoSample, FrameRecord
 
 
 @dataclass

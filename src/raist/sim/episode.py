@@ -25,48 +25,16 @@ from raist.sim.config import SimConfig
 from raist.sim.forking import fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.reach import KeyReach
+from raist.sim.record import (
+    EgoSample,
+    FrameRecord,
+    SignalHeads,
+    ego_sample,
+    record_agents,
+    record_lights,
+)
 from raist.sim.scenarios import EGO, Scenario, plan
-from raist.sim.scene import TrafficLight, heading_from_sumo_angle
-from raist.sim.traffic import EGO_CLASS, TYPE_SIZE, VEHICLE_CLASSES, add_background
-
-
-@dataclass
-class EgoSample:
-    """The ego at one frame."""
-
-    x: float  # footprint centre [m]
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
-    odometer: float  # distance driven since insertion [m]
-    road: str  # SUMO edge id (":"-prefixed inside junctions)
-    lane: int  # SUMO lane index
-    pos: float  # position along the lane [m]
-
-
-@dataclass
-class AgentSample:
-    """One agent at one frame."""
-
-    sid: str  # SUMO id
-    type_id: str  # SUMO vType id
-    x: float  # footprint centre [m]
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
-    parked: bool  # a vehicle halted at a stop
-    color: tuple[int, int, int]
-    person: bool
-    road: str = ""  # SUMO edge id
-
-
-@dataclass
-class FrameRecord:
-    """Everything recorded at one frame."""
-
-    ego: EgoSample
-    agents: list[AgentSample]
-    lights: list[TrafficLight]
+from raist.sim.traffic import EGO_CLASS, VEHICLE_CLASSES, add_background
 
 
 @dataclass
@@ -109,19 +77,7 @@ def warm_up(ts: Any, info: NetInfo) -> None:
         with contextlib.suppress(Exception):  # libsumo raises TraCIException: no route
             ts.simulation.findRoute(edges[0], edges[-1], vType=type_id)
     ts.person.getIDList()  # creates the person control and its pedestrian model
-
-
-def ego_sample(ts: Any) -> EgoSample | None:
-    """The ego's state now, or None when it has left the network."""
-    try:
-        x, y = ts.vehicle.getPosition(EGO)
-    except Exception:  # noqa: BLE001 - libsumo raises TraCIException for unknown ids
-        return None
-    h = heading_from_sumo_angle(ts.vehicle.getAngle(EGO))
-    half = TYPE_SIZE["ego"][0] / 2
-    return EgoSample(x - half * math.cos(h), y - half * math.sin(h), h, ts.vehicle.getSpeed(EGO),
-                     ts.vehicle.getDistance(EGO), ts.vehicle.getRoadID(EGO),
-                     ts.vehicle.getLaneIndex(EGO), ts.vehicle.getLanePosition(EGO))
+    info.edge_table  # noqa: B018 - computed here, once, instead of in every forked attempt
 
 
 def advance(ts: Any, sc: Scenario, step: int, steps: int) -> tuple[int, EgoSample | None]:
@@ -135,64 +91,6 @@ def advance(ts: Any, sc: Scenario, step: int, steps: int) -> tuple[int, EgoSampl
             return step, None
         sc.on_step(ts, step, ego.road, ego.pos)
     return step, ego
-
-
-def record_agents(ts: Any, ego: EgoSample, radius: float) -> list[AgentSample]:
-    """Vehicles and persons within ``radius`` [m] of the ego."""
-    out: list[AgentSample] = []
-    for vid in ts.vehicle.getIDList():
-        if vid == EGO:
-            continue
-        x, y = ts.vehicle.getPosition(vid)
-        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 12.0) ** 2:
-            continue
-        typ = ts.vehicle.getTypeID(vid)
-        h = heading_from_sumo_angle(ts.vehicle.getAngle(vid))
-        half = TYPE_SIZE.get(typ, (4.5, 1.8, 1.5))[0] / 2
-        r, g, b, _ = ts.vehicle.getColor(vid)
-        speed = ts.vehicle.getSpeed(vid)
-        # parked: halted at a stop, or creeping into a long stop just ahead
-        parked = bool(ts.vehicle.isStopped(vid)) or (
-            speed < 3.0 and any(st.duration > 60.0 for st in ts.vehicle.getStops(vid, 1)))
-        out.append(AgentSample(vid, typ, x - half * math.cos(h), y - half * math.sin(h), h,
-                               speed, parked, (r, g, b), False, ts.vehicle.getRoadID(vid)))
-    for pid in ts.person.getIDList():
-        x, y = ts.person.getPosition(pid)
-        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 5.0) ** 2:
-            continue
-        r, g, b, _ = ts.person.getColor(pid)
-        out.append(AgentSample(pid, "ped", x, y, heading_from_sumo_angle(ts.person.getAngle(pid)),
-                               ts.person.getSpeed(pid), False, (r, g, b), True,
-                               ts.person.getRoadID(pid)))
-    return out
-
-
-def record_lights(ts: Any, ego: EgoSample, cache: dict[str, list[tuple[int, float, float]]]
-                  ) -> list[TrafficLight]:
-    """One signal head per incoming lane of traffic lights within 90 m of the ego."""
-    lights: list[TrafficLight] = []
-    for tls in ts.trafficlight.getIDList():
-        if tls not in cache:
-            heads, seen = [], set()
-            for i, group in enumerate(ts.trafficlight.getControlledLinks(tls)):
-                for lane, _, _ in group:
-                    if lane in seen or lane.startswith(":"):
-                        continue
-                    seen.add(lane)
-                    shape = np.asarray(ts.lane.getShape(lane))
-                    d = shape[-1] - shape[-2]
-                    d = d / max(float(np.linalg.norm(d)), 1e-9)
-                    p = shape[-1] + 2.6 * np.array([d[1], -d[0]])  # right of the lane end
-                    heads.append((i, float(p[0]), float(p[1])))
-            cache[tls] = heads
-        heads = cache[tls]
-        if not heads or min((x - ego.x) ** 2 + (y - ego.y) ** 2 for _, x, y in heads) > 90.0**2:
-            continue
-        state = ts.trafficlight.getRedYellowGreenState(tls)
-        for i, x, y in heads:
-            s = state[i].lower()
-            lights.append(TrafficLight(x, y, "g" if s in "go" else ("y" if s in "yu" else "r")))
-    return lights
 
 
 def _key_condition(sc: Scenario, cfg: SimConfig, prev: EgoSample | None, ego: EgoSample,
@@ -299,7 +197,8 @@ def prepare(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> tup
     return sc, int(rng.integers(T - 1, T + 25))
 
 
-def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> Episode | None:
+def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int,
+                signals: SignalHeads | None = None) -> Episode | None:
     """Simulate one clip of template ``name``; None when the template did not happen.
 
     Args:
@@ -309,14 +208,17 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
         name: scenario template.
         cfg: settings.
         seed: seed of the template's and the background's random choices.
+        signals: the network's signal heads (``raist.sim.record.signal_heads``, made once per
+            network); None = read them from SUMO as the episode meets them.
 
     Raises:
         NoFitError: when the network has no place for the template.
     """
     sc, go_key = prepare(ts, info, name, cfg, seed)
     T, spf = cfg.num_frames, cfg.steps_per_frame
+    table = signals if signals is not None else SignalHeads({}, {})
     if sc.name == "go":  # the key frame is known: no search, one pass records the clip
-        return _go_episode(ts, sc, cfg, go_key)
+        return _go_episode(ts, sc, cfg, go_key, table)
     found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))
     if found is None:
         return None
@@ -325,7 +227,6 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     trigger_frame = (trigger_step - 1) // spf if trigger_step >= 0 else -1
     fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
     frames: list[FrameRecord] = []
-    light_cache: dict[str, list[tuple[int, float, float]]] = {}
     step, risk, next_tls = 0, None, None
     for k in range(key + 1):
         step, ego = advance(ts, sc, step, spf)
@@ -333,7 +234,7 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
             return None
         if k >= start:
             frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
-                                      record_lights(ts, ego, light_cache)))
+                                      record_lights(ts, ego, table)))
         if k == fork and kind != "go":
             risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
         if k == key:
@@ -343,7 +244,8 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
 
 
-def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | None:
+def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int, table: SignalHeads
+                ) -> Episode | None:
     """A Go clip ending at ``key`` in one pass: what ``search`` and the replay would record.
 
     None when the ego leaves the network by the key frame or is slower than ``stop_speed``
@@ -353,7 +255,6 @@ def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | No
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
     trace: list[EgoSample] = []
     frames: list[FrameRecord] = []
-    light_cache: dict[str, list[tuple[int, float, float]]] = {}
     step, next_tls = 0, None
     for k in range(key + horizon + 1):
         step, ego = advance(ts, sc, step, spf)
@@ -367,7 +268,7 @@ def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | No
             continue
         if k >= key - T + 1:
             frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
-                                      record_lights(ts, ego, light_cache)))
+                                      record_lights(ts, ego, table)))
         if k == key:
             if ego.speed < cfg.stop_speed:
                 return None

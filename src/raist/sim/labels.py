@@ -10,8 +10,9 @@ import numpy as np
 from raist.data.clip import Clip, Labels
 from raist.sim.capture import Capture
 from raist.sim.config import SimConfig
-from raist.sim.episode import AgentSample, Episode, stimulus
+from raist.sim.episode import Episode, stimulus
 from raist.sim.netinfo import turn_angle
+from raist.sim.record import AgentSample
 
 
 class UnresolvedError(Exception):

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import pickle
 from dataclasses import dataclass, field
@@ -57,6 +58,18 @@ class NetInfo:
         e = self.edges[edge]
         rid = f"{e.dst}-{e.src}"
         return rid if rid in self.edges else None
+
+    @functools.cached_property
+    def edge_table(self) -> tuple[list[str], np.ndarray]:
+        """Edge ids (sorted) and the midpoints of their end nodes, float [E, 2] [m].
+
+        Computed once per network (``raist.sim.episode.warm_up`` does it before the forks).
+        """
+        ids = sorted(self.edges)
+        xy = self.node_xy
+        mids = np.asarray([[(xy[self.edges[e].src][i] + xy[self.edges[e].dst][i]) / 2
+                            for i in (0, 1)] for e in ids])
+        return ids, mids
 
     def junctions(self, kind: str) -> list[str]:
         """Nodes of SUMO type ``kind`` with at least three incident roads, sorted."""

@@ -74,10 +74,33 @@ def types_file(cache_dir: str | Path) -> Path:
     return path
 
 
+def choice_cdf(p: np.ndarray) -> np.ndarray:
+    """The cumulative table of probabilities ``p`` that ``draw`` samples, as numpy builds it."""
+    cdf = np.asarray(p, np.float64).cumsum()
+    cdf /= cdf[-1]
+    return cdf
+
+
+def draw(rng: np.random.Generator, cdf: np.ndarray) -> int:
+    """An index drawn with the probabilities behind ``cdf`` (from ``choice_cdf``).
+
+    The draw of ``rng.choice(len(p), p=p)``: one ``rng.random()`` located in the cumulative
+    table, without the argument checks that make ``choice`` ten times slower.
+    """
+    return int(cdf.searchsorted(rng.random(), side="right"))
+
+
+#: Grey levels of the grey body colours.
+GREYS = (30, 60, 140, 190, 230)
+#: Cumulative shares of the background vehicle classes (for ``draw``).
+_WEIGHTS = np.asarray([c.weight for c in VEHICLE_CLASSES])
+CLASS_CDF = choice_cdf(_WEIGHTS / _WEIGHTS.sum())
+
+
 def random_color(rng: np.random.Generator) -> tuple[int, int, int]:
     """A body colour: mostly greys/whites/blacks, some saturated colours."""
     if rng.random() < 0.55:
-        g = int(rng.choice([30, 60, 140, 190, 230]))
+        g = GREYS[int(rng.integers(len(GREYS)))]  # the draw of rng.choice(GREYS)
         return (g, g, g)
     hue = rng.integers(0, 3)
     base = rng.integers(40, 120, size=3)
@@ -102,37 +125,33 @@ def add_background(ts: object, info: NetInfo, rng: np.random.Generator, num_vehi
         near: a point (the scenario's junction) that origins prefer, with weight
             exp(-distance / ``NEAR_SCALE``) per edge; None = uniform.
     """
-    edges = np.asarray(sorted(info.edges))  # converted once, not in every rng.choice
+    edges, mids = info.edge_table
     if near is None:
         p_edge = np.full(len(edges), 1.0 / len(edges))
     else:
-        xy = info.node_xy
-        mids = np.asarray([[(xy[info.edges[e].src][i] + xy[info.edges[e].dst][i]) / 2
-                            for i in (0, 1)] for e in edges])
         w = np.exp(-np.linalg.norm(mids - np.asarray(near), axis=1) / NEAR_SCALE)
         p_edge = w / w.sum()
-    weights = np.asarray([c.weight for c in VEHICLE_CLASSES])
-    weights = weights / weights.sum()
+    edge_cdf = choice_cdf(p_edge)
     for k in range(num_vehicles):
-        cls = VEHICLE_CLASSES[int(rng.choice(len(VEHICLE_CLASSES), p=weights))]
+        cls = VEHICLE_CLASSES[draw(rng, CLASS_CDF)]
         for _ in range(5):
-            a = rng.choice(edges, p=p_edge)
-            b = rng.choice(edges)
+            a = edges[draw(rng, edge_cdf)]
+            b = edges[int(rng.integers(len(edges)))]  # the draw of rng.choice(edges)
             if a == b:
                 continue
-            route = ts.simulation.findRoute(str(a), str(b), vType=cls.type_id)  # type: ignore[attr-defined]
+            route = ts.simulation.findRoute(a, b, vType=cls.type_id)  # type: ignore[attr-defined]
             if len(route.edges) >= 2:
                 break
         else:
             continue
         vid, rid = f"bg{k}", f"bgr{k}"
         ts.route.add(rid, list(route.edges))  # type: ignore[attr-defined]
-        pos = float(rng.uniform(0.0, 0.9)) * info.edges[str(a)].length
+        pos = float(rng.uniform(0.0, 0.9)) * info.edges[a].length
         ts.vehicle.add(vid, rid, typeID=cls.type_id, departPos=f"{pos:.1f}",  # type: ignore[attr-defined]
                        departSpeed="max", departLane="random")
         ts.vehicle.setColor(vid, (*random_color(rng), 255))  # type: ignore[attr-defined]
     for k in range(num_persons):
-        a = str(rng.choice(edges, p=p_edge))
+        a = edges[draw(rng, edge_cdf)]
         e = info.edges[a]
         rev = info.reverse(a)
         pid = f"bp{k}"

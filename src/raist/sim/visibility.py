@@ -16,7 +16,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from raist.sim import camera
-from raist.sim.episode import FrameRecord
+from raist.sim.record import FrameRecord
 from raist.sim.scene import EgoState
 from raist.sim.traffic import TYPE_SIZE
 

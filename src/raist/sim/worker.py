@@ -25,6 +25,7 @@ from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import NetInfo
 from raist.sim.network import NetworkSpec, build_network
 from raist.sim.plan import clip_id, clip_plan, stable_hash
+from raist.sim.record import SignalHeads, signal_heads
 from raist.sim.scenarios import NoFitError
 from raist.sim.traffic import types_file
 from raist.sim.visibility import visible_agents
@@ -153,6 +154,7 @@ class Worker:
         self._infos: dict[str, NetInfo] = {}
         self._started: str | None = None
         self._ts: Any = None
+        self._signals: SignalHeads | None = None  # of the started network
 
     def sumo(self, spec: NetworkSpec) -> tuple[NetInfo, Any]:
         """NetInfo of a network and libsumo started on it (at time 0)."""
@@ -164,6 +166,7 @@ class Worker:
                 self._ts.close()
             self._ts = start_sumo(info.path, self.types, self.cfg, _hash("sumo", spec.name) % 2**31)
             warm_up(self._ts, info)
+            self._signals = signal_heads(self._ts)
             self._started = spec.name
         return info, self._ts
 
@@ -193,7 +196,7 @@ class Worker:
 
             def body(name: str = name, seed: int = seed) -> Any:
                 try:
-                    ep = run_episode(ts, info, name, cfg, seed)
+                    ep = run_episode(ts, info, name, cfg, seed, self._signals)
                 except NoFitError as err:
                     return f"no fit ({err})"
                 if ep is None:
