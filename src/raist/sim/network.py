@@ -194,6 +194,7 @@ def build_network(spec: NetworkSpec, cache_dir: str | Path) -> Path:
         "--connection-files", str(paths[2]),
         "--sidewalks.guess", "--walkingareas", "--no-turnarounds",
         "--junctions.corner-detail", "3", "--no-warnings",
+        "--xml-validation", "never",  # our own plain XML; checking it costs a quarter of the run
         "--output-file", str(tmp_net),
     ]
     try:
