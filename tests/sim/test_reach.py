@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from raist.sim.episode import prepare, search, start_sumo
 from raist.sim.forking import ForkError, fork_call
 from raist.sim.netinfo import EdgeInfo, NetInfo
 from raist.sim.network import NetworkSpec, build_network
-from raist.sim.reach import KeyReach, steps_to_cover
+from raist.sim.reach import KeyReach, signal_wait, steps_to_cover
 from raist.sim.scenarios import Scenario
 
 
@@ -126,3 +127,33 @@ def test_searches_that_stop_early_give_the_full_answer(net_dir: Path, types: str
     finally:
         ts.close()
     assert shorter >= 3  # the early end happened
+
+
+def test_signal_wait_is_when_the_light_turns(net_dir: Path, types: str) -> None:
+    """The predicted wait of every red link equals the time SUMO's light takes to open it."""
+    info = NetInfo.load(build_network(NetworkSpec("arterial", 0), net_dir))
+    cfg = SimConfig()
+    ts = start_sumo(info.path, types, cfg, 5)
+    try:
+        for _ in range(40):  # somewhere inside the cycle
+            ts.simulationStep()
+        tls = ts.trafficlight.getIDList()[0]
+        state = ts.trafficlight.getRedYellowGreenState(tls)
+        now = ts.simulation.getTime()
+        predicted = {i: signal_wait(ts, tls, i, 200.0) for i in range(len(state))}
+        assert all(predicted[i] == 0.0 for i, c in enumerate(state) if c not in "ru")
+        red = {i for i, c in enumerate(state) if c in "ru"}
+        assert red and all(0.0 < predicted[i] < 200.0 for i in red)
+        # a horizon shorter than the wait: red throughout
+        assert all(math.isinf(signal_wait(ts, tls, i, predicted[i] - 1.0)) for i in red)
+        opened: dict[int, float] = {}
+        while len(opened) < len(red):
+            ts.simulationStep()
+            state = ts.trafficlight.getRedYellowGreenState(tls)
+            for i in red - set(opened):
+                if state[i] not in "ru":
+                    opened[i] = ts.simulation.getTime() - now
+        for i in red:  # the light turns at the switch time, seen after the step that passes it
+            assert predicted[i] <= opened[i] < predicted[i] + cfg.step_length + 1e-6, i
+    finally:
+        ts.close()

@@ -133,8 +133,9 @@ def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int,
     T, spf = cfg.num_frames, cfg.steps_per_frame
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
     vmax = min(EGO_CLASS.max_speed, max(e.speed for e in sc.info.edges.values()))
-    reach = KeyReach(sc, float(ts.vehicletype.getAccel(EGO_CLASS.type_id)), vmax, cfg.step_length,
-                     spf)
+    ego_type = EGO_CLASS.type_id
+    reach = KeyReach(sc, float(ts.vehicletype.getAccel(ego_type)), vmax, cfg.step_length, spf,
+                     ts, float(ts.vehicletype.getDecel(ego_type)))
     trace: list[EgoSample] = []
     step, key, kind = 0, -1, "go"
     run = 0
