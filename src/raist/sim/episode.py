@@ -24,48 +24,17 @@ from raist.sim import counterfactual
 from raist.sim.config import SimConfig
 from raist.sim.forking import fork_call
 from raist.sim.netinfo import NetInfo
+from raist.sim.reach import KeyReach
+from raist.sim.record import (
+    EgoSample,
+    FrameRecord,
+    SignalHeads,
+    ego_sample,
+    record_agents,
+    record_lights,
+)
 from raist.sim.scenarios import EGO, Scenario, plan
-from raist.sim.scene import TrafficLight, heading_from_sumo_angle
-from raist.sim.traffic import EGO_CLASS, TYPE_SIZE, VEHICLE_CLASSES, add_background
-
-
-@dataclass
-class EgoSample:
-    """The ego at one frame."""
-
-    x: float  # footprint centre [m]
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
-    odometer: float  # distance driven since insertion [m]
-    road: str  # SUMO edge id (":"-prefixed inside junctions)
-    lane: int  # SUMO lane index
-    pos: float  # position along the lane [m]
-
-
-@dataclass
-class AgentSample:
-    """One agent at one frame."""
-
-    sid: str  # SUMO id
-    type_id: str  # SUMO vType id
-    x: float  # footprint centre [m]
-    y: float  # [m]
-    heading: float  # [rad]
-    speed: float  # [m/s]
-    parked: bool  # a vehicle halted at a stop
-    color: tuple[int, int, int]
-    person: bool
-    road: str = ""  # SUMO edge id
-
-
-@dataclass
-class FrameRecord:
-    """Everything recorded at one frame."""
-
-    ego: EgoSample
-    agents: list[AgentSample]
-    lights: list[TrafficLight]
+from raist.sim.traffic import EGO_CLASS, VEHICLE_CLASSES, add_background
 
 
 @dataclass
@@ -108,19 +77,7 @@ def warm_up(ts: Any, info: NetInfo) -> None:
         with contextlib.suppress(Exception):  # libsumo raises TraCIException: no route
             ts.simulation.findRoute(edges[0], edges[-1], vType=type_id)
     ts.person.getIDList()  # creates the person control and its pedestrian model
-
-
-def ego_sample(ts: Any) -> EgoSample | None:
-    """The ego's state now, or None when it has left the network."""
-    try:
-        x, y = ts.vehicle.getPosition(EGO)
-    except Exception:  # noqa: BLE001 - libsumo raises TraCIException for unknown ids
-        return None
-    h = heading_from_sumo_angle(ts.vehicle.getAngle(EGO))
-    half = TYPE_SIZE["ego"][0] / 2
-    return EgoSample(x - half * math.cos(h), y - half * math.sin(h), h, ts.vehicle.getSpeed(EGO),
-                     ts.vehicle.getDistance(EGO), ts.vehicle.getRoadID(EGO),
-                     ts.vehicle.getLaneIndex(EGO), ts.vehicle.getLanePosition(EGO))
+    info.edge_table  # noqa: B018 - computed here, once, instead of in every forked attempt
 
 
 def advance(ts: Any, sc: Scenario, step: int, steps: int) -> tuple[int, EgoSample | None]:
@@ -134,64 +91,6 @@ def advance(ts: Any, sc: Scenario, step: int, steps: int) -> tuple[int, EgoSampl
             return step, None
         sc.on_step(ts, step, ego.road, ego.pos)
     return step, ego
-
-
-def record_agents(ts: Any, ego: EgoSample, radius: float) -> list[AgentSample]:
-    """Vehicles and persons within ``radius`` [m] of the ego."""
-    out: list[AgentSample] = []
-    for vid in ts.vehicle.getIDList():
-        if vid == EGO:
-            continue
-        x, y = ts.vehicle.getPosition(vid)
-        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 12.0) ** 2:
-            continue
-        typ = ts.vehicle.getTypeID(vid)
-        h = heading_from_sumo_angle(ts.vehicle.getAngle(vid))
-        half = TYPE_SIZE.get(typ, (4.5, 1.8, 1.5))[0] / 2
-        r, g, b, _ = ts.vehicle.getColor(vid)
-        speed = ts.vehicle.getSpeed(vid)
-        # parked: halted at a stop, or creeping into a long stop just ahead
-        parked = bool(ts.vehicle.isStopped(vid)) or (
-            speed < 3.0 and any(st.duration > 60.0 for st in ts.vehicle.getStops(vid, 1)))
-        out.append(AgentSample(vid, typ, x - half * math.cos(h), y - half * math.sin(h), h,
-                               speed, parked, (r, g, b), False, ts.vehicle.getRoadID(vid)))
-    for pid in ts.person.getIDList():
-        x, y = ts.person.getPosition(pid)
-        if (x - ego.x) ** 2 + (y - ego.y) ** 2 > (radius + 5.0) ** 2:
-            continue
-        r, g, b, _ = ts.person.getColor(pid)
-        out.append(AgentSample(pid, "ped", x, y, heading_from_sumo_angle(ts.person.getAngle(pid)),
-                               ts.person.getSpeed(pid), False, (r, g, b), True,
-                               ts.person.getRoadID(pid)))
-    return out
-
-
-def record_lights(ts: Any, ego: EgoSample, cache: dict[str, list[tuple[int, float, float]]]
-                  ) -> list[TrafficLight]:
-    """One signal head per incoming lane of traffic lights within 90 m of the ego."""
-    lights: list[TrafficLight] = []
-    for tls in ts.trafficlight.getIDList():
-        if tls not in cache:
-            heads, seen = [], set()
-            for i, group in enumerate(ts.trafficlight.getControlledLinks(tls)):
-                for lane, _, _ in group:
-                    if lane in seen or lane.startswith(":"):
-                        continue
-                    seen.add(lane)
-                    shape = np.asarray(ts.lane.getShape(lane))
-                    d = shape[-1] - shape[-2]
-                    d = d / max(float(np.linalg.norm(d)), 1e-9)
-                    p = shape[-1] + 2.6 * np.array([d[1], -d[0]])  # right of the lane end
-                    heads.append((i, float(p[0]), float(p[1])))
-            cache[tls] = heads
-        heads = cache[tls]
-        if not heads or min((x - ego.x) ** 2 + (y - ego.y) ** 2 for _, x, y in heads) > 90.0**2:
-            continue
-        state = ts.trafficlight.getRedYellowGreenState(tls)
-        for i, x, y in heads:
-            s = state[i].lower()
-            lights.append(TrafficLight(x, y, "g" if s in "go" else ("y" if s in "yu" else "r")))
-    return lights
 
 
 def _key_condition(sc: Scenario, cfg: SimConfig, prev: EgoSample | None, ego: EgoSample,
@@ -224,11 +123,19 @@ def _held_by(ts: Any, protagonists: list[str], reach: float = 45.0) -> bool:
     return False
 
 
-def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
-           ) -> tuple[int, str, list[EgoSample], int] | None:
-    """Run the world forward: key frame, its kind, the ego trace to K + horizon, trigger step."""
+def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int,
+           early_stop: bool = True) -> tuple[int, str, list[EgoSample], int] | None:
+    """Run the world forward: key frame, its kind, the ego trace to K + horizon, trigger step.
+
+    With ``early_stop`` the search gives up as soon as no key frame can come by ``max_frames``
+    (``raist.sim.reach``); the answer is the same as without it.
+    """
     T, spf = cfg.num_frames, cfg.steps_per_frame
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
+    vmax = min(EGO_CLASS.max_speed, max(e.speed for e in sc.info.edges.values()))
+    ego_type = EGO_CLASS.type_id
+    reach = KeyReach(sc, float(ts.vehicletype.getAccel(ego_type)), vmax, cfg.step_length, spf,
+                     ts, float(ts.vehicletype.getDecel(ego_type)))
     trace: list[EgoSample] = []
     step, key, kind = 0, -1, "go"
     run = 0
@@ -256,7 +163,8 @@ def search(ts: Any, sc: Scenario, cfg: SimConfig, go_key: int, max_frames: int
             key, kind = k, "deviate"
         elif cond == "stop" and k >= T - 1 and (run >= 2 or sc.name == "sign"):
             key, kind = k, "stop"
-        elif k >= max_frames:
+        elif k >= max_frames or (
+                early_stop and reach.hopeless(k, ego.road, ego.pos, ego.speed, max_frames)):
             return None
     if key < 0 or len(trace) < key + horizon + 1:
         return None
@@ -271,16 +179,11 @@ def fork_frame(trace: list[EgoSample], key: int, start: int, trigger_frame: int)
     return int(min(max(k - 1, start, trigger_frame + 1), key - 1))
 
 
-def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> Episode | None:
-    """Simulate one clip of template ``name``; None when the template did not happen.
+def prepare(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> tuple[Scenario, int]:
+    """Plan template ``name`` and add it and the background to the world (at time 0).
 
-    Args:
-        ts: libsumo, started on ``info``'s network (``start_sumo``) and not yet stepped. The
-            episode changes its simulation: call this in a forked copy to reuse a started SUMO.
-        info: the network.
-        name: scenario template.
-        cfg: settings.
-        seed: seed of the template's and the background's random choices.
+    Returns:
+        The scenario and the key frame a Go clip would end at.
 
     Raises:
         NoFitError: when the network has no place for the template.
@@ -291,10 +194,32 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     if not sc.params.get("empty"):
         near = info.node_xy[sc.junction] if cfg.background_near else None
         add_background(ts, info, rng, cfg.background_vehicles, cfg.background_persons, near)
+    T = cfg.num_frames
+    return sc, int(rng.integers(T - 1, T + 25))
+
+
+def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int,
+                signals: SignalHeads | None = None) -> Episode | None:
+    """Simulate one clip of template ``name``; None when the template did not happen.
+
+    Args:
+        ts: libsumo, started on ``info``'s network (``start_sumo``) and not yet stepped. The
+            episode changes its simulation: call this in a forked copy to reuse a started SUMO.
+        info: the network.
+        name: scenario template.
+        cfg: settings.
+        seed: seed of the template's and the background's random choices.
+        signals: the network's signal heads (``raist.sim.record.signal_heads``, made once per
+            network); None = read them from SUMO as the episode meets them.
+
+    Raises:
+        NoFitError: when the network has no place for the template.
+    """
+    sc, go_key = prepare(ts, info, name, cfg, seed)
     T, spf = cfg.num_frames, cfg.steps_per_frame
-    go_key = int(rng.integers(T - 1, T + 25))
+    table = signals if signals is not None else SignalHeads({}, {})
     if sc.name == "go":  # the key frame is known: no search, one pass records the clip
-        return _go_episode(ts, sc, cfg, go_key)
+        return _go_episode(ts, sc, cfg, go_key, table)
     found = fork_call(lambda: search(ts, sc, cfg, go_key, max_frames=T + 50))
     if found is None:
         return None
@@ -303,7 +228,6 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     trigger_frame = (trigger_step - 1) // spf if trigger_step >= 0 else -1
     fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
     frames: list[FrameRecord] = []
-    light_cache: dict[str, list[tuple[int, float, float]]] = {}
     step, risk, next_tls = 0, None, None
     for k in range(key + 1):
         step, ego = advance(ts, sc, step, spf)
@@ -311,7 +235,7 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
             return None
         if k >= start:
             frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
-                                      record_lights(ts, ego, light_cache)))
+                                      record_lights(ts, ego, table)))
         if k == fork and kind != "go":
             risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
         if k == key:
@@ -321,7 +245,8 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) ->
     return Episode(sc, kind, frames, trace, key, fork, risk, next_tls)
 
 
-def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | None:
+def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int, table: SignalHeads
+                ) -> Episode | None:
     """A Go clip ending at ``key`` in one pass: what ``search`` and the replay would record.
 
     None when the ego leaves the network by the key frame or is slower than ``stop_speed``
@@ -331,7 +256,6 @@ def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | No
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
     trace: list[EgoSample] = []
     frames: list[FrameRecord] = []
-    light_cache: dict[str, list[tuple[int, float, float]]] = {}
     step, next_tls = 0, None
     for k in range(key + horizon + 1):
         step, ego = advance(ts, sc, step, spf)
@@ -345,7 +269,7 @@ def _go_episode(ts: Any, sc: Scenario, cfg: SimConfig, key: int) -> Episode | No
             continue
         if k >= key - T + 1:
             frames.append(FrameRecord(ego, record_agents(ts, ego, cfg.track_range),
-                                      record_lights(ts, ego, light_cache)))
+                                      record_lights(ts, ego, table)))
         if k == key:
             if ego.speed < cfg.stop_speed:
                 return None
