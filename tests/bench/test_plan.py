@@ -24,15 +24,16 @@ def test_rows_follow_the_registry_and_the_ablations_and_runs_follow_the_seeds():
                           ablations=("no-distance-gate", "no-context"), seeds=3)
     rows, notes = plan_rows(cfg)
     assert [r.name for r in rows] == ["range", "raist", "li2020", "random",
-                                      "raist-no-distance-gate"]
-    assert len(notes) == 1 and "no-context" in notes[0]  # the features have no context
+                                      "raist-no-distance-gate", "raist-paper"]
+    assert rows[-1].recipe == ("--no-counterfactual-training",)  # the paper's own training
+    assert len(notes) == 2 and "no-context" in notes[0]  # the features have no context
     runs = plan_runs(rows, cfg.seeds)
     assert [r.name for r in runs if r.row.name in ("range", "random")] == [
         "range", "random/s1", "random/s2", "random/s3"]  # range does not depend on the seed
     assert [r.stem for r in runs if r.row.name == "raist-no-distance-gate"] == [
         "raist-no-distance-gate-s1", "raist-no-distance-gate-s2", "raist-no-distance-gate-s3"]
     with_context, _ = plan_rows(BenchmarkConfig(context=True, ablations=("no-context",)))
-    assert with_context[-1].name == "raist-no-context"
+    assert with_context[-2].name == "raist-no-context"
     every, _ = plan_rows(BenchmarkConfig())
     assert {"supervised-tracks", "attention-selector", "raist-no-ego-feature"} <= {
         r.name for r in every}
@@ -49,7 +50,9 @@ def test_an_ablation_is_raists_recipe_with_its_switch_last():
                           strategy="ddp")
     rows, _ = plan_rows(BenchmarkConfig(methods=("raist", "li2020"),
                                         ablations=("no-counterfactual-training",)))
-    raist, li, ablation = (plan_runs([row], 1)[0] for row in rows)
+    raist, li, ablation, paper = (plan_runs([row], 1)[0] for row in rows)
+    assert "--track-cues" in train_flags(cfg, raist)
+    assert not {"--track-cues", "--counterfactual-training"} & set(train_flags(cfg, paper))
     flags = train_flags(cfg, ablation)
     assert flags[:4] == ["--method", "raist", "--seed", "1"]
     assert flags[-1] == "--no-counterfactual-training"

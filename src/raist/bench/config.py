@@ -10,9 +10,11 @@ run for every seed.
 Every network is trained by ``raist train`` with the same budget and the same features
 (``shared_train_flags``). A network method may add its own training recipe (``RECIPES``):
 RAIST's is the network of record of ``raist demo`` (nodes carry their position, motion and
-class, the key-frame readout, the simulator's verified removals as training clips, late
-entries); the ablation ``no-counterfactual-training`` is RAIST trained as the paper trains it,
-on the same clips as Li et al. and the attention selector.
+class and their track's kinematic cues, the key-frame readout, the simulator's verified
+removals as training clips, late entries: the best on the standard preset's validation split,
+docs/results.md). The ablation ``no-counterfactual-training`` keeps the recipe but trains on
+the clips alone, as Li et al. and the attention selector do; the row ``raist-paper``
+(``PAPER_VARIANT``) is RAIST as the paper builds and trains it, without any of the recipe.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ ABLATIONS: dict[str, Ablation] = {
     "no-distance-gate": Ablation(("--no-distance-gate",), "RAIST w/o distance gate"),
     "no-ego-feature": Ablation(("--no-ego-feature",), "RAIST w/o the ego's global feature"),
     "no-counterfactual-training": Ablation(("--no-counterfactual-training",),
-                                           "RAIST, the paper's training (no removals)"),
+                                           "RAIST w/o counterfactual training"),
 }
 
 #: ``raist train`` flags of RAIST beyond the shared ones: the network of ``raist demo``
@@ -50,7 +52,12 @@ ABLATIONS: dict[str, Ablation] = {
 RAIST_RECIPE: tuple[str, ...] = (
     "--distance-threshold", "40", "--position-scale", "0.05", "--position-features",
     "--motion-features", "--category-features", "--readout", "last",
-    "--counterfactual-training", "--counterfactual-others", "2", "--late-entry", "0.3")
+    "--counterfactual-training", "--counterfactual-others", "2", "--late-entry", "0.3",
+    "--track-cues")
+
+#: The paper-faithful row reported beside RAIST: its network trained as the paper trains it
+#: (Stop/Go, behaviour and cause labels; risk by intervention), none of RAIST's recipe.
+PAPER_VARIANT: tuple[str, tuple[str, ...]] = ("raist-paper", ("--no-counterfactual-training",))
 
 #: Each network method's own ``raist train`` flags (a method without a line has none).
 RECIPES: dict[str, tuple[str, ...]] = {"raist": RAIST_RECIPE}
@@ -75,8 +82,9 @@ class BenchmarkConfig:
     seeds: int = 3  # training seeds 1 .. seeds of every learned method
     methods: tuple[str, ...] | None = None  # rows from raist.methods.METHODS (None: all)
     ablations: tuple[str, ...] = tuple(ABLATIONS)  # RAIST's ablations (keys of ABLATIONS)
-    variants: tuple[tuple[str, tuple[str, ...]], ...] = ()  # more RAIST rows: (name, raist
-    # train flags in place of RAIST's recipe), e.g. ("raist-cf-cues", (..., "--track-cues"))
+    # more RAIST rows: (name, raist train flags in place of RAIST's recipe); by default the
+    # paper-faithful row
+    variants: tuple[tuple[str, tuple[str, ...]], ...] = (PAPER_VARIANT,)
     compare: tuple[str, ...] = ("raist",)  # rows compared (paired bootstrap) with every other
     train_clips: int | None = None  # networks train on the first N clips of one fixed random
     # order of the training split (raist train --train-clips; a point of a learning curve); a
@@ -116,7 +124,7 @@ QUICK: dict[str, object] = {
     "default_preset": "demo", "clips": 16, "seeds": 2, "epochs": 1, "average_from": None,
     "batch_size": 4, "size_pool": 0, "hidden_dim": 8, "resamples": 200,
     "methods": ("random", "range", "supervised-tracks", "raist", "li2020"),
-    "ablations": ("no-temporal-conv",),
+    "ablations": ("no-temporal-conv",), "variants": (),
 }
 
 
