@@ -14,6 +14,8 @@ from raist.data.egomotion import clip_ego_pose, pose_source
 from raist.data.risk_match import pairwise_iou
 from raist.data.store import ClipStore
 from raist.data.vocab import STIMULI
+from raist.methods import identify
+from raist.metrics.evaluate import evaluate_predictions
 from tests.perception.hdd_fixture import (
     KEY_FRAME,
     TEST,
@@ -190,3 +192,24 @@ def test_prepare_train_identify_evaluate_gives_table_one(prepared: tuple[Fixture
         expected = 100 * float(np.mean([iou > t for t in thresholds]))
         got = out["methods"][p["method"]]["mAcc"][cause]
         assert got == pytest.approx(expected)
+
+
+def test_benchmark_on_the_prepared_fixture_gives_table_one(prepared: tuple[Fixture, Path],
+                                                           tmp_path: Path) -> None:
+    """``raist benchmark --data`` on an HDD dataset: the Table I layout, scored by box IoU."""
+    _, data = prepared
+    out = tmp_path / "bench"
+    assert main(["benchmark", "--quick", "--data", str(data), "--out", str(out),
+                 "--methods", "range", "raist", "--ablations", "--seeds", "1",
+                 "--backbone-weights", "none", "--accelerator", "cpu"]) == 0
+    md = (out / "results.md").read_text()
+    assert "| Method | Crossing Vehicle | Crossing Pedestrian | Parked Vehicle | Congestion |" in md
+    for title in ("Range", "RAIST (ours)"):
+        assert f"| {title} |" in md, title
+    results = json.loads((out / "results.json").read_text())
+    assert {"range", "raist/s1"} <= set(results["methods"])
+    # range is scored on the annotated boxes as raist evaluate scores it
+    store = ClipStore(data)
+    test = [store.load(i, images=False) for i in store.ids("test")]
+    by_hand = evaluate_predictions(test, identify("range", None, test), resamples=200, seed=0)
+    assert results["methods"]["range"] == by_hand["methods"]["range"]

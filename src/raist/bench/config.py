@@ -89,8 +89,11 @@ class BenchmarkConfig:
     train_clips: int | None = None  # networks train on the first N clips of one fixed random
     # order of the training split (raist train --train-clips; a point of a learning curve); a
     # method fitted here (supervised-tracks) uses the whole split
-    epochs: int = 12  # training epochs of every network
-    average_from: int | None = 5  # best.pt = the mean of the weights from this epoch on
+    # training epochs of every network: on the standard preset's validation split the loss
+    # of RAIST's recipe is lowest at epochs 4-6 of 20 and rises after 8 (3 seeds,
+    # docs/results.md), so 8 epochs, with the weights of epochs 3-7 averaged
+    epochs: int = 8
+    average_from: int | None = 3  # best.pt = the mean of the weights from this epoch on
     batch_size: int = 16  # clips per optimisation step
     size_pool: int = 8  # batches of clips of about one size (0: shuffled batches)
     learning_rate: float = 1e-3  # Adam
