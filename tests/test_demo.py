@@ -34,7 +34,7 @@ def _raist(*args: str) -> str:
 
 def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    variant = "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa0"  # the quick network
+    variant = "raist-posfeat-cf-motion-class-cues-last-o2-late0.3-pool8-swa0"  # the quick network
     run = f"run-{variant}"
     printed = _raist("demo", "--quick", "--out", str(out))
     lines = printed.replace("\r", "\n").splitlines()
@@ -86,8 +86,8 @@ def test_variant_names_the_training_switches():
     from raist.config import DemoConfig
 
     paper = DemoConfig(counterfactual_others=1, late_entry=0.0, motion_features=False,
-                       category_features=False, readout="mean", average_from=None, ensemble=1,
-                       size_pool=0)
+                       category_features=False, track_cues=False, readout="mean",
+                       average_from=None, ensemble=1, size_pool=0)
     assert paper.variant == "raist-posfeat-cf"
     cfg = dataclasses.replace(paper, counterfactual_others=2, late_entry=0.3,
                               removal_ranking=0.5)
@@ -96,16 +96,18 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, ensemble=3).variant == "raist-posfeat-cf-e3"
     assert dataclasses.replace(paper, motion_frame="key").variant == "raist-posfeat-cf-keyframe"
     assert dataclasses.replace(paper, size_pool=4).variant == "raist-posfeat-cf-pool4"
-    assert DemoConfig().variant == "raist-posfeat-cf-motion-class-last-o2-late0.3-pool8-swa8-e2"
+    assert dataclasses.replace(paper, track_cues=True).variant == "raist-posfeat-cf-cues"
+    assert DemoConfig().variant == (
+        "raist-posfeat-cf-motion-class-cues-last-o2-late0.3-pool8-swa3-e2")
 
 
 def test_ensemble_members_take_consecutive_training_seeds():
     from raist.config import DemoConfig
     from raist.demo import member_configs
 
-    base = DemoConfig(ensemble=3).variant.removesuffix("-swa8-e3")
+    base = DemoConfig(ensemble=3).variant.removesuffix("-swa3-e3")
     variants = [m.variant for m in member_configs(DemoConfig(ensemble=3))]
-    assert variants == [f"{base}-swa8", f"{base}-s2-swa8", f"{base}-s3-swa8"]
+    assert variants == [f"{base}-swa3", f"{base}-s2-swa3", f"{base}-s3-swa3"]
     seeded = member_configs(DemoConfig(ensemble=2, train_seed=5))
     assert [m.train_seed for m in seeded] == [5, 6]
     with pytest.raises(ValueError, match="--ensemble"):

@@ -113,7 +113,7 @@ class DemoConfig:
     ensemble: int = 2  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
     workers: int = 2  # simulation processes, and networks of the ensemble trained at once
-    epochs: int = 20  # training epochs (25 before the size-pooled batches; docs/benchmarks.md)
+    epochs: int = 8  # training epochs: the validation loss is lowest by epoch 4-6 (docs/results.md)
     batch_size: int = 16  # clips per optimisation step
     hidden_dim: int = 64  # D of the graph layers (paper: 256; smaller for a CPU demo)
     distance_threshold: float = 40.0  # mu [m], chosen on validation F1 among 10, 20, 40, 60
@@ -124,9 +124,10 @@ class DemoConfig:
     others_near: float = 0.0  # > 0: draw that agent with weight exp(-distance to the ego / this)
     late_entry: float = 0.3  # probability that a training track is hidden before a random frame
     removal_ranking: float = 0.0  # weight of the removal-ranking loss
-    average_from: int | None = 8  # average the weights of every epoch from this one on
+    average_from: int | None = 3  # average the weights of every epoch from this one on
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
+    track_cues: bool = True  # agent nodes carry their track's kinematic cues (raist.features.cues)
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
@@ -151,6 +152,8 @@ class DemoConfig:
             parts.append("motion")
         if self.category_features:
             parts.append("class")
+        if self.track_cues:
+            parts.append("cues")
         if self.motion_frame != "camera":
             parts.append(f"{self.motion_frame}frame")
         if self.readout != "mean":

@@ -52,7 +52,7 @@ QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1, 
 def feature_config(cfg: DemoConfig) -> FeatureConfig:
     """Frozen features of the demo: randomly initialised backbone, no pretrained weights."""
     return FeatureConfig(backbone=cfg.backbone, weights=None, context=cfg.context,
-                         context_weights=None, seed=cfg.seed)
+                         context_weights=None, seed=cfg.seed, track_cues=cfg.track_cues)
 
 
 def _say(message: str) -> None:
@@ -336,7 +336,8 @@ def _results_markdown(
         f"counterfactual training {'on' if cfg.counterfactual_training else 'off'}{others}, "
         f"motion features {'on' if cfg.motion_features else 'off'} (in the "
         f"{cfg.motion_frame} frame), class features "
-        f"{'on' if cfg.category_features else 'off'}, readout {cfg.readout}, late entries "
+        f"{'on' if cfg.category_features else 'off'}, track cues "
+        f"{'on' if cfg.track_cues else 'off'}, readout {cfg.readout}, late entries "
         f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}, "
         f"{_batches(cfg)}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"

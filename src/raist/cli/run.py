@@ -16,7 +16,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
                    help="tiny version (about a minute), as the tests run it")
     p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 1000)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 20)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 8)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
     p.add_argument("--workers", type=int, default=None, help="simulation processes (default: 2)")
     p.add_argument("--position-features", action=argparse.BooleanOptionalAction, default=None,
@@ -29,6 +29,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="nodes carry their scaled position and step per frame")
     p.add_argument("--category-features", action=argparse.BooleanOptionalAction, default=None,
                    help="agent nodes carry their one-hot class")
+    p.add_argument("--track-cues", action=argparse.BooleanOptionalAction, default=None,
+                   help="agent nodes carry their track's kinematic cues (default: on)")
     p.add_argument("--motion-frame", default=None, choices=["camera", "key"],
                    help="frame of the nodes' positions and steps: each frame's camera "
                         "(default) or the key frame's, compensated for the ego's motion")
@@ -43,7 +45,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--average-from", type=_epoch_or_none, default=False,
                    help="stochastic weight averaging: each network is the mean of the weights "
                         "after every epoch from this one on; 'none' for the best checkpoint "
-                        "(default: 8)")
+                        "(default: 3)")
     p.add_argument("--others-near", type=float, default=None,
                    help="draw the removed non-risk agents with weight exp(-distance / this) "
                         "(default: 0, uniformly)")
@@ -84,8 +86,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     cfg = QUICK if args.quick else DemoConfig()
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
-             "category_features", "motion_frame", "readout", "counterfactual_others",
-             "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor",
+             "category_features", "track_cues", "motion_frame", "readout",
+             "counterfactual_others", "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor",
              "size_pool")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
