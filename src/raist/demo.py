@@ -145,16 +145,16 @@ def run_demo(
         # best validation F1.
         val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False,
                                             progress=bar.update)
-        delta_f1, eps_f1, _ = choose_thresholds(splits["val"], val_scored, objective="f1")
+        chosen = choose_thresholds(splits["val"], val_scored, objective="f1")
         scored = identify_risk_ensemble(
             models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
             group_candidates=risk.group_candidates, batch_size=risk.batch_size,
             progress=bar.update)
-    log(f"   delta = 0 (Table I row); delta = {delta_f1:.2f}, epsilon = {eps_f1:.2f} "
-        "(best validation F1)")
+    log(f"   delta = 0 (Table I row); delta = {chosen.delta:.2f}, epsilon = "
+        f"{chosen.epsilon:.2f}, tau = {chosen.tau:.2f} (best validation F1)")
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD)
-                for p in with_threshold(scored, delta_f1, eps_f1)]
+                for p in with_threshold(scored, chosen.delta, chosen.epsilon, chosen.tau)]
     preds = (raist_preds + f1_preds + run_baseline(test, "random", seed=cfg.seed)
              + run_baseline(test, "range"))
     write_predictions(out / "predictions.jsonl", preds)

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 
 from raist.data.batch import collate
 from raist.data.clip import Clip, Features, Labels, Tracks
+from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST
 from raist.risk import RiskPrediction, identify_risk, removal_scores, removal_scores_looped
 from tests.conftest import make_clip
@@ -42,7 +43,8 @@ def test_batched_removals_equal_the_looped_reference():
 
 @pytest.mark.parametrize("overrides", [
     {},
-    {"readout": "last", "motion_features": True, "position_features": True},
+    {"readout": "last", "motion_features": True, "position_features": True,
+     "num_causes": len(CAUSE_CLASSES)},
     {"readout": "mean+last", "category_features": True, "motion_features": True},
     {"readout": "max", "distance_threshold": 4.0},
     {"readout": "last", "motion_features": True, "position_features": True,
@@ -61,6 +63,13 @@ def test_identify_risk_scores_and_groups_equal_rebuilt_clips(overrides):
         for tid, s in res.scores.items():
             assert abs(s - _go(model, clip.without_tracks([tid]))) < 1e-5
         assert res.risk_id == max(res.scores, key=res.scores.get)
+        with torch.no_grad():  # the cause head's mass on the agent causes, by hand
+            cause = torch.softmax(model.eval()(collate([clip])).cause_logits, 1)[0]
+        if len(cause) == len(CAUSE_CLASSES):
+            agent = sum(float(cause[CAUSE_CLASSES.index(c)]) for c in AGENT_CAUSES)
+            assert res.p_agent_cause == pytest.approx(agent, abs=1e-5)
+        else:  # a head of other causes than the vocabulary's: no gate
+            assert res.p_agent_cause is None
         n_cand = min(4, clip.num_agents)
         expected = sum(len(list(itertools.combinations(range(n_cand), k)))
                        for k in (2, 3) if k <= n_cand)

@@ -83,6 +83,37 @@ def test_choose_thresholds_silences_a_stop_without_an_agent_cause():
     preds = [dataclasses.replace(_pred("stop", 0.9, 10), scores={10: 0.8, 11: 0.1}),
              dataclasses.replace(_pred("sign", 0.9, 11), scores={11: 0.12, 10: 0.11})]
     # both fire at every delta; only epsilon in (0.02, 0.7] keeps the sign stop unnamed
-    delta, epsilon, f1 = choose_thresholds([stop, sign], preds, grid=(0.5,))
+    delta, epsilon, tau, f1 = choose_thresholds([stop, sign], preds, grid=(0.5,))
     assert f1 == pytest.approx(100.0) and epsilon == pytest.approx(0.05)
-    assert choose_thresholds([stop, sign], preds, grid=(0.5,), epsilons=(0.0,))[2] < 100.0
+    assert tau == 0.0  # no prediction has a cause head's p_agent_cause: no gate tried
+    assert choose_thresholds([stop, sign], preds, grid=(0.5,), epsilons=(0.0,)).value < 100.0
+
+
+def test_the_cause_gate_names_nobody_where_the_cause_head_sees_no_agent_cause():
+    stop = make_clip("stop", num_agents=2, seed=0)  # Stop, risk object 10
+    red = make_clip("red", num_agents=2, seed=1)  # a Stop at a red light
+    red.labels = Labels(np.ones(red.num_frames, np.int64), cause="red_light")
+    # removals help as much in both clips (epsilon cannot tell them apart); the cause head can
+    preds = [dataclasses.replace(_pred("stop", 0.9, 10), scores={10: 0.8, 11: 0.1},
+                                 p_agent_cause=0.7),
+             dataclasses.replace(_pred("red", 0.9, 11), scores={11: 0.8, 10: 0.1},
+                                 p_agent_cause=0.25)]
+    a, b = with_threshold(preds, 0.5, tau=0.3)
+    assert a.risk_id == 10 and b.fired and b.risk_id is None and b.risk_box is None
+    assert [p.risk_id for p in with_threshold(preds, 0.5)] == [10, 11]  # tau 0: no gate
+    ungated = dataclasses.replace(preds[1], p_agent_cause=None)  # a method without a cause head
+    assert with_threshold([ungated], 0.5, tau=0.9)[0].risk_id == 11
+    chosen = choose_thresholds([stop, red], preds, grid=(0.5,), epsilons=(0.0, 0.5))
+    assert chosen.value == pytest.approx(100.0)
+    assert chosen.tau == pytest.approx(0.3) and chosen.epsilon == 0.0  # smallest tau that works
+    assert choose_thresholds([stop, red], preds, grid=(0.5,), taus=(0.0,)).value < 100.0
+
+
+def test_p_agent_cause_round_trips_and_is_checked():
+    from raist.risk.predictions import PredictionFormatError
+
+    p = dataclasses.replace(_pred("a", 0.8, 10), p_agent_cause=0.375)
+    assert RiskPrediction.from_dict(p.to_dict()) == p
+    assert "p_agent_cause" not in _pred("a", 0.8, 10).to_dict()  # written only when known
+    with pytest.raises(PredictionFormatError, match="p_agent_cause"):
+        RiskPrediction.from_dict({**p.to_dict(), "p_agent_cause": 1.5})

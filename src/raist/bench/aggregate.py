@@ -5,9 +5,10 @@ Two rules make each method's rows (``docs/../PROTOCOL.md``, "Numbers"):
 - ``every clip`` (Table I's rule): the predictions at delta = 0; every clip with agents fires
   and names one, as random and range do, so the mAcc columns compare which object each method
   names;
-- ``f1``: the (delta, epsilon) with the best F1 on the validation split, chosen per run
+- ``f1``: the (delta, epsilon, tau) with the best F1 on the validation split, chosen per run
   (``raist.risk.threshold.choose_thresholds``; epsilon only for methods whose scores are
-  removals, ``MethodSpec.removal_scores``), applied to its test predictions. Methods without a
+  removals, ``MethodSpec.removal_scores``, tau only for those whose predictions carry a cause
+  head's ``p_agent_cause``), applied to its test predictions. Methods without a
   P(Stop) (random, range) have no such row.
 
 Every run is an entry of ``evaluate_predictions``' schema (``results["methods"]``, names
@@ -43,7 +44,7 @@ from raist.risk.predictions import RiskPrediction
 #: The rules of a method's rows: name suffix ("" for every clip) and description.
 RULES: dict[str, str] = {
     "": "every clip fires (delta = 0)",
-    "@f1": "delta and epsilon chosen for the best validation F1",
+    "@f1": "delta, epsilon and tau chosen for the best validation F1",
 }
 
 #: Cells of Table I besides the causes' mAcc.
@@ -69,7 +70,8 @@ def threshold_runs(
         predictions: ``{split: {run name: predictions at delta 0}}`` for "val" and "test".
 
     Returns:
-        ``({entry name: test predictions}, {run name: {"delta", "epsilon", "val_f1"}})``.
+        ``({entry name: test predictions}, {run name: {"delta", "epsilon", "tau",
+        "val_f1"}})``.
     """
     from raist.methods import get_method
     from raist.risk.threshold import EPSILON_GRID, choose_thresholds, with_threshold
@@ -81,13 +83,14 @@ def threshold_runs(
         if not scored or any(p.p_stop is None for p in scored):
             continue
         removals = get_method(run.row.method).removal_scores
-        delta, epsilon, f1 = choose_thresholds(val, scored,
-                                               epsilons=EPSILON_GRID if removals else (0.0,),
-                                               objective="f1")
-        chosen[run.name] = {"delta": delta, "epsilon": epsilon, "val_f1": f1}
+        best = choose_thresholds(val, scored, epsilons=EPSILON_GRID if removals else (0.0,),
+                                 objective="f1")
+        chosen[run.name] = {"delta": best.delta, "epsilon": best.epsilon, "tau": best.tau,
+                            "val_f1": best.value}
         name = entry_name(run, "@f1")
         out[name] = [dataclasses.replace(p, method=name) for p in
-                     with_threshold(predictions["test"][run.name], delta, epsilon)]
+                     with_threshold(predictions["test"][run.name], best.delta, best.epsilon,
+                                    best.tau)]
     return out, chosen
 
 

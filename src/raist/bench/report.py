@@ -69,8 +69,9 @@ def _thresholds(aggregate: dict[str, Any], thresholds: dict[str, Any]) -> dict[s
     for key, a in aggregate.items():
         if a["rule"] != "every clip":
             base = [r.replace("@f1", "") for r in a["runs"]]
-            out[key] = ", ".join(f"{thresholds[r]['delta']:.2f} / {thresholds[r]['epsilon']:.2f}"
-                                 for r in base if r in thresholds)
+            out[key] = ", ".join(
+                f"{thresholds[r]['delta']:.2f} / {thresholds[r]['epsilon']:.2f} / "
+                f"{thresholds[r].get('tau', 0.0):.2f}" for r in base if r in thresholds)
     return out
 
 
@@ -121,11 +122,14 @@ def results_markdown(results: dict[str, Any], info: dict[str, Any]) -> str:
     if at_f1:
         thresholds = _thresholds(agg, results["thresholds"])
         parts += ["## At the thresholds chosen on validation F1\n",
-                  "Each run's delta and epsilon (the least rise of P(Go) under removal that "
-                  "names an object; 0 for methods without removal scores) are chosen for the "
-                  "best F1 on the validation split, then applied to test.\n",
+                  "Each run's delta, epsilon (the least rise of P(Go) under removal that "
+                  "names an object; 0 for methods without removal scores) and tau (the least "
+                  "probability that its cause head gives the agent causes, below which it "
+                  "names nobody: a stop at a sign or a red light; 0 for methods without a "
+                  "cause head) are chosen for the best F1 on the validation split, then "
+                  "applied to test.\n",
                   _table(agg, at_f1, n, n_no,
-                         {"thr": ("delta / epsilon per seed", thresholds)})]
+                         {"thr": ("delta / epsilon / tau per seed", thresholds)})]
     comparisons = results.get("comparisons") or {}
     if comparisons:
         parts.append("## Paired comparisons on test\n")

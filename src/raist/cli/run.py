@@ -87,8 +87,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "track_cues", "motion_frame", "readout",
-             "counterfactual_others", "late_entry", "removal_ranking", "train_seed", "ensemble", "others_near", "monitor",
-             "size_pool")
+             "counterfactual_others", "late_entry", "removal_ranking", "train_seed",
+             "ensemble", "others_near", "monitor", "size_pool")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
         overrides["average_from"] = args.average_from

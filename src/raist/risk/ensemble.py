@@ -59,7 +59,10 @@ def average_predictions(
             for g in p.groups:
                 tried.setdefault(g.track_ids, []).append(g.score)
         groups = tuple(RiskGroup(key, sum(v) / len(v)) for key, v in tried.items())
-        out.append(decide(clip, p_stop, scores, groups, delta))
+        agent = [p.p_agent_cause for p in row]
+        p_agent = (None if any(a is None for a in agent)
+                   else sum(float(a) for a in agent if a is not None) / len(agent))
+        out.append(decide(clip, p_stop, scores, groups, delta, p_agent_cause=p_agent))
     return out
 
 

@@ -154,7 +154,7 @@ def identify_dataset(
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
     from raist.methods import get_method
-    from raist.risk.threshold import choose_thresholds, with_threshold
+    from raist.risk.threshold import TAU_GRID, choose_thresholds, with_threshold
 
     method, models, record = load_members(ckpt)
     removals = get_method(method).removal_scores
@@ -169,6 +169,7 @@ def identify_dataset(
         raise IdentifyError(err.args[0] if err.args else str(err)) from None
     if not ids:
         raise IdentifyError(f"split {split!r} of {data} holds no clips")
+    tau = 0.0  # the cause gate, chosen with the thresholds on --choose-delta-on
     extractor = feature_extractor_for(record, cache_dir or default_cache_dir(data),
                                       feature_weights=feature_weights)
     if choose_delta_on is not None and delta is None:
@@ -181,22 +182,26 @@ def identify_dataset(
         scored = _identify(method, models, tune, delta=0.0, groups=False)
         epsilons = (0.0,) if delta_for != "f1" or epsilon is not None or not removals else None
         chosen = (choose_thresholds(tune, scored, objective=delta_for) if epsilons is None
-                  else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for))
-        delta = chosen[0]
-        epsilon = chosen[1] if epsilon is None else epsilon
+                  else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for,
+                                         taus=(0.0,) if delta_for != "f1" else TAU_GRID))
+        delta = chosen.delta
+        epsilon = chosen.epsilon if epsilon is None else epsilon
+        tau = chosen.tau
     if epsilon is not None and epsilon < 0:
         raise IdentifyError(f"--epsilon must be >= 0 (a rise of P(Go)), got {epsilon}")
     delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
-    if epsilon:
+    if epsilon or tau:
         preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups),
-                               delta, epsilon)
+                               delta, epsilon or 0.0, tau)
     else:
         preds = _identify(method, models, clips, delta=delta, groups=groups)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
     third = f", naming one where a removal raises P(Go) by >= {epsilon}" if epsilon else ""
+    if tau:
+        third += f" and P(agent cause) >= {tau}"
     return (f"{n} clips of {data} [{split}]{networks}, {fired} fired (P(stop) >= {delta}"
             f"{third}) -> {out}")
 

@@ -25,6 +25,7 @@ from torch import Tensor, nn
 
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
+from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
@@ -200,6 +201,8 @@ def _identify_chunk(
     last = out.adjacency[:, -1]  # (b, T, V, V)
     strength = (last[:, :, 0, :] + last[:, :, :, 0]).sum(dim=1).cpu()  # (b, V) ego interaction
     p_stop = torch.softmax(out.stop_logits, dim=1)[:, 1].cpu().tolist()
+    agent_mass = agent_cause_probability(out.cause_logits)
+    p_agent = ([None] * len(clips) if agent_mass is None else agent_mass.cpu().tolist())
 
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
@@ -228,19 +231,33 @@ def _identify_chunk(
                 tried.append(RiskGroup(tuple(ids[n - 1] for n in nodes), s))
             else:
                 scores[ids[nodes[0] - 1]] = s
-        results.append(decide(clip, p_stop[c], scores, tuple(tried), delta))
+        results.append(decide(clip, p_stop[c], scores, tuple(tried), delta,
+                              p_agent_cause=p_agent[c]))
     return results
+
+
+def agent_cause_probability(cause_logits: Tensor | None) -> Tensor | None:
+    """P(the stop's cause is an agent) from cause logits (B, len(CAUSE_CLASSES)): (B,).
+
+    The softmax mass of ``AGENT_CAUSES`` (crossing vehicle or pedestrian, parked vehicle,
+    congestion) against "none", a sign and a red light. None for a head of another size
+    (a network whose causes are not ``CAUSE_CLASSES``) or none.
+    """
+    if cause_logits is None or cause_logits.shape[-1] != len(CAUSE_CLASSES):
+        return None
+    agent = [CAUSE_CLASSES.index(c) for c in AGENT_CAUSES]
+    return torch.softmax(cause_logits.float(), dim=1)[:, agent].sum(dim=1)
 
 
 def decide(
     clip: Clip, p_stop: float, scores: dict[int, float], groups: tuple[RiskGroup, ...],
-    delta: float, method: str = METHOD,
+    delta: float, method: str = METHOD, p_agent_cause: float | None = None,
 ) -> RiskPrediction:
     """The two-stage rule on one clip's P(Stop) and removal scores.
 
     Fires when ``p_stop >= delta``, then names ``argmax s_i`` (the first track on a tie) with
-    its box at the key frame (the nearest frame where it is present). ``method`` is written
-    in the prediction.
+    its box at the key frame (the nearest frame where it is present). ``method`` and
+    ``p_agent_cause`` (``agent_cause_probability``) are written in the prediction.
     """
     fired = p_stop >= delta
     risk_id = risk_box = None
@@ -249,7 +266,8 @@ def decide(
         risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
     return RiskPrediction(
         clip_id=clip.clip_id, method=method, fired=fired, p_stop=p_stop, scores=scores,
-        risk_id=risk_id, risk_box=risk_box, groups=groups, key_frame=clip.key_frame)
+        risk_id=risk_id, risk_box=risk_box, groups=groups, key_frame=clip.key_frame,
+        p_agent_cause=p_agent_cause)
 
 
 def identify_by_removal(

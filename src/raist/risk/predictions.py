@@ -10,8 +10,11 @@ records and ``raist evaluate`` reads them. One line per clip::
 A file may hold several methods. ``p_stop`` is P(Stop) of the clip (``null`` for methods without a
 driving model); ``fired`` says whether the method named a risk object (RAIST fires when
 P(Stop) >= delta); ``scores`` maps track id (as a string) to its risk score; ``risk_box`` is the
-chosen object's box at ``key_frame`` in pixels. ``clip_id``, ``method`` and ``fired`` are required;
-the other fields default to null / empty; unknown fields are kept in ``extra``.
+chosen object's box at ``key_frame`` in pixels. ``p_agent_cause`` (written only when known) is
+the probability that the network's cause head gives to the causes that are agents (crossing
+vehicle or pedestrian, parked vehicle, congestion), against a sign, a red light or none:
+``raist.risk.threshold`` can name nobody when it is low. ``clip_id``, ``method`` and ``fired``
+are required; the other fields default to null / empty; unknown fields are kept in ``extra``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from typing import Any
 from raist.io import atomic_write
 
 _FIELDS = ("clip_id", "method", "p_stop", "fired", "scores", "risk_id", "risk_box", "groups",
-           "key_frame")
+           "key_frame", "p_agent_cause")
 
 
 class PredictionFormatError(ValueError):
@@ -55,6 +58,7 @@ class RiskPrediction:
     risk_box: tuple[float, float, float, float] | None = None  # its box at key_frame [px]
     groups: tuple[RiskGroup, ...] = ()  # groups tried, with their scores
     key_frame: int = -1  # frame the prediction refers to (-1: unknown)
+    p_agent_cause: float | None = None  # P(an agent causes the stop), from a cause head
     extra: dict[str, Any] = field(default_factory=dict)  # unknown fields, kept on round-trip
 
     def to_dict(self) -> dict[str, Any]:
@@ -73,6 +77,8 @@ class RiskPrediction:
             ],
             "key_frame": int(self.key_frame),
         }
+        if self.p_agent_cause is not None:
+            out["p_agent_cause"] = float(self.p_agent_cause)
         out.update(self.extra)
         return out
 
@@ -142,6 +148,9 @@ class RiskPrediction:
         key_frame = obj.get("key_frame", -1)
         if not _is_int(key_frame):
             raise fail("key_frame", "an integer frame index", key_frame)
+        p_agent = obj.get("p_agent_cause")
+        if p_agent is not None and (not _is_finite(p_agent) or not 0.0 <= p_agent <= 1.0):
+            raise fail("p_agent_cause", "null or a number in [0, 1]", p_agent)
         return RiskPrediction(
             clip_id=clip_id,
             method=method,
@@ -152,6 +161,7 @@ class RiskPrediction:
             risk_box=risk_box,
             groups=tuple(groups),
             key_frame=int(key_frame),
+            p_agent_cause=None if p_agent is None else float(p_agent),
             extra={k: v for k, v in obj.items() if k not in _FIELDS},
         )
 

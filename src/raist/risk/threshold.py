@@ -3,10 +3,14 @@
 Two-stage identification fires when P(Stop) >= delta and names argmax_i s_i. A third stage
 names nobody when no removal helps: when the best removal raises P(Go) by less than epsilon,
 ``max_i s_i - P(Go | clip) < epsilon`` (a stop at a sign or a red light has no agent whose
-removal lets the ego go). Such a clip still predicts Stop, but names no object.
+removal lets the ego go). Such a clip still predicts Stop, but names no object. A fourth
+rule, the cause gate, names nobody when the network's cause head gives the agent causes less
+than tau, ``p_agent_cause < tau`` (``RiskPrediction.p_agent_cause``): RAIST learns the cause of
+a stop beside Stop/Go, and a stop at a sign or a red light is one that no agent causes.
+Predictions without ``p_agent_cause`` are never gated.
 
 ``identify_risk(..., delta=0.0)`` scores every clip as if it fired; ``with_threshold`` then
-re-decides which clips fire and name for any (delta, epsilon) without running the network
+re-decides which clips fire and name for any (delta, epsilon, tau) without running the network
 again, and ``choose_delta`` / ``choose_thresholds`` pick them on labelled clips for one of two
 objectives:
 
@@ -21,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,6 +39,9 @@ DELTA_GRID: tuple[float, ...] = tuple(round(float(d), 2) for d in np.arange(0.05
 #: Candidate values of epsilon (the least rise of P(Go) a named removal must bring).
 EPSILON_GRID: tuple[float, ...] = (0.0, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
 
+#: Candidate values of tau (the least P(agent cause) of a named clip); 0: no cause gate.
+TAU_GRID: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+
 
 def removal_gain(prediction: RiskPrediction) -> float | None:
     """``max_i s_i - P(Go | clip)``: how much the best single removal raises P(Go).
@@ -47,16 +54,18 @@ def removal_gain(prediction: RiskPrediction) -> float | None:
 
 
 def with_threshold(predictions: Sequence[RiskPrediction], delta: float,
-                   epsilon: float = 0.0) -> list[RiskPrediction]:
-    """Predictions re-decided at ``delta`` and ``epsilon``.
+                   epsilon: float = 0.0, tau: float = 0.0) -> list[RiskPrediction]:
+    """Predictions re-decided at ``delta``, ``epsilon`` and ``tau``.
 
     A clip fires when ``p_stop >= delta``; a fired clip names its risk object only when
-    ``removal_gain >= epsilon`` (epsilon = 0 names one on every fired clip).
+    ``removal_gain >= epsilon`` (epsilon = 0 names one on every fired clip) and, where the
+    prediction has ``p_agent_cause``, when ``p_agent_cause >= tau`` (tau = 0: no gate).
 
     Args:
         predictions: predictions made at delta = 0 (every clip with agents names a risk object).
         delta: the new Stop threshold.
         epsilon: the least rise of P(Go) the named removal must bring (0: no third stage).
+        tau: the least P(agent cause) of a named clip (0: no cause gate).
 
     Raises:
         ValueError: a prediction has no ``p_stop``, or did not fire although ``p_stop >= 0``
@@ -71,7 +80,8 @@ def with_threshold(predictions: Sequence[RiskPrediction], delta: float,
                              "re-run identify_risk with delta=0 before thresholding")
         fired = p.p_stop >= delta
         gain = removal_gain(p)
-        names = fired and (epsilon <= 0.0 or (gain is not None and gain >= epsilon))
+        names = (fired and (epsilon <= 0.0 or (gain is not None and gain >= epsilon))
+                 and (tau <= 0.0 or p.p_agent_cause is None or p.p_agent_cause >= tau))
         out.append(dataclasses.replace(
             p, fired=fired, risk_id=p.risk_id if names else None,
             risk_box=p.risk_box if names else None))
@@ -101,8 +111,17 @@ def choose_delta(
     Returns:
         ``(delta, the objective's value in percent)``.
     """
-    delta, _, value = choose_thresholds(clips, predictions, grid, (0.0,), objective)
-    return delta, value
+    chosen = choose_thresholds(clips, predictions, grid, (0.0,), objective, taus=(0.0,))
+    return chosen.delta, chosen.value
+
+
+class Thresholds(NamedTuple):
+    """What ``choose_thresholds`` chose, and the objective's value there (percent)."""
+
+    delta: float
+    epsilon: float
+    tau: float
+    value: float
 
 
 def choose_thresholds(
@@ -111,27 +130,29 @@ def choose_thresholds(
     grid: Sequence[float] = DELTA_GRID,
     epsilons: Sequence[float] = EPSILON_GRID,
     objective: str = "f1",
-) -> tuple[float, float, float]:
-    """The (delta, epsilon) pair that maximises ``objective`` on ``clips``.
+    taus: Sequence[float] = TAU_GRID,
+) -> Thresholds:
+    """The (delta, epsilon, tau) that maximises ``objective`` on ``clips``.
 
-    Ties go to the smallest delta and epsilon for ``"f1"``; for ``"macc"`` (which never gains
-    from naming fewer) to the largest delta and the smallest epsilon.
-
-    Returns:
-        ``(delta, epsilon, the objective's value in percent)``.
+    Ties go to the smallest delta, epsilon and tau for ``"f1"``; for ``"macc"`` (which never
+    gains from naming fewer) to the largest delta and the smallest epsilon and tau. ``taus``
+    are tried only when some prediction has ``p_agent_cause``.
     """
     from raist.metrics.evaluate import evaluate_predictions
 
     if objective not in DELTA_OBJECTIVES:
         raise ValueError(f"delta objective: expected one of {DELTA_OBJECTIVES}, got {objective!r}")
-    best = (float(grid[0]), float(epsilons[0]), -1.0)
-    for epsilon in epsilons:
-        for delta in grid:
-            res = evaluate_predictions(clips, with_threshold(predictions, delta, epsilon),
-                                       resamples=0)
-            method = next(iter(res["methods"].values()))
-            value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
-            if value > best[2] or (objective == "macc" and value == best[2]
-                                   and epsilon == best[1]):
-                best = (float(delta), float(epsilon), value)
+    if not any(p.p_agent_cause is not None for p in predictions):
+        taus = (0.0,)
+    best = Thresholds(float(grid[0]), float(epsilons[0]), float(taus[0]), -1.0)
+    for tau in taus:
+        for epsilon in epsilons:
+            for delta in grid:
+                res = evaluate_predictions(
+                    clips, with_threshold(predictions, delta, epsilon, tau), resamples=0)
+                method = next(iter(res["methods"].values()))
+                value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
+                if value > best.value or (objective == "macc" and value == best.value
+                                          and epsilon == best.epsilon and tau == best.tau):
+                    best = Thresholds(float(delta), float(epsilon), float(tau), value)
     return best
