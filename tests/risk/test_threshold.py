@@ -117,3 +117,35 @@ def test_p_agent_cause_round_trips_and_is_checked():
     assert "p_agent_cause" not in _pred("a", 0.8, 10).to_dict()  # written only when known
     with pytest.raises(PredictionFormatError, match="p_agent_cause"):
         RiskPrediction.from_dict({**p.to_dict(), "p_agent_cause": 1.5})
+
+
+def test_the_threshold_search_scores_as_the_evaluator_does():
+    """Every (delta, epsilon, tau): the search's F1 and mean mAcc equal evaluate_predictions'."""
+    from raist.metrics.evaluate import evaluate_predictions, gt_box
+    from raist.risk.threshold import _NamingTable, mean_macc
+
+    rng = np.random.default_rng(4)
+    clips, preds = [], []
+    for k in range(24):
+        clip = make_clip(f"c{k}", num_agents=3, seed=k)  # Stop, risk object 10 (congestion)
+        if k % 3 == 0:  # a stop at a sign: no agent to blame
+            clip.labels = Labels(np.ones(clip.num_frames, np.int64), cause="sign")
+        elif k % 3 == 1:
+            clip.labels = dataclasses.replace(clip.labels, cause="crossing_vehicle")
+        clips.append(clip)
+        named = int(rng.choice([10, 11, 12]))
+        box = tuple(float(v) for v in gt_box(clip, named)) if k % 3 else (0.0, 0.0, 1.0, 1.0)
+        preds.append(dataclasses.replace(
+            _pred(clip.clip_id, float(rng.random()), named), risk_box=box,
+            scores={named: float(rng.random()), 13: 0.0},
+            p_agent_cause=None if k == 5 else float(rng.random())))
+    table = _NamingTable(clips, preds)
+    for delta in (0.0, 0.3, 0.6):
+        for epsilon in (0.0, 0.2):
+            for tau in (0.0, 0.4, 0.8):
+                method = next(iter(evaluate_predictions(
+                    clips, with_threshold(preds, delta, epsilon, tau),
+                    resamples=0)["methods"].values()))
+                named = table.named(delta, epsilon, tau)
+                assert table.value(named, "f1") == pytest.approx(method["f1"] or 0.0)
+                assert table.value(named, "macc") == pytest.approx(mean_macc(method))

@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from raist.data.clip import Clip
+from raist.data.vocab import AGENT_CAUSES
 from raist.risk.predictions import RiskPrediction
 
 #: Candidate thresholds tried by ``choose_delta``.
@@ -138,21 +139,72 @@ def choose_thresholds(
     gains from naming fewer) to the largest delta and the smallest epsilon and tau. ``taus``
     are tried only when some prediction has ``p_agent_cause``.
     """
-    from raist.metrics.evaluate import evaluate_predictions
-
     if objective not in DELTA_OBJECTIVES:
         raise ValueError(f"delta objective: expected one of {DELTA_OBJECTIVES}, got {objective!r}")
     if not any(p.p_agent_cause is not None for p in predictions):
         taus = (0.0,)
+    table = _NamingTable(clips, predictions)
     best = Thresholds(float(grid[0]), float(epsilons[0]), float(taus[0]), -1.0)
     for tau in taus:
         for epsilon in epsilons:
             for delta in grid:
-                res = evaluate_predictions(
-                    clips, with_threshold(predictions, delta, epsilon, tau), resamples=0)
-                method = next(iter(res["methods"].values()))
-                value = float(method["f1"] or 0.0) if objective == "f1" else mean_macc(method)
+                value = table.value(table.named(delta, epsilon, tau), objective)
                 if value > best.value or (objective == "macc" and value == best.value
                                           and epsilon == best.epsilon and tau == best.tau):
                     best = Thresholds(float(delta), float(epsilon), float(tau), value)
     return best
+
+
+class _NamingTable:
+    """The objectives of ``evaluate_predictions`` for any set of clips that name their object.
+
+    At any thresholds a clip either names the risk object of its delta = 0 prediction or names
+    nobody (not fired, or held back by epsilon or tau), and F1 and mAcc depend on nothing else.
+    So one ``score_method`` pass at delta = 0 gives every clip's scores when it names; a
+    clip that names nobody scores accuracy 0 and no predicted pair. The objectives are then
+    sums over clips, the same numbers as ``evaluate_predictions(clips, with_threshold(...))``
+    at a small fraction of its cost.
+    """
+
+    def __init__(self, clips: Sequence[Clip], predictions: Sequence[RiskPrediction]) -> None:
+        from raist.metrics.evaluate import group_by_method, score_method
+
+        base = with_threshold(predictions, 0.0)  # checks them; every clip fires
+        by_clip = next(iter(group_by_method(base).values()), {})
+        _, scores = score_method(clips, by_clip)
+        self.stratum, self.accuracy = scores.stratum, scores.accuracy
+        self.tp, self.npred = scores.true_positives, scores.predicted
+        self.ngt = scores.ground_truth
+        preds = [by_clip.get(c.clip_id) for c in clips]
+        nan = float("nan")
+        self.p_stop = np.array([nan if p is None or p.p_stop is None else p.p_stop
+                                for p in preds])
+        gains = [None if p is None else removal_gain(p) for p in preds]
+        self.gain = np.array([nan if g is None else g for g in gains])
+        self.p_agent = np.array([nan if p is None or p.p_agent_cause is None
+                                 else p.p_agent_cause for p in preds])
+        self.names = np.array([p is not None and p.risk_id is not None for p in preds])
+        self.causes = [np.flatnonzero(self.stratum == k) for k in range(len(AGENT_CAUSES))]
+
+    def named(self, delta: float, epsilon: float, tau: float) -> np.ndarray:
+        """Which clips name their object at these thresholds (``with_threshold``'s rule)."""
+        out = self.names & (self.p_stop >= delta)
+        if epsilon > 0.0:
+            out &= self.gain >= epsilon  # NaN (no gain) compares False: nobody named
+        if tau > 0.0:
+            out &= np.isnan(self.p_agent) | (self.p_agent >= tau)
+        return out
+
+    def value(self, named: np.ndarray, objective: str) -> float:
+        """The objective (percent) when the clips ``named`` name their object."""
+        if objective == "f1":
+            tp, npred = int(self.tp[named].sum()), int(self.npred[named].sum())
+            ngt = int(self.ngt.sum())
+            if not npred or not ngt:
+                return 0.0
+            precision, recall = tp / npred, tp / ngt
+            return 0.0 if precision + recall == 0 else 100.0 * (
+                2 * precision * recall / (precision + recall))
+        accuracy = np.where(named, self.accuracy, 0.0)
+        values = [100.0 * float(np.mean(accuracy[rows])) for rows in self.causes if rows.size]
+        return float(np.mean(values)) if values else 0.0
