@@ -117,6 +117,9 @@ def test_p_agent_cause_round_trips_and_is_checked():
     assert "p_agent_cause" not in _pred("a", 0.8, 10).to_dict()  # written only when known
     with pytest.raises(PredictionFormatError, match="p_agent_cause"):
         RiskPrediction.from_dict({**p.to_dict(), "p_agent_cause": 1.5})
+    # a float32 sum one ulp above 1 is read as 1
+    assert RiskPrediction.from_dict({**p.to_dict(),
+                                     "p_agent_cause": 1.0000001192092896}).p_agent_cause == 1.0
 
 
 def test_the_threshold_search_scores_as_the_evaluator_does():

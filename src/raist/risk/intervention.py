@@ -246,7 +246,8 @@ def agent_cause_probability(cause_logits: Tensor | None) -> Tensor | None:
     if cause_logits is None or cause_logits.shape[-1] != len(CAUSE_CLASSES):
         return None
     agent = [CAUSE_CLASSES.index(c) for c in AGENT_CAUSES]
-    return torch.softmax(cause_logits.float(), dim=1)[:, agent].sum(dim=1)
+    mass = torch.softmax(cause_logits.double(), dim=1)[:, agent].sum(dim=1)
+    return mass.clamp(0.0, 1.0)  # a sum of rounded probabilities can pass 1 by an ulp
 
 
 def decide(

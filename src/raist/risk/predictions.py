@@ -29,6 +29,9 @@ from typing import Any
 
 from raist.io import atomic_write
 
+#: How far a probability written from float32 sums may leave [0, 1] and still be read.
+ROUNDING = 1e-6
+
 _FIELDS = ("clip_id", "method", "p_stop", "fired", "scores", "risk_id", "risk_box", "groups",
            "key_frame", "p_agent_cause")
 
@@ -149,8 +152,11 @@ class RiskPrediction:
         if not _is_int(key_frame):
             raise fail("key_frame", "an integer frame index", key_frame)
         p_agent = obj.get("p_agent_cause")
-        if p_agent is not None and (not _is_finite(p_agent) or not 0.0 <= p_agent <= 1.0):
+        if p_agent is not None and (not _is_finite(p_agent)
+                                    or not -ROUNDING <= p_agent <= 1.0 + ROUNDING):
             raise fail("p_agent_cause", "null or a number in [0, 1]", p_agent)
+        if p_agent is not None:  # a sum of float32 probabilities may pass 1 by an ulp
+            p_agent = min(max(float(p_agent), 0.0), 1.0)
         return RiskPrediction(
             clip_id=clip_id,
             method=method,
