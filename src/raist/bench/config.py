@@ -197,7 +197,7 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
             raise ValueError(f"variant {name!r}: the name of another row or of a folder of the "
                              "benchmark; give the variant its own name")
         taken.add(name)
-        rows.append(Row(name, "raist", name, recipe=tuple(flags)))
+        rows.append(Row(name, "raist", METHOD_TITLES.get(name, name), recipe=tuple(flags)))
         notes.append(f"`{name}`: RAIST trained with `{' '.join(flags)}` in place of its "
                      "recipe.")
     if cfg.train_clips is not None:

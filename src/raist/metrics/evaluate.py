@@ -75,6 +75,7 @@ METHOD_TITLES: dict[str, str] = {
     "supervised-tracks": "Supervised tracks (reference)",
     "li2020": "Li et al. (2020)",
     "attention-selector": "Object-level Attention Selector",
+    "raist-paper": "RAIST as the paper trains it",
 }
 
 
