@@ -19,7 +19,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from raist.data.store import ClipStore
     from raist.metrics.evaluate import evaluate_predictions
     from raist.risk.predictions import read_predictions
-    from raist.risk.threshold import choose_thresholds, with_threshold
+    from raist.risk.threshold import TAU_GRID, choose_thresholds, with_threshold
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", required=True, help="the benchmark's dataset")
@@ -34,8 +34,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for run in args.runs:
         on_val = read_predictions(f"{args.bench}/predictions/{run}.val.jsonl")
         on_test = read_predictions(f"{args.bench}/predictions/{run}.test.jsonl")
-        for rule, taus in (("no gate", {"taus": (0.0,)}), ("cause gate", {})):
-            c = choose_thresholds(val, on_val, **taus)  # type: ignore[arg-type]
+        for rule, taus in (("no gate", (0.0,)), ("cause gate", TAU_GRID)):
+            c = choose_thresholds(val, on_val, taus=taus)
             preds = with_threshold(on_test, c.delta, c.epsilon, c.tau)
             m = next(iter(evaluate_predictions(test, preds, resamples=0)["methods"].values()))
             macc = " / ".join(f"{v:.1f}" for v in m["mAcc"].values())

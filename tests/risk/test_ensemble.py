@@ -40,6 +40,21 @@ def test_average_of_two_members_by_hand():
         {(t1, t2): 0.5, (t2, t3): 0.5})
     (quiet,) = average_predictions([clip], [[one], [two]], delta=0.55)
     assert not quiet.fired and quiet.risk_id is None and quiet.risk_box is None
+    assert fired.p_agent_cause is None  # members without a cause head's probability
+
+
+def test_the_ensemble_cause_probability_is_the_members_mean():
+    import dataclasses
+
+    clip = make_clip("a", num_agents=2, seed=0)
+    t1, t2 = clip.tracks.track_ids.tolist()
+    one = dataclasses.replace(_pred("a", 0.8, {t1: 0.9, t2: 0.1}), p_agent_cause=0.9)
+    two = dataclasses.replace(_pred("a", 0.6, {t1: 0.7, t2: 0.2}), p_agent_cause=0.3)
+    (both,) = average_predictions([clip], [[one], [two]], delta=0.5)
+    assert both.p_agent_cause == pytest.approx(0.6)
+    (partly,) = average_predictions([clip], [[one], [_pred("a", 0.6, {t1: 0.7, t2: 0.2})]],
+                                    delta=0.5)
+    assert partly.p_agent_cause is None  # a member without it: no gate for the mean
 
 
 def test_the_mean_of_one_member_is_identify_risk():

@@ -5,16 +5,7 @@ from __future__ import annotations
 import argparse
 
 from raist.cli.errors import CommandError
-
-
-def _epoch_or_none(value: str) -> int | None:
-    if value.lower() == "none":
-        return None
-    try:
-        return int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected an epoch number or 'none', got {value!r}") from None
+from raist.cli.run import epoch_or_none
 
 
 def add_benchmark(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -83,7 +74,7 @@ examples:
                         "--train-clips: nested subsets, for a learning curve; default: all)")
     g.add_argument("--epochs", type=int, default=None,
                    help=f"training epochs (default: {d.epochs}; --quick: 1)")
-    g.add_argument("--average-from", type=_epoch_or_none, default=False,
+    g.add_argument("--average-from", type=epoch_or_none, default=False,
                    help="best.pt is the mean of the weights after every epoch from this one on; "
                         f"'none' for the best checkpoint (default: {d.average_from})")
     g.add_argument("--batch-size", type=int, default=None,

@@ -42,7 +42,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--monitor", default=None, choices=["val/loss", "val/stop_loss", "val/macc"],
                    help="validation metric that picks the best checkpoint (default: "
                         "val/stop_loss)")
-    p.add_argument("--average-from", type=_epoch_or_none, default=False,
+    p.add_argument("--average-from", type=epoch_or_none, default=False,
                    help="stochastic weight averaging: each network is the mean of the weights "
                         "after every epoch from this one on; 'none' for the best checkpoint "
                         "(default: 3)")
@@ -67,7 +67,8 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=_run_demo)
 
 
-def _epoch_or_none(value: str) -> int | None:
+def epoch_or_none(value: str) -> int | None:
+    """An ``--average-from`` value: an epoch number, or None for 'none'."""
     if value.lower() == "none":
         return None
     try:
@@ -235,7 +236,7 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="each batch holds clips of about one size (less padding), drawn from "
                         "pools of this many shuffled batches; 0: shuffled batches (default: "
                         f"{t.size_pool})")
-    g.add_argument("--average-from", type=_epoch_or_none, default=t.average_from,
+    g.add_argument("--average-from", type=epoch_or_none, default=t.average_from,
                    help="stochastic weight averaging: best.pt is the mean of the weights after "
                         "every epoch from this one on (default: off, the best checkpoint)")
     g.add_argument("--seed", type=int, default=t.seed, help="(default: 0)")
