@@ -49,6 +49,9 @@ class ModelConfig:
     # (node, frame) entries (ST-GCN's global pooling), "max" over nodes then mean over frames,
     # "ego" (the ego node's features, mean over frames), "last" (mean over the nodes valid
     # at the last frame, the key frame of a clip) or "mean+last" (the average of the two)
+    removal_head: bool = False  # on: a per-node head predicts, for a Stop clip, whether
+    # removing that agent lets the ego go (the simulator's re-simulated outcome), from the
+    # node's last-layer features and the clip's pooled one (``ModelOutput.removal_logits``)
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,9 @@ class TrainConfig:
     removal_ranking: float = 0.0  # weight of the removal-ranking loss: on Stop clips with a
     # labelled risk object, removing it must lower the Stop logit more than removing another
     ranking_candidates: int = 6  # removals ranked per clip: its risk objects, then random others
+    removal_head_weight: float = 1.0  # weight of the removal head's loss (a network with
+    # ModelConfig.removal_head): binary cross-entropy of every agent of every Stop clip
+    # against "its removal freed the ego" (the clip's risk objects or risk-group members)
     average_from: int | None = None  # stochastic weight averaging: the model written as best.pt
     # is the mean of the weights after every epoch from this one on, its batch-norm statistics
     # recomputed (None: the best checkpoint); ``monitor`` then only picks best-*.ckpt
@@ -100,6 +106,8 @@ class RiskConfig:
     group_sizes: tuple[int, ...] = (2, 3)  # sizes of the groups tried [agents]
     group_candidates: int = 4  # agents with the strongest ego interactions to form groups from
     batch_size: int = 64  # removals per batched forward [clips]
+    head_weight: float = 0.5  # with a network's removal head: s_i = (1 - w) P(Go | clip
+    # without i, by masking) + w (P(Go) + P(Stop) P(removing i frees the ego)); 0: masking only
 
 
 @dataclass(frozen=True)

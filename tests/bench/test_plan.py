@@ -57,7 +57,9 @@ def test_an_ablation_is_raists_recipe_with_its_switch_last():
     assert flags[:4] == ["--method", "raist", "--seed", "1"]
     assert flags[-1] == "--no-counterfactual-training"
     assert flags.index("--counterfactual-training") < flags.index("--no-counterfactual-training")
-    assert train_flags(cfg, raist) == flags[:-1]
+    assert flags[-2] == "--no-removal-head"  # the head learns from the counterfactuals too
+    assert flags.index("--removal-head") < flags.index("--no-removal-head")
+    assert train_flags(cfg, raist) == flags[:-2]
     li_flags = train_flags(cfg, li)
     assert "--counterfactual-training" not in li_flags  # Li et al.: Stop/Go on the clips
     for shared in (["--epochs", "3"], ["--hidden-dim", "16"], ["--devices", "2"]):
@@ -69,7 +71,7 @@ def test_an_ablation_is_raists_recipe_with_its_switch_last():
     assert what_it_trains(flags) == flags[:placement] + flags[placement + 6:]
     assert set(ABLATIONS) == {"no-temporal-conv", "no-context", "no-vulnerability-weights",
                               "no-fourier-mapping", "no-distance-gate", "no-ego-feature",
-                              "no-counterfactual-training"}
+                              "no-counterfactual-training", "no-removal-head"}
 
 
 def test_aggregates_are_the_seed_means_with_the_interval_of_the_mean():

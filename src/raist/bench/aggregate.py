@@ -94,6 +94,38 @@ def threshold_runs(
     return out, chosen
 
 
+def blend_runs(
+    runs: Sequence[Run],
+    clips: dict[str, list[Clip]],
+    predictions: dict[str, dict[str, list[RiskPrediction]]],
+) -> tuple[dict[str, dict[str, list[RiskPrediction]]], dict[str, float]]:
+    """Each run with a removal head re-blended at the w of its best validation mean mAcc.
+
+    ``raist.risk.threshold.choose_head_weight`` on "val" at delta = 0; then the run's val and
+    test predictions are re-blended at that w (``raist.risk.intervention.reblend``). Runs
+    without the head are left as they are.
+
+    Returns:
+        ``({split: {run name: predictions}}, {run name: w})`` (only the runs with a head in
+        the second).
+    """
+    from raist.risk.intervention import reblend
+    from raist.risk.threshold import choose_head_weight, has_head_parts
+
+    out = {split: dict(by_run) for split, by_run in predictions.items()}
+    chosen: dict[str, float] = {}
+    for run in runs:
+        scored = predictions["val"].get(run.name)
+        if not scored or not has_head_parts(scored):
+            continue
+        weight, _ = choose_head_weight(clips["val"], scored)
+        chosen[run.name] = weight
+        for split in ("val", "test"):
+            if run.name in out[split]:
+                out[split][run.name] = reblend(clips[split], out[split][run.name], weight)
+    return out, chosen
+
+
 def spread(values: Sequence[float | None]) -> dict[str, Any]:
     """``{"mean", "std", "values"}`` over the seeds (None where any run lacks the value)."""
     if not values or any(v is None for v in values):
@@ -226,10 +258,14 @@ def evaluate_benchmark(
     Returns:
         ``evaluate_predictions``' schema of the test split with one entry per run and rule,
         plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_rows``),
-        ``"thresholds"`` (per run) and ``"validation"``: the same on validation at delta = 0
+        ``"thresholds"`` (per run; ``"head_weight"``, the blend of a run with a removal head,
+        chosen on validation mAcc by ``blend_runs``) and ``"validation"``: the same on validation at delta = 0
         (the entries and their aggregate, without intervals).
     """
+    predictions, weights = blend_runs(runs, clips, predictions)
     at_f1, thresholds = threshold_runs(runs, clips["val"], predictions)
+    for name, weight in weights.items():
+        thresholds.setdefault(name, {})["head_weight"] = weight
     test = [p for preds in predictions["test"].values() for p in preds]
     test += [p for preds in at_f1.values() for p in preds]
     results = evaluate_predictions(clips["test"], test, resamples=resamples, seed=seed)

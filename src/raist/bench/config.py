@@ -12,9 +12,11 @@ Every network is trained by ``raist train`` with the same budget and the same fe
 RAIST's is the network of record of ``raist demo`` (nodes carry their position, motion and
 class and their track's kinematic cues, the key-frame readout, the simulator's verified
 removals as training clips, late entries: the best on the standard preset's validation split,
-docs/results.md). The ablation ``no-counterfactual-training`` keeps the recipe but trains on
-the clips alone, as Li et al. and the attention selector do; the row ``raist-paper``
-(``PAPER_VARIANT``) is RAIST as the paper builds and trains it, without any of the recipe.
+docs/results.md), and the removal head, which learns from the simulator's counterfactual
+outcomes. The ablation ``no-counterfactual-training`` keeps the recipe but trains on the clips
+alone, without the removal head, as Li et al. and the attention selector do; the row
+``raist-paper`` (``PAPER_VARIANT``) is RAIST as the paper builds and trains it, without any of
+the recipe.
 """
 
 from __future__ import annotations
@@ -43,8 +45,11 @@ ABLATIONS: dict[str, Ablation] = {
     "no-fourier-mapping": Ablation(("--no-fourier-mapping",), "RAIST w/o Fourier mapping"),
     "no-distance-gate": Ablation(("--no-distance-gate",), "RAIST w/o distance gate"),
     "no-ego-feature": Ablation(("--no-ego-feature",), "RAIST w/o the ego's global feature"),
-    "no-counterfactual-training": Ablation(("--no-counterfactual-training",),
+    "no-counterfactual-training": Ablation(("--no-removal-head",
+                                            "--no-counterfactual-training"),
                                            "RAIST w/o counterfactual training"),
+    "no-removal-head": Ablation(("--no-removal-head",),
+                                "RAIST w/o the removal head (masking alone)"),
 }
 
 #: ``raist train`` flags of RAIST beyond the shared ones: the network of ``raist demo``
@@ -53,7 +58,7 @@ RAIST_RECIPE: tuple[str, ...] = (
     "--distance-threshold", "40", "--position-scale", "0.05", "--position-features",
     "--motion-features", "--category-features", "--readout", "last",
     "--counterfactual-training", "--counterfactual-others", "2", "--late-entry", "0.3",
-    "--track-cues")
+    "--track-cues", "--removal-head")
 
 #: The paper-faithful row reported beside RAIST: its network trained as the paper trains it
 #: (Stop/Go, behaviour and cause labels; risk by intervention), none of RAIST's recipe.

@@ -71,8 +71,20 @@ def _thresholds(aggregate: dict[str, Any], thresholds: dict[str, Any]) -> dict[s
             base = [r.replace("@f1", "") for r in a["runs"]]
             out[key] = ", ".join(
                 f"{thresholds[r]['delta']:.2f} / {thresholds[r]['epsilon']:.2f} / "
-                f"{thresholds[r].get('tau', 0.0):.2f}" for r in base if r in thresholds)
+                f"{thresholds[r].get('tau', 0.0):.2f}" for r in base
+                if "delta" in thresholds.get(r, {}))
     return out
+
+
+def _head_weights(thresholds: dict[str, Any]) -> str:
+    """The sentence on the blends chosen for the runs with a removal head ('' without)."""
+    chosen = [f"{name} {t['head_weight']:.2f}" for name, t in thresholds.items()
+              if "head_weight" in t]
+    if not chosen:
+        return ""
+    return ("Runs with a removal head score s_i = (1 - w) P(Go | clip without i) + "
+            "w (P(Go) + P(Stop) f_i), w chosen for the best validation mean mAcc at delta = 0 "
+            "(`raist.risk.threshold.choose_head_weight`): " + ", ".join(chosen) + ".\n")
 
 
 def machine() -> str:
@@ -119,6 +131,8 @@ def results_markdown(results: dict[str, Any], info: dict[str, Any]) -> str:
         "the false-alarm column shows what firing everywhere costs.\n",
         _table(agg, every, n, n_no, extra),
     ]
+    if _head_weights(results.get("thresholds", {})):
+        parts.append(_head_weights(results["thresholds"]))
     if at_f1:
         thresholds = _thresholds(agg, results["thresholds"])
         parts += ["## At the thresholds chosen on validation F1\n",

@@ -193,6 +193,12 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--readout", default=m.readout, choices=["mean", "max", "ego", "last",
                                                             "mean+last"],
                    help=f"pooling of the last layer into the heads (default: {m.readout})")
+    g.add_argument("--removal-head", action=argparse.BooleanOptionalAction,
+                   default=m.removal_head,
+                   help="a per-node head that learns, on Stop clips, whether removing the agent "
+                        "lets the ego go (the simulator's counterfactual outcome); identification "
+                        "blends it with the removal by masking (raist identify --head-weight; "
+                        "default: off)")
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate",
                  "ego_feature"):
         what = ("the ego node's global video feature as its input" if name == "ego_feature"
@@ -232,6 +238,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         f"its single removals (default: {t.removal_ranking}, off)")
     g.add_argument("--ranking-candidates", type=int, default=t.ranking_candidates,
                    help=f"removals ranked per clip (default: {t.ranking_candidates})")
+    g.add_argument("--removal-head-weight", type=float, default=t.removal_head_weight,
+                   help="with --removal-head: weight of its loss (default: "
+                        f"{t.removal_head_weight})")
     g.add_argument("--size-pool", type=int, default=t.size_pool,
                    help="each batch holds clips of about one size (less padding), drawn from "
                         "pools of this many shuffled batches; 0: shuffled batches (default: "
@@ -269,7 +278,7 @@ def _raist_config(args: argparse.Namespace) -> Any:
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
-        ego_feature=args.ego_feature)
+        ego_feature=args.ego_feature, removal_head=args.removal_head)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -304,7 +313,7 @@ def _run_train(args: argparse.Namespace) -> int:
         weight_decay=args.weight_decay,
         late_entry=args.late_entry, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
-        size_pool=args.size_pool,
+        size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)

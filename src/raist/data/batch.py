@@ -41,7 +41,8 @@ class Batch:
         cause: (B,) int64 or None; index into ``vocab.CAUSE_CLASSES`` (0 = none).
         clip_ids: the B clip ids.
         risk: (B, V) bool or None; the node is one of the clip's risk objects
-            (``labels.risk_ids``); None without labels.
+            (``labels.risk_ids``), or a member of one of its risk groups when it has no
+            single risk object (the boxes the evaluator matches); None without labels.
     """
 
     appearance: Tensor
@@ -152,7 +153,8 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
             stop[b] = int(lab.is_stop)
             goal[b] = GOALS.index(lab.goal)
             cause[b] = CAUSE_CLASSES.index(lab.cause) if lab.cause else 0
-            risk[b, 1 : n + 1] = np.isin(clip.tracks.track_ids, list(lab.risk_ids))
+            blamed = lab.risk_ids or tuple(i for g in lab.risk_groups for i in g)
+            risk[b, 1 : n + 1] = np.isin(clip.tracks.track_ids, list(blamed))
     return Batch(
         appearance=torch.from_numpy(appearance),
         context=None if context is None else torch.from_numpy(context),

@@ -35,12 +35,16 @@ class ModelOutput:
         goal_logits: (B, num_goals).
         cause_logits: (B, num_causes).
         adjacency: (B, L, T, V, V) the G used by each of the L layers, when requested.
+        removal_logits: (B, V) with ``ModelConfig.removal_head``: per node, the logit of
+            "removing this agent lets the ego go" given that the clip is a Stop; only the
+            agent nodes present in the clip (nodes 1.., ``mask.any(1)``) mean anything.
     """
 
     stop_logits: Tensor
     goal_logits: Tensor
     cause_logits: Tensor
     adjacency: Tensor | None = None
+    removal_logits: Tensor | None = None
 
 
 def _shape_error(name: str, expected: str, got: Tensor, fix: str = "") -> ValueError:
@@ -135,6 +139,9 @@ class RAIST(nn.Module):
         self.stop_head = nn.Linear(dim, 2)
         self.goal_head = nn.Linear(dim, config.num_goals)
         self.cause_head = nn.Linear(dim, config.num_causes)
+        self.removal_head = nn.Sequential(
+            nn.Linear(2 * dim, dim), nn.ReLU(), nn.Linear(dim, 1),
+        ) if config.removal_head else None
 
     def forward(self, batch: Batch, *, return_adjacency: bool = False) -> ModelOutput:
         """Run the network on a collated ``Batch`` (see ``forward_tensors``)."""
@@ -193,7 +200,25 @@ class RAIST(nn.Module):
             goal_logits=self.goal_head(pooled),
             cause_logits=self.cause_head(pooled),
             adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
+            removal_logits=self.removal_logits(features, mask, pooled),
         )
+
+    def removal_logits(self, features: Tensor, mask: Tensor, pooled: Tensor) -> Tensor | None:
+        """The removal head on every node: its mean over its frames beside the pooled clip.
+
+        A node's entry depends on the others only through the graph layers, so masking a node
+        leaves the other entries what removing its track gives. None without the head.
+
+        Shape:
+            features (B, D, T, V), mask (B, T, V), pooled (B, D) -> (B, V).
+        """
+        if self.removal_head is None:
+            return None
+        weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
+        node = (features * weight).sum(dim=2) / weight.sum(dim=2).clamp(min=1.0)  # (B, D, V)
+        node = node.transpose(1, 2)  # (B, V, D)
+        both = torch.cat([node, pooled[:, None].expand_as(node)], dim=-1)  # (B, V, 2D)
+        return self.removal_head(self.dropout(both)).squeeze(-1)  # (B, V)
 
     def readout(self, features: Tensor, mask: Tensor) -> Tensor:
         """Pool the last layer's node features into one vector per clip (``config.readout``).
@@ -347,8 +372,9 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
 
     Counts the matrix products and convolutions (what ``torch.utils.flop_counter`` counts):
     input projection, per layer phi, omega, f_a, theta, the Fourier product and W_p, G X, W^a
-    and the temporal convolution, and the three heads. Element-wise work (exp, cos, batch
-    norm, masking) is left out; it is O(T V^2) against the O(T V D^2) of the products.
+    and the temporal convolution, the three heads and the removal head. Element-wise work (exp,
+    cos, batch norm, masking) is left out; it is O(T V^2) against the O(T V D^2) of the
+    products.
 
     Args:
         config: the network's configuration.
@@ -377,4 +403,6 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     per_layer += nodes * D * D * kernel  # temporal convolution
     macs += config.num_layers * per_layer
     macs += D * (2 + config.num_goals + config.num_causes)  # heads
+    if config.removal_head:
+        macs += V * (2 * D * D + D)  # the removal head's two layers on every node
     return 2 * macs

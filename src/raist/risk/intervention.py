@@ -10,10 +10,19 @@ a clip are rows of one batched forward, and those rows reuse the forward of the 
 wherever the masking does not reach (``raist.model.reuse``). Risk groups: the agents that
 interact most strongly with the ego node in the last layer's graph are the candidates, and
 every subset of the given sizes is removed in one manipulation (also batched).
+
+A network with a removal head (``ModelConfig.removal_head``) also predicts, from the full clip,
+``f_i`` = P(removing i lets the ego go | Stop), trained on the outcomes of the simulator's
+counterfactual branches, where the other agents react to the removal (a car queued behind the
+removed crossing car drives on). Masking cannot show that reaction: the rest of the masked clip
+is still as observed. Its estimate of the same interventional quantity is
+``h_i = P(Go) + P(Stop) f_i``, and the single-track score is the blend
+``s_i = (1 - w) P(Go | clip without i) + w h_i`` (``head_weight`` w; 0 is masking alone).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -147,6 +156,7 @@ def identify_risk(
     group_candidates: int = 4,
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
+    head_weight: float = 0.5,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -170,20 +180,26 @@ def identify_risk(
         batch_size: clips per stage-1 forward and rows per stage-2 forward.
         progress: called with the number of clips done after each chunk (e.g. a tqdm
             bar's ``update``).
+        head_weight: w of the blend with the removal head (module docstring); ignored for a
+            network without one.
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
         ``p_stop >= delta``, ``scores`` = s_i = P(Go | clip without track i) for every track
         of every clip, ``risk_id`` = argmax s_i and its ``risk_box`` at the key frame (the
-        nearest frame where it is present) when fired, and the ``groups`` tried.
+        nearest frame where it is present) when fired, and the ``groups`` tried. With a
+        removal head, ``scores`` are the blend and ``extra`` keeps both parts per track:
+        ``"masked"`` (P(Go | clip without i)) and ``"frees"`` (f_i).
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if not 0.0 <= head_weight <= 1.0:
+        raise ValueError(f"head_weight must be in [0, 1], got {head_weight}")
     results: list[RiskPrediction] = []
     for start in range(0, len(clips), batch_size):
         chunk = clips[start : start + batch_size]
         results.extend(_identify_chunk(model, chunk, delta, groups, group_sizes,
-                                       group_candidates, batch_size))
+                                       group_candidates, batch_size, head_weight))
         if progress is not None:
             progress(len(chunk))
     return results
@@ -192,6 +208,7 @@ def identify_risk(
 def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
+    head_weight: float = 0.5,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
     batch = collate(clips).to(_device(model))
@@ -203,6 +220,8 @@ def _identify_chunk(
     p_stop = torch.softmax(out.stop_logits, dim=1)[:, 1].cpu().tolist()
     agent_mass = agent_cause_probability(out.cause_logits)
     p_agent = ([None] * len(clips) if agent_mass is None else agent_mass.cpu().tolist())
+    frees = (None if out.removal_logits is None
+             else torch.sigmoid(out.removal_logits.double()).cpu())  # (b, V)
 
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
@@ -231,9 +250,51 @@ def _identify_chunk(
                 tried.append(RiskGroup(tuple(ids[n - 1] for n in nodes), s))
             else:
                 scores[ids[nodes[0] - 1]] = s
-        results.append(decide(clip, p_stop[c], scores, tuple(tried), delta,
-                              p_agent_cause=p_agent[c]))
+        extra: dict[str, Any] = {}
+        if frees is not None:
+            head = {tid: float(frees[c, n + 1]) for n, tid in enumerate(ids)}
+            extra = {"masked": dict(scores), "frees": head}
+            scores = blend_scores(scores, head, p_stop[c], head_weight)
+        prediction = decide(clip, p_stop[c], scores, tuple(tried), delta,
+                            p_agent_cause=p_agent[c])
+        prediction.extra.update(extra)
+        results.append(prediction)
     return results
+
+
+def reblend(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
+            head_weight: float) -> list[RiskPrediction]:
+    """``predictions`` with their scores blended again at ``head_weight``.
+
+    A prediction that kept the parts of its blend (``extra["masked"]`` and ``extra["frees"]``,
+    from a network with a removal head) gets the new scores and, where it named a risk object,
+    the new argmax with its box; any other prediction is returned as it is. ``clips`` are the
+    predictions' clips (for the boxes), matched by id.
+    """
+    by_id = {clip.clip_id: clip for clip in clips}
+    out = []
+    for p in predictions:
+        masked, frees = p.extra.get("masked"), p.extra.get("frees")
+        if masked is None or frees is None or p.p_stop is None:
+            out.append(p)
+            continue
+        masked = {int(k): float(v) for k, v in masked.items()}
+        frees = {int(k): float(v) for k, v in frees.items()}
+        scores = blend_scores(masked, frees, p.p_stop, head_weight)
+        risk_id, risk_box = p.risk_id, p.risk_box
+        if risk_id is not None and scores:
+            clip = by_id[p.clip_id]
+            risk_id = max(scores, key=lambda k: scores[k])
+            risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
+        out.append(dataclasses.replace(p, scores=scores, risk_id=risk_id, risk_box=risk_box))
+    return out
+
+
+def blend_scores(masked: dict[int, float], frees: dict[int, float], p_stop: float,
+                 head_weight: float) -> dict[int, float]:
+    """``(1 - w) P(Go | without i) + w (P(Go) + P(Stop) f_i)`` per track (module docstring)."""
+    return {tid: (1.0 - head_weight) * s + head_weight * ((1.0 - p_stop) + p_stop * frees[tid])
+            for tid, s in masked.items()}
 
 
 def agent_cause_probability(cause_logits: Tensor | None) -> Tensor | None:

@@ -43,6 +43,9 @@ EPSILON_GRID: tuple[float, ...] = (0.0, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0
 #: Candidate values of tau (the least P(agent cause) of a named clip); 0: no cause gate.
 TAU_GRID: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 
+#: Candidate blends of masking and the removal head (``raist.risk.intervention.reblend``).
+HEAD_WEIGHT_GRID: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+
 
 def removal_gain(prediction: RiskPrediction) -> float | None:
     """``max_i s_i - P(Go | clip)``: how much the best single removal raises P(Go).
@@ -114,6 +117,35 @@ def choose_delta(
     """
     chosen = choose_thresholds(clips, predictions, grid, (0.0,), objective, taus=(0.0,))
     return chosen.delta, chosen.value
+
+
+def has_head_parts(predictions: Sequence[RiskPrediction]) -> bool:
+    """Whether some prediction kept the parts of a removal-head blend (it can be re-blended)."""
+    return any("frees" in p.extra and "masked" in p.extra for p in predictions)
+
+
+def choose_head_weight(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
+                       grid: Sequence[float] = HEAD_WEIGHT_GRID) -> tuple[float, float]:
+    """The blend w in ``grid`` with the best mean mAcc on ``clips`` at delta = 0.
+
+    Ties go to the smallest w (the most weight on masking). Predictions without the parts of
+    a blend give ``(0.0, their mean mAcc)``.
+
+    Returns:
+        ``(w, mean mAcc in percent)``.
+    """
+    from raist.risk.intervention import reblend
+
+    if not has_head_parts(predictions):
+        grid = (0.0,)
+    best = (float(grid[0]), -1.0)
+    for weight in grid:
+        blended = with_threshold(reblend(clips, predictions, weight), 0.0)
+        table = _NamingTable(clips, blended)
+        value = table.value(table.named(0.0, 0.0, 0.0), "macc")
+        if value > best[1]:
+            best = (float(weight), value)
+    return best
 
 
 class Thresholds(NamedTuple):

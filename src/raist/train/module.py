@@ -133,6 +133,28 @@ def removal_ranking_loss(model: StopGoNetwork, batch: Batch,
     return loss.mean()
 
 
+def removal_head_loss(removal_logits: Tensor | None, batch: Batch) -> Tensor | None:
+    """Binary cross-entropy of the removal head on the agents of the Stop clips of ``batch``.
+
+    The target of an agent is whether removing it let the ego go in the simulator's
+    counterfactual branch: true for the clip's risk objects (or the members of its risk groups,
+    ``Batch.risk``), false for every other agent, and for every agent of a stop that no agent
+    causes (a sign, a red light). Go clips take no part: nothing holds the ego there. The mean
+    is over those (clip, agent) pairs.
+
+    Returns:
+        The loss, or None without the head, without labels or without a Stop clip with agents.
+    """
+    if removal_logits is None or batch.risk is None or batch.stop is None:
+        return None
+    rows = batch.node_valid.clone()  # (B, V)
+    rows[:, 0] = False  # the ego is never removed
+    rows &= (batch.stop == 1)[:, None]
+    if not bool(rows.any()):
+        return None
+    return F.binary_cross_entropy_with_logits(removal_logits[rows], batch.risk[rows].float())
+
+
 class CounterfactualDataset(Dataset[Clip]):
     """Training clips plus the simulator's verified interventions, redrawn every epoch.
 
@@ -467,7 +489,8 @@ class RaistModule(L.LightningModule):
         """Cross-entropy per task and their weighted sum (``"loss"``).
 
         With ``ranking`` and ``TrainConfig.removal_ranking`` > 0, the weighted
-        ``removal_ranking_loss`` is added too (``"ranking_loss"``).
+        ``removal_ranking_loss`` is added too (``"ranking_loss"``); with the network's removal
+        head, the weighted ``removal_head_loss`` (``"removal_loss"``).
         """
         if batch.stop is None or batch.goal is None or batch.cause is None:
             raise ValueError("training batches need labels; got clips without labels")
@@ -484,6 +507,10 @@ class RaistModule(L.LightningModule):
             cause = F.cross_entropy(out.cause_logits, batch.cause, weight=self._weight("cause"))
             total = total + cfg.cause_weight * cause
             losses["cause_loss"] = cause
+        removal = removal_head_loss(getattr(out, "removal_logits", None), batch)
+        if removal is not None:
+            total = total + cfg.removal_head_weight * removal
+            losses["removal_loss"] = removal
         acc = (out.stop_logits.argmax(-1) == batch.stop).float().mean()
         losses = {"loss": total, **losses, "stop_acc": acc}
         if ranking and cfg.removal_ranking > 0:

@@ -100,6 +100,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.late_entry <= 1.0:
         raise ValueError(f"TrainConfig.late_entry (--late-entry) is a probability in [0, 1], "
                          f"got {cfg.late_entry}")
+    if cfg.removal_head_weight < 0:
+        raise ValueError(f"TrainConfig.removal_head_weight (--removal-head-weight) is a loss "
+                         f"weight >= 0, got {cfg.removal_head_weight}")
     if cfg.removal_ranking < 0:
         raise ValueError(f"TrainConfig.removal_ranking (--removal-ranking) is a loss weight "
                          f">= 0, got {cfg.removal_ranking}")
