@@ -136,6 +136,8 @@ class DemoConfig:
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
     track_cues: bool = True  # agent nodes carry their track's kinematic cues (raist.features.cues)
+    removal_head: bool = False  # a per-node head learns the counterfactual outcome of each
+    # removal (ModelConfig.removal_head), blended with masking at a w chosen on validation
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
@@ -162,6 +164,8 @@ class DemoConfig:
             parts.append("class")
         if self.track_cues:
             parts.append("cues")
+        if self.removal_head:
+            parts.append("head")
         if self.motion_frame != "camera":
             parts.append(f"{self.motion_frame}frame")
         if self.readout != "mean":

@@ -29,8 +29,14 @@ from raist.metrics.compare import compare_methods, describe_comparison
 from raist.metrics.evaluate import evaluate_predictions, format_table
 from raist.risk.baselines import run_baseline
 from raist.risk.ensemble import identify_risk_ensemble
+from raist.risk.intervention import reblend
 from raist.risk.predictions import RiskPrediction, write_predictions
-from raist.risk.threshold import choose_thresholds, with_threshold
+from raist.risk.threshold import (
+    choose_head_weight,
+    choose_thresholds,
+    has_head_parts,
+    with_threshold,
+)
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
@@ -143,14 +149,19 @@ def run_demo(
         # firing (it can only fall as delta grows), so that row compares which object each
         # method names. The second row (RiskBench's view) uses the delta and epsilon with the
         # best validation F1.
+        # A network with a removal head blends it with masking at the w of the best
+        # validation mAcc (raist.risk.threshold.choose_head_weight); without one, w is 0.
         val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False,
                                             progress=bar.update)
+        weight, _ = choose_head_weight(splits["val"], val_scored)
+        val_scored = reblend(splits["val"], val_scored, weight)
         chosen = choose_thresholds(splits["val"], val_scored, objective="f1")
-        scored = identify_risk_ensemble(
+        scored = reblend(test, identify_risk_ensemble(
             models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
             group_candidates=risk.group_candidates, batch_size=risk.batch_size,
-            progress=bar.update)
-    log(f"   delta = 0 (Table I row); delta = {chosen.delta:.2f}, epsilon = "
+            progress=bar.update), weight)
+    head = f"; removal-head blend w = {weight:.2f}" if has_head_parts(scored) else ""
+    log(f"   delta = 0 (Table I row){head}; delta = {chosen.delta:.2f}, epsilon = "
         f"{chosen.epsilon:.2f}, tau = {chosen.tau:.2f} (best validation F1)")
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD)
@@ -280,7 +291,7 @@ def model_config(cfg: DemoConfig) -> ModelConfig:
                        motion_features=cfg.motion_features,
                        category_features=cfg.category_features,
                        motion_frame=cfg.motion_frame, readout=cfg.readout,
-                       dropout=cfg.dropout)
+                       dropout=cfg.dropout, removal_head=cfg.removal_head)
 
 
 def train_config(cfg: DemoConfig) -> TrainConfig:
@@ -338,7 +349,8 @@ def _results_markdown(
         f"{cfg.motion_frame} frame), class features "
         f"{'on' if cfg.category_features else 'off'}, track cues "
         f"{'on' if cfg.track_cues else 'off'}, readout {cfg.readout}, late entries "
-        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, {averaging}, "
+        f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, removal head "
+        f"{'on' if cfg.removal_head else 'off'}, {averaging}, "
         f"{_batches(cfg)}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )

@@ -4,7 +4,9 @@ Each member scores every clip as in ``identify_risk``; the ensemble's predictive
 the members' mean: ``P(Stop) = mean_k P_k(Stop)`` and ``s_i = mean_k P_k(Go | clip without
 track i)``. The two-stage rule then applies to these means, so an ensemble fires, ranks and
 names its risk object exactly as one network would, with less of the variance that a single
-training run carries over from its seed.
+training run carries over from its seed. Members with a removal head: the ensemble's masked
+scores and ``f_i`` are the members' means, blended as one network's
+(``raist.risk.intervention.blend_scores``), and kept in ``extra`` for ``reblend``.
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ from collections.abc import Callable, Sequence
 
 from raist.data.clip import Clip
 from raist.model import RAIST
-from raist.risk.intervention import decide, identify_risk
+from raist.risk.intervention import blend_scores, decide, identify_risk
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
 
 def average_predictions(
     clips: Sequence[Clip], members: Sequence[Sequence[RiskPrediction]], delta: float = 0.5,
+    head_weight: float = 0.5,
 ) -> list[RiskPrediction]:
     """The mean of several members' predictions of the same clips, decided at ``delta``.
 
@@ -27,6 +30,7 @@ def average_predictions(
         members: one prediction list per member, each made at delta = 0 (so every clip with
             agents has all its scores) in the order of ``clips``.
         delta: Stop threshold applied to the mean P(Stop).
+        head_weight: w of the blend when every member kept the parts of one (module docstring).
 
     Returns:
         One prediction per clip (``method`` = "raist"). A group's score is its mean over the
@@ -62,7 +66,14 @@ def average_predictions(
         agent = [p.p_agent_cause for p in row]
         p_agent = (None if any(a is None for a in agent)
                    else sum(float(a) for a in agent if a is not None) / len(agent))
-        out.append(decide(clip, p_stop, scores, groups, delta, p_agent_cause=p_agent))
+        parts: dict[str, dict[int, float]] = {}
+        if all("masked" in p.extra and "frees" in p.extra for p in row) and ids:
+            parts = {key: {tid: sum(float(p.extra[key][tid]) for p in row) / len(row)
+                           for tid in ids} for key in ("masked", "frees")}
+            scores = blend_scores(parts["masked"], parts["frees"], p_stop, head_weight)
+        prediction = decide(clip, p_stop, scores, groups, delta, p_agent_cause=p_agent)
+        prediction.extra.update(parts)
+        out.append(prediction)
     return out
 
 
@@ -76,6 +87,7 @@ def identify_risk_ensemble(
     group_candidates: int = 4,
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
+    head_weight: float = 0.5,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 
@@ -89,9 +101,10 @@ def identify_risk_ensemble(
     if len(models) == 1:
         return identify_risk(models[0], clips, delta=delta, groups=groups,
                              group_sizes=group_sizes, group_candidates=group_candidates,
-                             batch_size=batch_size, progress=progress)
+                             batch_size=batch_size, progress=progress,
+                             head_weight=head_weight)
     members = [identify_risk(m, clips, delta=0.0, groups=groups, group_sizes=group_sizes,
                              group_candidates=group_candidates, batch_size=batch_size,
                              progress=progress)
                for m in models]
-    return average_predictions(clips, members, delta=delta)
+    return average_predictions(clips, members, delta=delta, head_weight=head_weight)
