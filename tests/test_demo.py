@@ -97,6 +97,7 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, motion_frame="key").variant == "raist-posfeat-cf-keyframe"
     assert dataclasses.replace(paper, size_pool=4).variant == "raist-posfeat-cf-pool4"
     assert dataclasses.replace(paper, track_cues=True).variant == "raist-posfeat-cf-cues"
+    assert dataclasses.replace(paper, removal_head=True).variant == "raist-posfeat-cf-head"
     assert DemoConfig().variant == (
         "raist-posfeat-cf-motion-class-cues-last-o2-late0.3-pool8-swa3-e2")
 

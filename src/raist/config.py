@@ -77,6 +77,9 @@ class TrainConfig:
     # to the ego at the key frame (hard negatives: the nearest agents); 0: uniformly
     late_entry: float = 0.0  # augmentation: probability that a training track is hidden before a
     # random frame (an agent that enters the view late), redrawn every epoch
+    mirror: float = 0.0  # augmentation: probability that a training clip is mirrored into a
+    # left-hand-traffic world (raist.train.mirror: its labels hold, left and right swap),
+    # redrawn every epoch
     removal_ranking: float = 0.0  # weight of the removal-ranking loss: on Stop clips with a
     # labelled risk object, removing it must lower the Stop logit more than removing another
     ranking_candidates: int = 6  # removals ranked per clip: its risk objects, then random others

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -115,3 +117,25 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "--average-from: expected an epoch in [0, 3)" in capsys.readouterr().err
     assert main(["benchmark", "--out", out, "--seeds", "0"]) == 2
     assert "--seeds: expected a number >= 1" in capsys.readouterr().err
+
+
+def test_an_addition_is_raists_recipe_with_its_flags_after_it():
+    cfg = BenchmarkConfig(methods=("raist",), ablations=(),
+                          additions=(("raist-mirror", ("--mirror", "0.5")),))
+    rows, notes = plan_rows(cfg)
+    raist, addition = (plan_runs([row], 1)[0] for row in (rows[0], rows[-1]))
+    assert rows[-1].name == "raist-mirror" and rows[-1].method == "raist"
+    assert train_flags(cfg, addition) == [*train_flags(cfg, raist), "--mirror", "0.5"]
+    assert any("raist-mirror" in note for note in notes)
+    with pytest.raises(ValueError, match="addition 'raist'"):
+        plan_rows(dataclasses.replace(cfg, additions=(("raist", ("--mirror", "1")),)))
+
+
+def test_add_flag_parses_name_and_flags():
+    from raist.cli.bench import _addition
+    from raist.cli.errors import CommandError
+
+    assert _addition("raist-mirror=--mirror 0.5 --late-entry 0") == (
+        "raist-mirror", ("--mirror", "0.5", "--late-entry", "0"))
+    with pytest.raises(CommandError, match="NAME=FLAGS"):
+        _addition("raist-mirror")

@@ -192,6 +192,8 @@ def test_fit_rejects_empty_split(tmp_path):
 
 @pytest.mark.parametrize("change, match", [
     ({"late_entry": 1.5}, "late-entry"),
+    ({"mirror": -0.1}, "--mirror"),
+    ({"removal_head_weight": -1.0}, "removal-head-weight"),
     ({"removal_ranking": -1.0}, "removal-ranking"),
     ({"removal_ranking": 1.0, "ranking_candidates": 1}, "ranking-candidates"),
     ({"counterfactual_others": -1}, "counterfactual-others"),

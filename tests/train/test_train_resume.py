@@ -42,9 +42,10 @@ def test_resumed_fit_gives_the_uninterrupted_weights_bit_for_bit(tmp_path: Path)
     torch.set_num_threads(1)
     try:
         clips = _clips(12)
-        model = dataclasses.replace(TINY, dropout=0.3)
+        model = dataclasses.replace(TINY, dropout=0.3, removal_head=True)
         train = dataclasses.replace(FAST, epochs=3, counterfactual_training=True,
-                                    late_entry=0.5, removal_ranking=0.5, ranking_candidates=2)
+                                    late_entry=0.5, removal_ranking=0.5, ranking_candidates=2,
+                                    mirror=0.5)
         fit(clips[:8], clips[8:], tmp_path / "whole", model, train)
         fit(clips[:8], clips[8:], tmp_path / "parts", model, dataclasses.replace(train, epochs=1))
         fit(clips[:8], clips[8:], tmp_path / "parts", model, train)  # resumes at epoch 1

@@ -259,8 +259,8 @@ def evaluate_benchmark(
         ``evaluate_predictions``' schema of the test split with one entry per run and rule,
         plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_rows``),
         ``"thresholds"`` (per run; ``"head_weight"``, the blend of a run with a removal head,
-        chosen on validation mAcc by ``blend_runs``) and ``"validation"``: the same on validation at delta = 0
-        (the entries and their aggregate, without intervals).
+        chosen on validation mAcc by ``blend_runs``) and ``"validation"``: the same on
+        validation at delta = 0 (the entries and their aggregate, without intervals).
     """
     predictions, weights = blend_runs(runs, clips, predictions)
     at_f1, thresholds = threshold_runs(runs, clips["val"], predictions)

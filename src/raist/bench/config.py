@@ -90,6 +90,8 @@ class BenchmarkConfig:
     # more RAIST rows: (name, raist train flags in place of RAIST's recipe); by default the
     # paper-faithful row
     variants: tuple[tuple[str, tuple[str, ...]], ...] = (PAPER_VARIANT,)
+    # more RAIST rows: (name, raist train flags after RAIST's recipe), e.g. an augmentation
+    additions: tuple[tuple[str, tuple[str, ...]], ...] = ()
     compare: tuple[str, ...] = ("raist",)  # rows compared (paired bootstrap) with every other
     train_clips: int | None = None  # networks train on the first N clips of one fixed random
     # order of the training split (raist train --train-clips; a point of a learning curve); a
@@ -197,14 +199,20 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
             continue
         rows.append(Row(f"raist-{name}", "raist", ABLATIONS[name].title, ABLATIONS[name].flags))
     taken = {row.name for row in rows}
-    for name, flags in cfg.variants:
-        if name in taken or name in ("data", "predictions"):
-            raise ValueError(f"variant {name!r}: the name of another row or of a folder of the "
-                             "benchmark; give the variant its own name")
-        taken.add(name)
-        rows.append(Row(name, "raist", METHOD_TITLES.get(name, name), recipe=tuple(flags)))
-        notes.append(f"`{name}`: RAIST trained with `{' '.join(flags)}` in place of its "
-                     "recipe.")
+    for kind, extra in (("variant", cfg.variants), ("addition", cfg.additions)):
+        for name, flags in extra:
+            if name in taken or name in ("data", "predictions"):
+                raise ValueError(f"{kind} {name!r}: the name of another row or of a folder of "
+                                 f"the benchmark; give the {kind} its own name")
+            taken.add(name)
+            title = METHOD_TITLES.get(name, name)
+            if kind == "variant":
+                rows.append(Row(name, "raist", title, recipe=tuple(flags)))
+                notes.append(f"`{name}`: RAIST trained with `{' '.join(flags)}` in place of "
+                             "its recipe.")
+            else:
+                rows.append(Row(name, "raist", title, tuple(flags)))
+                notes.append(f"`{name}`: RAIST's recipe and `{' '.join(flags)}`.")
     if cfg.train_clips is not None:
         notes.append(f"Every network trains on {cfg.train_clips} clips of the training split "
                      "(`raist train --train-clips`); a method fitted here uses all of them.")

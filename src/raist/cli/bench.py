@@ -57,6 +57,9 @@ examples:
                         f"{', '.join(ABLATIONS)}; --quick: "
                         f"{' '.join(QUICK['ablations'])}; "  # type: ignore[arg-type]
                         "none: give the flag alone)")
+    g.add_argument("--add", action="append", default=[], metavar="NAME=FLAGS",
+                   help="another RAIST row: its name and the raist train flags added after "
+                        "RAIST's recipe, e.g. --add 'raist-mirror=--mirror 0.5' (repeatable)")
     g.add_argument("--seeds", type=int, default=None,
                    help=f"training seeds 1 .. N of every learned method (default: {d.seeds}; "
                         f"--quick: {QUICK['seeds']})")
@@ -173,6 +176,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         overrides["methods"] = tuple(args.methods)
     if args.ablations is not None:
         overrides["ablations"] = tuple(args.ablations)
+    if args.add:
+        overrides["additions"] = tuple(_addition(text) for text in args.add)
     if args.average_from is not False:
         overrides["average_from"] = args.average_from
     cfg = dataclasses.replace(cfg, **overrides)
@@ -188,3 +193,14 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     except (BenchmarkError, ValueError, OSError, KeyError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
     return 0
+
+
+def _addition(text: str) -> tuple[str, tuple[str, ...]]:
+    """``--add NAME=FLAGS`` -> (name, flags)."""
+    import shlex
+
+    name, sep, flags = text.partition("=")
+    if not sep or not name.strip() or not flags.strip():
+        raise CommandError(f"--add {text!r}: expected NAME=FLAGS, e.g. "
+                           "'raist-mirror=--mirror 0.5'")
+    return name.strip(), tuple(shlex.split(flags))

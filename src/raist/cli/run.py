@@ -236,6 +236,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--late-entry", type=float, default=t.late_entry,
                    help="augmentation: probability that a training track is hidden before a "
                         f"random frame, redrawn every epoch (default: {t.late_entry})")
+    g.add_argument("--mirror", type=float, default=t.mirror,
+                   help="augmentation: probability that a training clip is mirrored into a "
+                        "left-hand-traffic world (left and right goals swap; the track cues "
+                        f"are recomputed), redrawn every epoch (default: {t.mirror}, off)")
     g.add_argument("--removal-ranking", type=float, default=t.removal_ranking,
                    help="weight of the loss that ranks a Stop clip's risk object first among "
                         f"its single removals (default: {t.removal_ranking}, off)")
@@ -314,7 +318,7 @@ def _run_train(args: argparse.Namespace) -> int:
         counterfactual_training=args.counterfactual_training,
         counterfactual_others=args.counterfactual_others, others_near=args.others_near,
         weight_decay=args.weight_decay,
-        late_entry=args.late_entry, removal_ranking=args.removal_ranking,
+        late_entry=args.late_entry, mirror=args.mirror, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,
         monitor=args.monitor,

@@ -296,14 +296,16 @@ class LateEntryDataset(Dataset[Clip]):
 
 
 class TrainingEpochs(L.Callback):
-    """Tells an epoch-dependent training set (counterfactual, late entries) which epoch starts."""
+    """Tells an epoch-dependent training set (counterfactual, late entries, mirrored clips)
+    which epoch starts (any training set with a ``set_epoch``)."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Set the epoch of the data module's training set."""
         data = getattr(trainer, "datamodule", None)
         train_set = getattr(data, "train_set", None)
-        if isinstance(train_set, (CounterfactualDataset, LateEntryDataset)):
-            train_set.set_epoch(trainer.current_epoch)
+        set_epoch = getattr(train_set, "set_epoch", None)
+        if callable(set_epoch):
+            set_epoch(trainer.current_epoch)
 
 
 class ValidationRiskIdentification(L.Callback):

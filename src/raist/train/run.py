@@ -13,6 +13,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from torch.utils.data import Dataset
 
 from raist.config import TrainConfig
 from raist.data.clip import Clip
@@ -21,6 +22,7 @@ from raist.methods import method_of_config
 from raist.train.averaging import WeightAveraging, averaged_network
 from raist.train.checkpoint import atomic_checkpoint_io, save_model
 from raist.train.guards import FiniteWeights
+from raist.train.mirror import MirrorDataset
 from raist.train.module import (
     ClipDataModule,
     CounterfactualDataset,
@@ -97,6 +99,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.monitor not in MONITORS:
         raise ValueError(f"TrainConfig.monitor (--monitor) must be one of {MONITORS}, "
                          f"got {cfg.monitor!r}")
+    if not 0.0 <= cfg.mirror <= 1.0:
+        raise ValueError(f"TrainConfig.mirror (--mirror) is a probability in [0, 1], "
+                         f"got {cfg.mirror}")
     if not 0.0 <= cfg.late_entry <= 1.0:
         raise ValueError(f"TrainConfig.late_entry (--late-entry) is a probability in [0, 1], "
                          f"got {cfg.late_entry}")
@@ -188,7 +193,7 @@ def fit(
     record = dict(record or {})
     record.update(method=method_of_config(model_config), n_train=len(train_clips),
                   n_val=len(val_clips))
-    train_set: list[Clip] | CounterfactualDataset | LateEntryDataset = list(train_clips)
+    train_set: list[Clip] | Dataset[Clip] = list(train_clips)
     labelled: list[Clip] = list(train_clips)
     if train_config.counterfactual_training:
         train_set = CounterfactualDataset(train_clips, seed=train_config.seed,
@@ -198,6 +203,10 @@ def fit(
         labelled = train_set.epoch_clips()
     if train_config.late_entry > 0:
         train_set = LateEntryDataset(train_set, train_config.late_entry, seed=train_config.seed)
+    if train_config.mirror > 0:
+        cues = bool((record.get("features") or {}).get("track_cues", False))
+        train_set = MirrorDataset(train_set, train_config.mirror, seed=train_config.seed,
+                                  track_cues=cues)
     module = module_from_configs(model_config, train_config,
                                  class_weights(labelled, model_config), record)
     data = ClipDataModule(train_set, val_clips, train_config)
