@@ -296,8 +296,7 @@ class LateEntryDataset(Dataset[Clip]):
 
 
 class TrainingEpochs(L.Callback):
-    """Tells an epoch-dependent training set (counterfactual, late entries, mirrored clips)
-    which epoch starts (any training set with a ``set_epoch``)."""
+    """Tells an epoch-dependent training set (any with a ``set_epoch``) which epoch starts."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Set the epoch of the data module's training set."""
