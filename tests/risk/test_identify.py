@@ -103,3 +103,36 @@ def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]
     assert main(["identify", "--ckpt", str(tmp_path / "none.pt"), "--data",
                  str(tmp_path / "ds"), "--out", str(out)]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_identify_blends_a_removal_head_at_the_given_weight(  # type: ignore[no-untyped-def]
+    scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from raist.model import RAIST
+    from raist.perception.extract import extract_clips
+
+    video, front = scene
+    clips = extract_clips(video, ExtractConfig(video=VideoConfig(clip_len=6, stride=6)),
+                          front.detector, front.tracker, front.depth, progress=False)
+    write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
+    torch.manual_seed(2)
+    cfg = ModelConfig(input_dim=64, hidden_dim=16, num_layers=2, distance_threshold=30.0,
+                      removal_head=True)
+    ckpt = tmp_path / "head.pt"
+    save_model(ckpt, RAIST(cfg).state_dict(), cfg, {"features": FEATURES.as_dict()})
+    runs = {}
+    for weight in ("0", "1"):
+        out = tmp_path / f"w{weight}.jsonl"
+        assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
+                     "--out", str(out), "--delta", "0", "--head-weight", weight]) == 0
+        assert f"w = {float(weight)}" in capsys.readouterr().out
+        runs[weight] = read_predictions(out)
+    for masking, head in zip(runs["0"], runs["1"], strict=True):
+        frees = {int(k): v for k, v in head.extra["frees"].items()}
+        assert masking.scores == pytest.approx({int(k): v for k, v in
+                                                head.extra["masked"].items()})
+        assert head.scores == pytest.approx(
+            {k: (1 - head.p_stop) + head.p_stop * f for k, f in frees.items()})
+    assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
+                 "--out", str(tmp_path / "bad.jsonl"), "--head-weight", "2"]) == 2
+    assert "--head-weight" in capsys.readouterr().err

@@ -391,6 +391,10 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="third stage: name nobody where the best removal raises P(Go) by less "
                         "than this (default: 0; with --choose-delta-on and --delta-for f1, "
                         "chosen with delta on that split)")
+    p.add_argument("--head-weight", type=float, default=None, metavar="W",
+                   help="a network with a removal head: s_i = (1 - W) x masking + W x the head "
+                        f"(default: {r.head_weight}; with --choose-delta-on, the W of the best "
+                        "mean mAcc on that split)")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
@@ -425,6 +429,7 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        delta=args.delta, delta_for=args.delta_for,
                                        choose_delta_on=args.choose_delta_on,
                                        epsilon=args.epsilon,
+                                       head_weight=args.head_weight,
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights)

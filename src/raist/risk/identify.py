@@ -104,13 +104,16 @@ def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[str, list[Any], 
 
 
 def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delta: float,
-              groups: bool) -> list[RiskPrediction]:
+              groups: bool, head_weight: float | None = None) -> list[RiskPrediction]:
     """RAIST's (ensemble) identification, or the method's own (``raist.methods``)."""
     from raist.methods import identify
 
+    weight = RiskConfig().head_weight if head_weight is None else head_weight
     if method == "raist":
-        return identify_risk_ensemble(models, clips, delta=delta, groups=groups)
-    return identify(method, models[0], clips, RiskConfig(delta=delta, groups=groups))
+        return identify_risk_ensemble(models, clips, delta=delta, groups=groups,
+                                      head_weight=weight)
+    return identify(method, models[0], clips, RiskConfig(delta=delta, groups=groups,
+                                                         head_weight=weight))
 
 
 def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
@@ -133,6 +136,7 @@ def identify_dataset(
     delta_for: str = "f1",
     choose_delta_on: str | None = None,
     epsilon: float | None = None,
+    head_weight: float | None = None,
     groups: bool = True,
     cache_dir: PathLike | None = None,
     feature_weights: str | None = None,
@@ -142,6 +146,9 @@ def identify_dataset(
     ``epsilon`` is the third stage's least rise of P(Go) (``raist.risk.threshold``): a fired
     clip whose best removal raises P(Go) by less names nobody. None: 0, or, with
     ``choose_delta_on`` and ``delta_for`` = "f1", chosen on that split with delta.
+    ``head_weight`` is the blend of a network with a removal head
+    (``raist.risk.intervention``); None: ``RiskConfig.head_weight``, or, with
+    ``choose_delta_on``, the one of the best mean mAcc there (before the thresholds).
 
     ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
     ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
@@ -154,8 +161,17 @@ def identify_dataset(
     from raist.data.store import ClipStore
     from raist.features.dataset import default_cache_dir, load_with_features
     from raist.methods import get_method
-    from raist.risk.threshold import TAU_GRID, choose_thresholds, with_threshold
+    from raist.risk.intervention import reblend
+    from raist.risk.threshold import (
+        TAU_GRID,
+        choose_head_weight,
+        choose_thresholds,
+        has_head_parts,
+        with_threshold,
+    )
 
+    if head_weight is not None and not 0.0 <= head_weight <= 1.0:
+        raise IdentifyError(f"--head-weight must be in [0, 1], got {head_weight}")
     method, models, record = load_members(ckpt)
     removals = get_method(method).removal_scores
     if epsilon and not removals:
@@ -179,7 +195,11 @@ def identify_dataset(
         tune = load_with_features(store, tune_ids, extractor, desc=choose_delta_on)
         if not any(c.labels is not None for c in tune):
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
-        scored = _identify(method, models, tune, delta=0.0, groups=False)
+        scored = _identify(method, models, tune, delta=0.0, groups=False,
+                           head_weight=head_weight)
+        if head_weight is None and has_head_parts(scored):
+            head_weight, _ = choose_head_weight(tune, scored)
+            scored = reblend(tune, scored, head_weight)
         epsilons = (0.0,) if delta_for != "f1" or epsilon is not None or not removals else None
         chosen = (choose_thresholds(tune, scored, objective=delta_for) if epsilons is None
                   else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for,
@@ -192,16 +212,20 @@ def identify_dataset(
     delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
     if epsilon or tau:
-        preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups),
-                               delta, epsilon or 0.0, tau)
+        preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups,
+                                         head_weight=head_weight), delta, epsilon or 0.0, tau)
     else:
-        preds = _identify(method, models, clips, delta=delta, groups=groups)
+        preds = _identify(method, models, clips, delta=delta, groups=groups,
+                          head_weight=head_weight)
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
     third = f", naming one where a removal raises P(Go) by >= {epsilon}" if epsilon else ""
     if tau:
         third += f" and P(agent cause) >= {tau}"
+    if has_head_parts(preds):
+        third += (f"; removal head blended at w = "
+                  f"{RiskConfig().head_weight if head_weight is None else head_weight}")
     return (f"{n} clips of {data} [{split}]{networks}, {fired} fired (P(stop) >= {delta}"
             f"{third}) -> {out}")
 
