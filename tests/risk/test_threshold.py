@@ -83,8 +83,8 @@ def test_choose_thresholds_silences_a_stop_without_an_agent_cause():
     preds = [dataclasses.replace(_pred("stop", 0.9, 10), scores={10: 0.8, 11: 0.1}),
              dataclasses.replace(_pred("sign", 0.9, 11), scores={11: 0.12, 10: 0.11})]
     # both fire at every delta; only epsilon in (0.02, 0.7] keeps the sign stop unnamed
-    delta, epsilon, tau, f1 = choose_thresholds([stop, sign], preds, grid=(0.5,))
-    assert f1 == pytest.approx(100.0) and epsilon == pytest.approx(0.05)
+    delta, epsilon, tau, f1, alarms = choose_thresholds([stop, sign], preds, grid=(0.5,))
+    assert f1 == pytest.approx(100.0) and epsilon == pytest.approx(0.05) and alarms == 0.0
     assert tau == 0.0  # no prediction has a cause head's p_agent_cause: no gate tried
     assert choose_thresholds([stop, sign], preds, grid=(0.5,), epsilons=(0.0,)).value < 100.0
 
@@ -152,3 +152,24 @@ def test_the_threshold_search_scores_as_the_evaluator_does():
                 named = table.named(delta, epsilon, tau)
                 assert table.value(named, "f1") == pytest.approx(method["f1"] or 0.0)
                 assert table.value(named, "macc") == pytest.approx(mean_macc(method))
+                assert table.false_alarm(named) == pytest.approx(method["false_alarm"])
+
+
+def test_a_false_alarm_cap_takes_the_best_f1_within_it():
+    clips, preds = [], []
+    p_stops = (0.9, 0.8, 0.5, 0.4, 0.6, 0.7)  # 4 Stops with risk object 10, then 2 at a sign
+    for k, p_stop in enumerate(p_stops):
+        clip = make_clip(f"c{k}", num_agents=2, seed=k)
+        if k >= 4:
+            clip.labels = Labels(np.ones(clip.num_frames, np.int64), cause="sign")
+        clips.append(clip)
+        preds.append(dataclasses.replace(_pred(clip.clip_id, p_stop, 10), scores={10: 0.9}))
+    grid = (0.35, 0.65, 0.75)
+    free = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,))
+    assert (free.delta, free.value, free.false_alarm) == (0.35, pytest.approx(80.0), 100.0)
+    capped = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,), max_false_alarm=30.0)
+    assert (capped.delta, capped.value, capped.false_alarm) == (
+        0.75, pytest.approx(200 / 3), 0.0)
+    none_fits = choose_thresholds(clips, preds, grid=grid[:2], epsilons=(0.0,),
+                                  max_false_alarm=10.0)
+    assert none_fits.delta == 0.65 and none_fits.false_alarm == pytest.approx(50.0)  # fewest

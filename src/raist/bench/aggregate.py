@@ -44,7 +44,8 @@ from raist.risk.predictions import RiskPrediction
 #: The rules of a method's rows: name suffix ("" for every clip) and description.
 RULES: dict[str, str] = {
     "": "every clip fires (delta = 0)",
-    "@f1": "delta, epsilon and tau chosen for the best validation F1",
+    "@f1": ("delta, epsilon and tau chosen for the best validation F1 (with at most "
+            "``max_false_alarm`` % validation false alarms when the benchmark caps them)"),
 }
 
 #: Cells of Table I besides the causes' mAcc.
@@ -61,6 +62,7 @@ def threshold_runs(
     runs: Sequence[Run],
     val: Sequence[Clip],
     predictions: dict[str, dict[str, list[RiskPrediction]]],
+    max_false_alarm: float | None = None,
 ) -> tuple[dict[str, list[RiskPrediction]], dict[str, dict[str, float]]]:
     """Each run with a P(Stop) at its validation-F1 thresholds, on test.
 
@@ -68,10 +70,12 @@ def threshold_runs(
         runs: the runs.
         val: the labelled validation clips.
         predictions: ``{split: {run name: predictions at delta 0}}`` for "val" and "test".
+        max_false_alarm: the most validation false alarms (percent) a choice may have
+            (``choose_thresholds``); None: no cap.
 
     Returns:
         ``({entry name: test predictions}, {run name: {"delta", "epsilon", "tau",
-        "val_f1"}})``.
+        "val_f1", "val_false_alarm"}})``.
     """
     from raist.methods import get_method
     from raist.risk.threshold import EPSILON_GRID, choose_thresholds, with_threshold
@@ -84,9 +88,9 @@ def threshold_runs(
             continue
         removals = get_method(run.row.method).removal_scores
         best = choose_thresholds(val, scored, epsilons=EPSILON_GRID if removals else (0.0,),
-                                 objective="f1")
+                                 objective="f1", max_false_alarm=max_false_alarm)
         chosen[run.name] = {"delta": best.delta, "epsilon": best.epsilon, "tau": best.tau,
-                            "val_f1": best.value}
+                            "val_f1": best.value, "val_false_alarm": best.false_alarm}
         name = entry_name(run, "@f1")
         out[name] = [dataclasses.replace(p, method=name) for p in
                      with_threshold(predictions["test"][run.name], best.delta, best.epsilon,
@@ -243,6 +247,7 @@ def evaluate_benchmark(
     resamples: int,
     seed: int,
     leads: Sequence[str] = ("raist",),
+    max_false_alarm: float | None = None,
 ) -> dict[str, Any]:
     """Thresholds on validation, then test evaluated once: the whole results dictionary.
 
@@ -254,6 +259,8 @@ def evaluate_benchmark(
         resamples: bootstrap resamples of the test intervals and comparisons.
         seed: their seed.
         leads: the rows compared with every other row.
+        max_false_alarm: the cap of the validation false alarms of the thresholds
+            (``threshold_runs``); None: none.
 
     Returns:
         ``evaluate_predictions``' schema of the test split with one entry per run and rule,
@@ -263,7 +270,8 @@ def evaluate_benchmark(
         validation at delta = 0 (the entries and their aggregate, without intervals).
     """
     predictions, weights = blend_runs(runs, clips, predictions)
-    at_f1, thresholds = threshold_runs(runs, clips["val"], predictions)
+    at_f1, thresholds = threshold_runs(runs, clips["val"], predictions,
+                                       max_false_alarm=max_false_alarm)
     for name, weight in weights.items():
         thresholds.setdefault(name, {})["head_weight"] = weight
     test = [p for preds in predictions["test"].values() for p in preds]
@@ -276,6 +284,7 @@ def evaluate_benchmark(
     val["aggregate"] = aggregate_rows(rows, runs, clips["val"], val_preds, val, resamples=0,
                                       seed=seed)
     return {**results, "aggregate": aggregate, "thresholds": thresholds,
+            "max_false_alarm": max_false_alarm,
             "comparisons": compare_rows(aggregate, clips["test"], test,
                                         resamples=resamples, seed=seed, leads=leads),
             "validation": val}

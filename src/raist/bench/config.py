@@ -121,6 +121,9 @@ class BenchmarkConfig:
     strategy: str = "auto"  # Lightning strategy of every training
     identify_device: str = "cpu"  # torch device of identification
     groups: bool = True  # RAIST also removes candidate risk groups
+    # the operating point of the "delta for F1" rows: the best validation F1 among the
+    # thresholds with at most this many validation false alarms [%] (None: no cap)
+    max_false_alarm: float | None = 15.0
     resamples: int = 1000  # bootstrap resamples of the 95 % intervals
     bootstrap_seed: int = 0  # seed of those resamples
     verbose: bool = False  # let Lightning's banners through (in the runs' logs)

@@ -76,6 +76,14 @@ def _thresholds(aggregate: dict[str, Any], thresholds: dict[str, Any]) -> dict[s
     return out
 
 
+def _cap(max_false_alarm: float | None) -> str:
+    """The false-alarm cap of the thresholds, in words ('' without one)."""
+    if max_false_alarm is None:
+        return ""
+    return (f" among the thresholds with at most {max_false_alarm:g} % false alarms there "
+            "(where none gets there, the one with the fewest)")
+
+
 def _head_weights(thresholds: dict[str, Any]) -> str:
     """The sentence on the blends chosen for the runs with a removal head ('' without)."""
     chosen = [f"{name} {t['head_weight']:.2f}" for name, t in thresholds.items()
@@ -135,13 +143,15 @@ def results_markdown(results: dict[str, Any], info: dict[str, Any]) -> str:
         parts.append(_head_weights(results["thresholds"]))
     if at_f1:
         thresholds = _thresholds(agg, results["thresholds"])
-        parts += ["## At the thresholds chosen on validation F1\n",
+        parts += ["## At the thresholds chosen on validation F1"
+                  + (f" (at most {results['max_false_alarm']:g} % false alarms)"
+                     if results.get("max_false_alarm") is not None else "") + "\n",
                   "Each run's delta, epsilon (the least rise of P(Go) under removal that "
                   "names an object; 0 for methods without removal scores) and tau (the least "
                   "probability that its cause head gives the agent causes, below which it "
                   "names nobody: a stop at a sign or a red light; 0 for methods without a "
-                  "cause head) are chosen for the best F1 on the validation split, then "
-                  "applied to test.\n",
+                  "cause head) are chosen for the best F1 on the validation split"
+                  + _cap(results.get("max_false_alarm")) + ", then applied to test.\n",
                   _table(agg, at_f1, n, n_no,
                          {"thr": ("delta / epsilon / tau per seed", thresholds)})]
     comparisons = results.get("comparisons") or {}

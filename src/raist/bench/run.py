@@ -196,7 +196,7 @@ def run_benchmark(cfg: BenchmarkConfig, *,
                    for s in SPLITS}
     results = evaluate_benchmark(rows, runs, {s: splits[s] for s in SPLITS}, predictions,
                                  resamples=cfg.resamples, seed=cfg.bootstrap_seed,
-                                 leads=cfg.compare)
+                                 leads=cfg.compare, max_false_alarm=cfg.max_false_alarm)
     results["timing"] = _timing(runs, out, timings, results["aggregate"])
     results["timings"] = timings.data
     results["rules"] = RULES

@@ -133,6 +133,11 @@ examples:
                         f"--quick: {QUICK['resamples']})")
     g.add_argument("--bootstrap-seed", type=int, default=d.bootstrap_seed,
                    help=f"seed of the resamples (default: {d.bootstrap_seed})")
+    g.add_argument("--max-false-alarm", type=_percent_or_none, default=d.max_false_alarm,
+                   metavar="PCT",
+                   help="the 'delta for F1' rows take the best validation F1 among the "
+                        "thresholds with at most PCT % validation false alarms; 'none': no cap "
+                        f"(default: {d.max_false_alarm})")
     p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
                    help="let Lightning's banners through into the runs' train.log (default: off)")
     p.set_defaults(func=_run_benchmark)
@@ -166,6 +171,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
               "devices": args.devices, "strategy": args.strategy,
               "identify_device": identify_device(args.accelerator), "groups": args.groups,
               "bootstrap_seed": args.bootstrap_seed, "verbose": args.verbose,
+              "max_false_alarm": args.max_false_alarm,
               "command": shlex.join(getattr(args, "command_line", ["raist", "benchmark"]))}
     cfg = BenchmarkConfig(**{**(QUICK if args.quick else {}), **fields})
     overrides = {k: getattr(args, k) for k in ("clips", "seeds", "epochs", "batch_size",
@@ -204,3 +210,16 @@ def _addition(text: str) -> tuple[str, tuple[str, ...]]:
         raise CommandError(f"--add {text!r}: expected NAME=FLAGS, e.g. "
                            "'raist-mirror=--mirror 0.5'")
     return name.strip(), tuple(shlex.split(flags))
+
+
+def _percent_or_none(text: str) -> float | None:
+    """``--max-false-alarm``: a percentage in [0, 100], or 'none'."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a percentage or 'none', got {text!r}") from None
+    if not 0.0 <= value <= 100.0:
+        raise argparse.ArgumentTypeError(f"expected a percentage in [0, 100], got {value}")
+    return value

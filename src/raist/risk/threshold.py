@@ -31,6 +31,7 @@ import numpy as np
 
 from raist.data.clip import Clip
 from raist.data.vocab import AGENT_CAUSES
+from raist.metrics.bootstrap import NO_AGENT
 from raist.risk.predictions import RiskPrediction
 
 #: Candidate thresholds tried by ``choose_delta``.
@@ -149,12 +150,13 @@ def choose_head_weight(clips: Sequence[Clip], predictions: Sequence[RiskPredicti
 
 
 class Thresholds(NamedTuple):
-    """What ``choose_thresholds`` chose, and the objective's value there (percent)."""
+    """What ``choose_thresholds`` chose, the objective's value and the false alarms there (%)."""
 
     delta: float
     epsilon: float
     tau: float
     value: float
+    false_alarm: float = float("nan")
 
 
 def choose_thresholds(
@@ -164,27 +166,42 @@ def choose_thresholds(
     epsilons: Sequence[float] = EPSILON_GRID,
     objective: str = "f1",
     taus: Sequence[float] = TAU_GRID,
+    max_false_alarm: float | None = None,
 ) -> Thresholds:
     """The (delta, epsilon, tau) that maximises ``objective`` on ``clips``.
 
     Ties go to the smallest delta, epsilon and tau for ``"f1"``; for ``"macc"`` (which never
     gains from naming fewer) to the largest delta and the smallest epsilon and tau. ``taus``
     are tried only when some prediction has ``p_agent_cause``.
+
+    ``max_false_alarm`` (percent) keeps only the thresholds whose false alarms on ``clips``
+    (the share of the clips that blame no agent where one is named) are at most that: the
+    operating point "the best F1 with at most so many false alarms". Where no threshold of the
+    grids gets there, the one with the fewest false alarms is taken (ties: the best objective).
     """
     if objective not in DELTA_OBJECTIVES:
         raise ValueError(f"delta objective: expected one of {DELTA_OBJECTIVES}, got {objective!r}")
     if not any(p.p_agent_cause is not None for p in predictions):
         taus = (0.0,)
     table = _NamingTable(clips, predictions)
-    best = Thresholds(float(grid[0]), float(epsilons[0]), float(taus[0]), -1.0)
+    nan = float("nan")
+    best = Thresholds(float(grid[0]), float(epsilons[0]), float(taus[0]), -1.0, nan)
+    fewest = best  # the fewest false alarms, for a cap that no threshold reaches
     for tau in taus:
         for epsilon in epsilons:
             for delta in grid:
-                value = table.value(table.named(delta, epsilon, tau), objective)
+                named = table.named(delta, epsilon, tau)
+                value, alarms = table.value(named, objective), table.false_alarm(named)
+                here = Thresholds(float(delta), float(epsilon), float(tau), value, alarms)
+                if fewest.value < 0 or alarms < fewest.false_alarm or (
+                        alarms == fewest.false_alarm and value > fewest.value):
+                    fewest = here
+                if max_false_alarm is not None and not alarms <= max_false_alarm:
+                    continue
                 if value > best.value or (objective == "macc" and value == best.value
                                           and epsilon == best.epsilon and tau == best.tau):
-                    best = Thresholds(float(delta), float(epsilon), float(tau), value)
-    return best
+                    best = here
+    return best if best.value >= 0 else fewest
 
 
 class _NamingTable:
@@ -217,6 +234,7 @@ class _NamingTable:
                                  else p.p_agent_cause for p in preds])
         self.names = np.array([p is not None and p.risk_id is not None for p in preds])
         self.causes = [np.flatnonzero(self.stratum == k) for k in range(len(AGENT_CAUSES))]
+        self.no_agent = np.flatnonzero(self.stratum == NO_AGENT)
 
     def named(self, delta: float, epsilon: float, tau: float) -> np.ndarray:
         """Which clips name their object at these thresholds (``with_threshold``'s rule)."""
@@ -226,6 +244,14 @@ class _NamingTable:
         if tau > 0.0:
             out &= np.isnan(self.p_agent) | (self.p_agent >= tau)
         return out
+
+    def false_alarm(self, named: np.ndarray) -> float:
+        """False alarms (percent) when the clips ``named`` name their object.
+
+        NaN without a clip that blames no agent.
+        """
+        rows = self.no_agent
+        return 100.0 * float(np.mean(named[rows])) if rows.size else float("nan")
 
     def value(self, named: np.ndarray, objective: str) -> float:
         """The objective (percent) when the clips ``named`` name their object."""
