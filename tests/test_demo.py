@@ -34,7 +34,7 @@ def _raist(*args: str) -> str:
 
 def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    variant = "raist-posfeat-cf-motion-class-cues-last-o2-late0.3-pool8-swa0"  # the quick network
+    variant = "raist-posfeat-cf-motion-class-cues-head-last-o2-late0.3-pool8-swa0"  # the quick network
     run = f"run-{variant}"
     printed = _raist("demo", "--quick", "--out", str(out))
     lines = printed.replace("\r", "\n").splitlines()
@@ -87,7 +87,7 @@ def test_variant_names_the_training_switches():
 
     paper = DemoConfig(counterfactual_others=1, late_entry=0.0, motion_features=False,
                        category_features=False, track_cues=False, readout="mean",
-                       average_from=None, ensemble=1, size_pool=0)
+                       average_from=None, ensemble=1, size_pool=0, removal_head=False)
     assert paper.variant == "raist-posfeat-cf"
     cfg = dataclasses.replace(paper, counterfactual_others=2, late_entry=0.3,
                               removal_ranking=0.5)
@@ -99,7 +99,7 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, track_cues=True).variant == "raist-posfeat-cf-cues"
     assert dataclasses.replace(paper, removal_head=True).variant == "raist-posfeat-cf-head"
     assert DemoConfig().variant == (
-        "raist-posfeat-cf-motion-class-cues-last-o2-late0.3-pool8-swa3-e2")
+        "raist-posfeat-cf-motion-class-cues-head-last-o2-late0.3-pool8-swa3-e2")
 
 
 def test_ensemble_members_take_consecutive_training_seeds():

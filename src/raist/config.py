@@ -139,7 +139,7 @@ class DemoConfig:
     motion_features: bool = True  # nodes carry their scaled position and step per frame
     category_features: bool = True  # agent nodes carry their one-hot class
     track_cues: bool = True  # agent nodes carry their track's kinematic cues (raist.features.cues)
-    removal_head: bool = False  # a per-node head learns the counterfactual outcome of each
+    removal_head: bool = True  # a per-node head learns the counterfactual outcome of each
     # removal (ModelConfig.removal_head), blended with masking at a w chosen on validation
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
