@@ -34,7 +34,8 @@ def _raist(*args: str) -> str:
 
 def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    variant = "raist-posfeat-cf-motion-class-cues-head-last-o2-late0.3-pool8-swa0"  # the quick network
+    # the quick network
+    variant = "raist-posfeat-cf-motion-class-cues-head-last-o2-late0.3-pool8-swa0"
     run = f"run-{variant}"
     printed = _raist("demo", "--quick", "--out", str(out))
     lines = printed.replace("\r", "\n").splitlines()
