@@ -34,6 +34,17 @@ def _checkpoint(path: Path) -> Path:
     return path
 
 
+def _video_dataset(scene, folder: Path) -> list:  # type: ignore[no-untyped-def]
+    """The clips of the synthetic video, written as a dataset in ``folder``."""
+    from raist.perception.extract import extract_clips
+
+    video, front = scene
+    clips = extract_clips(video, ExtractConfig(video=VideoConfig(clip_len=6, stride=6)),
+                          front.detector, front.tracker, front.depth, progress=False)
+    write_dataset(clips, folder, {"source": "video"}, progress=False)
+    return clips
+
+
 @pytest.fixture
 def scene(tmp_path: Path):  # type: ignore[no-untyped-def]
     scene, path, idx, depth = sampled_scene(tmp_path)
@@ -61,12 +72,7 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
 def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]
     scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from raist.perception.extract import extract_clips
-
-    video, front = scene
-    clips = extract_clips(video, ExtractConfig(video=VideoConfig(clip_len=6, stride=6)),
-                          front.detector, front.tracker, front.depth, progress=False)
-    write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
+    clips = _video_dataset(scene, tmp_path / "ds")
     ckpt = _checkpoint(tmp_path / "m.pt")
     out = tmp_path / "pred.jsonl"
     assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
@@ -109,12 +115,8 @@ def test_cli_identify_blends_a_removal_head_at_the_given_weight(  # type: ignore
     scene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from raist.model import RAIST
-    from raist.perception.extract import extract_clips
 
-    video, front = scene
-    clips = extract_clips(video, ExtractConfig(video=VideoConfig(clip_len=6, stride=6)),
-                          front.detector, front.tracker, front.depth, progress=False)
-    write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
+    _video_dataset(scene, tmp_path / "ds")
     torch.manual_seed(2)
     cfg = ModelConfig(input_dim=64, hidden_dim=16, num_layers=2, distance_threshold=30.0,
                       removal_head=True)
