@@ -136,7 +136,7 @@ examples:
     g.add_argument("--max-false-alarm", type=_percent_or_none, default=d.max_false_alarm,
                    metavar="PCT",
                    help="the 'delta for F1' rows take the best validation F1 among the "
-                        "thresholds with at most PCT % validation false alarms; 'none': no cap "
+                        "thresholds with at most PCT %% validation false alarms; 'none': no cap "
                         f"(default: {d.max_false_alarm})")
     p.add_argument("--verbose", action=argparse.BooleanOptionalAction, default=False,
                    help="let Lightning's banners through into the runs' train.log (default: off)")
