@@ -109,8 +109,9 @@ class RiskConfig:
     group_sizes: tuple[int, ...] = (2, 3)  # sizes of the groups tried [agents]
     group_candidates: int = 4  # agents with the strongest ego interactions to form groups from
     batch_size: int = 64  # removals per batched forward [clips]
-    head_weight: float = 0.5  # with a network's removal head: s_i = (1 - w) P(Go | clip
-    # without i, by masking) + w (P(Go) + P(Stop) P(removing i frees the ego)); 0: masking only
+    head_weight: float = 1.0  # with a network's removal head: s_i = (1 - w) P(Go | clip
+    # without i, by masking) + w (P(Go) + P(Stop) P(removing i frees the ego)); 0: masking only;
+    # 1 was the best on the standard preset's validation split in all 6 runs (docs/results.md)
 
 
 @dataclass(frozen=True)

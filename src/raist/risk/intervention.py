@@ -156,7 +156,7 @@ def identify_risk(
     group_candidates: int = 4,
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
-    head_weight: float = 0.5,
+    head_weight: float = 1.0,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -208,7 +208,7 @@ def identify_risk(
 def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
-    head_weight: float = 0.5,
+    head_weight: float = 1.0,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
     batch = collate(clips).to(_device(model))
@@ -278,6 +278,9 @@ def reblend(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
         if masked is None or frees is None or p.p_stop is None:
             out.append(p)
             continue
+        if p.clip_id not in by_id:
+            raise ValueError(f"reblend: no clip {p.clip_id!r} among the clips given; pass the "
+                             "clips the predictions were made on")
         masked = {int(k): float(v) for k, v in masked.items()}
         frees = {int(k): float(v) for k, v in frees.items()}
         scores = blend_scores(masked, frees, p.p_stop, head_weight)
