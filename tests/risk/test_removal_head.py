@@ -153,3 +153,16 @@ def test_head_weight_is_chosen_for_the_best_validation_macc():
     assert weight == 0.0 and value == pytest.approx(100.0)
     plain = [dataclasses.replace(p, extra={}) for p in right_by_masking]
     assert choose_head_weight(clips, plain) == (0.0, 0.0)  # as they are: the 0.5 blend names 11
+
+
+def test_the_head_can_be_skipped_without_changing_the_other_outputs():
+    model = _model(3)
+    batch = collate([make_clip("a", num_agents=3, seed=1)])
+    with torch.no_grad():
+        full = model(batch)
+        bare = model.forward_tensors(batch.appearance, batch.position, batch.mask,
+                                     batch.vulnerable, batch.context, category=batch.category,
+                                     ego_pose=batch.ego_pose, removal=False)
+    assert full.removal_logits is not None and bare.removal_logits is None
+    torch.testing.assert_close(bare.stop_logits, full.stop_logits)
+    torch.testing.assert_close(bare.cause_logits, full.cause_logits)

@@ -173,3 +173,13 @@ def test_a_false_alarm_cap_takes_the_best_f1_within_it():
     none_fits = choose_thresholds(clips, preds, grid=grid[:2], epsilons=(0.0,),
                                   max_false_alarm=10.0)
     assert none_fits.delta == 0.65 and none_fits.false_alarm == pytest.approx(50.0)  # fewest
+
+
+def test_a_false_alarm_cap_passes_where_no_clip_can_raise_one():
+    clips = [make_clip(f"s{k}", num_agents=2, seed=k) for k in range(3)]  # all blame agent 10
+    preds = [dataclasses.replace(_pred(c.clip_id, p, 10), scores={10: 0.9})
+             for c, p in zip(clips, (0.9, 0.6, 0.3), strict=True)]
+    grid = (0.75, 0.5, 0.25)  # the best last: a cap that skipped every point would take 0.75
+    free = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,))
+    capped = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,), max_false_alarm=0.0)
+    assert capped.delta == free.delta == 0.25 and capped.value == pytest.approx(100.0)

@@ -167,6 +167,7 @@ class RAIST(nn.Module):
         category: Tensor | None = None,
         ego_pose: Tensor | None = None,
         return_adjacency: bool = False,
+        removal: bool = True,
     ) -> ModelOutput:
         """Run the network on plain tensors.
 
@@ -182,6 +183,8 @@ class RAIST(nn.Module):
             ego_pose: the ego's pose per frame in the key frame's camera frame (x, z, yaw;
                 ``Batch.ego_pose``); needed when ``config.motion_frame`` is "key".
             return_adjacency: also return the G of every layer.
+            removal: run the removal head (when the network has one); False skips it where
+                only the Stop/Go logits are read (the masked rows of identification).
 
         Raises:
             ValueError: naming the input whose shape, dtype or values are wrong.
@@ -200,7 +203,7 @@ class RAIST(nn.Module):
             goal_logits=self.goal_head(pooled),
             cause_logits=self.cause_head(pooled),
             adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
-            removal_logits=self.removal_logits(features, mask, pooled),
+            removal_logits=self.removal_logits(features, mask, pooled) if removal else None,
         )
 
     def removal_logits(self, features: Tensor, mask: Tensor, pooled: Tensor) -> Tensor | None:

@@ -81,6 +81,7 @@ def _go_probability(
         context,
         category=batch.category.index_select(0, rows),  # (R, V)
         ego_pose=batch.ego_pose.index_select(0, rows),  # (R, T, 3)
+        **({"removal": False} if isinstance(model, RAIST) else {}),
     )
     return torch.softmax(out.stop_logits, dim=1)[:, 0]  # (R,)
 

@@ -196,8 +196,8 @@ def choose_thresholds(
                 if fewest.value < 0 or alarms < fewest.false_alarm or (
                         alarms == fewest.false_alarm and value > fewest.value):
                     fewest = here
-                if max_false_alarm is not None and not alarms <= max_false_alarm:
-                    continue
+                if max_false_alarm is not None and alarms > max_false_alarm:
+                    continue  # NaN (no clip that blames no agent) passes: nothing to alarm on
                 if value > best.value or (objective == "macc" and value == best.value
                                           and epsilon == best.epsilon and tau == best.tau):
                     best = here
