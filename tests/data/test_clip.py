@@ -130,6 +130,19 @@ def test_load_errors(tmp_path):
         load_clip(bad)
 
 
+def test_a_stored_clip_failing_validation_names_the_file(tmp_path, clip):
+    path = tmp_path / "c.npz"
+    save_clip(clip, path)
+    with np.load(path) as raw:
+        arrays = {k: raw[k] for k in raw.files}
+    header = json.loads(bytes(arrays["meta"]))
+    header["clip_id"] = ""
+    arrays["meta"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    np.savez(path, **arrays)
+    with pytest.raises(ClipValidationError, match=r"c\.npz: clip_id must be a non-empty string"):
+        load_clip(path)
+
+
 def test_save_is_atomic_on_failure(tmp_path, clip):
     path = tmp_path / "c.npz"
     save_clip(clip, path)

@@ -306,7 +306,7 @@ def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = 
         ClipValidationError: when the file is truncated, damaged, not a clip file, of another
             format version, or holds invalid fields (each named).
     """
-    from raist.data.clip import Clip, Features, Tracks
+    from raist.data.clip import Clip, ClipValidationError, Features, Tracks
 
     p = Path(path)
     if not p.is_file():
@@ -330,8 +330,11 @@ def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = 
     tracks = Tracks(track_ids=arrays["track_ids"], category=arrays["category"],
                     boxes=arrays["boxes"], present=arrays["present"],
                     position=arrays["position"], visibility=arrays.get("visibility"))
-    return Clip(clip_id=header["clip_id"], intrinsics=arrays["intrinsics"], tracks=tracks,
-                ego_speed=arrays["ego_speed"], labels=labels, features=features,
-                frames=arrays.get("frames"), depth=_image(arrays, "depth"),
-                instance=_image(arrays, "instance"),
-                meta=header.get("meta") or {})
+    try:
+        return Clip(clip_id=header["clip_id"], intrinsics=arrays["intrinsics"], tracks=tracks,
+                    ego_speed=arrays["ego_speed"], labels=labels, features=features,
+                    frames=arrays.get("frames"), depth=_image(arrays, "depth"),
+                    instance=_image(arrays, "instance"),
+                    meta=header.get("meta") or {})
+    except ClipValidationError as err:  # name the file: the field alone does not say which
+        raise ClipValidationError(f"{p}: {err}") from err
