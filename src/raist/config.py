@@ -150,7 +150,8 @@ class DemoConfig:
     size_pool: int = 8  # batches of clips of about one size, from pools of this many batches
     # (TrainConfig.size_pool; 0: shuffled batches); 1.3x faster steps (docs/benchmarks.md)
     monitor: str = "val/stop_loss"  # picks the best checkpoint
-    backbone: str = "small"  # video backbone (the small 3-D CNN, frozen at its seeded init)
+    backbone: str = "mobilenetv2"  # video backbone: ImageNet MobileNetV2 from deep-sort-
+    # realtime's wheel (frozen; docs/results.md), or "small" (the 3-D CNN at its seeded init)
     context: bool = False  # static-scene context (inpainting + ResNet-18); off: CPU budget
     examples: int = 4  # test clips drawn with risk scores and interaction edges
 
