@@ -140,3 +140,18 @@ def test_the_demo_compares_the_first_raist_row_with_each_baseline():
     table_end = report.index("| *n samples* |")
     assert report.index(sentences[0]) > table_end
     assert report.index(sentences[0]) < report.index("Made by `raist demo`")
+
+
+def test_demo_backbones_read_their_offline_weights() -> None:
+    from raist.config import DemoConfig
+    from raist.demo import feature_config
+    from raist.features.cache import FeatureExtractor, build_extractor
+    from raist.features.mobilenet import MobileNetV2Backbone
+
+    pretrained = build_extractor(feature_config(DemoConfig(backbone="mobilenetv2")), None,
+                                 progress=False)
+    shipped = FeatureExtractor(MobileNetV2Backbone(weights="imagenet").freeze())
+    random = FeatureExtractor(MobileNetV2Backbone(weights=None).freeze())
+    assert pretrained.backbone_key == shipped.backbone_key != random.backbone_key
+    small = feature_config(DemoConfig())  # the default: the small CNN at its seeded init
+    assert (small.backbone, small.weights) == ("small", None)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from raist.config import RiskConfig
 from raist.data.clip import Clip
 from raist.model import RAIST
 from raist.risk.intervention import blend_scores, decide, identify_risk
@@ -21,7 +22,7 @@ from raist.risk.predictions import RiskGroup, RiskPrediction
 
 def average_predictions(
     clips: Sequence[Clip], members: Sequence[Sequence[RiskPrediction]], delta: float = 0.5,
-    head_weight: float = 1.0,
+    head_weight: float = RiskConfig.head_weight,
 ) -> list[RiskPrediction]:
     """The mean of several members' predictions of the same clips, decided at ``delta``.
 
@@ -87,7 +88,7 @@ def identify_risk_ensemble(
     group_candidates: int = 4,
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
-    head_weight: float = 1.0,
+    head_weight: float = RiskConfig.head_weight,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 

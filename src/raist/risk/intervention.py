@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from raist.config import RiskConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
@@ -157,7 +158,7 @@ def identify_risk(
     group_candidates: int = 4,
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
-    head_weight: float = 1.0,
+    head_weight: float = RiskConfig.head_weight,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -209,7 +210,7 @@ def identify_risk(
 def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
-    head_weight: float = 1.0,
+    head_weight: float = RiskConfig.head_weight,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
     batch = collate(clips).to(_device(model))
