@@ -37,7 +37,7 @@ class SimConfig:
     clips: int = 200  # number of clips in the whole dataset (all shards together)
     seed: int = 0  # master seed: clip i is a pure function of (seed, i)
     mix: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MIX))  # template weights
-    families: tuple[str, ...] = ()  # network families to draw from; () = all families
+    families: tuple[str, ...] = ()  # network families to draw from; () = DEFAULT_FAMILIES
     test_families: tuple[str, ...] = ()  # families held out as the test split
     networks_per_family: int = 16  # distinct seeded networks per family [-]
     test_networks_per_family: int = 0  # networks of each non-test family held out for test [-]

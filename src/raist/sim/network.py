@@ -49,7 +49,18 @@ FAMILIES: dict[str, Family] = {
                        (2.0, 1.5, 0.5, 1.5), 0.0),
     "suburb": Family((3, 4), (3, 4), (70.0, 100.0), (1,), (1,), (8.33,), (8.33,),
                      (0.5, 2.0, 2.0, 1.0), 6.0),
+    # Layout randomisation for training: sizes, blocks, lanes and speeds spanning the other
+    # families' ranges, every junction kind equally likely, and junctions displaced by up to
+    # 8 m, so that roads meet at angles other than 90 degrees. Only drawn when asked for
+    # (``raist simulate --family varied``).
+    "varied": Family((3, 5), (3, 4), (70.0, 130.0), (1, 2, 3), (1,), (8.33, 11.11, 13.89),
+                     (8.33, 11.11), (1.0, 1.0, 1.0, 1.0), 8.0),
 }
+
+#: The families a dataset draws from when its settings name none (``SimConfig.families``
+#: empty): the four of the benchmark's presets. ``varied`` is left out so that the presets'
+#: datasets stay what they were.
+DEFAULT_FAMILIES: tuple[str, ...] = ("arterial", "grid_large", "grid_small", "suburb")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import hashlib
 import numpy as np
 
 from raist.sim.config import SCENARIOS, SimConfig
-from raist.sim.network import FAMILIES, NetworkSpec
+from raist.sim.network import DEFAULT_FAMILIES, NetworkSpec
 
 
 def stable_hash(*parts: object) -> int:
@@ -20,8 +20,9 @@ def stable_hash(*parts: object) -> int:
 
 
 def plan_families(cfg: SimConfig) -> list[str]:
-    """Families clips are drawn from (sorted): ``cfg.families`` (default all) and the test ones."""
-    return sorted(set(cfg.families or FAMILIES) | set(cfg.test_families))
+    """Families clips are drawn from (sorted): ``cfg.families`` (default ``DEFAULT_FAMILIES``)
+    and the test ones."""
+    return sorted(set(cfg.families or DEFAULT_FAMILIES) | set(cfg.test_families))
 
 
 def network_spec(cfg: SimConfig, fam: str, k: int) -> NetworkSpec:
