@@ -37,6 +37,15 @@ def test_without_held_out_families_test_still_gets_unseen_networks() -> None:
         assert per[(fam, "test")] == per[(fam, "val")] == 2
 
 
+def test_the_varied_family_is_drawn_only_when_named() -> None:
+    assert plan_families(_cfg()) == ["arterial", "grid_large", "grid_small", "suburb"]
+    assert plan_families(_cfg(test_families=())) == plan_families(_cfg())
+    varied = _cfg(families=("varied",), test_families=(), test_networks_per_family=0)
+    varied.validate()
+    assert plan_families(varied) == ["varied"]
+    assert {clip_plan(varied, i)[0] for i in range(50)} == {"varied"}
+
+
 def test_network_seeds_depend_on_the_master_seed() -> None:
     a = {network_spec(_cfg(seed=1), f, k).name for f in plan_families(_cfg()) for k in range(16)}
     b = {network_spec(_cfg(seed=2), f, k).name for f in plan_families(_cfg()) for k in range(16)}

@@ -1,0 +1,116 @@
+"""More training clips from another run, the same held-out clips: one dataset out of two.
+
+``raist simulate`` draws every clip of a run from the same families and master seed. To train
+on clips of other families (e.g. ``--family varied``, the layout randomisation) while keeping
+the validation and test clips of a benchmark of record, this script builds a third dataset
+folder whose clips are the base's and the extra run's, hard-linked (copied where links are not
+possible): its validation and test splits are the base's, clip for clip, and its training split
+is the base's followed by every clip of the extra run. Its feature caches hold the base's cached
+features (hard-linked too), so only the extra clips are extracted again. Tables made on it
+compare with the base's clip for clip.
+
+    raist simulate --out data/varied --clips 2500 --seed 5 --family varied \
+        --test-networks-per-family 0 --mix crossing_vehicle=3,crossing_pedestrian=2,...
+    python benchmarks/add_training_clips.py --base data/standard --extra data/varied \
+        --out data/standard-varied
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from raist.data.store import all_manifests, read_manifest
+from raist.io import atomic_write, write_json
+
+
+def _link(src: Path, dst: Path) -> None:
+    """``dst`` as a hard link to ``src`` (a copy across file systems); kept if it exists."""
+    if dst.exists():
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def _rows(folder: Path) -> list[dict[str, Any]]:
+    manifests = all_manifests(folder)
+    if not manifests:
+        raise ValueError(f"{folder} has no manifest.jsonl; is it a dataset folder written by "
+                         "`raist simulate --out`?")
+    return [row for m in manifests for row in read_manifest(m)]
+
+
+def merged_splits(base: dict[str, list[str]], extra_ids: list[str]) -> dict[str, list[str]]:
+    """The base's splits with ``extra_ids`` appended to its training split.
+
+    Raises:
+        ValueError: an extra clip id that the base already holds (the two runs share a master
+            seed: give the extra run another ``--seed``).
+    """
+    held = {cid for ids in base.values() for cid in ids}
+    clash = sorted(set(extra_ids) & held)
+    if clash:
+        raise ValueError(f"{len(clash)} clip ids of the extra run (e.g. {clash[0]}) are in the "
+                         "base already: simulate the extra clips with another --seed")
+    return {"train": [*base["train"], *extra_ids], "val": list(base["val"]),
+            "test": list(base["test"])}
+
+
+def merge(base: Path, extra: Path, out: Path) -> dict[str, list[str]]:
+    """Write the merged dataset ``out`` (see the module docstring); return its splits."""
+    splits_file = base / "splits.json"
+    if not splits_file.is_file():
+        raise ValueError(f"{splits_file} is missing: the base must be a finished dataset")
+    splits = merged_splits(json.loads(splits_file.read_text()),
+                           [row["clip_id"] for row in _rows(extra)])
+    if out.resolve() in (base.resolve(), extra.resolve()):
+        raise ValueError(f"--out {out} must be a new folder, not one of the inputs")
+    rows = []
+    for folder in (base, extra):
+        for row in _rows(folder):
+            _link(folder / row["path"], out / row["path"])
+            rows.append(row)
+        for sub in ("networks", "features"):
+            if (folder / sub).is_dir():
+                for src in (folder / sub).rglob("*"):
+                    if src.is_file():
+                        _link(src, out / src.relative_to(folder))
+    record = json.loads((base / "dataset.json").read_text())
+    record["extra_training_clips"] = {
+        "from": str(extra), "clips": len(rows) - len(_rows(base)),
+        "config": json.loads((extra / "dataset.json").read_text())["config"]}
+    write_json(out / "dataset.json", record)
+    with atomic_write(out / "manifest.jsonl", "w") as f:
+        for row in rows:
+            f.write(json.dumps(row, sort_keys=True) + "\n")
+    write_json(out / "splits.json", splits)
+    return splits
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--base", type=Path, required=True, help="the benchmark of record")
+    parser.add_argument("--extra", type=Path, required=True,
+                        help="a finished run whose every clip becomes a training clip")
+    parser.add_argument("--out", type=Path, required=True, help="the merged dataset (new)")
+    args = parser.parse_args(argv)
+    try:
+        splits = merge(args.base, args.extra, args.out)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"add_training_clips: {err}", file=sys.stderr)
+        return 2
+    print(f"{args.out}: train {len(splits['train'])}, val {len(splits['val'])}, "
+          f"test {len(splits['test'])} clips (val and test as in {args.base})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
