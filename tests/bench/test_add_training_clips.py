@@ -1,4 +1,4 @@
-"""``benchmarks/add_training_clips.py``: the extra run's clips join training, held-out clips stay."""
+"""``benchmarks/add_training_clips.py``: extra clips join training, held-out clips stay."""
 
 from __future__ import annotations
 

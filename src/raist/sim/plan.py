@@ -20,8 +20,10 @@ def stable_hash(*parts: object) -> int:
 
 
 def plan_families(cfg: SimConfig) -> list[str]:
-    """Families clips are drawn from (sorted): ``cfg.families`` (default ``DEFAULT_FAMILIES``)
-    and the test ones."""
+    """Families clips are drawn from (sorted): ``cfg.families`` and the test ones.
+
+    Settings that name no families draw from ``DEFAULT_FAMILIES``.
+    """
     return sorted(set(cfg.families or DEFAULT_FAMILIES) | set(cfg.test_families))
 
 
