@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from raist.data.clip import Labels, save_clip
-from raist.data.store import DATASET_FORMAT_VERSION
-from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.data.clip import Labels
+from raist.risk.predictions import RiskPrediction
+from tests.bench.folders import write_test_split
 from tests.conftest import make_clip
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
@@ -24,28 +23,17 @@ CLIPS = [("go", None, 0.2, 0.9), ("sign", "sign", 0.9, 0.9), ("red1", "red_light
 
 
 def _bench(tmp_path: Path) -> tuple[Path, Path]:
-    data, bench = tmp_path / "data", tmp_path / "bench"
-    rows, preds = [], []
+    clips, preds = [], []
     for k, (cid, cause, p_stop, p_agent) in enumerate(CLIPS):
         clip = make_clip(cid, seed=k)
         stim = np.full(clip.num_frames, 0 if cause is None else 1, np.int64)
-        clip = dataclasses.replace(clip, labels=Labels(
+        clips.append(dataclasses.replace(clip, labels=Labels(
             stimulus=stim, goal="cruising", cause=cause,
-            risk_ids=(10,) if cause == "crossing_vehicle" else ()))
-        save_clip(clip, data / "clips" / f"{cid}.npz")
-        rows.append({"clip_id": cid, "index": k, "path": f"clips/{cid}.npz", "cause": cause})
+            risk_ids=(10,) if cause == "crossing_vehicle" else ())))
         preds.append(RiskPrediction(cid, "raist/s1", True, p_stop=p_stop, scores={10: 0.9},
                                     risk_id=10, p_agent_cause=p_agent))
-    (data / "dataset.json").write_text(json.dumps(
-        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
-    (data / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (data / "splits.json").write_text(json.dumps(
-        {"train": [], "val": [], "test": [r["clip_id"] for r in rows]}))
-    (bench / "predictions").mkdir(parents=True)
-    write_predictions(bench / "predictions" / "raist-s1.test.jsonl", preds)
-    (bench / "results.json").write_text(json.dumps({"thresholds": {"raist/s1": {
-        "delta": 0.5, "epsilon": 0.0, "tau": 0.5, "head_weight": None}}}))
-    return bench, data
+    return write_test_split(tmp_path, clips, preds, {"raist/s1": {
+        "delta": 0.5, "epsilon": 0.0, "tau": 0.5, "head_weight": None}})
 
 
 def test_false_alarms_are_counted_per_cause_at_the_runs_thresholds(

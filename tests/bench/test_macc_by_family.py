@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from raist.data.clip import Labels, save_clip
-from raist.data.store import DATASET_FORMAT_VERSION
+from raist.data.clip import Labels
 from raist.metrics.evaluate import gt_boxes
-from raist.risk.predictions import RiskPrediction, write_predictions
+from raist.risk.predictions import RiskPrediction
+from tests.bench.folders import write_test_split
 from tests.conftest import make_clip
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
@@ -26,30 +25,20 @@ CLIPS = [("a0", "grid", "crossing_vehicle", "risk"), ("a1", "grid", "crossing_ve
 
 
 def _bench(tmp_path: Path) -> tuple[Path, Path]:
-    data, bench = tmp_path / "data", tmp_path / "bench"
-    rows, preds = [], []
+    clips, preds = [], []
     for k, (cid, fam, cause, named) in enumerate(CLIPS):
         clip = make_clip(cid, seed=k)
         stim = np.full(clip.num_frames, 0 if cause is None else 1, np.int64)
         clip = dataclasses.replace(clip, meta={**clip.meta, "family": fam}, labels=Labels(
             stimulus=stim, goal="cruising", cause=cause,
             risk_ids=(10,) if cause is not None else ()))
-        save_clip(clip, data / "clips" / f"{cid}.npz")
-        rows.append({"clip_id": cid, "index": k, "path": f"clips/{cid}.npz", "cause": cause})
+        clips.append(clip)
         tid = 10 if named == "risk" else 11
         box = tuple(map(float, gt_boxes(clip)[0])) if named == "risk" else (0.0, 0.0, 1.0, 1.0)
         preds.append(RiskPrediction(cid, "raist/s1", named is not None, p_stop=0.9,
                                     scores={tid: 0.9}, risk_id=tid if named else None,
                                     risk_box=box if named else None))
-    (data / "dataset.json").write_text(json.dumps(
-        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
-    (data / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (data / "splits.json").write_text(json.dumps(
-        {"train": [], "val": [], "test": [r["clip_id"] for r in rows]}))
-    (bench / "predictions").mkdir(parents=True)
-    write_predictions(bench / "predictions" / "raist-s1.test.jsonl", preds)
-    (bench / "results.json").write_text(json.dumps({"thresholds": {}}))
-    return bench, data
+    return write_test_split(tmp_path, clips, preds, {})
 
 
 def test_cells_pool_the_clips_of_one_family_and_cause(

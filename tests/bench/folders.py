@@ -1,0 +1,34 @@
+"""Hand-built benchmark folders for the tests of the scripts under ``benchmarks/``."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from raist.data.clip import Clip, save_clip
+from raist.data.store import DATASET_FORMAT_VERSION
+from raist.risk.predictions import RiskPrediction, write_predictions
+
+
+def write_test_split(tmp_path: Path, clips: Sequence[Clip], preds: Sequence[RiskPrediction],
+                     thresholds: dict[str, Any]) -> tuple[Path, Path]:
+    """A dataset whose test split is ``clips`` and a benchmark folder with run raist/s1's
+    test predictions ``preds`` and ``thresholds`` (results.json); returns (bench, data)."""
+    data, bench = tmp_path / "data", tmp_path / "bench"
+    rows = []
+    for k, clip in enumerate(clips):
+        save_clip(clip, data / "clips" / f"{clip.clip_id}.npz")
+        cause = clip.labels.cause if clip.labels is not None else None
+        rows.append({"clip_id": clip.clip_id, "index": k, "path": f"clips/{clip.clip_id}.npz",
+                     "cause": cause})
+    (data / "dataset.json").write_text(json.dumps(
+        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
+    (data / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (data / "splits.json").write_text(json.dumps(
+        {"train": [], "val": [], "test": [r["clip_id"] for r in rows]}))
+    (bench / "predictions").mkdir(parents=True)
+    write_predictions(bench / "predictions" / "raist-s1.test.jsonl", preds)
+    (bench / "results.json").write_text(json.dumps({"thresholds": thresholds}))
+    return bench, data
