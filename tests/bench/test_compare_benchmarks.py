@@ -1,0 +1,55 @@
+"""``benchmarks/compare_benchmarks.py``: a row of one benchmark against a row of another."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from raist.data.clip import Labels
+from raist.metrics.evaluate import gt_boxes
+from raist.risk.predictions import RiskPrediction
+from tests.bench.folders import write_test_split
+from tests.conftest import make_clip
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from compare_benchmarks import main  # noqa: E402
+
+
+def _benches(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """Two benchmarks on 12 crossing-vehicle clips: A names the risk object, B a wrong box."""
+    clips = []
+    for k in range(12):
+        clip = make_clip(f"c{k}", seed=k)
+        clips.append(dataclasses.replace(clip, labels=Labels(
+            stimulus=np.ones(clip.num_frames, np.int64), goal="cruising",
+            cause="crossing_vehicle", risk_ids=(10,))))
+    benches = []
+    for name, right in (("a", True), ("b", False)):
+        preds = [RiskPrediction(c.clip_id, "raist/s1", True, p_stop=0.9, scores={10: 0.9},
+                                risk_id=10 if right else 11,
+                                risk_box=tuple(map(float, gt_boxes(c)[0])) if right
+                                else (0.0, 0.0, 1.0, 1.0)) for c in clips]
+        bench, data = write_test_split(tmp_path / name, clips, preds, {})
+        benches.append(bench)
+    return benches[0], benches[1], data
+
+
+def test_the_better_row_beats_the_other_on_the_same_clips(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    a, b, data = _benches(tmp_path)
+    assert main(["--data", str(data), "--a", str(a), "raist", "--b", str(b), "raist",
+                 "--seeds", "1"]) == 0
+    out = capsys.readouterr().out
+    assert f"raist ({a}) beats raist ({b}) on Crossing Vehicle (+100.0 [+100.0, +100.0])" in out
+
+
+def test_a_row_without_predictions_is_named(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    a, b, data = _benches(tmp_path)
+    assert main(["--data", str(data), "--a", str(a), "raist", "--b", str(b), "raist",
+                 "--seeds", "2"]) == 2
+    assert "raist-s2.test.jsonl" in capsys.readouterr().err
