@@ -11,6 +11,8 @@ from raist.cli.errors import CommandError
 
 def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Declare ``raist simulate``."""
+    from raist.sim.network import DEFAULT_FAMILIES, FAMILIES
+
     p = sub.add_parser("simulate", help="make a simulated SUMO dataset with causal risk labels")
     p.add_argument("--out", required=True, help="dataset folder (created; a rerun resumes it)")
     p.add_argument("--preset", choices=("demo", "standard", "large"), default=None,
@@ -30,7 +32,9 @@ def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="template weights, e.g. crossing_vehicle=2,crossing_pedestrian=2,"
                         "parked_vehicle=1,congestion=1,sign=1,red_light=1,go=2")
     p.add_argument("--family", action="append", default=None,
-                   help="network family to use (repeatable; default: all)")
+                   help=f"network family to use (repeatable; one of {', '.join(FAMILIES)}; "
+                        f"default: {', '.join(DEFAULT_FAMILIES)}; 'varied' randomises the layout "
+                        "and is drawn only when named)")
     p.add_argument("--test-family", action="append", default=None,
                    help="family held out as the test split (repeatable)")
     p.add_argument("--workers", type=int, default=None,
