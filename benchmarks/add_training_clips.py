@@ -69,15 +69,14 @@ def merge(base: Path, extra: Path, out: Path) -> dict[str, list[str]]:
     splits_file = base / "splits.json"
     if not splits_file.is_file():
         raise ValueError(f"{splits_file} is missing: the base must be a finished dataset")
+    base_rows, extra_rows = _rows(base), _rows(extra)
     splits = merged_splits(json.loads(splits_file.read_text()),
-                           [row["clip_id"] for row in _rows(extra)])
+                           [row["clip_id"] for row in extra_rows])
     if out.resolve() in (base.resolve(), extra.resolve()):
         raise ValueError(f"--out {out} must be a new folder, not one of the inputs")
-    rows = []
-    for folder in (base, extra):
-        for row in _rows(folder):
+    for folder, rows in ((base, base_rows), (extra, extra_rows)):
+        for row in rows:
             _link(folder / row["path"], out / row["path"])
-            rows.append(row)
         for sub in ("networks", "features"):
             if (folder / sub).is_dir():
                 for src in (folder / sub).rglob("*"):
@@ -85,11 +84,11 @@ def merge(base: Path, extra: Path, out: Path) -> dict[str, list[str]]:
                         _link(src, out / src.relative_to(folder))
     record = json.loads((base / "dataset.json").read_text())
     record["extra_training_clips"] = {
-        "from": str(extra), "clips": len(rows) - len(_rows(base)),
+        "from": str(extra), "clips": len(extra_rows),
         "config": json.loads((extra / "dataset.json").read_text())["config"]}
     write_json(out / "dataset.json", record)
     with atomic_write(out / "manifest.jsonl", "w") as f:
-        for row in rows:
+        for row in (*base_rows, *extra_rows):
             f.write(json.dumps(row, sort_keys=True) + "\n")
     write_json(out / "splits.json", splits)
     return splits

@@ -17,30 +17,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
+from common import run_predictions
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.metrics.compare import compare_seed_means, describe_comparison
-from raist.risk.intervention import reblend
-from raist.risk.predictions import RiskPrediction, read_predictions
-from raist.risk.threshold import with_threshold
+from raist.risk.predictions import RiskPrediction
 
 
-def run_predictions(bench: Path, run: str, split: str, clips: list[Clip], rule: str,
-                    label: str) -> list[RiskPrediction]:
-    """``run``'s predictions on ``split`` at its validation choices, renamed ``label``."""
-    thresholds = json.loads((bench / "results.json").read_text()).get("thresholds", {})
-    preds = read_predictions(bench / "predictions" / f"{run.replace('/', '-')}.{split}.jsonl")
-    t = thresholds.get(run, {})
-    if t.get("head_weight") is not None:
-        preds = reblend(clips, preds, float(t["head_weight"]))
-    if rule == "val":
-        if "delta" not in t:
-            raise ValueError(f"{bench}/results.json has no validation thresholds for {run!r}")
-        preds = with_threshold(preds, t["delta"], t.get("epsilon", 0.0), t.get("tau", 0.0))
+def _renamed(bench: Path, run: str, split: str, clips: list[Clip], rule: str,
+             label: str) -> list[RiskPrediction]:
+    """``run``'s predictions on ``split`` under ``rule``, with ``label`` as their method."""
+    preds = run_predictions(bench, run, split, clips, decided=rule == "val")
     return [dataclasses.replace(p, method=label) for p in preds]
 
 
@@ -66,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
             runs = [f"{row}/s{s}" for s in range(1, args.seeds + 1)] if args.seeds else [row]
             for run in runs:
                 name = f"{tag}:{run}"
-                preds += run_predictions(Path(bench), run, args.split, clips, args.rule, name)
+                preds += _renamed(Path(bench), run, args.split, clips, args.rule, name)
                 names.append(name)
             sides.append(names)
         comparison = compare_seed_means(clips, preds, sides[0], sides[1],

@@ -14,40 +14,28 @@ more red lights than validation has more false alarms at the same per-cause rate
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
 
+from common import run_predictions
 from raist.data.store import ClipStore
 from raist.metrics.bootstrap import NO_AGENT
 from raist.metrics.evaluate import clip_stratum
-from raist.risk.intervention import reblend
-from raist.risk.predictions import read_predictions
-from raist.risk.threshold import with_threshold
 
 
 def false_alarms(bench: Path, data: Path, split: str, run: str) -> dict[str, tuple[int, int]]:
     """{cause or "go": (no-agent clips, clips where the run named an agent)} for ``run``."""
-    thresholds = json.loads((bench / "results.json").read_text())["thresholds"]
-    if run not in thresholds:
-        raise ValueError(f"{bench}/results.json has no thresholds for run {run!r}; known: "
-                         f"{', '.join(sorted(thresholds))}")
-    t = thresholds[run]
     store = ClipStore(data)
     clips = [store.load(cid, images=False) for cid in store.ids(split)]
-    path = bench / "predictions" / f"{run.replace('/', '-')}.{split}.jsonl"
-    preds = read_predictions(path)
-    if t.get("head_weight") is not None:
-        preds = reblend(clips, preds, float(t["head_weight"]))
-    decided = {p.clip_id: p for p in with_threshold(preds, t["delta"], t.get("epsilon", 0.0),
-                                                    t.get("tau", 0.0))}
+    decided = {p.clip_id: p for p in run_predictions(bench, run, split, clips, decided=True)}
     counts: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     for clip in clips:
         if clip.labels is None or clip_stratum(clip) != NO_AGENT:
             continue
         if clip.clip_id not in decided:
-            raise ValueError(f"{path} has no prediction for clip {clip.clip_id}")
+            raise ValueError(f"{bench}: run {run} has no prediction for clip {clip.clip_id} "
+                             f"of the {split} split")
         cause = clip.labels.cause or "go"
         counts[cause][0] += 1
         counts[cause][1] += decided[clip.clip_id].risk_id is not None

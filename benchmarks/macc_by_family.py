@@ -15,7 +15,6 @@ the sample counts.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import defaultdict
 from collections.abc import Sequence
@@ -23,13 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from common import run_predictions
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.evaluate import gt_boxes, gt_risk_ids
 from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
-from raist.risk.intervention import reblend
-from raist.risk.predictions import read_predictions
 
 
 def _family(clip: Clip) -> str:
@@ -39,20 +37,15 @@ def _family(clip: Clip) -> str:
 def macc_by_family(bench: Path, clips: Sequence[Clip],
                    run: str, split: str) -> dict[tuple[str, str], tuple[int, float]]:
     """{(family, cause): (samples, mAcc %)} of ``run`` on ``clips`` (those of ``split``)."""
-    thresholds = json.loads((bench / "results.json").read_text()).get("thresholds", {})
-    path = bench / "predictions" / f"{run.replace('/', '-')}.{split}.jsonl"
-    preds = read_predictions(path)
-    w = thresholds.get(run, {}).get("head_weight")
-    if w is not None:
-        preds = reblend(clips, preds, float(w))
-    by_clip = {p.clip_id: p for p in preds}
+    by_clip = {p.clip_id: p for p in run_predictions(bench, run, split, clips, decided=False)}
     cells: dict[tuple[str, str], MeanAccuracy] = defaultdict(lambda: MeanAccuracy(IOU_THRESHOLDS))
     for clip in clips:
         if clip.labels is None or clip.labels.cause not in AGENT_CAUSES or not gt_risk_ids(clip):
             continue
         pred = by_clip.get(clip.clip_id)
         if pred is None:
-            raise ValueError(f"{path} has no prediction for clip {clip.clip_id}")
+            raise ValueError(f"{bench}: run {run} has no prediction for clip {clip.clip_id} "
+                             f"of the {split} split")
         cells[(_family(clip), str(clip.labels.cause))].update(
             pred.risk_box if pred.fired else None, gt_boxes(clip))
     out = {}
