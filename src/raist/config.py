@@ -52,6 +52,9 @@ class ModelConfig:
     removal_head: bool = False  # on: a per-node head predicts, for a Stop clip, whether
     # removing that agent lets the ego go (the simulator's re-simulated outcome), from the
     # node's last-layer features and the clip's pooled one (``ModelOutput.removal_logits``)
+    relational_cues: bool = False  # on (with removal_head, on features with track cues): the
+    # removal head also reads where each agent stands among the clip's others (distance rank,
+    # order along the ego's path, ...; raist.model.relations), recomputed from the nodes present
 
 
 @dataclass(frozen=True)

@@ -207,6 +207,12 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "lets the ego go (the simulator's counterfactual outcome); identification "
                         "blends it with the removal by masking (raist identify --head-weight; "
                         "default: off)")
+    g.add_argument("--relational-cues", action=argparse.BooleanOptionalAction,
+                   default=m.relational_cues,
+                   help="with --removal-head and --track-cues: the head also reads where each "
+                        "agent stands among the others (distance rank, order along the ego's "
+                        "path, ...; raist.model.relations), recomputed for every removal "
+                        "(default: off)")
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate",
                  "ego_feature"):
         what = ("the ego node's global video feature as its input" if name == "ego_feature"
@@ -290,7 +296,8 @@ def _raist_config(args: argparse.Namespace) -> Any:
         temporal_conv=args.temporal_conv, context=args.context,
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
-        ego_feature=args.ego_feature, removal_head=args.removal_head)
+        ego_feature=args.ego_feature, removal_head=args.removal_head,
+        relational_cues=args.relational_cues)
 
 
 def _run_train(args: argparse.Namespace) -> int:

@@ -22,8 +22,10 @@ from torch import Tensor, nn
 from raist.config import ModelConfig
 from raist.data.batch import Batch
 from raist.data.vocab import CATEGORIES
+from raist.features.cues import CUE_DIM
 from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
+from raist.model.relations import RELATION_DIM, node_cues, relational_cues
 
 
 @dataclass
@@ -139,8 +141,17 @@ class RAIST(nn.Module):
         self.stop_head = nn.Linear(dim, 2)
         self.goal_head = nn.Linear(dim, config.num_goals)
         self.cause_head = nn.Linear(dim, config.num_causes)
+        if config.relational_cues and not config.removal_head:
+            raise ValueError("ModelConfig.relational_cues: only the removal head reads them, and "
+                             "removal_head is off; turn it on (--removal-head)")
+        if config.relational_cues and config.input_dim <= CUE_DIM:
+            raise ValueError(
+                f"ModelConfig.relational_cues: they come from the {CUE_DIM} track-cue channels "
+                f"at the end of the features, but input_dim is {config.input_dim}; extract "
+                "with track cues (--track-cues)")
+        relation_dim = RELATION_DIM if config.relational_cues else 0
         self.removal_head = nn.Sequential(
-            nn.Linear(2 * dim, dim), nn.ReLU(), nn.Linear(dim, 1),
+            nn.Linear(2 * dim + relation_dim, dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None
 
     def forward(self, batch: Batch, *, return_adjacency: bool = False) -> ModelOutput:
@@ -203,24 +214,40 @@ class RAIST(nn.Module):
             goal_logits=self.goal_head(pooled),
             cause_logits=self.cause_head(pooled),
             adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
-            removal_logits=self.removal_logits(features, mask, pooled) if removal else None,
+            removal_logits=self.removal_logits(
+                features, mask, pooled, appearance=appearance) if removal else None,
         )
 
-    def removal_logits(self, features: Tensor, mask: Tensor, pooled: Tensor) -> Tensor | None:
+    def removal_logits(self, features: Tensor, mask: Tensor, pooled: Tensor,
+                       appearance: Tensor | None = None) -> Tensor | None:
         """The removal head on every node: its mean over its frames beside the pooled clip.
 
-        A node's entry depends on the others only through the graph layers, so masking a node
-        leaves the other entries what removing its track gives. None without the head.
+        With ``config.relational_cues`` the head also reads each node's ``relational_cues``
+        among the nodes of ``mask``, from the track-cue channels of ``appearance``.
+
+        A node's entry depends on the others only through the graph layers and those cues, both
+        recomputed from the nodes present, so masking a node leaves the other entries what
+        removing its track gives. None without the head.
 
         Shape:
-            features (B, D, T, V), mask (B, T, V), pooled (B, D) -> (B, V).
+            features (B, D, T, V), mask (B, T, V), pooled (B, D), appearance (B, D_in, T, V)
+            -> (B, V).
         """
         if self.removal_head is None:
             return None
         weight = mask[:, None].to(features.dtype)  # (B, 1, T, V)
         node = (features * weight).sum(dim=2) / weight.sum(dim=2).clamp(min=1.0)  # (B, D, V)
         node = node.transpose(1, 2)  # (B, V, D)
-        both = torch.cat([node, pooled[:, None].expand_as(node)], dim=-1)  # (B, V, 2D)
+        parts = [node, pooled[:, None].expand_as(node)]  # (B, V, D) each
+        if self.config.relational_cues:
+            if appearance is None:
+                raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues is on, so "
+                                 "pass the appearance its track-cue channels come from")
+            agents = mask.any(dim=1)  # (B, V)
+            agents[:, 0] = False  # the ego is not an agent
+            relation = relational_cues(node_cues(appearance, mask), agents)  # (B, V, R)
+            parts.append(relation)
+        both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ R])
         return self.removal_head(self.dropout(both)).squeeze(-1)  # (B, V)
 
     def readout(self, features: Tensor, mask: Tensor) -> Tensor:
@@ -407,5 +434,6 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     macs += config.num_layers * per_layer
     macs += D * (2 + config.num_goals + config.num_causes)  # heads
     if config.removal_head:
-        macs += V * (2 * D * D + D)  # the removal head's two layers on every node
+        relation = RELATION_DIM if config.relational_cues else 0
+        macs += V * ((2 * D + relation) * D + D)  # the removal head's two layers on every node
     return 2 * macs

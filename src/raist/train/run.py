@@ -187,6 +187,12 @@ def fit(
         log.info("%s.input_dim %d replaced by the features' size %d",
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
+    features = (record or {}).get("features")
+    if getattr(model_config, "relational_cues", False) and features is not None and not \
+            features.get("track_cues", False):
+        raise ValueError("ModelConfig.relational_cues (--relational-cues) reads the track-cue "
+                         "channels of the features, and these were extracted without them; "
+                         "train with --track-cues")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     L.seed_everything(train_config.seed, workers=True, verbose=False)

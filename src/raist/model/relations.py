@@ -1,0 +1,119 @@
+"""Relational cues of the removal head: where each agent stands among the clip's other agents.
+
+A per-track classifier (``raist.risk.supervised``) reads numbers such as ``distance_rank`` and
+``ahead_in_path`` that compare a track with the others. The graph's node inputs leave them out,
+because a node's input must depend on its own track alone for masking a node to equal removing
+its track (``raist.features.cues``). The removal head can read them without breaking that: it
+scores a node from the clip it is given, and the cues below are recomputed from the nodes that
+clip holds, so a masked node drops out of the others' ranks exactly as a removed track would.
+
+The cues are computed from the track-cue channels (``raist.features.cues.CUE_NAMES``), the last
+``CUE_DIM`` channels of every agent node's appearance, one value per node (constant over the
+frames where the track is present). ``RELATION_NAMES`` (B, V, R), 0 on the ego and on absent
+nodes; ranks and counts enter as ``log(1 + n)``:
+
+- ``distance_rank``: rank of the distance at the track's reference frame (0 = nearest);
+- ``beyond_nearest``: ``symlog`` of how much farther than the nearest agent it is [m];
+- ``present_rank``: rank of the distance among the agents present at the key frame (0 when
+  the agent is not present there) and ``present``, the flag;
+- ``in_path``: within ``LANE_HALF_WIDTH`` of the ego's path and ahead of the ego;
+- ``ahead_in_path``: agents in the path nearer along it than this one (whether this one is in
+  the path or not, as ``raist.risk.track_features``); ``beyond_in_path``: agents in the path
+  farther than this one;
+- ``crossing_rank``: rank of the time to reach the ego's path among the agents that reach it
+  (0 for the others), and ``crosses_path``, the flag;
+- ``approach_rank``: rank of the distance of closest approach among the agents with a velocity;
+- ``agents``, ``agents_in_path``: the numbers of agents and of agents in the path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from raist.features.cues import CUE_DIM, CUE_NAMES
+
+RELATION_NAMES: tuple[str, ...] = (
+    "distance_rank", "beyond_nearest", "present_rank", "present", "in_path", "ahead_in_path",
+    "beyond_in_path", "crossing_rank", "crosses_path", "approach_rank", "agents",
+    "agents_in_path",
+)  # fmt: skip
+
+#: Channels of ``relational_cues``.
+RELATION_DIM = len(RELATION_NAMES)
+
+
+def node_cues(appearance: Tensor, mask: Tensor) -> Tensor:
+    """Each node's track-cue vector: the last ``CUE_DIM`` appearance channels, per node.
+
+    Shape:
+        appearance (B, D_in, T, V), mask (B, T, V) -> (B, V, CUE_DIM); zeros where absent.
+    """
+    weight = mask[:, None].to(appearance.dtype)  # (B, 1, T, V)
+    total = (appearance[:, -CUE_DIM:] * weight).sum(dim=2)  # (B, C, V)
+    return (total / weight.sum(dim=2).clamp(min=1.0)).transpose(1, 2)  # (B, V, C)
+
+
+def _rank(value: Tensor, eligible: Tensor) -> Tensor:
+    """Rank of ``value`` among the ``eligible`` entries of its row (ties by index); 0 elsewhere.
+
+    Shape:
+        value (B, V), eligible (B, V) bool -> (B, V) float.
+    """
+    index = torch.arange(value.shape[1], device=value.device)
+    before = (value[:, None, :] < value[:, :, None]) | (
+        (value[:, None, :] == value[:, :, None]) & (index[None, :] < index[:, None]))
+    rank = (before & eligible[:, None, :]).sum(dim=2)  # (B, V): eligible j before i
+    return torch.where(eligible, rank, 0).to(value.dtype)
+
+
+def _count(flags: Tensor) -> Tensor:
+    """log(1 + n) of a count."""
+    return torch.log1p(flags.to(torch.float32))
+
+
+def relational_cues(cues: Tensor, agents: Tensor) -> Tensor:
+    """The ``RELATION_NAMES`` of every agent node among the ``agents`` of its clip.
+
+    Args:
+        cues: each node's track-cue vector (``node_cues``).
+        agents: the node is an agent present in the clip (not the ego, not padding, not masked).
+
+    Shape:
+        cues (B, V, CUE_DIM), agents (B, V) bool -> (B, V, RELATION_DIM).
+    """
+    from raist.risk.track_features import LANE_HALF_WIDTH  # raist.risk imports the model
+
+    col = {name: cues[..., k] for k, name in enumerate(CUE_NAMES)}  # (B, V) each, symlog'ed
+    half_width = math.log1p(LANE_HALF_WIDTH)  # the path's half width on the symlog scale
+    distance = torch.expm1(col["distance"].clamp(min=0.0))  # [m], back from symlog
+    nearest = torch.where(agents, distance, math.inf).amin(dim=1, keepdim=True)  # (B, 1)
+    beyond = torch.where(agents, torch.log1p((distance - nearest).clamp(min=0.0)), 0.0)
+    present = agents & (col["present_at_key"] > 0.5)
+    in_path = agents & (col["path_offset"].abs() <= half_width) & (col["z"] > 0)
+    z = col["z"]
+    closer = (z[:, None, :] < z[:, :, None]) & in_path[:, None, :]  # (B, V, V): j closer than i
+    ahead = closer.sum(dim=2)  # (B, V)
+    farther = (z[:, None, :] > z[:, :, None]) & in_path[:, None, :]
+    beyond_path = farther.sum(dim=2)
+    crosses = agents & (col["crosses_path"] > 0.5)
+    moving = agents & (col["has_velocity"] > 0.5)
+    n_agents = agents.sum(dim=1, keepdim=True).expand_as(agents)  # (B, V)
+    n_path = in_path.sum(dim=1, keepdim=True).expand_as(agents)
+    out = torch.stack([
+        torch.log1p(_rank(col["distance"], agents)),
+        beyond,
+        torch.log1p(_rank(col["distance"], present)),
+        present.to(cues.dtype),
+        in_path.to(cues.dtype),
+        _count(ahead),
+        _count(beyond_path),
+        torch.log1p(_rank(col["t_cross"], crosses)),
+        crosses.to(cues.dtype),
+        torch.log1p(_rank(col["dca"], moving)),
+        _count(n_agents),
+        _count(n_path),
+    ], dim=-1).to(cues.dtype)  # (B, V, R)
+    return torch.where(agents[..., None], out, 0.0)

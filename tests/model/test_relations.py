@@ -1,0 +1,152 @@
+"""The removal head's relational cues: exact values, and removal still equals masking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from raist.data.batch import collate
+from raist.features.cues import CUE_DIM, CUE_NAMES, with_track_cues
+from raist.model import RAIST
+from raist.model.relations import RELATION_NAMES, node_cues, relational_cues
+from raist.risk.track_features import track_features
+from tests.conftest import make_clip
+from tests.model.helpers import tiny_config
+
+
+def _cued(clip_id: str, num_agents: int, seed: int):
+    clip = make_clip(clip_id, num_agents=num_agents, seed=seed, context=False)
+    assert clip.features is not None
+    clip.features = with_track_cues(clip, clip.features)
+    return clip
+
+
+def _relations(clip) -> dict[str, np.ndarray]:
+    batch = collate([clip])
+    agents = batch.node_valid.clone()
+    agents[:, 0] = False
+    rel = relational_cues(node_cues(batch.appearance, batch.mask), agents)[0, 1:]  # (N, R)
+    return {name: rel[:, k].numpy() for k, name in enumerate(RELATION_NAMES)}
+
+
+def _symlog(v: float) -> float:
+    return math.copysign(math.log1p(abs(v)), v)
+
+
+def test_ranks_and_path_order_are_those_of_the_track_features():
+    for seed in range(4):
+        clip = _cued("a", 6, seed)
+        tf = track_features(clip)
+        rel = _relations(clip)
+        np.testing.assert_allclose(rel["distance_rank"], np.log1p(tf.column("distance_rank")),
+                                   atol=1e-6)
+        np.testing.assert_allclose(rel["ahead_in_path"], np.log1p(tf.column("ahead_in_path")),
+                                   atol=1e-6)
+        distance = tf.column("distance")
+        np.testing.assert_allclose(rel["beyond_nearest"], np.log1p(distance - distance.min()),
+                                   atol=1e-4)
+        np.testing.assert_allclose(rel["agents"], np.log1p(6.0), atol=1e-6)
+
+
+def _cue_rows(rows: list[dict[str, float]]) -> torch.Tensor:
+    """A (1, 1 + n, CUE_DIM) cue tensor: the ego's zeros, then one row per agent."""
+    cues = torch.zeros(1, 1 + len(rows), CUE_DIM)
+    for v, row in enumerate(rows, start=1):
+        for name, value in row.items():
+            flag = name in ("present_at_key", "crosses_path", "has_velocity")
+            cues[0, v, CUE_NAMES.index(name)] = value if flag else _symlog(value)
+    return cues
+
+
+def test_hand_built_scene():
+    # a queued car straight ahead, a parked car beyond it, a crossing car and a pedestrian
+    # that reaches the path first, and an agent left of the path that has left the view
+    rows = [
+        {"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1, "has_velocity": 1,
+         "dca": 7.0},
+        {"distance": 20.0, "z": 20.0, "path_offset": -1.0, "present_at_key": 0},
+        {"distance": 15.0, "z": 14.0, "path_offset": 8.0, "present_at_key": 1,
+         "crosses_path": 1, "t_cross": 3.0, "has_velocity": 1, "dca": 2.0},
+        {"distance": 10.0, "z": 9.0, "path_offset": -4.0, "present_at_key": 1,
+         "crosses_path": 1, "t_cross": 1.5, "has_velocity": 1, "dca": 0.5},
+        {"distance": 9.0, "z": 8.0, "path_offset": -5.0, "present_at_key": 0},
+    ]
+    agents = torch.tensor([[False, True, True, True, True, True]])
+    rel = relational_cues(_cue_rows(rows), agents)[0]  # (6, R)
+    flags = ("present", "in_path", "crosses_path", "beyond_nearest")  # not log(1 + n)
+    got = {name: (rel[1:, k] if name in flags else torch.expm1(rel[1:, k]).round()).tolist()
+           for k, name in enumerate(RELATION_NAMES)}
+    assert got["distance_rank"] == [0, 4, 3, 2, 1]
+    assert got["present_rank"] == [0, 0, 2, 1, 0]
+    assert got["present"] == [1, 0, 1, 1, 0]
+    assert got["in_path"] == [1, 1, 0, 0, 0]
+    assert got["crosses_path"] == [0, 0, 1, 1, 0]
+    assert got["ahead_in_path"] == [0, 1, 1, 1, 1]  # the queued car is nearer than the others
+    assert got["beyond_in_path"] == [1, 0, 1, 1, 1]  # the parked car is beyond all but it
+    assert got["crossing_rank"] == [0, 0, 1, 0, 0]  # the pedestrian reaches the path first
+    assert got["approach_rank"] == [2, 0, 1, 0, 0]
+    assert got["agents"] == [5] * 5 and got["agents_in_path"] == [2] * 5
+    assert got["beyond_nearest"] == pytest.approx(
+        [0.0, math.log1p(13.0), math.log1p(8.0), math.log1p(3.0), math.log1p(2.0)], abs=1e-4)
+    assert torch.equal(rel[0], torch.zeros(len(RELATION_NAMES)))  # the ego has none
+
+
+def _model(seed: int) -> RAIST:
+    torch.manual_seed(seed)
+    return RAIST(tiny_config(input_dim=8 + CUE_DIM, distance_threshold=30.0, removal_head=True,
+                             relational_cues=True, readout="last", motion_features=True,
+                             context=False)).eval()
+
+
+def _frees(model: RAIST, clip) -> np.ndarray:
+    with torch.no_grad():
+        logits = model(collate([clip])).removal_logits
+    assert logits is not None
+    return torch.sigmoid(logits[0, 1 : clip.num_agents + 1]).numpy()
+
+
+def test_masking_a_node_equals_removing_its_track_with_relational_cues():
+    model = _model(1)
+    clip = _cued("a", 5, 2)
+    for node in range(1, 6):
+        batch = collate([clip])
+        batch.mask[:, :, node] = False
+        others = [v for v in range(1, 6) if v != node]
+        with torch.no_grad():
+            masked = model(batch).removal_logits
+        assert masked is not None
+        removed = _frees(model, clip.without_tracks([int(clip.tracks.track_ids[node - 1])]))
+        np.testing.assert_allclose(torch.sigmoid(masked[0, others]).numpy(), removed,
+                                   atol=1e-5)
+
+
+def test_the_head_reads_them():
+    model = _model(2)
+    clip = _cued("a", 4, 3)
+    batch = collate([clip])
+    with torch.no_grad():
+        with_cues = model(batch).removal_logits
+        features, _ = model.encode(batch.appearance, batch.position, batch.mask,
+                                   batch.vulnerable, category=batch.category)
+        pooled = model.readout(features, batch.mask)
+        agents = batch.node_valid.clone()
+        agents[:, 0] = False
+        relation = relational_cues(node_cues(batch.appearance, batch.mask), agents)
+        node = (features * batch.mask[:, None]).sum(2) / batch.mask.sum(1).clamp(min=1)[:, None]
+        both = torch.cat([node.transpose(1, 2), pooled[:, None].expand(-1, 5, -1), relation], -1)
+        by_hand = model.removal_head(both).squeeze(-1)
+        zeroed = torch.cat([both[..., :-len(RELATION_NAMES)], torch.zeros_like(relation)], -1)
+        blind = model.removal_head(zeroed).squeeze(-1)
+    assert with_cues is not None
+    torch.testing.assert_close(with_cues, by_hand)
+    assert not torch.allclose(with_cues[0, 1:], blind[0, 1:])
+
+
+def test_settings_that_cannot_work_are_refused():
+    with pytest.raises(ValueError, match="removal_head is off"):
+        RAIST(tiny_config(input_dim=8 + CUE_DIM, relational_cues=True))
+    with pytest.raises(ValueError, match="--track-cues"):
+        RAIST(tiny_config(input_dim=8, removal_head=True, relational_cues=True))
