@@ -55,6 +55,8 @@ class ModelConfig:
     relational_cues: bool = False  # on (with removal_head, on features with track cues): the
     # removal head also reads where each agent stands among the clip's others (distance rank,
     # order along the ego's path, ...; raist.model.relations), recomputed from the nodes present
+    head_track_cues: bool = False  # on (with removal_head, on features with track cues): the
+    # removal head also reads each agent's own track cues as they are, beside its graph features
 
 
 @dataclass(frozen=True)

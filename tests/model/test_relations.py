@@ -94,11 +94,11 @@ def test_hand_built_scene():
     assert torch.equal(rel[0], torch.zeros(len(RELATION_NAMES)))  # the ego has none
 
 
-def _model(seed: int) -> RAIST:
+def _model(seed: int, **cues: bool) -> RAIST:
     torch.manual_seed(seed)
     return RAIST(tiny_config(input_dim=8 + CUE_DIM, distance_threshold=30.0, removal_head=True,
-                             relational_cues=True, readout="last", motion_features=True,
-                             context=False)).eval()
+                             readout="last", motion_features=True, context=False,
+                             **(cues or {"relational_cues": True}))).eval()
 
 
 def _frees(model: RAIST, clip) -> np.ndarray:
@@ -108,8 +108,10 @@ def _frees(model: RAIST, clip) -> np.ndarray:
     return torch.sigmoid(logits[0, 1 : clip.num_agents + 1]).numpy()
 
 
-def test_masking_a_node_equals_removing_its_track_with_relational_cues():
-    model = _model(1)
+@pytest.mark.parametrize("cues", [{"relational_cues": True}, {"head_track_cues": True},
+                                  {"relational_cues": True, "head_track_cues": True}])
+def test_masking_a_node_equals_removing_its_track_with_cues_in_the_head(cues):
+    model = _model(1, **cues)
     clip = _cued("a", 5, 2)
     for node in range(1, 6):
         batch = collate([clip])
@@ -150,3 +152,26 @@ def test_settings_that_cannot_work_are_refused():
         RAIST(tiny_config(input_dim=8 + CUE_DIM, relational_cues=True))
     with pytest.raises(ValueError, match="--track-cues"):
         RAIST(tiny_config(input_dim=8, removal_head=True, relational_cues=True))
+
+
+def test_the_head_reads_each_agents_own_cues_beside_its_features():
+    model = _model(4, head_track_cues=True, relational_cues=True)
+    batch = collate([_cued("a", 3, 5)])
+    with torch.no_grad():
+        out = model(batch).removal_logits
+        features, _ = model.encode(batch.appearance, batch.position, batch.mask,
+                                   batch.vulnerable, category=batch.category)
+        pooled = model.readout(features, batch.mask)
+        node = (features * batch.mask[:, None]).sum(2) / batch.mask.sum(1).clamp(min=1)[:, None]
+        cues = node_cues(batch.appearance, batch.mask)  # (1, V, CUE_DIM)
+        agents = batch.node_valid.clone()
+        agents[:, 0] = False
+        both = torch.cat([node.transpose(1, 2), pooled[:, None].expand(-1, 4, -1), cues,
+                          relational_cues(cues, agents)], -1)
+        by_hand = model.removal_head(both).squeeze(-1)
+    assert out is not None
+    torch.testing.assert_close(out, by_hand)
+    np.testing.assert_allclose(cues[0, 1:].numpy(), batch.appearance[0, -CUE_DIM:, 0, 1:].T,
+                               atol=1e-6)  # every track is present at frame 0 here
+    with pytest.raises(ValueError, match="head_track_cues: only the removal head"):
+        RAIST(tiny_config(input_dim=8 + CUE_DIM, head_track_cues=True))

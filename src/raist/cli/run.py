@@ -213,6 +213,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "agent stands among the others (distance rank, order along the ego's "
                         "path, ...; raist.model.relations), recomputed for every removal "
                         "(default: off)")
+    g.add_argument("--head-track-cues", action=argparse.BooleanOptionalAction,
+                   default=m.head_track_cues,
+                   help="with --removal-head and --track-cues: the head also reads each agent's "
+                        "own track cues as they are, beside its graph features (default: off)")
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate",
                  "ego_feature"):
         what = ("the ego node's global video feature as its input" if name == "ego_feature"
@@ -297,7 +301,7 @@ def _raist_config(args: argparse.Namespace) -> Any:
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
         ego_feature=args.ego_feature, removal_head=args.removal_head,
-        relational_cues=args.relational_cues)
+        relational_cues=args.relational_cues, head_track_cues=args.head_track_cues)
 
 
 def _run_train(args: argparse.Namespace) -> int:

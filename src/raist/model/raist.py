@@ -92,6 +92,12 @@ def key_frame_positions(position: Tensor, ego_pose: Tensor) -> Tensor:
     return torch.stack([shift_x + x * cos - z * sin, y, shift_z + x * sin + z * cos], dim=1)
 
 
+def _head_cue_dim(config: ModelConfig) -> int:
+    """Inputs of the removal head beside the node and pooled features."""
+    return ((CUE_DIM if config.head_track_cues else 0)
+            + (RELATION_DIM if config.relational_cues else 0))
+
+
 def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
     """Mean of ``features`` over the valid (frame, node) entries.
 
@@ -141,15 +147,18 @@ class RAIST(nn.Module):
         self.stop_head = nn.Linear(dim, 2)
         self.goal_head = nn.Linear(dim, config.num_goals)
         self.cause_head = nn.Linear(dim, config.num_causes)
-        if config.relational_cues and not config.removal_head:
-            raise ValueError("ModelConfig.relational_cues: only the removal head reads them, and "
-                             "removal_head is off; turn it on (--removal-head)")
-        if config.relational_cues and config.input_dim <= CUE_DIM:
-            raise ValueError(
-                f"ModelConfig.relational_cues: they come from the {CUE_DIM} track-cue channels "
-                f"at the end of the features, but input_dim is {config.input_dim}; extract "
-                "with track cues (--track-cues)")
-        relation_dim = RELATION_DIM if config.relational_cues else 0
+        for name in ("relational_cues", "head_track_cues"):
+            if not getattr(config, name):
+                continue
+            if not config.removal_head:
+                raise ValueError(f"ModelConfig.{name}: only the removal head reads them, and "
+                                 "removal_head is off; turn it on (--removal-head)")
+            if config.input_dim <= CUE_DIM:
+                raise ValueError(
+                    f"ModelConfig.{name}: they come from the {CUE_DIM} track-cue channels at "
+                    f"the end of the features, but input_dim is {config.input_dim}; extract "
+                    "with track cues (--track-cues)")
+        relation_dim = _head_cue_dim(config)
         self.removal_head = nn.Sequential(
             nn.Linear(2 * dim + relation_dim, dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None
@@ -222,8 +231,9 @@ class RAIST(nn.Module):
                        appearance: Tensor | None = None) -> Tensor | None:
         """The removal head on every node: its mean over its frames beside the pooled clip.
 
-        With ``config.relational_cues`` the head also reads each node's ``relational_cues``
-        among the nodes of ``mask``, from the track-cue channels of ``appearance``.
+        With ``config.head_track_cues`` the head also reads each node's track cues (the last
+        ``CUE_DIM`` channels of ``appearance``), and with ``config.relational_cues`` its
+        ``relational_cues`` among the nodes of ``mask``.
 
         A node's entry depends on the others only through the graph layers and those cues, both
         recomputed from the nodes present, so masking a node leaves the other entries what
@@ -239,15 +249,19 @@ class RAIST(nn.Module):
         node = (features * weight).sum(dim=2) / weight.sum(dim=2).clamp(min=1.0)  # (B, D, V)
         node = node.transpose(1, 2)  # (B, V, D)
         parts = [node, pooled[:, None].expand_as(node)]  # (B, V, D) each
-        if self.config.relational_cues:
+        if self.config.relational_cues or self.config.head_track_cues:
             if appearance is None:
-                raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues is on, so "
-                                 "pass the appearance its track-cue channels come from")
-            agents = mask.any(dim=1)  # (B, V)
-            agents[:, 0] = False  # the ego is not an agent
-            relation = relational_cues(node_cues(appearance, mask), agents)  # (B, V, R)
-            parts.append(relation)
-        both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ R])
+                raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues or "
+                                 "head_track_cues is on, so pass the appearance its track-cue "
+                                 "channels come from")
+            cues = node_cues(appearance, mask)  # (B, V, CUE_DIM)
+            if self.config.head_track_cues:
+                parts.append(cues)
+            if self.config.relational_cues:
+                agents = mask.any(dim=1)  # (B, V)
+                agents[:, 0] = False  # the ego is not an agent
+                parts.append(relational_cues(cues, agents))  # (B, V, R)
+        both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ CUE_DIM] [+ R])
         return self.removal_head(self.dropout(both)).squeeze(-1)  # (B, V)
 
     def readout(self, features: Tensor, mask: Tensor) -> Tensor:
@@ -434,6 +448,6 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     macs += config.num_layers * per_layer
     macs += D * (2 + config.num_goals + config.num_causes)  # heads
     if config.removal_head:
-        relation = RELATION_DIM if config.relational_cues else 0
-        macs += V * ((2 * D + relation) * D + D)  # the removal head's two layers on every node
+        # the removal head's two layers on every node
+        macs += V * ((2 * D + _head_cue_dim(config)) * D + D)
     return 2 * macs

@@ -188,11 +188,12 @@ def fit(
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
     features = (record or {}).get("features")
-    if getattr(model_config, "relational_cues", False) and features is not None and not \
-            features.get("track_cues", False):
-        raise ValueError("ModelConfig.relational_cues (--relational-cues) reads the track-cue "
-                         "channels of the features, and these were extracted without them; "
-                         "train with --track-cues")
+    for name in ("relational_cues", "head_track_cues"):
+        if getattr(model_config, name, False) and features is not None and not \
+                features.get("track_cues", False):
+            raise ValueError(f"ModelConfig.{name} (--{name.replace('_', '-')}) reads the "
+                             "track-cue channels of the features, and these were extracted "
+                             "without them; train with --track-cues")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     L.seed_everything(train_config.seed, workers=True, verbose=False)
