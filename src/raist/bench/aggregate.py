@@ -196,6 +196,49 @@ def aggregate_rows(
     return out
 
 
+def family_of(clip: Clip) -> str:
+    """The network family a simulated clip was made on (``meta["family"]``; "unknown")."""
+    return str(clip.meta.get("family", "unknown"))
+
+
+def by_family(
+    rows: Sequence[Row],
+    runs: Sequence[Run],
+    clips: Sequence[Clip],
+    predictions: Sequence[RiskPrediction],
+) -> dict[str, Any]:
+    """Table I's rule per network family: each row's seed-mean mAcc per family and cause.
+
+    A benchmark's test split can hold a family that no training or validation clip uses (the
+    standard preset's ``suburb``); its validation numbers then say nothing about it. Without
+    intervals (the cells are small); the counts say how small.
+
+    Returns:
+        ``{"families": [name], "n_samples": {family: {cause: int}}, "rows": {row name:
+        {"title", "mAcc": {family: {cause: pct or None}}}}}``, empty when the clips hold fewer
+        than two families.
+    """
+    families = sorted({family_of(c) for c in clips})
+    if len(families) < 2:
+        return {}
+    out: dict[str, Any] = {"families": families, "n_samples": {}, "rows": {}}
+    for row in rows:
+        out["rows"][row.name] = {"title": row.title, "mAcc": {}}
+    for family in families:
+        mine = [c for c in clips if family_of(c) == family]
+        ids = {c.clip_id for c in mine}
+        results = evaluate_predictions(mine, [p for p in predictions if p.clip_id in ids],
+                                       resamples=0)
+        out["n_samples"][family] = results["n_samples"]
+        for row in rows:
+            names = [entry_name(r, "") for r in runs if r.row == row]
+            points = [results["methods"][n]["mAcc"] for n in names if n in results["methods"]]
+            out["rows"][row.name]["mAcc"][family] = {
+                c: spread([p[c] for p in points])["mean"] if points else None
+                for c in AGENT_CAUSES}
+    return out
+
+
 def row_label(row: dict[str, Any]) -> str:
     """A row's title in the comparisons' sentences."""
     return row["title"] + ("" if row["rule"] == "every clip" else ", delta for F1")
@@ -266,7 +309,8 @@ def evaluate_benchmark(
         ``evaluate_predictions``' schema of the test split with one entry per run and rule,
         plus ``"aggregate"`` (``aggregate_rows``), ``"comparisons"`` (``compare_rows``),
         ``"thresholds"`` (per run; ``"head_weight"``, the blend of a run with a removal head,
-        chosen on validation mAcc by ``blend_runs``) and ``"validation"``: the same on
+        chosen on validation mAcc by ``blend_runs``), ``"by_family"`` (``by_family``, on
+        test) and ``"validation"``: the same on
         validation at delta = 0 (the entries and their aggregate, without intervals).
     """
     predictions, weights = blend_runs(runs, clips, predictions)
@@ -274,8 +318,8 @@ def evaluate_benchmark(
                                        max_false_alarm=max_false_alarm)
     for name, weight in weights.items():
         thresholds.setdefault(name, {})["head_weight"] = weight
-    test = [p for preds in predictions["test"].values() for p in preds]
-    test += [p for preds in at_f1.values() for p in preds]
+    predictions_at_zero = [p for preds in predictions["test"].values() for p in preds]
+    test = predictions_at_zero + [p for preds in at_f1.values() for p in preds]
     results = evaluate_predictions(clips["test"], test, resamples=resamples, seed=seed)
     aggregate = aggregate_rows(rows, runs, clips["test"], test, results, resamples=resamples,
                                seed=seed)
@@ -285,6 +329,7 @@ def evaluate_benchmark(
                                       seed=seed)
     return {**results, "aggregate": aggregate, "thresholds": thresholds,
             "max_false_alarm": max_false_alarm,
+            "by_family": by_family(rows, runs, clips["test"], predictions_at_zero),
             "comparisons": compare_rows(aggregate, clips["test"], test,
                                         resamples=resamples, seed=seed, leads=leads),
             "validation": val}

@@ -64,6 +64,23 @@ def _table(aggregate: dict[str, Any], keys: Sequence[str], n_samples: dict[str, 
     return "\n".join(lines) + "\n"
 
 
+def _family_table(by_family: dict[str, Any]) -> str:
+    """Rows: each family's methods; cells: seed-mean test mAcc (Table I's rule)."""
+    header = ["Family", "Method", *(CAUSE_TITLES[c] for c in AGENT_CAUSES)]
+    lines = ["| " + " | ".join(header) + " |",
+             "|---|---|" + "|".join([":-:"] * len(AGENT_CAUSES)) + "|"]
+    for family in by_family["families"]:
+        for k, row in enumerate(by_family["rows"].values()):
+            cells = ["–" if row["mAcc"][family][c] is None else f"{row['mAcc'][family][c]:.1f}"
+                     for c in AGENT_CAUSES]
+            lines.append("| " + " | ".join([family if k == 0 else "", row["title"], *cells])
+                         + " |")
+        counts = by_family["n_samples"][family]
+        lines.append("| " + " | ".join(["", "*n samples*", *(str(counts[c]) for c in
+                                                             AGENT_CAUSES)]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _thresholds(aggregate: dict[str, Any], thresholds: dict[str, Any]) -> dict[str, str]:
     out = {}
     for key, a in aggregate.items():
@@ -141,6 +158,13 @@ def results_markdown(results: dict[str, Any], info: dict[str, Any]) -> str:
     ]
     if _head_weights(results.get("thresholds", {})):
         parts.append(_head_weights(results["thresholds"]))
+    if results.get("by_family"):
+        parts += ["## Table I per network family (test)\n",
+                  "Each cell: the mean over the seeds of the row's test mAcc on the clips of one "
+                  "network family, every clip firing, without intervals (see the sample counts). "
+                  "A family that no training or validation clip uses (the standard preset's "
+                  "`suburb`) shows what the validation split cannot.\n",
+                  _family_table(results["by_family"])]
     if at_f1:
         thresholds = _thresholds(agg, results["thresholds"])
         parts += ["## At the thresholds chosen on validation F1"
