@@ -6,7 +6,8 @@ families only. A gap between validation and test is therefore partly a gap betwe
 This script scores each run of a ``raist benchmark`` output by Table I's rule (every clip
 fires, the run's blend w as chosen on validation) on one split, per family (``clip.meta
 ["family"]``) and cause, and prints the mean over the runs given (the seeds of one row) with
-the sample counts.
+the sample counts. ``raist benchmark`` reports the same on test for its own rows; this script
+reads any runs of a finished benchmark, on either split.
 
     python benchmarks/macc_by_family.py --bench runs/benchmark --data data/standard \
         --split test --runs raist/s1 raist/s2 raist/s3
@@ -23,15 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from common import run_predictions
+from raist.bench.aggregate import family_of
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.evaluate import gt_boxes, gt_risk_ids
 from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
-
-
-def _family(clip: Clip) -> str:
-    return str(clip.meta.get("family", "unknown"))
 
 
 def macc_by_family(bench: Path, clips: Sequence[Clip],
@@ -46,7 +44,7 @@ def macc_by_family(bench: Path, clips: Sequence[Clip],
         if pred is None:
             raise ValueError(f"{bench}: run {run} has no prediction for clip {clip.clip_id} "
                              f"of the {split} split")
-        cells[(_family(clip), str(clip.labels.cause))].update(
+        cells[(family_of(clip), str(clip.labels.cause))].update(
             pred.risk_box if pred.fired else None, gt_boxes(clip))
     out = {}
     for key, macc in sorted(cells.items()):
