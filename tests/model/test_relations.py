@@ -18,7 +18,12 @@ from tests.model.helpers import tiny_config
 
 
 def _cued(clip_id: str, num_agents: int, seed: int):
+    """A random clip with track cues, its ego turning (so key positions differ from camera)."""
     clip = make_clip(clip_id, num_agents=num_agents, seed=seed, context=False)
+    heading = np.linspace(0.0, 0.6, clip.num_frames)
+    clip.meta["ego_xy"] = np.stack([np.cumsum(np.cos(heading)) * 2.0,
+                                    np.cumsum(np.sin(heading)) * 2.0, heading], 1).tolist()
+    clip.tracks.present[::2, -2:] = False  # last seen before the key frame, during the turn
     assert clip.features is not None
     clip.features = with_track_cues(clip, clip.features)
     return clip
@@ -36,16 +41,18 @@ def _symlog(v: float) -> float:
     return math.copysign(math.log1p(abs(v)), v)
 
 
-def test_ranks_and_path_order_are_those_of_the_track_features():
+def test_ranks_and_path_order_are_those_of_the_key_positions_of_the_track_features():
     for seed in range(4):
         clip = _cued("a", 6, seed)
         tf = track_features(clip)
         rel = _relations(clip)
-        np.testing.assert_allclose(rel["distance_rank"], np.log1p(tf.column("distance_rank")),
-                                   atol=1e-6)
-        np.testing.assert_allclose(rel["ahead_in_path"], np.log1p(tf.column("ahead_in_path")),
-                                   atol=1e-6)
-        distance = tf.column("distance")
+        assert tf.world_frame
+        distance = tf.column("distance_key")
+        assert not np.allclose(distance, tf.column("distance"))  # the ego's turn moves them
+        rank = np.argsort(np.argsort(distance, kind="stable"), kind="stable")
+        np.testing.assert_allclose(rel["distance_rank"], np.log1p(rank), atol=1e-6)
+        np.testing.assert_allclose(rel["ahead_in_path"],
+                                   np.log1p(tf.column("ahead_in_path_key")), atol=1e-6)
         np.testing.assert_allclose(rel["beyond_nearest"], np.log1p(distance - distance.min()),
                                    atol=1e-4)
         np.testing.assert_allclose(rel["agents"], np.log1p(6.0), atol=1e-6)
@@ -58,6 +65,8 @@ def _cue_rows(rows: list[dict[str, float]]) -> torch.Tensor:
         for name, value in row.items():
             flag = name in ("present_at_key", "crosses_path", "has_velocity")
             cues[0, v, CUE_NAMES.index(name)] = value if flag else _symlog(value)
+            if name in ("distance", "z", "path_offset"):  # the ego stands still: key = camera
+                cues[0, v, CUE_NAMES.index(f"{name}_key")] = _symlog(value)
     return cues
 
 

@@ -141,3 +141,38 @@ def test_clip_features_of_a_braking_ego_with_a_car_ahead():
     assert got["lead_z"] == 12.0 and got["lead_speed_world"] == pytest.approx(0.0, abs=1e-9)
     assert math.isnan(got["min_tca"])  # nobody comes within 3 m
     assert got["world_frame"] == 1.0
+
+
+def test_key_positions_place_a_car_last_seen_in_a_turn_where_it_stands_now():
+    # the ego turns left on an arc of radius 15 m, then drives straight on; a parked car
+    # straight ahead of its key pose, 30 m away, is seen in the first two frames only (in the
+    # turn); a queued car 8 m ahead is seen throughout
+    T = 8
+    states = []
+    for k in range(T):
+        a = 5.0 * min(k, 2) * DT / 15.0
+        x, y = 15 * math.sin(a), 15 * (1 - math.cos(a))
+        straight = 5.0 * max(k - 2, 0) * DT
+        states.append(EgoState(x + straight * math.cos(a), y + straight * math.sin(a), a, 5.0,
+                               4.5, 1.8))
+    last = states[-1]
+    ahead = np.array([math.cos(last.heading), math.sin(last.heading)])
+    parked = np.array([[*(np.array([last.x, last.y]) + 30.0 * ahead), 0.8]])
+    queued = np.array([[*(np.array([last.x, last.y]) + 8.0 * ahead), 0.8]])
+    position = np.zeros((2, T, 3))
+    for k, ego in enumerate(states):
+        position[0, k] = world_to_camera(parked, ego)[0]
+        position[1, k] = world_to_camera(queued, ego)[0]
+    clip = clip_of(position, poses=[[s.x, s.y, s.heading] for s in states], category=(2, 2),
+                   speed=5.0)
+    clip.tracks.present[0, 2:] = False
+    f = track_features(clip)
+    now = world_to_camera(parked, last)[0]
+    assert f.column("x_key")[0] == pytest.approx(now[0], abs=1e-6)
+    assert f.column("z_key")[0] == pytest.approx(now[2], abs=1e-6)
+    assert f.column("distance_key")[0] == pytest.approx(np.linalg.norm(now), abs=1e-6)
+    assert abs(f.column("x")[0]) > 5.0  # where the camera saw it, off to the side
+    assert f.column("ahead_in_path_key").tolist() == [1.0, 0.0]  # behind the queued car
+    assert abs(f.column("path_offset_key")[0]) < 1e-6  # in the path now
+    assert abs(f.column("path_offset")[0]) > 5.0  # not in the stale camera frame's
+    assert f.column("x_key")[1] == pytest.approx(f.column("x")[1], abs=1e-6)  # seen at the key

@@ -39,6 +39,7 @@ AGENT_CUES: tuple[str, ...] = (
     "present_at_key", "since_seen", "x", "z", "distance", "time_present", "time_since_first",
     "vx_cam", "vz_cam", "vx_world", "vz_world", "ax_world", "az_world", "speed_world",
     "tca", "dca", "t_cross", "z_cross", "path_offset", "box_w", "box_h", "visibility",
+    "x_key", "z_key", "distance_key", "path_offset_key",
 )  # fmt: skip
 
 #: Flag channels of the agent nodes, after ``AGENT_CUES``.

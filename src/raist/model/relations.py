@@ -9,8 +9,11 @@ clip holds, so a masked node drops out of the others' ranks exactly as a removed
 
 The cues are computed from the track-cue channels (``raist.features.cues.CUE_NAMES``), the last
 ``CUE_DIM`` channels of every agent node's appearance, one value per node (constant over the
-frames where the track is present). ``RELATION_NAMES`` (B, V, R), 0 on the ego and on absent
-nodes; ranks and counts enter as ``log(1 + n)``:
+frames where the track is present). Positions are the ``_key`` ones of
+``raist.risk.track_features``: each track's last sighting carried into the key frame's axes, so
+that a parked car last seen while the ego was turning is placed where it stands now, in the
+ego's path. ``RELATION_NAMES`` (B, V, R), 0 on the ego and on absent nodes; ranks and counts
+enter as ``log(1 + n)``:
 
 - ``distance_rank``: rank of the distance at the track's reference frame (0 = nearest);
 - ``beyond_nearest``: ``symlog`` of how much farther than the nearest agent it is [m];
@@ -88,12 +91,12 @@ def relational_cues(cues: Tensor, agents: Tensor) -> Tensor:
 
     col = {name: cues[..., k] for k, name in enumerate(CUE_NAMES)}  # (B, V) each, symlog'ed
     half_width = math.log1p(LANE_HALF_WIDTH)  # the path's half width on the symlog scale
-    distance = torch.expm1(col["distance"].clamp(min=0.0))  # [m], back from symlog
+    distance = torch.expm1(col["distance_key"].clamp(min=0.0))  # [m], back from symlog
     nearest = torch.where(agents, distance, math.inf).amin(dim=1, keepdim=True)  # (B, 1)
     beyond = torch.where(agents, torch.log1p((distance - nearest).clamp(min=0.0)), 0.0)
     present = agents & (col["present_at_key"] > 0.5)
-    in_path = agents & (col["path_offset"].abs() <= half_width) & (col["z"] > 0)
-    z = col["z"]
+    in_path = agents & (col["path_offset_key"].abs() <= half_width) & (col["z_key"] > 0)
+    z = col["z_key"]
     closer = (z[:, None, :] < z[:, :, None]) & in_path[:, None, :]  # (B, V, V): j closer than i
     ahead = closer.sum(dim=2)  # (B, V)
     farther = (z[:, None, :] > z[:, :, None]) & in_path[:, None, :]
@@ -103,9 +106,9 @@ def relational_cues(cues: Tensor, agents: Tensor) -> Tensor:
     n_agents = agents.sum(dim=1, keepdim=True).expand_as(agents)  # (B, V)
     n_path = in_path.sum(dim=1, keepdim=True).expand_as(agents)
     out = torch.stack([
-        torch.log1p(_rank(col["distance"], agents)),
+        torch.log1p(_rank(col["distance_key"], agents)),
         beyond,
-        torch.log1p(_rank(col["distance"], present)),
+        torch.log1p(_rank(col["distance_key"], present)),
         present.to(cues.dtype),
         in_path.to(cues.dtype),
         _count(ahead),

@@ -55,6 +55,12 @@ feature                unit    frame    meaning
                                         the ego's current curvature (+ right of the path)
 ``ahead_in_path``      –       camera   tracks within ``LANE_HALF_WIDTH`` of the path and
                                         between the ego and this track (0 = first in the path)
+``x_key``, ``z_key``   m       world    position at t_ref in the key frame's axes: where a
+                                        static agent is now, though the ego has turned since
+                                        it was last seen (camera values without ``ego_xy``)
+``distance_key``       m       world    3-D norm of (``x_key``, y, ``z_key``)
+``path_offset_key``    m       world    ``path_offset`` of (``x_key``, ``z_key``)
+``ahead_in_path_key``  –       world    ``ahead_in_path`` with the ``_key`` positions
 ``ego_speed``          m/s     –        ego speed at the key frame (NaN if unknown)
 ``ego_yaw_rate``       rad/s   world    ego heading change per second at the key frame (CCW
                                         +; NaN without ``ego_xy``)
@@ -94,6 +100,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "vx_cam", "vz_cam", "ax_cam", "az_cam",
     "vx_world", "vz_world", "ax_world", "az_world", "speed_world", "heading_rel",
     "tca", "dca", "t_cross", "z_cross", "path_offset", "ahead_in_path",
+    "x_key", "z_key", "distance_key", "path_offset_key", "ahead_in_path_key",
     "ego_speed", "ego_yaw_rate", "box_w", "box_h", "visibility",
 )  # fmt: skip
 
@@ -290,6 +297,14 @@ def track_features(clip: Clip, *, world_frame: bool = True,
     in_path = (np.abs(offset) <= LANE_HALF_WIDTH) & (pos[:, 2] > 0)
     out[:, col["ahead_in_path"]] = [
         int(np.sum(in_path & (pos[:, 2] < pos[n, 2]))) for n in range(N)]
+    key = xz_world[rows, t_ref]  # [N, 2] (x', z') at t_ref
+    out[:, col["x_key"]], out[:, col["z_key"]] = key[:, 0], key[:, 1]
+    out[:, col["distance_key"]] = np.sqrt(key[:, 0] ** 2 + pos[:, 1] ** 2 + key[:, 1] ** 2)
+    offset_key = path_offset(key[:, 0], key[:, 1], curvature)
+    out[:, col["path_offset_key"]] = offset_key
+    in_path_key = (np.abs(offset_key) <= LANE_HALF_WIDTH) & (key[:, 1] > 0)
+    out[:, col["ahead_in_path_key"]] = [
+        int(np.sum(in_path_key & (key[:, 1] < key[n, 1]))) for n in range(N)]
     for i, _ in enumerate(CATEGORIES):
         out[:, i] = tr.category == i
     out[:, col["vulnerable"]] = tr.vulnerable
