@@ -11,6 +11,8 @@ tau), the rule of the F1 and false-alarm columns.
 
     python benchmarks/compare_benchmarks.py --data data/standard --split test \
         --a runs/benchmark-varied raist --b runs/benchmark-mnv2 raist --seeds 3
+    python benchmarks/compare_benchmarks.py --data data/standard \
+        --a runs/benchmark raist --b runs/benchmark supervised-tracks --seeds-b 0
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=3,
                         help="runs ROW/s1 .. ROW/sN; 0: ROW is one run (a method that does not "
                         "depend on the seed, e.g. supervised-tracks)")
+    parser.add_argument("--seeds-b", type=int, default=None,
+                        help="the same for B where it differs from A (default: --seeds), e.g. "
+                        "0 to compare RAIST's seeds with the supervised reference")
     parser.add_argument("--rule", choices=("table1", "val"), default="table1")
     args = parser.parse_args(argv)
     try:
@@ -51,9 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         clips = [store.load(cid, images=False) for cid in store.ids(args.split)]
         preds: list[RiskPrediction] = []
         sides: list[list[str]] = []
-        for tag, (bench, row) in (("A", args.a), ("B", args.b)):
+        seeds_b = args.seeds if args.seeds_b is None else args.seeds_b
+        for tag, (bench, row), seeds in (("A", args.a, args.seeds), ("B", args.b, seeds_b)):
             names = []
-            runs = [f"{row}/s{s}" for s in range(1, args.seeds + 1)] if args.seeds else [row]
+            runs = [f"{row}/s{s}" for s in range(1, seeds + 1)] if seeds else [row]
             for run in runs:
                 name = f"{tag}:{run}"
                 preds += _renamed(Path(bench), run, args.split, clips, args.rule, name)

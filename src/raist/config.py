@@ -147,6 +147,8 @@ class DemoConfig:
     track_cues: bool = True  # agent nodes carry their track's kinematic cues (raist.features.cues)
     removal_head: bool = True  # a per-node head learns the counterfactual outcome of each
     # removal (ModelConfig.removal_head), blended with masking at a w chosen on validation
+    relational_cues: bool = True  # the removal head also reads where each agent stands among
+    # the others, in the key frame's axes (ModelConfig.relational_cues; docs/results.md)
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
@@ -177,6 +179,8 @@ class DemoConfig:
             parts.append("cues")
         if self.removal_head:
             parts.append("head")
+        if self.removal_head and self.track_cues and self.relational_cues:
+            parts.append("rel")
         if self.motion_frame != "camera":
             parts.append(f"{self.motion_frame}frame")
         if self.readout != "mean":

@@ -188,10 +188,10 @@ def fit(
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
     features = (record or {}).get("features")
-    for name in ("relational_cues", "head_track_cues"):
-        if getattr(model_config, name, False) and features is not None and not \
+    for switch in ("relational_cues", "head_track_cues"):
+        if getattr(model_config, switch, False) and features is not None and not \
                 features.get("track_cues", False):
-            raise ValueError(f"ModelConfig.{name} (--{name.replace('_', '-')}) reads the "
+            raise ValueError(f"ModelConfig.{switch} (--{switch.replace('_', '-')}) reads the "
                              "track-cue channels of the features, and these were extracted "
                              "without them; train with --track-cues")
     out = Path(out_dir)
