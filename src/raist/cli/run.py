@@ -205,22 +205,22 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--readout", default=m.readout, choices=["mean", "max", "ego", "last",
                                                             "mean+last"],
                    help=f"pooling of the last layer into the heads (default: {m.readout})")
-    g.add_argument("--removal-head", action=argparse.BooleanOptionalAction,
-                   default=m.removal_head,
-                   help="a per-node head that learns, on Stop clips, whether removing the agent "
+    head_switches = {
+        "removal_head": "a per-node head that learns, on Stop clips, whether removing the agent "
                         "lets the ego go (the simulator's counterfactual outcome); identification "
                         "blends it with the removal by masking (raist identify --head-weight; "
-                        "default: off)")
-    g.add_argument("--relational-cues", action=argparse.BooleanOptionalAction,
-                   default=m.relational_cues,
-                   help="with --removal-head and --track-cues: the head also reads where each "
-                        "agent stands among the others (distance rank, order along the ego's "
-                        "path, ...; raist.model.relations), recomputed for every removal "
-                        "(default: off)")
-    g.add_argument("--head-track-cues", action=argparse.BooleanOptionalAction,
-                   default=m.head_track_cues,
-                   help="with --removal-head and --track-cues: the head also reads each agent's "
-                        "own track cues as they are, beside its graph features (default: off)")
+                        "default: off)",
+        "relational_cues": "with --removal-head and --track-cues: the head also reads where "
+                           "each agent stands among the others (distance rank, order along the "
+                           "ego's path, ...; raist.model.relations), recomputed for every "
+                           "removal (default: off)",
+        "head_track_cues": "with --removal-head and --track-cues: the head also reads each "
+                           "agent's own track cues as they are, beside its graph features "
+                           "(default: off)",
+    }
+    for name, text in head_switches.items():
+        g.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
+                       default=getattr(m, name), help=text)
     for name in ("temporal_conv", "vulnerability_weights", "fourier_mapping", "distance_gate",
                  "ego_feature"):
         what = ("the ego node's global video feature as its input" if name == "ego_feature"
