@@ -164,6 +164,11 @@ class DemoConfig:
     examples: int = 4  # test clips drawn with risk scores and interaction edges
 
     @property
+    def head_reads_relations(self) -> bool:
+        """The removal head reads relational cues: they need the head and the track cues."""
+        return self.removal_head and self.track_cues and self.relational_cues
+
+    @property
     def variant(self) -> str:
         """Short name of the network variant, used for the run folder."""
         parts = ["raist"]
@@ -179,7 +184,7 @@ class DemoConfig:
             parts.append("cues")
         if self.removal_head:
             parts.append("head")
-        if self.removal_head and self.track_cues and self.relational_cues:
+        if self.head_reads_relations:
             parts.append("rel")
         if self.motion_frame != "camera":
             parts.append(f"{self.motion_frame}frame")

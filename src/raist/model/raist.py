@@ -158,9 +158,8 @@ class RAIST(nn.Module):
                     f"ModelConfig.{name}: they come from the {CUE_DIM} track-cue channels at "
                     f"the end of the features, but input_dim is {config.input_dim}; extract "
                     "with track cues (--track-cues)")
-        relation_dim = _head_cue_dim(config)
         self.removal_head = nn.Sequential(
-            nn.Linear(2 * dim + relation_dim, dim), nn.ReLU(), nn.Linear(dim, 1),
+            nn.Linear(2 * dim + _head_cue_dim(config), dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None
 
     def forward(self, batch: Batch, *, return_adjacency: bool = False) -> ModelOutput:
