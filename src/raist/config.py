@@ -57,6 +57,10 @@ class ModelConfig:
     # order along the ego's path, ...; raist.model.relations), recomputed from the nodes present
     head_track_cues: bool = False  # on (with removal_head, on features with track cues): the
     # removal head also reads each agent's own track cues as they are, beside its graph features
+    agent_interactions: bool = False  # on (with removal_head, on features with track cues):
+    # the removal head also reads the messages every other agent of the clip sends it, learnt
+    # from both agents' track cues and where they stand from each other
+    # (raist.model.relations.AgentInteractions)
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,8 @@ class TrainConfig:
     removal_head_weight: float = 1.0  # weight of the removal head's loss (a network with
     # ModelConfig.removal_head): binary cross-entropy of every agent of every Stop clip
     # against "its removal freed the ego" (the clip's risk objects or risk-group members)
+    head_listwise: float = 0.0  # weight of the removal head's listwise loss: softmax
+    # cross-entropy over each Stop clip's agents, its risk objects the targets (0: off)
     average_from: int | None = None  # stochastic weight averaging: the model written as best.pt
     # is the mean of the weights after every epoch from this one on, its batch-norm statistics
     # recomputed (None: the best checkpoint); ``monitor`` then only picks best-*.ckpt

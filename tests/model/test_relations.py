@@ -11,7 +11,9 @@ import torch
 from raist.data.batch import collate
 from raist.features.cues import CUE_DIM, CUE_NAMES, with_track_cues
 from raist.model import RAIST
-from raist.model.relations import RELATION_NAMES, node_cues, relational_cues
+from raist.model.relations import (
+    RELATION_NAMES, AgentInteractions, node_cues, relational_cues,
+)
 from raist.risk.track_features import track_features
 from tests.conftest import make_clip
 from tests.model.helpers import tiny_config
@@ -118,7 +120,9 @@ def _frees(model: RAIST, clip) -> np.ndarray:
 
 
 @pytest.mark.parametrize("cues", [{"relational_cues": True}, {"head_track_cues": True},
-                                  {"relational_cues": True, "head_track_cues": True}])
+                                  {"relational_cues": True, "head_track_cues": True},
+                                  {"agent_interactions": True},
+                                  {"relational_cues": True, "agent_interactions": True}])
 def test_masking_a_node_equals_removing_its_track_with_cues_in_the_head(cues):
     model = _model(1, **cues)
     clip = _cued("a", 5, 2)
@@ -184,3 +188,31 @@ def test_the_head_reads_each_agents_own_cues_beside_its_features():
                                atol=1e-6)  # every track is present at frame 0 here
     with pytest.raises(ValueError, match="head_track_cues: only the removal head"):
         RAIST(tiny_config(input_dim=8 + CUE_DIM, head_track_cues=True))
+
+
+def test_interactions_send_from_every_other_agent_with_the_pairs_geometry():
+    # a queued car in the path, a crossing car beyond it, and a car that has left the clip
+    rows = [{"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1},
+            {"distance": 13.0, "z": 12.0, "path_offset": 5.0, "present_at_key": 1,
+             "crosses_path": 1, "t_cross": 1.0},
+            {"distance": 9.0, "z": 9.0, "path_offset": -0.5, "present_at_key": 1}]
+    cues = _cue_rows(rows)
+    for v, x in ((1, 0.2), (2, 5.0), (3, -0.5)):
+        cues[0, v, CUE_NAMES.index("x_key")] = _symlog(x)
+    agents = torch.tensor([[False, True, True, False]])  # the third is masked
+    torch.manual_seed(0)
+    module = AgentInteractions(4)
+    with torch.no_grad():
+        out = module(cues, agents)[0]  # (4, 8)
+        # what the queued car (1) hears from the crossing car (2): 4.8 m right, 5 m farther
+        geometry = torch.tensor([_symlog(4.8), _symlog(5.0), math.log1p(math.hypot(4.8, 5.0)),
+                                 0.0, 0.0])
+        heard = module.message(torch.cat([cues[0, 1], cues[0, 2], geometry]))
+        # and the crossing car from the queued car, which is in the path and nearer than it
+        back = torch.tensor([_symlog(-4.8), _symlog(-5.0), math.log1p(math.hypot(4.8, 5.0)),
+                             1.0, 1.0])
+        told = module.message(torch.cat([cues[0, 2], cues[0, 1], back]))
+    torch.testing.assert_close(out[1], torch.cat([heard, heard]))  # one sender: mean = max
+    torch.testing.assert_close(out[2], torch.cat([told, told]))
+    assert torch.equal(out[0], torch.zeros(8)) and torch.equal(out[3], torch.zeros(8))
+    assert module.out_dim == 8

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from raist.data.clip import Labels
 from raist.model import RAIST
 from raist.risk import identify_risk
 from raist.risk.intervention import blend_scores
-from raist.train.module import removal_head_loss
+from raist.train.module import removal_head_listwise_loss, removal_head_loss
 from tests.conftest import make_clip
 from tests.model.helpers import tiny_config
 
@@ -69,6 +70,30 @@ def test_loss_is_the_cross_entropy_of_the_agents_of_the_stop_clips():
     torch.testing.assert_close(loss, F.binary_cross_entropy_with_logits(picked, target))
     assert removal_head_loss(None, batch) is None
     assert removal_head_loss(logits[1:2], collate([go])) is None  # no Stop clip
+
+
+def test_listwise_loss_is_the_softmax_over_each_stop_clips_agents():
+    stop = make_clip("stop", num_agents=3, seed=1)  # Stop at the key frame, risk object 10
+    go = make_clip("go", num_agents=2, seed=2)
+    assert go.labels is not None
+    go.labels = dataclasses.replace(go.labels, stimulus=np.zeros(5, np.int64), risk_ids=())
+    grouped = make_clip("grp", num_agents=3, seed=3)
+    assert grouped.labels is not None
+    grouped.labels = dataclasses.replace(grouped.labels, risk_ids=(), risk_groups=((11, 12),))
+    light = make_clip("light", num_agents=2, seed=4)  # a Stop that no agent causes: no target
+    assert light.labels is not None
+    light.labels = Labels(stimulus=light.labels.stimulus, cause="red_light")
+    batch = collate([stop, go, grouped, light])
+    logits = torch.tensor([[9.0, 0.5, -1.0, 2.0], [9.0, 3.0, 3.0, 0.0],
+                           [9.0, 0.0, 1.0, -2.0], [9.0, 4.0, 1.0, 0.0]])
+    loss = removal_head_listwise_loss(logits, batch)
+    first = math.log(math.exp(0.5) + math.exp(-1.0) + math.exp(2.0)) - 0.5
+    second = math.log(math.exp(0.0) + math.exp(1.0) + math.exp(-2.0)) - math.log(
+        math.exp(1.0) + math.exp(-2.0))  # either member of the group
+    assert loss is not None
+    assert loss.item() == pytest.approx((first + second) / 2, abs=1e-6)
+    assert removal_head_listwise_loss(None, batch) is None
+    assert removal_head_listwise_loss(logits[3:], collate([light])) is None
 
 
 def test_a_stop_no_agent_causes_has_every_agent_as_a_negative():

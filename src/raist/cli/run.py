@@ -217,6 +217,11 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "head_track_cues": "with --removal-head and --track-cues: the head also reads each "
                            "agent's own track cues as they are, beside its graph features "
                            "(default: off)",
+        "agent_interactions": "with --removal-head and --track-cues: the head also reads "
+                              "the messages that every other agent of the clip sends it, "
+                              "learnt from both agents' track cues and where they stand from "
+                              "each other (raist.model.relations.AgentInteractions; default: "
+                              "off)",
     }
     for name, text in head_switches.items():
         g.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
@@ -267,6 +272,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--removal-head-weight", type=float, default=t.removal_head_weight,
                    help="with --removal-head: weight of its loss (default: "
                         f"{t.removal_head_weight})")
+    g.add_argument("--head-listwise", type=float, default=t.head_listwise,
+                   help="with --removal-head: weight of its listwise loss, a softmax over "
+                        "each Stop clip's agents with its risk objects as the targets "
+                        f"(default: {t.head_listwise}, off)")
     g.add_argument("--size-pool", type=int, default=t.size_pool,
                    help="each batch holds clips of about one size (less padding), drawn from "
                         "pools of this many shuffled batches; 0: shuffled batches (default: "
@@ -305,7 +314,8 @@ def _raist_config(args: argparse.Namespace) -> Any:
         vulnerability_weights=args.vulnerability_weights,
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
         ego_feature=args.ego_feature, removal_head=args.removal_head,
-        relational_cues=args.relational_cues, head_track_cues=args.head_track_cues)
+        relational_cues=args.relational_cues, head_track_cues=args.head_track_cues,
+        agent_interactions=args.agent_interactions)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -341,6 +351,7 @@ def _run_train(args: argparse.Namespace) -> int:
         late_entry=args.late_entry, mirror=args.mirror, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,
+        head_listwise=args.head_listwise,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)

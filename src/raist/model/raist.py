@@ -25,7 +25,9 @@ from raist.data.vocab import CATEGORIES
 from raist.features.cues import CUE_DIM
 from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
-from raist.model.relations import RELATION_DIM, node_cues, relational_cues
+from raist.model.relations import (
+    PAIR_GEOMETRY_DIM, RELATION_DIM, AgentInteractions, node_cues, relational_cues,
+)
 
 
 @dataclass
@@ -95,7 +97,8 @@ def key_frame_positions(position: Tensor, ego_pose: Tensor) -> Tensor:
 def _head_cue_dim(config: ModelConfig) -> int:
     """Inputs of the removal head beside the node and pooled features."""
     return ((CUE_DIM if config.head_track_cues else 0)
-            + (RELATION_DIM if config.relational_cues else 0))
+            + (RELATION_DIM if config.relational_cues else 0)
+            + (2 * config.hidden_dim if config.agent_interactions else 0))
 
 
 def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
@@ -147,7 +150,7 @@ class RAIST(nn.Module):
         self.stop_head = nn.Linear(dim, 2)
         self.goal_head = nn.Linear(dim, config.num_goals)
         self.cause_head = nn.Linear(dim, config.num_causes)
-        for name in ("relational_cues", "head_track_cues"):
+        for name in ("relational_cues", "head_track_cues", "agent_interactions"):
             if not getattr(config, name):
                 continue
             if not config.removal_head:
@@ -158,6 +161,7 @@ class RAIST(nn.Module):
                     f"ModelConfig.{name}: they come from the {CUE_DIM} track-cue channels at "
                     f"the end of the features, but input_dim is {config.input_dim}; extract "
                     "with track cues (--track-cues)")
+        self.interactions = AgentInteractions(dim) if config.agent_interactions else None
         self.removal_head = nn.Sequential(
             nn.Linear(2 * dim + _head_cue_dim(config), dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None
@@ -231,12 +235,13 @@ class RAIST(nn.Module):
         """The removal head on every node: its mean over its frames beside the pooled clip.
 
         With ``config.head_track_cues`` the head also reads each node's track cues (the last
-        ``CUE_DIM`` channels of ``appearance``), and with ``config.relational_cues`` its
-        ``relational_cues`` among the nodes of ``mask``.
+        ``CUE_DIM`` channels of ``appearance``), with ``config.relational_cues`` its
+        ``relational_cues`` among the nodes of ``mask``, and with ``config.agent_interactions``
+        the messages of the other agents of ``mask`` (``AgentInteractions``).
 
-        A node's entry depends on the others only through the graph layers and those cues, both
-        recomputed from the nodes present, so masking a node leaves the other entries what
-        removing its track gives. None without the head.
+        A node's entry depends on the others only through the graph layers, those cues and
+        those messages, all recomputed from the nodes present, so masking a node leaves the
+        other entries what removing its track gives. None without the head.
 
         Shape:
             features (B, D, T, V), mask (B, T, V), pooled (B, D), appearance (B, D_in, T, V)
@@ -248,19 +253,22 @@ class RAIST(nn.Module):
         node = (features * weight).sum(dim=2) / weight.sum(dim=2).clamp(min=1.0)  # (B, D, V)
         node = node.transpose(1, 2)  # (B, V, D)
         parts = [node, pooled[:, None].expand_as(node)]  # (B, V, D) each
-        if self.config.relational_cues or self.config.head_track_cues:
+        cfg = self.config
+        if cfg.relational_cues or cfg.head_track_cues or cfg.agent_interactions:
             if appearance is None:
-                raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues or "
-                                 "head_track_cues is on, so pass the appearance its track-cue "
-                                 "channels come from")
+                raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues, "
+                                 "head_track_cues or agent_interactions is on, so pass the "
+                                 "appearance its track-cue channels come from")
             cues = node_cues(appearance, mask)  # (B, V, CUE_DIM)
-            if self.config.head_track_cues:
+            agents = mask.any(dim=1)  # (B, V)
+            agents[:, 0] = False  # the ego is not an agent
+            if cfg.head_track_cues:
                 parts.append(cues)
-            if self.config.relational_cues:
-                agents = mask.any(dim=1)  # (B, V)
-                agents[:, 0] = False  # the ego is not an agent
+            if cfg.relational_cues:
                 parts.append(relational_cues(cues, agents))  # (B, V, R)
-        both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ CUE_DIM] [+ R])
+            if self.interactions is not None:
+                parts.append(self.interactions(cues, agents))  # (B, V, 2D)
+        both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ CUE_DIM] [+ R] [+ 2D])
         return self.removal_head(self.dropout(both)).squeeze(-1)  # (B, V)
 
     def readout(self, features: Tensor, mask: Tensor) -> Tensor:
@@ -449,4 +457,6 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     if config.removal_head:
         # the removal head's two layers on every node
         macs += V * ((2 * D + _head_cue_dim(config)) * D + D)
+    if config.agent_interactions:
+        macs += V * V * ((2 * CUE_DIM + PAIR_GEOMETRY_DIM) * D + D * D)
     return 2 * macs

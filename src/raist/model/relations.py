@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from raist.features.cues import CUE_DIM, CUE_NAMES
 
@@ -120,3 +120,70 @@ def relational_cues(cues: Tensor, agents: Tensor) -> Tensor:
         _count(n_path),
     ], dim=-1).to(cues.dtype)  # (B, V, R)
     return torch.where(agents[..., None], out, 0.0)
+
+
+def _symlog(value: Tensor) -> Tensor:
+    return torch.sign(value) * torch.log1p(value.abs())
+
+
+def _symexp(value: Tensor) -> Tensor:
+    return torch.sign(value) * torch.expm1(value.abs())
+
+
+#: Channels of a pair's geometry in ``AgentInteractions``: where the sender stands from the
+#: receiver (``symlog`` of dx, dz and the distance [m], key frame's axes), whether the sender is
+#: in the ego's path, and whether it is in the path and nearer to the ego than the receiver.
+PAIR_GEOMETRY_DIM = 5
+
+
+class AgentInteractions(nn.Module):
+    """Messages between the agents of a clip, for the removal head: who else is there, and where.
+
+    Agent i receives from every other agent j of the clip the message
+    ``phi([c_i, c_j, g_ij])``, with ``c`` the track-cue vectors (``node_cues``) and ``g_ij`` the
+    pair's geometry (``PAIR_GEOMETRY_DIM``); ``phi`` is a two-layer perceptron. The output is the
+    mean and the maximum of the messages over the senders, so that a queued car can learn that
+    its stop is explained by a crossing car ahead of it, and two crossing cars can be compared
+    with each other. Only the ``agents`` of the clip send, so a masked node drops out of every
+    other agent's messages exactly as a removed track would.
+
+    Shape:
+        cues (B, V, CUE_DIM), agents (B, V) bool -> (B, V, 2 * hidden); 0 where not an agent.
+    """
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.hidden = hidden
+        self.message = nn.Sequential(
+            nn.Linear(2 * CUE_DIM + PAIR_GEOMETRY_DIM, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU())
+
+    @property
+    def out_dim(self) -> int:
+        return 2 * self.hidden
+
+    def forward(self, cues: Tensor, agents: Tensor) -> Tensor:
+        from raist.risk.track_features import LANE_HALF_WIDTH  # raist.risk imports the model
+
+        B, V, _ = cues.shape
+        col = {name: cues[..., k] for k, name in enumerate(CUE_NAMES)}  # (B, V) each
+        x, z = _symexp(col["x_key"]), _symexp(col["z_key"])  # [m]
+        dx = x[:, None, :] - x[:, :, None]  # (B, V, V): sender j (last) from receiver i
+        dz = z[:, None, :] - z[:, :, None]
+        in_path = agents & (col["path_offset_key"].abs() <= math.log1p(LANE_HALF_WIDTH)) & (z > 0)
+        nearer = in_path[:, None, :] & (z[:, None, :] < z[:, :, None])  # (B, V, V)
+        geometry = torch.stack([
+            _symlog(dx), _symlog(dz), torch.log1p(torch.hypot(dx, dz)),
+            in_path[:, None, :].expand(B, V, V).to(cues.dtype), nearer.to(cues.dtype),
+        ], dim=-1)  # (B, V, V, G)
+        pair = torch.cat([cues[:, :, None].expand(B, V, V, -1),
+                          cues[:, None, :].expand(B, V, V, -1), geometry], dim=-1)
+        message = self.message(pair)  # (B, V, V, H)
+        eye = torch.eye(V, dtype=torch.bool, device=cues.device)
+        sends = agents[:, None, :] & agents[:, :, None] & ~eye  # (B, V, V): j -> i
+        weight = sends[..., None].to(message.dtype)
+        count = weight.sum(dim=2)  # (B, V, 1)
+        mean = (message * weight).sum(dim=2) / count.clamp(min=1.0)
+        # messages are >= 0 after the ReLU, so 0 is the maximum of no message
+        peak = (message * weight).amax(dim=2)
+        return torch.cat([mean, peak], dim=-1)  # (B, V, 2H)

@@ -155,6 +155,34 @@ def removal_head_loss(removal_logits: Tensor | None, batch: Batch) -> Tensor | N
     return F.binary_cross_entropy_with_logits(removal_logits[rows], batch.risk[rows].float())
 
 
+def removal_head_listwise_loss(removal_logits: Tensor | None, batch: Batch) -> Tensor | None:
+    """Softmax cross-entropy of the removal head over the agents of each Stop clip.
+
+    Risk identification names the agent with the highest score, so this loss asks for the
+    clip's ranking itself: ``-log(sum_{i in risk} e^{s_i} / sum_i e^{s_i})`` over the agents of
+    every Stop clip with a labelled risk object (or risk-group member, ``Batch.risk``) present.
+    Unlike ``removal_head_loss``, an agent is scored against the other agents of its clip, so
+    the loss is largest where two agents look alike and only one of them holds the ego.
+
+    Returns:
+        The mean over those clips, or None without the head, without labels or without such a
+        clip.
+    """
+    if removal_logits is None or batch.risk is None or batch.stop is None:
+        return None
+    agents = batch.node_valid.clone()  # (B, V)
+    agents[:, 0] = False  # the ego is never removed
+    risk = batch.risk & agents
+    rows = (batch.stop == 1) & risk.any(dim=1)  # (B,)
+    if not bool(rows.any()):
+        return None
+    logits = removal_logits[rows]  # (S, V)
+    lowest = torch.finfo(logits.dtype).min
+    every = logits.masked_fill(~agents[rows], lowest).logsumexp(dim=1)
+    chosen = logits.masked_fill(~risk[rows], lowest).logsumexp(dim=1)
+    return (every - chosen).mean()
+
+
 class CounterfactualDataset(Dataset[Clip]):
     """Training clips plus the simulator's verified interventions, redrawn every epoch.
 
@@ -491,7 +519,9 @@ class RaistModule(L.LightningModule):
 
         With ``ranking`` and ``TrainConfig.removal_ranking`` > 0, the weighted
         ``removal_ranking_loss`` is added too (``"ranking_loss"``); with the network's removal
-        head, the weighted ``removal_head_loss`` (``"removal_loss"``).
+        head, the weighted ``removal_head_loss`` (``"removal_loss"``), and with
+        ``TrainConfig.head_listwise`` > 0 the weighted ``removal_head_listwise_loss``
+        (``"listwise_loss"``).
         """
         if batch.stop is None or batch.goal is None or batch.cause is None:
             raise ValueError("training batches need labels; got clips without labels")
@@ -512,6 +542,11 @@ class RaistModule(L.LightningModule):
         if removal is not None:
             total = total + cfg.removal_head_weight * removal
             losses["removal_loss"] = removal
+        if cfg.head_listwise > 0:
+            listwise = removal_head_listwise_loss(getattr(out, "removal_logits", None), batch)
+            if listwise is not None:
+                total = total + cfg.head_listwise * listwise
+                losses["listwise_loss"] = listwise
         acc = (out.stop_logits.argmax(-1) == batch.stop).float().mean()
         losses = {"loss": total, **losses, "stop_acc": acc}
         if ranking and cfg.removal_ranking > 0:

@@ -108,6 +108,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.removal_head_weight < 0:
         raise ValueError(f"TrainConfig.removal_head_weight (--removal-head-weight) is a loss "
                          f"weight >= 0, got {cfg.removal_head_weight}")
+    if cfg.head_listwise < 0:
+        raise ValueError(f"TrainConfig.head_listwise (--head-listwise) is a loss weight >= 0, "
+                         f"got {cfg.head_listwise}")
     if cfg.removal_ranking < 0:
         raise ValueError(f"TrainConfig.removal_ranking (--removal-ranking) is a loss weight "
                          f">= 0, got {cfg.removal_ranking}")
@@ -187,8 +190,11 @@ def fit(
         log.info("%s.input_dim %d replaced by the features' size %d",
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
+    if train_config.head_listwise > 0 and not getattr(model_config, "removal_head", False):
+        raise ValueError("TrainConfig.head_listwise (--head-listwise) is a loss of the removal "
+                         "head, and the network has none; train with --removal-head")
     features = (record or {}).get("features")
-    for switch in ("relational_cues", "head_track_cues"):
+    for switch in ("relational_cues", "head_track_cues", "agent_interactions"):
         if getattr(model_config, switch, False) and features is not None and not \
                 features.get("track_cues", False):
             raise ValueError(f"ModelConfig.{switch} (--{switch.replace('_', '-')}) reads the "
