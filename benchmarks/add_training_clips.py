@@ -9,10 +9,17 @@ is the base's followed by every clip of the extra run. Its feature caches hold t
 features (hard-linked too), so only the extra clips are extracted again. Tables made on it
 compare with the base's clip for clip.
 
+With ``--split NAME`` the extra clips become a split of their own instead (e.g. ``val_family``:
+a validation split of a network family that neither training nor test holds, on which a
+choice for an unseen family can be made; ``raist identify --split val_family``), and the
+base's three splits stay as they are.
+
     raist simulate --out data/varied --clips 2500 --seed 5 --family varied \
         --test-networks-per-family 0 --mix crossing_vehicle=3,crossing_pedestrian=2,...
     python benchmarks/add_training_clips.py --base data/standard --extra data/varied \
         --out data/standard-varied
+    python benchmarks/add_training_clips.py --base data/standard --extra data/varied \
+        --out data/standard-valfam --split val_family
 """
 
 from __future__ import annotations
@@ -48,8 +55,9 @@ def _rows(folder: Path) -> list[dict[str, Any]]:
     return [row for m in manifests for row in read_manifest(m)]
 
 
-def merged_splits(base: dict[str, list[str]], extra_ids: list[str]) -> dict[str, list[str]]:
-    """The base's splits with ``extra_ids`` appended to its training split.
+def merged_splits(base: dict[str, list[str]], extra_ids: list[str],
+                  split: str = "train") -> dict[str, list[str]]:
+    """The base's splits with ``extra_ids`` appended to its training split, or as ``split``.
 
     Raises:
         ValueError: an extra clip id that the base already holds (the two runs share a master
@@ -60,18 +68,25 @@ def merged_splits(base: dict[str, list[str]], extra_ids: list[str]) -> dict[str,
     if clash:
         raise ValueError(f"{len(clash)} clip ids of the extra run (e.g. {clash[0]}) are in the "
                          "base already: simulate the extra clips with another --seed")
-    return {"train": [*base["train"], *extra_ids], "val": list(base["val"]),
-            "test": list(base["test"])}
+    out = {name: list(ids) for name, ids in base.items()}
+    if split == "train":
+        out["train"] = [*base["train"], *extra_ids]
+    elif split in base:
+        raise ValueError(f"--split {split!r} is a split of the base already; name a new one "
+                         "(e.g. val_family), or 'train' to add training clips")
+    else:
+        out[split] = list(extra_ids)
+    return out
 
 
-def merge(base: Path, extra: Path, out: Path) -> dict[str, list[str]]:
+def merge(base: Path, extra: Path, out: Path, split: str = "train") -> dict[str, list[str]]:
     """Write the merged dataset ``out`` (see the module docstring); return its splits."""
     splits_file = base / "splits.json"
     if not splits_file.is_file():
         raise ValueError(f"{splits_file} is missing: the base must be a finished dataset")
     base_rows, extra_rows = _rows(base), _rows(extra)
     splits = merged_splits(json.loads(splits_file.read_text()),
-                           [row["clip_id"] for row in extra_rows])
+                           [row["clip_id"] for row in extra_rows], split)
     if out.resolve() in (base.resolve(), extra.resolve()):
         raise ValueError(f"--out {out} must be a new folder, not one of the inputs")
     for folder, rows in ((base, base_rows), (extra, extra_rows)):
@@ -83,7 +98,7 @@ def merge(base: Path, extra: Path, out: Path) -> dict[str, list[str]]:
                     if src.is_file():
                         _link(src, out / src.relative_to(folder))
     record = json.loads((base / "dataset.json").read_text())
-    record["extra_training_clips"] = {
+    record["extra_training_clips" if split == "train" else f"extra_split_{split}"] = {
         "from": str(extra), "clips": len(extra_rows),
         "config": json.loads((extra / "dataset.json").read_text())["config"]}
     write_json(out / "dataset.json", record)
@@ -100,14 +115,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--extra", type=Path, required=True,
                         help="a finished run whose every clip becomes a training clip")
     parser.add_argument("--out", type=Path, required=True, help="the merged dataset (new)")
+    parser.add_argument("--split", default="train",
+                        help="the split the extra clips join: 'train' (default), or a new "
+                             "split of their own, e.g. val_family")
     args = parser.parse_args(argv)
     try:
-        splits = merge(args.base, args.extra, args.out)
+        splits = merge(args.base, args.extra, args.out, args.split)
     except (OSError, ValueError, KeyError) as err:
         print(f"add_training_clips: {err}", file=sys.stderr)
         return 2
-    print(f"{args.out}: train {len(splits['train'])}, val {len(splits['val'])}, "
-          f"test {len(splits['test'])} clips (val and test as in {args.base})")
+    sizes = ", ".join(f"{name} {len(ids)}" for name, ids in splits.items())
+    print(f"{args.out}: {sizes} clips (val and test as in {args.base})")
     return 0
 
 

@@ -57,3 +57,20 @@ def test_an_extra_run_with_the_bases_seed_is_refused(tmp_path: Path) -> None:
     assert res.returncode == 2
     assert "another --seed" in res.stderr and "s2-1" in res.stderr
     assert not (out / "splits.json").exists()
+
+
+def test_extra_clips_as_a_split_of_their_own(tmp_path: Path) -> None:
+    base, extra, out = tmp_path / "base", tmp_path / "extra", tmp_path / "out"
+    _dataset(base, ["s2-0", "s2-1", "s2-2"], {"train": ["s2-0"], "val": ["s2-1"],
+                                              "test": ["s2-2"]})
+    _dataset(extra, ["s5-0", "s5-1"], None)
+    res = _run("--base", str(base), "--extra", str(extra), "--out", str(out),
+               "--split", "val_family")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "splits.json").read_text()) == {
+        "train": ["s2-0"], "val": ["s2-1"], "test": ["s2-2"], "val_family": ["s5-0", "s5-1"]}
+    assert "val_family 2" in res.stdout
+    assert json.loads((out / "dataset.json").read_text())["extra_split_val_family"]["clips"] == 2
+    again = _run("--base", str(base), "--extra", str(extra), "--out", str(tmp_path / "o2"),
+                 "--split", "val")
+    assert again.returncode == 2 and "split of the base already" in again.stderr
