@@ -12,7 +12,10 @@ from raist.data.batch import collate
 from raist.features.cues import CUE_DIM, CUE_NAMES, with_track_cues
 from raist.model import RAIST
 from raist.model.relations import (
-    RELATION_NAMES, AgentInteractions, node_cues, relational_cues,
+    RELATION_NAMES,
+    AgentInteractions,
+    node_cues,
+    relational_cues,
 )
 from raist.risk.track_features import track_features
 from tests.conftest import make_clip

@@ -26,7 +26,11 @@ from raist.features.cues import CUE_DIM
 from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
 from raist.model.relations import (
-    PAIR_GEOMETRY_DIM, RELATION_DIM, AgentInteractions, node_cues, relational_cues,
+    PAIR_GEOMETRY_DIM,
+    RELATION_DIM,
+    AgentInteractions,
+    node_cues,
+    relational_cues,
 )
 
 

@@ -160,9 +160,11 @@ class AgentInteractions(nn.Module):
 
     @property
     def out_dim(self) -> int:
+        """Width of the output per agent: the mean and the maximum message."""
         return 2 * self.hidden
 
     def forward(self, cues: Tensor, agents: Tensor) -> Tensor:
+        """Pooled messages from the other agents of the clip to every agent."""
         from raist.risk.track_features import LANE_HALF_WIDTH  # raist.risk imports the model
 
         B, V, _ = cues.shape
