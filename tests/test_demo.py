@@ -35,7 +35,7 @@ def _raist(*args: str) -> str:
 def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     # the quick network
-    variant = "raist-posfeat-cf-motion-class-cues-head-rel-last-o2-late0.3-pool8-swa0"
+    variant = "raist-posfeat-cf-motion-class-cues-head-rel-int-last-o2-late0.3-pool8-swa0"
     run = f"run-{variant}"
     printed = _raist("demo", "--quick", "--out", str(out))
     lines = printed.replace("\r", "\n").splitlines()
@@ -100,11 +100,13 @@ def test_variant_names_the_training_switches():
     assert dataclasses.replace(paper, track_cues=True).variant == "raist-posfeat-cf-cues"
     assert dataclasses.replace(paper, removal_head=True).variant == "raist-posfeat-cf-head"
     both = dataclasses.replace(paper, removal_head=True, track_cues=True)
-    assert both.variant == "raist-posfeat-cf-cues-head-rel"  # relational cues need both
+    assert both.variant == "raist-posfeat-cf-cues-head-rel-int"  # relations need both
     assert dataclasses.replace(both, relational_cues=False).variant == (
+        "raist-posfeat-cf-cues-head-int")
+    assert dataclasses.replace(both, relational_cues=False, agent_interactions=False).variant == (
         "raist-posfeat-cf-cues-head")
     assert DemoConfig().variant == (
-        "raist-posfeat-cf-motion-class-cues-head-rel-last-o2-late0.3-pool8-swa3-e2")
+        "raist-posfeat-cf-motion-class-cues-head-rel-int-last-o2-late0.3-pool8-swa3-e2")
 
 
 def test_ensemble_members_take_consecutive_training_seeds():

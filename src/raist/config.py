@@ -155,6 +155,8 @@ class DemoConfig:
     # removal (ModelConfig.removal_head), blended with masking at a w chosen on validation
     relational_cues: bool = True  # the removal head also reads where each agent stands among
     # the others, in the key frame's axes (ModelConfig.relational_cues; docs/results.md)
+    agent_interactions: bool = True  # the removal head also reads messages between every
+    # pair of agents of the clip (ModelConfig.agent_interactions; docs/results.md)
     motion_frame: str = "camera"  # frame of those positions and steps: "camera" or "key"
     readout: str = "last"  # pooling of the last layer into the heads: the key frame
     # (these defaults: docs/results.md, "Weight averaging and ensembles")
@@ -175,6 +177,11 @@ class DemoConfig:
         return self.removal_head and self.track_cues and self.relational_cues
 
     @property
+    def head_reads_interactions(self) -> bool:
+        """The removal head reads agent interactions: they need the head and the track cues."""
+        return self.removal_head and self.track_cues and self.agent_interactions
+
+    @property
     def variant(self) -> str:
         """Short name of the network variant, used for the run folder."""
         parts = ["raist"]
@@ -192,6 +199,8 @@ class DemoConfig:
             parts.append("head")
         if self.head_reads_relations:
             parts.append("rel")
+        if self.head_reads_interactions:
+            parts.append("int")
         if self.motion_frame != "camera":
             parts.append(f"{self.motion_frame}frame")
         if self.readout != "mean":

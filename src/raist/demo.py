@@ -298,7 +298,8 @@ def model_config(cfg: DemoConfig) -> ModelConfig:
                        category_features=cfg.category_features,
                        motion_frame=cfg.motion_frame, readout=cfg.readout,
                        dropout=cfg.dropout, removal_head=cfg.removal_head,
-                       relational_cues=cfg.head_reads_relations)
+                       relational_cues=cfg.head_reads_relations,
+                       agent_interactions=cfg.head_reads_interactions)
 
 
 def train_config(cfg: DemoConfig) -> TrainConfig:
@@ -358,7 +359,8 @@ def _results_markdown(
         f"{'on' if cfg.track_cues else 'off'}, readout {cfg.readout}, late entries "
         f"{cfg.late_entry:g}, removal ranking {cfg.removal_ranking:g}, removal head "
         f"{'on' if cfg.removal_head else 'off'}"
-        f"{' with relational cues' if cfg.head_reads_relations else ''}, {averaging}, "
+        f"{' with relational cues' if cfg.head_reads_relations else ''}"
+        f"{' and agent interactions' if cfg.head_reads_interactions else ''}, {averaging}, "
         f"{_batches(cfg)}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )

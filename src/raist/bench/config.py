@@ -58,7 +58,7 @@ RAIST_RECIPE: tuple[str, ...] = (
     "--distance-threshold", "40", "--position-scale", "0.05", "--position-features",
     "--motion-features", "--category-features", "--readout", "last",
     "--counterfactual-training", "--counterfactual-others", "2", "--late-entry", "0.3",
-    "--track-cues", "--removal-head", "--relational-cues")
+    "--track-cues", "--removal-head", "--relational-cues", "--agent-interactions")
 
 #: The paper-faithful row reported beside RAIST: its network trained as the paper trains it
 #: (Stop/Go, behaviour and cause labels; risk by intervention), none of RAIST's recipe.

@@ -37,6 +37,9 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--relational-cues", action=argparse.BooleanOptionalAction, default=None,
                    help="with the removal head and track cues: the head also reads where each "
                         "agent stands among the others (default: on)")
+    p.add_argument("--agent-interactions", action=argparse.BooleanOptionalAction, default=None,
+                   help="with the removal head and track cues: the head also reads messages "
+                        "between every pair of agents of the clip (default: on)")
     p.add_argument("--motion-frame", default=None, choices=["camera", "key"],
                    help="frame of the nodes' positions and steps: each frame's camera "
                         "(default) or the key frame's, compensated for the ego's motion")
@@ -99,7 +102,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     names = ("clips", "epochs", "seed", "workers", "position_features",
              "counterfactual_training", "distance_threshold", "motion_features",
              "category_features", "track_cues", "removal_head", "relational_cues",
-             "motion_frame", "readout",
+             "agent_interactions", "motion_frame", "readout",
              "counterfactual_others", "late_entry", "removal_ranking", "train_seed",
              "ensemble", "others_near", "monitor", "size_pool", "backbone")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
