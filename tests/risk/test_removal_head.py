@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from raist.data.batch import collate
-from raist.data.clip import Labels
+from raist.data.clip import Clip, Labels
 from raist.model import RAIST
 from raist.risk import identify_risk
 from raist.risk.intervention import blend_scores
@@ -52,7 +52,8 @@ def test_masking_a_node_equals_removing_its_track_for_the_other_nodes():
     assert not np.allclose(masked, _frees(model, clip)[[0, 2, 3]], atol=1e-4)  # it is seen
 
 
-def test_loss_is_the_cross_entropy_of_the_agents_of_the_stop_clips():
+def _stop_go_grouped() -> tuple[Clip, Clip, Clip]:
+    """A Stop clip with risk object 10, a Go clip, and a Stop clip with risk group (11, 12)."""
     stop = make_clip("stop", num_agents=3, seed=1)  # Stop at the key frame, risk object 10
     go = make_clip("go", num_agents=2, seed=2)
     assert go.labels is not None
@@ -60,6 +61,11 @@ def test_loss_is_the_cross_entropy_of_the_agents_of_the_stop_clips():
     grouped = make_clip("grp", num_agents=3, seed=3)
     assert grouped.labels is not None
     grouped.labels = dataclasses.replace(grouped.labels, risk_ids=(), risk_groups=((11, 12),))
+    return stop, go, grouped
+
+
+def test_loss_is_the_cross_entropy_of_the_agents_of_the_stop_clips():
+    stop, go, grouped = _stop_go_grouped()
     batch = collate([stop, go, grouped])
     logits = torch.tensor([[9.0, 0.5, -1.0, 2.0], [9.0, 3.0, 3.0, 0.0],
                            [9.0, 0.0, 1.0, -2.0]])
@@ -73,13 +79,7 @@ def test_loss_is_the_cross_entropy_of_the_agents_of_the_stop_clips():
 
 
 def test_listwise_loss_is_the_softmax_over_each_stop_clips_agents():
-    stop = make_clip("stop", num_agents=3, seed=1)  # Stop at the key frame, risk object 10
-    go = make_clip("go", num_agents=2, seed=2)
-    assert go.labels is not None
-    go.labels = dataclasses.replace(go.labels, stimulus=np.zeros(5, np.int64), risk_ids=())
-    grouped = make_clip("grp", num_agents=3, seed=3)
-    assert grouped.labels is not None
-    grouped.labels = dataclasses.replace(grouped.labels, risk_ids=(), risk_groups=((11, 12),))
+    stop, go, grouped = _stop_go_grouped()
     light = make_clip("light", num_agents=2, seed=4)  # a Stop that no agent causes: no target
     assert light.labels is not None
     light.labels = Labels(stimulus=light.labels.stimulus, cause="red_light")
