@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", type=Path, required=True, help="the benchmark of record")
     parser.add_argument("--extra", type=Path, required=True,
-                        help="a finished run whose every clip becomes a training clip")
+                        help="a finished run whose every clip joins --split (default: the "
+                             "training split)")
     parser.add_argument("--out", type=Path, required=True, help="the merged dataset (new)")
     parser.add_argument("--split", default="train",
                         help="the split the extra clips join: 'train' (default), or a new "
