@@ -90,3 +90,30 @@ def test_members_that_disagree_on_the_clips_are_rejected():
         average_predictions(clips, [preds, preds[::-1]])
     with pytest.raises(ValueError, match="no member predictions"):
         average_predictions(clips, [])
+
+
+def test_members_read_back_from_files_average_like_members_in_memory(tmp_path):
+    import dataclasses
+
+    from raist.risk.predictions import read_predictions, write_predictions
+
+    clip = make_clip("a", num_agents=3, seed=0)
+    t1, t2, t3 = clip.tracks.track_ids.tolist()
+    parts = (({t1: 0.2, t2: 0.7, t3: 0.1}, {t1: 0.3, t2: 0.1, t3: 0.9}),
+             ({t1: 0.4, t2: 0.5, t3: 0.3}, {t1: 0.1, t2: 0.2, t3: 0.7}))
+    members = []
+    for k, (masked, frees) in enumerate(parts):
+        p = dataclasses.replace(_pred("a", 0.9 - 0.2 * k, {t1: 0.5, t2: 0.5, t3: 0.5}),
+                                extra={"masked": masked, "frees": frees})
+        members.append([p])
+    in_memory = average_predictions([clip], members, delta=0.0, head_weight=0.5)
+    paths = [tmp_path / f"m{k}.jsonl" for k in range(2)]
+    for path, preds in zip(paths, members, strict=True):
+        write_predictions(path, preds)
+    read_back = average_predictions([clip], [read_predictions(p) for p in paths], delta=0.0,
+                                    head_weight=0.5)
+    (a,), (b,) = in_memory, read_back
+    assert b.scores == pytest.approx(a.scores) and b.risk_id == a.risk_id
+    assert b.extra["masked"] == pytest.approx({t1: 0.3, t2: 0.6, t3: 0.2})
+    assert b.extra["frees"] == pytest.approx({t1: 0.2, t2: 0.15, t3: 0.8})
+    assert a.risk_id == t3  # the head's f names t3 where masking alone would name t2

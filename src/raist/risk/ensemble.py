@@ -69,8 +69,11 @@ def average_predictions(
                    else sum(float(a) for a in agent if a is not None) / len(agent))
         parts: dict[str, dict[int, float]] = {}
         if all("masked" in p.extra and "frees" in p.extra for p in row) and ids:
-            parts = {key: {tid: sum(float(p.extra[key][tid]) for p in row) / len(row)
-                           for tid in ids} for key in ("masked", "frees")}
+            # keys are ints in memory and strings once read back from a predictions file
+            kept = [{key: {int(k): float(v) for k, v in p.extra[key].items()}
+                     for key in ("masked", "frees")} for p in row]
+            parts = {key: {tid: sum(k[key][tid] for k in kept) / len(row) for tid in ids}
+                     for key in ("masked", "frees")}
             scores = blend_scores(parts["masked"], parts["frees"], p_stop, head_weight)
         prediction = decide(clip, p_stop, scores, groups, delta, p_agent_cause=p_agent)
         prediction.extra.update(parts)
