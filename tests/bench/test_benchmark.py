@@ -87,6 +87,19 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     again = json.loads((out / "results.json").read_text())
     assert again["aggregate"] == results["aggregate"]
 
+    # --ensembles adds each network row's ensemble of its two seeds, trains nothing more
+    assert main([*args, "--ensembles"]) == 0
+    assert "6 of 6 networks already trained" in capsys.readouterr().out
+    assert _mtimes(out) == before
+    ens = json.loads((out / "results.json").read_text())
+    assert list(ens["aggregate"])[4:8] == ["raist", "raist@f1", "raist-ens", "raist-ens@f1"]
+    assert ens["aggregate"]["raist-ens"]["runs"] == ["raist-ens"]
+    assert {"raist-ens", "raist-ens@f1", "li2020-ens"} <= set(ens["methods"])
+    assert "raist-ens vs supervised-tracks" in ens["comparisons"]
+    assert ens["timing"]["raist-ens"]["train_s"]["mean"] == pytest.approx(
+        sum(ens["timings"]["train_s"][f"raist-s{s}"] for s in (1, 2)))
+    assert "| RAIST (ours), ensemble of 2 seeds |" in (out / "results.md").read_text()
+
     # a network without best.pt is left out of a report, and not trained for it
     (out / "raist-s1" / "best.pt").unlink()
     assert main([*args, "--report-only"]) == 0

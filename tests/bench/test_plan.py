@@ -139,3 +139,41 @@ def test_add_flag_parses_name_and_flags():
         "raist-mirror", ("--mirror", "0.5", "--late-entry", "0"))
     with pytest.raises(CommandError, match="NAME=FLAGS"):
         _addition("raist-mirror")
+
+
+def test_an_ensemble_row_follows_its_row_and_averages_its_seeds():
+    from raist.bench.aggregate import ensemble_runs
+    from raist.risk.predictions import RiskPrediction
+
+    clips = {"val": two_agent_set(per_cause=2, no_agent=(None,)),
+             "test": two_agent_set(per_cause=3, no_agent=("sign",))}
+    rows = [Row("raist", "raist", "RAIST (ours)"), Row("range", "range", "Range", seeded=False),
+            Row("li2020", "li2020", "Li et al. (2020)")]
+    runs = plan_runs(rows, 2)
+
+    def scored(split: str, method: str, p_stop: float, s1: float, s2: float):
+        return [RiskPrediction(clip_id=c.clip_id, method=method, fired=True, p_stop=p_stop,
+                               scores={1: s1, 2: s2}, risk_id=1 if s1 >= s2 else 2)
+                for c in clips[split]]
+
+    preds = {split: {"raist/s1": scored(split, "raist/s1", 0.8, 0.9, 0.2),
+                     "raist/s2": scored(split, "raist/s2", 0.4, 0.1, 0.6),
+                     "range": scored(split, "range", 1.0, 0.5, 0.5),
+                     "li2020/s1": scored(split, "li2020/s1", 0.5, 0.5, 0.5)}
+             for split in clips}  # li2020/s2 was not identified: no ensemble for li2020
+    out_rows, out_runs, out = ensemble_runs(rows, runs, clips, preds)
+    assert [r.name for r in out_rows] == ["raist", "raist-ens", "range", "li2020"]
+    ens = out_rows[1]
+    assert ens.ensemble_of == "raist" and not ens.seeded and ens.method == "raist"
+    assert ens.title == "RAIST (ours), ensemble of 2 seeds"
+    assert out_runs[-1].name == "raist-ens" and len(out_runs) == len(runs) + 1
+    for split in clips:
+        mean = out[split]["raist-ens"]
+        assert len(mean) == len(clips[split]) and {p.method for p in mean} == {"raist-ens"}
+        assert all(p.p_stop == pytest.approx(0.6) and p.risk_id == 1 for p in mean)
+        assert mean[0].scores == pytest.approx({1: 0.5, 2: 0.4})
+    assert "raist-ens" not in preds["val"]  # the arguments are left as they were
+
+    preds["test"]["raist/s2"] = preds["test"]["raist/s2"][1:]
+    with pytest.raises(ValueError, match="run raist/s2 has no test prediction for 1 clip"):
+        ensemble_runs(rows, runs, clips, preds)

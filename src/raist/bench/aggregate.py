@@ -130,6 +130,58 @@ def blend_runs(
     return out, chosen
 
 
+def ensemble_runs(
+    rows: Sequence[Row],
+    runs: Sequence[Run],
+    clips: dict[str, list[Clip]],
+    predictions: dict[str, dict[str, list[RiskPrediction]]],
+) -> tuple[list[Row], list[Run], dict[str, dict[str, list[RiskPrediction]]]]:
+    """The table with, after each network row of several seeded runs, their ensemble.
+
+    The ensemble row ``<row>-ens`` has one run whose predictions on every split are the mean
+    of its row's runs' predictions at delta = 0 (``raist.risk.ensemble.average_predictions``:
+    the mean P(Stop), removal scores and, with a removal head, the mean parts of its blend,
+    so ``blend_runs`` chooses the ensemble's own w). Rows without a network (random) and rows
+    with fewer than two runs predicted on every split get none.
+
+    Returns:
+        ``(rows, runs, predictions)`` with the ensemble rows, their runs and their
+        predictions added (the arguments are not changed).
+
+    Raises:
+        ValueError: a run that has no prediction for one of the clips of a split.
+    """
+    from raist.methods import get_method
+    from raist.risk.ensemble import average_predictions
+
+    out_rows: list[Row] = []
+    out_runs = list(runs)
+    out = {split: dict(by_run) for split, by_run in predictions.items()}
+    for row in rows:
+        out_rows.append(row)
+        mine = [r for r in runs if r.row == row and r.seed is not None
+                and all(r.name in by_run for by_run in predictions.values())]
+        if len(mine) < 2 or get_method(row.method).network is None:
+            continue
+        ens = dataclasses.replace(row, name=f"{row.name}-ens", seeded=False, ensemble_of=row.name,
+                                  title=f"{row.title}, ensemble of {len(mine)} seeds")
+        out_rows.append(ens)
+        out_runs.append(Run(ens, None))
+        for split, by_run in predictions.items():
+            members = []
+            for r in mine:
+                by_clip = {p.clip_id: p for p in by_run[r.name]}
+                missing = [c.clip_id for c in clips[split] if c.clip_id not in by_clip]
+                if missing:
+                    raise ValueError(f"ensemble of {row.name}: run {r.name} has no {split} "
+                                     f"prediction for {len(missing)} clip(s), e.g. "
+                                     f"{missing[0]!r}; identify that run again")
+                members.append([by_clip[c.clip_id] for c in clips[split]])
+            out[split][ens.name] = [dataclasses.replace(p, method=ens.name) for p in
+                                    average_predictions(clips[split], members, delta=0.0)]
+    return out_rows, out_runs, out
+
+
 def spread(values: Sequence[float | None]) -> dict[str, Any]:
     """``{"mean", "std", "values"}`` over the seeds (None where any run lacks the value)."""
     if not values or any(v is None for v in values):

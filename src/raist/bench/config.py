@@ -93,6 +93,8 @@ class BenchmarkConfig:
     # more RAIST rows: (name, raist train flags after RAIST's recipe), e.g. an augmentation
     additions: tuple[tuple[str, tuple[str, ...]], ...] = ()
     compare: tuple[str, ...] = ("raist",)  # rows compared (paired bootstrap) with every other
+    ensembles: bool = False  # add, after each network row, the ensemble of its seeds' networks
+    # (one run, "<row>-ens"; compared with every other row where its row is)
     train_clips: int | None = None  # networks train on the first N clips of one fixed random
     # order of the training split (raist train --train-clips; a point of a learning curve); a
     # method fitted here (supervised-tracks) uses the whole split
@@ -152,6 +154,8 @@ class Row:
     seeded: bool = True  # one run per seed (False: one run)
     recipe: tuple[str, ...] | None = None  # raist train flags in place of its method's recipe
     # (RECIPES; None: that one)
+    ensemble_of: str | None = None  # the row whose seeds' networks this row averages (its
+    # predictions are their mean, ``raist.risk.ensemble``; nothing of its own is trained)
 
 
 @dataclass(frozen=True)

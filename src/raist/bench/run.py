@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from raist.bench.aggregate import RULES, evaluate_benchmark, spread
+from raist.bench.aggregate import RULES, ensemble_runs, evaluate_benchmark, spread
 from raist.bench.config import (
     RAIST_RECIPE,
     BenchmarkConfig,
@@ -119,12 +119,18 @@ def _timing(runs: list[Run], out: Path, timings: Timings,
     out_rows: dict[str, dict[str, Any]] = {}
     for key, a in aggregate.items():
         mine = [r for r in runs if r.row.name == a["row"]]
+        source = mine[0].row.ensemble_of
+        if source is not None:  # an ensemble: what its members cost together
+            mine = [r for r in runs if r.row.name == source]
         network = get_method(mine[0].row.method).network is not None
         trained = [timings.training_seconds(r.stem, run_dir(out, r) if network else None)
                    for r in mine]
         ident = [timings.data["identify"].get(r.name, {}) for r in mine]
         ms = [1000.0 * t["test_s"] / t["test_clips"] if t.get("test_clips") else None
               for t in ident]
+        if source is not None:
+            trained = [None if None in trained else sum(t for t in trained if t is not None)]
+            ms = [None if None in ms else sum(t for t in ms if t is not None)]
         out_rows[key] = {"train_s": spread(trained), "identify_ms": spread(ms)}
     return out_rows
 
@@ -194,9 +200,14 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     log("== thresholds on val, evaluate test")
     predictions = {s: {r.name: read_predictions(prediction_path(out, r, s)) for r in runs}
                    for s in SPLITS}
+    leads = cfg.compare
+    if cfg.ensembles:
+        rows, runs, predictions = ensemble_runs(rows, runs, {s: splits[s] for s in SPLITS},
+                                                predictions)
+        leads += tuple(r.name for r in rows if r.ensemble_of in cfg.compare)
     results = evaluate_benchmark(rows, runs, {s: splits[s] for s in SPLITS}, predictions,
                                  resamples=cfg.resamples, seed=cfg.bootstrap_seed,
-                                 leads=cfg.compare, max_false_alarm=cfg.max_false_alarm)
+                                 leads=leads, max_false_alarm=cfg.max_false_alarm)
     results["timing"] = _timing(runs, out, timings, results["aggregate"])
     results["timings"] = timings.data
     results["rules"] = RULES

@@ -60,6 +60,11 @@ examples:
     g.add_argument("--add", action="append", default=[], metavar="NAME=FLAGS",
                    help="another RAIST row: its name and the raist train flags added after "
                         "RAIST's recipe, e.g. --add 'raist-mirror=--mirror 0.5' (repeatable)")
+    g.add_argument("--ensembles", action=argparse.BooleanOptionalAction, default=d.ensembles,
+                   help="also report, after each network row, the ensemble of its seeds' "
+                        "networks (row <name>-ens: their mean P(Stop) and removal scores; "
+                        "nothing more is trained) and compare RAIST's with every other row "
+                        "(default: off)")
     g.add_argument("--seeds", type=int, default=None,
                    help=f"training seeds 1 .. N of every learned method (default: {d.seeds}; "
                         f"--quick: {QUICK['seeds']})")
@@ -171,7 +176,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
               "devices": args.devices, "strategy": args.strategy,
               "identify_device": identify_device(args.accelerator), "groups": args.groups,
               "bootstrap_seed": args.bootstrap_seed, "verbose": args.verbose,
-              "max_false_alarm": args.max_false_alarm,
+              "max_false_alarm": args.max_false_alarm, "ensembles": args.ensembles,
               "command": shlex.join(getattr(args, "command_line", ["raist", "benchmark"]))}
     cfg = BenchmarkConfig(**{**(QUICK if args.quick else {}), **fields})
     overrides = {k: getattr(args, k) for k in ("clips", "seeds", "epochs", "batch_size",
