@@ -117,6 +117,10 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "--average-from: expected an epoch in [0, 3)" in capsys.readouterr().err
     assert main(["benchmark", "--out", out, "--seeds", "0"]) == 2
     assert "--seeds: expected a number >= 1" in capsys.readouterr().err
+    compared = ["benchmark", "--out", out, "--methods", "range", "raist", "--ablations"]
+    assert main([*compared, "--compare", "raist", "raist-ens"]) == 2
+    err = capsys.readouterr().err
+    assert "--compare: no row 'raist-ens' in this table; its rows: range raist" in err
 
 
 def test_an_addition_is_raists_recipe_with_its_flags_after_it():

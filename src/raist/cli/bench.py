@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from raist.cli.errors import CommandError
 from raist.cli.run import epoch_or_none
@@ -138,6 +139,10 @@ examples:
                         f"--quick: {QUICK['resamples']})")
     g.add_argument("--bootstrap-seed", type=int, default=d.bootstrap_seed,
                    help=f"seed of the resamples (default: {d.bootstrap_seed})")
+    g.add_argument("--compare", nargs="+", default=None, metavar="ROW",
+                   help="rows compared (paired bootstrap) with every other row, e.g. "
+                        "--compare raist raist-mirror (default: "
+                        f"{' '.join(d.compare)})")
     g.add_argument("--max-false-alarm", type=_percent_or_none, default=d.max_false_alarm,
                    metavar="PCT",
                    help="the 'delta for F1' rows take the best validation F1 among the "
@@ -189,6 +194,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         overrides["ablations"] = tuple(args.ablations)
     if args.add:
         overrides["additions"] = tuple(_addition(text) for text in args.add)
+    if args.compare is not None:
+        overrides["compare"] = tuple(args.compare)
     if args.average_from is not False:
         overrides["average_from"] = args.average_from
     cfg = dataclasses.replace(cfg, **overrides)
@@ -199,11 +206,29 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
         raise CommandError(f"--average-from: expected an epoch in [0, {cfg.epochs}) (the "
                            f"epochs), or 'none', got {cfg.average_from}")
+    if args.compare is not None:
+        _check_compared(cfg)
     try:
         run_benchmark(cfg)
     except (BenchmarkError, ValueError, OSError, KeyError) as err:
         raise CommandError(err.args[0] if err.args else str(err)) from None
     return 0
+
+
+def _check_compared(cfg: Any) -> None:
+    """Every row named by ``--compare`` is a row of the table, or the ensemble of one."""
+    from raist.bench.config import plan_rows
+
+    try:
+        rows, _ = plan_rows(cfg)
+    except ValueError as err:
+        raise CommandError(str(err)) from None
+    names = [r.name for r in rows]
+    known = names + ([f"{n}-ens" for n in names] if cfg.ensembles else [])
+    unknown = [n for n in cfg.compare if n not in known]
+    if unknown:
+        raise CommandError(f"--compare: no row {', '.join(map(repr, unknown))} in this table; "
+                           f"its rows: {' '.join(names)}")
 
 
 def _addition(text: str) -> tuple[str, tuple[str, ...]]:
