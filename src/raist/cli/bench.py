@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING
 
 from raist.cli.errors import CommandError
 from raist.cli.run import epoch_or_none
+
+if TYPE_CHECKING:
+    from raist.bench import BenchmarkConfig
 
 
 def add_benchmark(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -215,7 +218,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_compared(cfg: Any) -> None:
+def _check_compared(cfg: BenchmarkConfig) -> None:
     """Every row named by ``--compare`` is a row of the table, or the ensemble of one."""
     from raist.bench.config import plan_rows
 

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from raist.config import RiskConfig
 from raist.data.clip import Clip
 from raist.model import RAIST
-from raist.risk.intervention import blend_scores, decide, identify_risk
+from raist.risk.intervention import blend_scores, decide, head_parts, identify_risk
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
 
@@ -68,12 +68,10 @@ def average_predictions(
         p_agent = (None if any(a is None for a in agent)
                    else sum(float(a) for a in agent if a is not None) / len(agent))
         parts: dict[str, dict[int, float]] = {}
-        if all("masked" in p.extra and "frees" in p.extra for p in row) and ids:
-            # keys are ints in memory and strings once read back from a predictions file
-            kept = [{key: {int(k): float(v) for k, v in p.extra[key].items()}
-                     for key in ("masked", "frees")} for p in row]
-            parts = {key: {tid: sum(k[key][tid] for k in kept) / len(row) for tid in ids}
-                     for key in ("masked", "frees")}
+        kept = [head_parts(p) for p in row]
+        if ids and all(k is not None for k in kept):
+            parts = {key: {tid: sum(k[i][tid] for k in kept if k is not None) / len(row)
+                           for tid in ids} for i, key in enumerate(("masked", "frees"))}
             scores = blend_scores(parts["masked"], parts["frees"], p_stop, head_weight)
         prediction = decide(clip, p_stop, scores, groups, delta, p_agent_cause=p_agent)
         prediction.extra.update(parts)

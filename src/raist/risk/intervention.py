@@ -264,6 +264,19 @@ def _identify_chunk(
     return results
 
 
+def head_parts(prediction: RiskPrediction) -> tuple[dict[int, float], dict[int, float]] | None:
+    """The parts of a removal-head blend a prediction kept: ``(masked, frees)`` by track id.
+
+    None when it kept none. The track ids are ints whether the prediction was made here or
+    read back from a predictions file (where JSON made them strings).
+    """
+    masked, frees = prediction.extra.get("masked"), prediction.extra.get("frees")
+    if masked is None or frees is None:
+        return None
+    return ({int(k): float(v) for k, v in masked.items()},
+            {int(k): float(v) for k, v in frees.items()})
+
+
 def reblend(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
             head_weight: float) -> list[RiskPrediction]:
     """``predictions`` with their scores blended again at ``head_weight``.
@@ -276,15 +289,14 @@ def reblend(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
     by_id = {clip.clip_id: clip for clip in clips}
     out = []
     for p in predictions:
-        masked, frees = p.extra.get("masked"), p.extra.get("frees")
-        if masked is None or frees is None or p.p_stop is None:
+        parts = head_parts(p)
+        if parts is None or p.p_stop is None:
             out.append(p)
             continue
         if p.clip_id not in by_id:
             raise ValueError(f"reblend: no clip {p.clip_id!r} among the clips given; pass the "
                              "clips the predictions were made on")
-        masked = {int(k): float(v) for k, v in masked.items()}
-        frees = {int(k): float(v) for k, v in frees.items()}
+        masked, frees = parts
         scores = blend_scores(masked, frees, p.p_stop, head_weight)
         risk_id, risk_box = p.risk_id, p.risk_box
         if risk_id is not None and scores:
