@@ -87,8 +87,10 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     again = json.loads((out / "results.json").read_text())
     assert again["aggregate"] == results["aggregate"]
 
-    # --ensembles adds each network row's ensemble of its two seeds, trains nothing more
-    assert main([*args, "--ensembles"]) == 0
+    # --ensembles adds each network row's ensemble of its two seeds, --ensemble one across
+    # rows; neither trains anything more
+    joint = "raist-both=raist,raist-no-temporal-conv"
+    assert main([*args, "--ensembles", "--ensemble", joint]) == 0
     assert "6 of 6 networks already trained" in capsys.readouterr().out
     assert _mtimes(out) == before
     ens = json.loads((out / "results.json").read_text())
@@ -99,6 +101,12 @@ def test_quick_benchmark_reports_every_row_and_resumes_without_training_again(
     assert ens["timing"]["raist-ens"]["train_s"]["mean"] == pytest.approx(
         sum(ens["timings"]["train_s"][f"raist-s{s}"] for s in (1, 2)))
     assert "| RAIST (ours), ensemble of 2 seeds |" in (out / "results.md").read_text()
+    assert list(ens["aggregate"])[-2:] == ["raist-both", "raist-both@f1"]
+    assert ens["timing"]["raist-both"]["train_s"]["mean"] == pytest.approx(sum(
+        ens["timings"]["train_s"][f"{row}-s{s}"] for s in (1, 2)
+        for row in ("raist", "raist-no-temporal-conv")))
+    assert "ensemble of 4 networks (raist, raist-no-temporal-conv)" in (
+        out / "results.md").read_text()
 
     # a network without best.pt is left out of a report, and not trained for it
     (out / "raist-s1" / "best.pt").unlink()

@@ -121,6 +121,12 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert main([*compared, "--compare", "raist", "raist-ens"]) == 2
     err = capsys.readouterr().err
     assert "--compare: no row 'raist-ens' in this table; its rows: range raist" in err
+    assert main([*compared, "--ensemble", "both=raist,raist-lw"]) == 2
+    assert "--ensemble both: no row 'raist-lw' in this table" in capsys.readouterr().err
+    assert main([*compared, "--ensemble", "raist=raist"]) == 2
+    assert "the table already has a row 'raist'" in capsys.readouterr().err
+    assert main([*compared, "--ensemble", "raist,range"]) == 2
+    assert "--ensemble: expected NAME=ROW,ROW" in capsys.readouterr().err
 
 
 def test_an_addition_is_raists_recipe_with_its_flags_after_it():
@@ -168,7 +174,7 @@ def test_an_ensemble_row_follows_its_row_and_averages_its_seeds():
     out_rows, out_runs, out = ensemble_runs(rows, runs, clips, preds)
     assert [r.name for r in out_rows] == ["raist", "raist-ens", "range", "li2020"]
     ens = out_rows[1]
-    assert ens.ensemble_of == "raist" and not ens.seeded and ens.method == "raist"
+    assert ens.ensemble_of == ("raist",) and not ens.seeded and ens.method == "raist"
     assert ens.title == "RAIST (ours), ensemble of 2 seeds"
     assert out_runs[-1].name == "raist-ens" and len(out_runs) == len(runs) + 1
     for split in clips:
@@ -179,5 +185,42 @@ def test_an_ensemble_row_follows_its_row_and_averages_its_seeds():
     assert "raist-ens" not in preds["val"]  # the arguments are left as they were
 
     preds["test"]["raist/s2"] = preds["test"]["raist/s2"][1:]
-    with pytest.raises(ValueError, match="run raist/s2 has no test prediction for 1 clip"):
+    with pytest.raises(ValueError,
+                       match="raist-ens: run raist/s2 has no test prediction for 1 clip"):
         ensemble_runs(rows, runs, clips, preds)
+
+
+def test_an_ensemble_across_rows_averages_every_seed_of_each_row():
+    from raist.bench.aggregate import ensemble_runs
+    from raist.risk.predictions import RiskPrediction
+
+    clips = {"val": two_agent_set(per_cause=2, no_agent=(None,)),
+             "test": two_agent_set(per_cause=2, no_agent=("sign",))}
+    rows = [Row("raist", "raist", "RAIST (ours)"), Row("raist-lw", "raist", "RAIST, listwise"),
+            Row("range", "range", "Range", seeded=False)]
+    runs = plan_runs(rows, 2)
+
+    def scored(split: str, method: str, p_stop: float, s1: float):
+        return [RiskPrediction(clip_id=c.clip_id, method=method, fired=True, p_stop=p_stop,
+                               scores={1: s1, 2: 0.5}, risk_id=1 if s1 >= 0.5 else 2)
+                for c in clips[split]]
+
+    values = {"raist/s1": (0.9, 0.9), "raist/s2": (0.5, 0.1), "raist-lw/s1": (0.3, 0.2),
+              "raist-lw/s2": (0.7, 0.4), "range": (1.0, 1.0)}
+    preds = {split: {name: scored(split, name, *v) for name, v in values.items()}
+             for split in clips}
+    out_rows, out_runs, out = ensemble_runs(rows, runs, clips, preds, per_row=False,
+                                            joint=(("raist-all", ("raist", "raist-lw")),))
+    assert [r.name for r in out_rows] == ["raist", "raist-lw", "range", "raist-all"]
+    joint = out_rows[-1]
+    assert joint.ensemble_of == ("raist", "raist-lw") and not joint.seeded
+    assert joint.title == "ensemble of 4 networks (raist, raist-lw)"
+    assert out_runs[-1].name == "raist-all"
+    for split in clips:
+        mean = out[split]["raist-all"]
+        assert all(p.p_stop == pytest.approx(0.6) and p.risk_id == 2 for p in mean)
+        assert mean[0].scores == pytest.approx({1: 0.4, 2: 0.5})
+    with pytest.raises(ValueError, match="its rows must be network rows of one method"):
+        ensemble_runs(rows, runs, clips, preds, joint=(("mixed", ("raist", "range")),))
+    with pytest.raises(ValueError, match="no row 'nope'"):
+        ensemble_runs(rows, runs, clips, preds, joint=(("x", ("raist", "nope")),))

@@ -135,6 +135,9 @@ def ensemble_runs(
     runs: Sequence[Run],
     clips: dict[str, list[Clip]],
     predictions: dict[str, dict[str, list[RiskPrediction]]],
+    *,
+    per_row: bool = True,
+    joint: Sequence[tuple[str, tuple[str, ...]]] = (),
 ) -> tuple[list[Row], list[Run], dict[str, dict[str, list[RiskPrediction]]]]:
     """The table with, after each network row of several seeded runs, their ensemble.
 
@@ -142,7 +145,12 @@ def ensemble_runs(
     of its row's runs' predictions at delta = 0 (``raist.risk.ensemble.average_predictions``:
     the mean P(Stop), removal scores and, with a removal head, the mean parts of its blend,
     so ``blend_runs`` chooses the ensemble's own w). Rows without a network (random) and rows
-    with fewer than two runs predicted on every split get none.
+    with fewer than two runs predicted on every split get none. ``per_row`` False leaves
+    those out.
+
+    ``joint`` adds, after the rows, ensembles across rows: ``(name, (row, ...))`` averages
+    every seed's network of each of those rows (one method, e.g. RAIST's recipe and a
+    variant of it), as one run ``name``.
 
     Returns:
         ``(rows, runs, predictions)`` with the ensemble rows, their runs and their
@@ -157,28 +165,54 @@ def ensemble_runs(
     out_rows: list[Row] = []
     out_runs = list(runs)
     out = {split: dict(by_run) for split, by_run in predictions.items()}
-    for row in rows:
-        out_rows.append(row)
-        mine = [r for r in runs if r.row == row and r.seed is not None
+
+    def predicted(of: Sequence[Row]) -> list[Run]:
+        return [r for r in runs if r.row in of and r.seed is not None
                 and all(r.name in by_run for by_run in predictions.values())]
-        if len(mine) < 2 or get_method(row.method).network is None:
-            continue
-        ens = dataclasses.replace(row, name=f"{row.name}-ens", seeded=False, ensemble_of=row.name,
-                                  title=f"{row.title}, ensemble of {len(mine)} seeds")
+
+    def add(ens: Row, members: list[Run]) -> None:
         out_rows.append(ens)
         out_runs.append(Run(ens, None))
         for split, by_run in predictions.items():
-            members = []
-            for r in mine:
+            member_preds = []
+            for r in members:
                 by_clip = {p.clip_id: p for p in by_run[r.name]}
                 missing = [c.clip_id for c in clips[split] if c.clip_id not in by_clip]
                 if missing:
-                    raise ValueError(f"ensemble of {row.name}: run {r.name} has no {split} "
+                    raise ValueError(f"ensemble {ens.name}: run {r.name} has no {split} "
                                      f"prediction for {len(missing)} clip(s), e.g. "
                                      f"{missing[0]!r}; identify that run again")
-                members.append([by_clip[c.clip_id] for c in clips[split]])
+                member_preds.append([by_clip[c.clip_id] for c in clips[split]])
             out[split][ens.name] = [dataclasses.replace(p, method=ens.name) for p in
-                                    average_predictions(clips[split], members, delta=0.0)]
+                                    average_predictions(clips[split], member_preds, delta=0.0)]
+
+    for row in rows:
+        out_rows.append(row)
+        mine = predicted([row])
+        if not per_row or len(mine) < 2 or get_method(row.method).network is None:
+            continue
+        add(dataclasses.replace(row, name=f"{row.name}-ens", seeded=False,
+                                ensemble_of=(row.name,),
+                                title=f"{row.title}, ensemble of {len(mine)} seeds"), mine)
+    by_name = {row.name: row for row in rows}
+    for name, sources in joint:
+        unknown = [s for s in sources if s not in by_name]
+        if unknown:
+            raise ValueError(f"ensemble {name}: no row {', '.join(map(repr, unknown))} in "
+                             f"this table; its rows: {' '.join(by_name)}")
+        of = [by_name[s] for s in sources]
+        methods = {r.method for r in of}
+        if len(methods) > 1 or get_method(of[0].method).network is None:
+            raise ValueError(f"ensemble {name}: its rows must be network rows of one method, "
+                             f"got {', '.join(f'{r.name} ({r.method})' for r in of)}")
+        mine = predicted(of)
+        if len(mine) < 2:
+            raise ValueError(f"ensemble {name}: the rows {', '.join(sources)} have "
+                             f"{len(mine)} seeded run(s) predicted on every split; it needs "
+                             "two or more")
+        add(dataclasses.replace(of[0], name=name, seeded=False, ensemble_of=tuple(sources),
+                                flags=(), title=f"ensemble of {len(mine)} networks "
+                                f"({', '.join(sources)})"), mine)
     return out_rows, out_runs, out
 
 

@@ -95,6 +95,9 @@ class BenchmarkConfig:
     compare: tuple[str, ...] = ("raist",)  # rows compared (paired bootstrap) with every other
     ensembles: bool = False  # add, after each network row, the ensemble of its seeds' networks
     # (one run, "<row>-ens"; compared with every other row where its row is)
+    # ensembles across rows: (name, rows), the networks of every seed of those rows averaged
+    # as one run "name" (compared with every other row where it is in ``compare``)
+    joint_ensembles: tuple[tuple[str, tuple[str, ...]], ...] = ()
     train_clips: int | None = None  # networks train on the first N clips of one fixed random
     # order of the training split (raist train --train-clips; a point of a learning curve); a
     # method fitted here (supervised-tracks) uses the whole split
@@ -154,8 +157,9 @@ class Row:
     seeded: bool = True  # one run per seed (False: one run)
     recipe: tuple[str, ...] | None = None  # raist train flags in place of its method's recipe
     # (RECIPES; None: that one)
-    ensemble_of: str | None = None  # the row whose seeds' networks this row averages (its
-    # predictions are their mean, ``raist.risk.ensemble``; nothing of its own is trained)
+    ensemble_of: tuple[str, ...] | None = None  # the rows whose seeds' networks this row
+    # averages (its predictions are their mean, ``raist.risk.ensemble``; nothing of its own is
+    # trained)
 
 
 @dataclass(frozen=True)

@@ -121,7 +121,7 @@ def _timing(runs: list[Run], out: Path, timings: Timings,
         mine = [r for r in runs if r.row.name == a["row"]]
         source = mine[0].row.ensemble_of
         if source is not None:  # an ensemble: what its members cost together
-            mine = [r for r in runs if r.row.name == source]
+            mine = [r for r in runs if r.row.name in source and r.seed is not None]
         network = get_method(mine[0].row.method).network is not None
         trained = [timings.training_seconds(r.stem, run_dir(out, r) if network else None)
                    for r in mine]
@@ -201,10 +201,13 @@ def run_benchmark(cfg: BenchmarkConfig, *,
     predictions = {s: {r.name: read_predictions(prediction_path(out, r, s)) for r in runs}
                    for s in SPLITS}
     leads = cfg.compare
-    if cfg.ensembles:
+    if cfg.ensembles or cfg.joint_ensembles:
         rows, runs, predictions = ensemble_runs(rows, runs, {s: splits[s] for s in SPLITS},
-                                                predictions)
-        leads += tuple(r.name for r in rows if r.ensemble_of in cfg.compare)
+                                                predictions, per_row=cfg.ensembles,
+                                                joint=cfg.joint_ensembles)
+        leads += tuple(r.name for r in rows if r.ensemble_of is not None
+                       and len(r.ensemble_of) == 1 and r.ensemble_of[0] in cfg.compare
+                       and r.name not in leads)
     results = evaluate_benchmark(rows, runs, {s: splits[s] for s in SPLITS}, predictions,
                                  resamples=cfg.resamples, seed=cfg.bootstrap_seed,
                                  leads=leads, max_false_alarm=cfg.max_false_alarm)

@@ -69,6 +69,10 @@ examples:
                         "networks (row <name>-ens: their mean P(Stop) and removal scores; "
                         "nothing more is trained) and compare RAIST's with every other row "
                         "(default: off)")
+    g.add_argument("--ensemble", action="append", default=[], metavar="NAME=ROW,ROW",
+                   help="also report an ensemble across rows: row NAME averages the networks "
+                        "of every seed of the rows listed (one method, e.g. --ensemble "
+                        "'raist-all=raist,raist-lw'; nothing more is trained; repeatable)")
     g.add_argument("--seeds", type=int, default=None,
                    help=f"training seeds 1 .. N of every learned method (default: {d.seeds}; "
                         f"--quick: {QUICK['seeds']})")
@@ -197,6 +201,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         overrides["ablations"] = tuple(args.ablations)
     if args.add:
         overrides["additions"] = tuple(_addition(text) for text in args.add)
+    if args.ensemble:
+        overrides["joint_ensembles"] = tuple(_joint_ensemble(text) for text in args.ensemble)
     if args.compare is not None:
         overrides["compare"] = tuple(args.compare)
     if args.average_from is not False:
@@ -209,7 +215,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
         raise CommandError(f"--average-from: expected an epoch in [0, {cfg.epochs}) (the "
                            f"epochs), or 'none', got {cfg.average_from}")
-    if args.compare is not None:
+    if args.compare is not None or cfg.joint_ensembles:
         _check_compared(cfg)
     try:
         run_benchmark(cfg)
@@ -219,7 +225,10 @@ def _run_benchmark(args: argparse.Namespace) -> int:
 
 
 def _check_compared(cfg: BenchmarkConfig) -> None:
-    """Every row named by ``--compare`` is a row of the table, or the ensemble of one."""
+    """Every row named by ``--compare`` or ``--ensemble`` is a row of the table.
+
+    ``--compare`` may also name an ensemble: a row's (``--ensembles``) or ``--ensemble``'s.
+    """
     from raist.bench.config import plan_rows
 
     try:
@@ -227,11 +236,30 @@ def _check_compared(cfg: BenchmarkConfig) -> None:
     except ValueError as err:
         raise CommandError(str(err)) from None
     names = [r.name for r in rows]
-    known = names + ([f"{n}-ens" for n in names] if cfg.ensembles else [])
+    for name, sources in cfg.joint_ensembles:
+        unknown = [n for n in sources if n not in names]
+        if unknown:
+            raise CommandError(f"--ensemble {name}: no row {', '.join(map(repr, unknown))} in "
+                               f"this table; its rows: {' '.join(names)}")
+        if name in names:
+            raise CommandError(f"--ensemble {name}: the table already has a row {name!r}; "
+                               "name the ensemble otherwise")
+    known = (names + ([f"{n}-ens" for n in names] if cfg.ensembles else [])
+             + [name for name, _ in cfg.joint_ensembles])
     unknown = [n for n in cfg.compare if n not in known]
     if unknown:
         raise CommandError(f"--compare: no row {', '.join(map(repr, unknown))} in this table; "
                            f"its rows: {' '.join(names)}")
+
+
+def _joint_ensemble(text: str) -> tuple[str, tuple[str, ...]]:
+    """``--ensemble NAME=ROW,ROW`` -> (name, rows)."""
+    name, sep, rest = text.partition("=")
+    sources = tuple(s.strip() for s in rest.split(",") if s.strip())
+    if not sep or not name.strip() or len(sources) < 1:
+        raise CommandError(f"--ensemble: expected NAME=ROW,ROW (e.g. 'raist-all=raist,raist-lw'),"
+                           f" got {text!r}")
+    return name.strip(), sources
 
 
 def _addition(text: str) -> tuple[str, tuple[str, ...]]:
