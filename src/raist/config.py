@@ -61,6 +61,8 @@ class ModelConfig:
     # the removal head also reads the messages every other agent of the clip sends it, learnt
     # from both agents' track cues and where they stand from each other
     # (raist.model.relations.AgentInteractions)
+    interaction_rounds: int = 1  # rounds of those messages: each round after the first
+    # sends what every agent heard in the round before (AgentInteractions' rounds)
 
 
 @dataclass(frozen=True)

@@ -108,7 +108,7 @@ def test_hand_built_scene():
     assert torch.equal(rel[0], torch.zeros(len(RELATION_NAMES)))  # the ego has none
 
 
-def _model(seed: int, **cues: bool) -> RAIST:
+def _model(seed: int, **cues: bool | int) -> RAIST:
     torch.manual_seed(seed)
     return RAIST(tiny_config(input_dim=8 + CUE_DIM, distance_threshold=30.0, removal_head=True,
                              readout="last", motion_features=True, context=False,
@@ -125,7 +125,8 @@ def _frees(model: RAIST, clip) -> np.ndarray:
 @pytest.mark.parametrize("cues", [{"relational_cues": True}, {"head_track_cues": True},
                                   {"relational_cues": True, "head_track_cues": True},
                                   {"agent_interactions": True},
-                                  {"relational_cues": True, "agent_interactions": True}])
+                                  {"relational_cues": True, "agent_interactions": True},
+                                  {"agent_interactions": True, "interaction_rounds": 2}])
 def test_masking_a_node_equals_removing_its_track_with_cues_in_the_head(cues):
     model = _model(1, **cues)
     clip = _cued("a", 5, 2)
@@ -219,3 +220,39 @@ def test_interactions_send_from_every_other_agent_with_the_pairs_geometry():
     torch.testing.assert_close(out[2], torch.cat([told, told]))
     assert torch.equal(out[0], torch.zeros(8)) and torch.equal(out[3], torch.zeros(8))
     assert module.out_dim == 8
+
+
+def test_a_second_round_sends_what_each_agent_heard_in_the_first():
+    rows = [{"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1},
+            {"distance": 13.0, "z": 12.0, "path_offset": 5.0, "present_at_key": 1,
+             "crosses_path": 1, "t_cross": 1.0},
+            {"distance": 20.0, "z": 19.0, "path_offset": -6.0, "present_at_key": 1}]
+    cues = _cue_rows(rows)
+    agents = torch.tensor([[False, True, True, True]])
+    torch.manual_seed(0)
+    module = AgentInteractions(4, rounds=2)
+    first = AgentInteractions(4)
+    first.message = module.message
+    with torch.no_grad():
+        heard = first(cues, agents)  # (1, 4, 8): round one alone
+        out = module(cues, agents)[0]
+        node = torch.cat([cues, heard], dim=-1)[0]  # (4, CUE_DIM + 8)
+        x, z = (torch.sign(cues[0, :, CUE_NAMES.index(k)]) * torch.expm1(
+            cues[0, :, CUE_NAMES.index(k)].abs()) for k in ("x_key", "z_key"))
+        in_path = [False, True, False, False]  # only the first car is in the path
+
+        def told(i: int, j: int) -> torch.Tensor:
+            dx, dz = float(x[j] - x[i]), float(z[j] - z[i])
+            g = torch.tensor([_symlog(dx), _symlog(dz), math.log1p(math.hypot(dx, dz)),
+                              float(in_path[j]), float(in_path[j] and z[j] < z[i])])
+            return module.later[0](torch.cat([node[i], node[j], g]))
+
+        for i in (1, 2, 3):
+            msgs = torch.stack([told(i, j) for j in (1, 2, 3) if j != i])
+            torch.testing.assert_close(out[i], torch.cat([msgs.mean(0), msgs.amax(0)]),
+                                       atol=1e-5, rtol=1e-5)
+    assert torch.equal(out[0], torch.zeros(8))
+    with pytest.raises(ValueError, match="rounds must be >= 1"):
+        AgentInteractions(4, rounds=0)
+    with pytest.raises(ValueError, match="agent_interactions is off"):
+        RAIST(tiny_config(input_dim=8 + CUE_DIM, removal_head=True, interaction_rounds=2))

@@ -186,6 +186,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--hidden-dim", type=int, default=None,
                    help=f"D (default: the method's; {m.hidden_dim} for raist)")
     g.add_argument("--layers", type=int, default=m.num_layers, help="ST-GCN layers (default: 3)")
+    g.add_argument("--interaction-rounds", type=int, default=m.interaction_rounds,
+                   help="with --agent-interactions: rounds of messages between the agents; each "
+                        "round after the first sends what every agent heard in the one before "
+                        f"(default: {m.interaction_rounds})")
     g.add_argument("--distance-threshold", type=float, default=m.distance_threshold,
                    help="mu, in position units (paper: 3 in relative depth)")
     g.add_argument("--temporal-kernel", type=int, default=m.temporal_kernel, help="tau")
@@ -318,7 +322,8 @@ def _raist_config(args: argparse.Namespace) -> Any:
         fourier_mapping=args.fourier_mapping, distance_gate=args.distance_gate,
         ego_feature=args.ego_feature, removal_head=args.removal_head,
         relational_cues=args.relational_cues, head_track_cues=args.head_track_cues,
-        agent_interactions=args.agent_interactions)
+        agent_interactions=args.agent_interactions,
+        interaction_rounds=args.interaction_rounds)
 
 
 def _run_train(args: argparse.Namespace) -> int:

@@ -165,7 +165,12 @@ class RAIST(nn.Module):
                     f"ModelConfig.{name}: they come from the {CUE_DIM} track-cue channels at "
                     f"the end of the features, but input_dim is {config.input_dim}; extract "
                     "with track cues (--track-cues)")
-        self.interactions = AgentInteractions(dim) if config.agent_interactions else None
+        if config.interaction_rounds != 1 and not config.agent_interactions:
+            raise ValueError(f"ModelConfig.interaction_rounds: {config.interaction_rounds} "
+                             "rounds of messages, but agent_interactions is off; turn it on "
+                             "(--agent-interactions) or leave the rounds at 1")
+        self.interactions = AgentInteractions(
+            dim, config.interaction_rounds) if config.agent_interactions else None
         self.removal_head = nn.Sequential(
             nn.Linear(2 * dim + _head_cue_dim(config), dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None

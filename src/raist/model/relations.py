@@ -147,16 +147,29 @@ class AgentInteractions(nn.Module):
     with each other. Only the ``agents`` of the clip send, so a masked node drops out of every
     other agent's messages exactly as a removed track would.
 
+    With ``rounds`` > 1 the messages pass again: round r + 1 sends
+    ``phi_r+1([c_i, h_i, c_j, h_j, g_ij])``, with ``h`` the pooled messages of round r, so that
+    what a queued car heard (a crossing car explains its stop) reaches the agents around it;
+    the output is the last round's.
+
     Shape:
         cues (B, V, CUE_DIM), agents (B, V) bool -> (B, V, 2 * hidden); 0 where not an agent.
     """
 
-    def __init__(self, hidden: int) -> None:
+    def __init__(self, hidden: int, rounds: int = 1) -> None:
         super().__init__()
+        if rounds < 1:
+            raise ValueError(f"AgentInteractions: rounds must be >= 1, got {rounds}")
         self.hidden = hidden
+        self.rounds = rounds
         self.message = nn.Sequential(
             nn.Linear(2 * CUE_DIM + PAIR_GEOMETRY_DIM, hidden), nn.ReLU(),
             nn.Linear(hidden, hidden), nn.ReLU())
+        node = CUE_DIM + 2 * hidden  # an agent's cues and what it heard
+        self.later = nn.ModuleList(
+            nn.Sequential(nn.Linear(2 * node + PAIR_GEOMETRY_DIM, hidden), nn.ReLU(),
+                          nn.Linear(hidden, hidden), nn.ReLU())
+            for _ in range(rounds - 1))
 
     @property
     def out_dim(self) -> int:
@@ -178,14 +191,20 @@ class AgentInteractions(nn.Module):
             _symlog(dx), _symlog(dz), torch.log1p(torch.hypot(dx, dz)),
             in_path[:, None, :].expand(B, V, V).to(cues.dtype), nearer.to(cues.dtype),
         ], dim=-1)  # (B, V, V, G)
-        pair = torch.cat([cues[:, :, None].expand(B, V, V, -1),
-                          cues[:, None, :].expand(B, V, V, -1), geometry], dim=-1)
-        message = self.message(pair)  # (B, V, V, H)
         eye = torch.eye(V, dtype=torch.bool, device=cues.device)
         sends = agents[:, None, :] & agents[:, :, None] & ~eye  # (B, V, V): j -> i
-        weight = sends[..., None].to(message.dtype)
-        count = weight.sum(dim=2)  # (B, V, 1)
-        mean = (message * weight).sum(dim=2) / count.clamp(min=1.0)
-        # messages are >= 0 after the ReLU, so 0 is the maximum of no message
-        peak = (message * weight).amax(dim=2)
-        return torch.cat([mean, peak], dim=-1)  # (B, V, 2H)
+        weight = sends[..., None].to(cues.dtype)
+        count = weight.sum(dim=2).clamp(min=1.0)  # (B, V, 1)
+
+        def pooled(phi: nn.Module, node: Tensor) -> Tensor:
+            pair = torch.cat([node[:, :, None].expand(B, V, V, -1),
+                              node[:, None, :].expand(B, V, V, -1), geometry], dim=-1)
+            message = phi(pair) * weight  # (B, V, V, H)
+            # messages are >= 0 after the ReLU, so 0 is the maximum of no message
+            heard = torch.cat([message.sum(dim=2) / count, message.amax(dim=2)], dim=-1)
+            return heard * agents[..., None].to(heard.dtype)  # (B, V, 2H)
+
+        heard = pooled(self.message, cues)
+        for phi in self.later:
+            heard = pooled(phi, torch.cat([cues, heard], dim=-1))
+        return heard
