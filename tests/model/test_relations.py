@@ -194,13 +194,18 @@ def test_the_head_reads_each_agents_own_cues_beside_its_features():
         RAIST(tiny_config(input_dim=8 + CUE_DIM, head_track_cues=True))
 
 
+def _queue_and_crossing(third: dict[str, float]) -> torch.Tensor:
+    """Cues of a car queued in the path, a crossing car beyond it, and ``third``."""
+    return _cue_rows([{"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1},
+                      {"distance": 13.0, "z": 12.0, "path_offset": 5.0, "present_at_key": 1,
+                       "crosses_path": 1, "t_cross": 1.0},
+                      third])
+
+
 def test_interactions_send_from_every_other_agent_with_the_pairs_geometry():
     # a queued car in the path, a crossing car beyond it, and a car that has left the clip
-    rows = [{"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1},
-            {"distance": 13.0, "z": 12.0, "path_offset": 5.0, "present_at_key": 1,
-             "crosses_path": 1, "t_cross": 1.0},
-            {"distance": 9.0, "z": 9.0, "path_offset": -0.5, "present_at_key": 1}]
-    cues = _cue_rows(rows)
+    cues = _queue_and_crossing({"distance": 9.0, "z": 9.0, "path_offset": -0.5,
+                                "present_at_key": 1})
     for v, x in ((1, 0.2), (2, 5.0), (3, -0.5)):
         cues[0, v, CUE_NAMES.index("x_key")] = _symlog(x)
     agents = torch.tensor([[False, True, True, False]])  # the third is masked
@@ -223,11 +228,8 @@ def test_interactions_send_from_every_other_agent_with_the_pairs_geometry():
 
 
 def test_a_second_round_sends_what_each_agent_heard_in_the_first():
-    rows = [{"distance": 7.0, "z": 7.0, "path_offset": 0.2, "present_at_key": 1},
-            {"distance": 13.0, "z": 12.0, "path_offset": 5.0, "present_at_key": 1,
-             "crosses_path": 1, "t_cross": 1.0},
-            {"distance": 20.0, "z": 19.0, "path_offset": -6.0, "present_at_key": 1}]
-    cues = _cue_rows(rows)
+    cues = _queue_and_crossing({"distance": 20.0, "z": 19.0, "path_offset": -6.0,
+                                "present_at_key": 1})
     agents = torch.tensor([[False, True, True, True]])
     torch.manual_seed(0)
     module = AgentInteractions(4, rounds=2)
