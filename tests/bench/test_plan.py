@@ -125,6 +125,8 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "--ensemble both: no row 'raist-lw' in this table" in capsys.readouterr().err
     assert main([*compared, "--ensemble", "raist=raist"]) == 2
     assert "the table already has a row 'raist'" in capsys.readouterr().err
+    assert main([*compared, "--ensembles", "--ensemble", "raist-ens=raist"]) == 2
+    assert "the table already has a row 'raist-ens'" in capsys.readouterr().err
     assert main([*compared, "--ensemble", "raist,range"]) == 2
     assert "--ensemble: expected NAME=ROW,ROW" in capsys.readouterr().err
 

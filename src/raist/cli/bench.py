@@ -241,7 +241,7 @@ def _check_compared(cfg: BenchmarkConfig) -> None:
         if unknown:
             raise CommandError(f"--ensemble {name}: no row {', '.join(map(repr, unknown))} in "
                                f"this table; its rows: {' '.join(names)}")
-        if name in names:
+        if name in names or (cfg.ensembles and name in [f"{n}-ens" for n in names]):
             raise CommandError(f"--ensemble {name}: the table already has a row {name!r}; "
                                "name the ensemble otherwise")
     known = (names + ([f"{n}-ens" for n in names] if cfg.ensembles else [])
