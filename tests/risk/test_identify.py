@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -95,6 +96,16 @@ def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]
     assert main(["identify", "--ckpt", str(ckpt), "--ckpt", str(other), "--data",
                  str(tmp_path / "ds"), "--out", str(tmp_path / "e.jsonl"), "--delta", "0"]) == 0
     mean = read_predictions(tmp_path / "e.jsonl")
+    # --name: the method name of the predictions (two runs then evaluate side by side)
+    assert main(["identify", "--ckpt", str(ckpt), "--ckpt", str(other), "--data",
+                 str(tmp_path / "ds"), "--out", str(tmp_path / "n.jsonl"), "--delta", "0",
+                 "--name", "raist-ens"]) == 0
+    named = read_predictions(tmp_path / "n.jsonl")
+    assert {p.method for p in named} == {"raist-ens"}
+    assert [dataclasses.replace(p, method="raist") for p in named] == mean
+    assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
+                 "--out", str(out), "--name", " "]) == 2
+    assert "--name: give the predictions a method name" in capsys.readouterr().err
     for a, b, m in zip(preds, read_predictions(tmp_path / "p2.jsonl"), mean, strict=True):
         assert m.p_stop == pytest.approx((a.p_stop + b.p_stop) / 2)
         assert m.scores == pytest.approx({k: (a.scores[k] + b.scores[k]) / 2 for k in a.scores})

@@ -430,6 +430,10 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="third stage: name nobody where the best removal raises P(Go) by less "
                         "than this (default: 0; with --choose-delta-on and --delta-for f1, "
                         "chosen with delta on that split)")
+    p.add_argument("--name", default=None,
+                   help="with --data: the method name written into the predictions (default: "
+                        "the network's, e.g. raist), so that the predictions of several runs "
+                        "can be evaluated and compared together (raist evaluate --compare)")
     p.add_argument("--head-weight", type=float, default=None, metavar="W",
                    help="a network with a removal head: s_i = (1 - W) x masking + W x the head "
                         f"(default: {r.head_weight}; with --choose-delta-on, the W of the best "
@@ -471,7 +475,8 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        head_weight=args.head_weight,
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
-                                       feature_weights=args.feature_weights)
+                                       feature_weights=args.feature_weights,
+                                       name=args.name)
     except IdentifyError as err:
         raise CommandError(str(err)) from None
     print(f"raist identify: {summary}")

@@ -6,6 +6,7 @@ context); the same extractor is rebuilt here, so a model only ever sees features
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -140,6 +141,7 @@ def identify_dataset(
     groups: bool = True,
     cache_dir: PathLike | None = None,
     feature_weights: str | None = None,
+    name: str | None = None,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
 
@@ -149,6 +151,7 @@ def identify_dataset(
     ``head_weight`` is the blend of a network with a removal head
     (``raist.risk.intervention``); None: ``RiskConfig.head_weight``, or, with
     ``choose_delta_on``, the one of the best mean mAcc there (before the thresholds).
+    ``name`` replaces the method name in the predictions (None: the network's method).
 
     ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
     ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
@@ -172,6 +175,8 @@ def identify_dataset(
 
     if head_weight is not None and not 0.0 <= head_weight <= 1.0:
         raise IdentifyError(f"--head-weight must be in [0, 1], got {head_weight}")
+    if name is not None and not name.strip():
+        raise IdentifyError("--name: give the predictions a method name, e.g. raist-ens")
     method, models, record = load_members(ckpt)
     removals = get_method(method).removal_scores
     if epsilon and not removals:
@@ -217,6 +222,8 @@ def identify_dataset(
     else:
         preds = _identify(method, models, clips, delta=delta, groups=groups,
                           head_weight=head_weight)
+    if name is not None:
+        preds = [dataclasses.replace(p, method=name) for p in preds]
     n = write_predictions(out, preds)
     fired = sum(p.fired for p in preds)
     networks = f" with the mean of {len(models)} networks" if len(models) > 1 else ""
