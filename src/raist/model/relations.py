@@ -199,10 +199,9 @@ class AgentInteractions(nn.Module):
         def pooled(phi: nn.Module, node: Tensor) -> Tensor:
             pair = torch.cat([node[:, :, None].expand(B, V, V, -1),
                               node[:, None, :].expand(B, V, V, -1), geometry], dim=-1)
-            message = phi(pair) * weight  # (B, V, V, H)
+            message = phi(pair) * weight  # (B, V, V, H); 0 into and out of a non-agent
             # messages are >= 0 after the ReLU, so 0 is the maximum of no message
-            heard = torch.cat([message.sum(dim=2) / count, message.amax(dim=2)], dim=-1)
-            return heard * agents[..., None].to(heard.dtype)  # (B, V, 2H)
+            return torch.cat([message.sum(dim=2) / count, message.amax(dim=2)], dim=-1)
 
         heard = pooled(self.message, cues)
         for phi in self.later:
