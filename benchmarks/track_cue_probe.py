@@ -1,12 +1,14 @@
 """Probe candidate cues with the per-track classifier before a network is trained on them.
 
-Training three RAIST seeds costs half an hour on 2 CPU cores; a gradient-boosted classifier
-on ``raist.risk.track_features`` takes seconds. This script fits that classifier on the Stop
-clips of the training split, with and without a group of candidate cues, and reports its top-1
-accuracy per cause (the share of a cause's clips whose most probable track is a risk object;
-with the simulator's exact boxes, mAcc of a method that always fires) on the splits given,
-the mean over ``--seeds`` classifier seeds. A group that does not lift the classifier is
-unlikely to lift a network that already reads the same tracks.
+Training three RAIST seeds costs half an hour on 2 CPU cores; the supervised track reference
+(``raist.risk.supervised``, a gradient-boosted classifier on ``raist.risk.track_features``)
+fits in seconds. This script fits the reference's per-track classifier as the reference does
+(every track of every labelled training clip, its settings, the number of boosting iterations
+with the best top-1 on ``--val-split``), with and without a group of candidate cues appended
+to the track features, and reports its top-1 accuracy per cause (the share of a cause's clips
+whose most probable track is a risk object; with the simulator's exact boxes, mAcc of a method
+that always fires) on the splits given. A group that does not lift the classifier is unlikely
+to lift a network that already reads the same tracks.
 
 Groups:
 
@@ -34,8 +36,9 @@ import numpy as np
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
-from raist.metrics.evaluate import gt_risk_ids
 from raist.risk import track_features as tf
+from raist.risk.supervised import risk_track_ids
+from raist.risk.trees import TreeEnsemble
 
 COL = {name: k for k, name in enumerate(tf.FEATURE_NAMES)}
 #: Slower than this counts as standing [m/s].
@@ -102,45 +105,53 @@ GROUPS: dict[str, Callable[[Clip, np.ndarray], np.ndarray]] = {
     "chain": chain_cues, "stood": stood_cues,
 }
 
+#: One clip's rows: its cause (None: not a Stop clip with a risk object), the risk flag of each
+#: track, and its cue arrays by group ("base": ``raist.risk.track_features``).
+Row = tuple[str | None, np.ndarray, dict[str, np.ndarray]]
 
-def rows_of(clips: Sequence[Clip], groups: Sequence[str]) -> list[tuple[str, np.ndarray,
-                                                                        dict[str, np.ndarray]]]:
-    """Per Stop clip with agents and a labelled risk object: cause, risk flags, group cues."""
+
+def rows_of(clips: Sequence[Clip], groups: Sequence[str]) -> list[Row]:
+    """Per labelled clip with agents: its cause (None unless a Stop clip with a risk object),
+    which tracks are risk objects, and the base features with each group's cues."""
     out = []
     for clip in clips:
-        risk = set(gt_risk_ids(clip))
-        if clip.labels is None or not clip.labels.is_stop or not risk or clip.num_agents == 0:
+        if clip.labels is None or clip.num_agents == 0:
             continue
+        risk = risk_track_ids(clip)
         values = tf.track_features(clip).values
         cues = {"base": values, **{g: GROUPS[g](clip, values) for g in groups}}
-        flags = np.array([t in risk for t in clip.tracks.track_ids.tolist()])
-        out.append((clip.labels.cause, flags, cues))
+        cause = clip.labels.cause if clip.labels.is_stop and risk else None
+        out.append((cause, np.isin(clip.tracks.track_ids, sorted(risk)), cues))
     return out
 
 
-def top1(train: list, evaluated: dict[str, list], group: str | None,
-         seeds: int) -> dict[str, dict[str, float]]:
-    """Mean top-1 (%) per split and cause of the classifier on base [+ group] cues."""
-    from sklearn.ensemble import HistGradientBoostingClassifier
+def top1(train: list[Row], val: list[Row], evaluated: dict[str, list[Row]],
+         group: str | None) -> dict[str, dict[str, float]]:
+    """Top-1 (%) per split and cause of the reference's classifier on base [+ group] cues."""
+    from raist.risk.supervised import SupervisedTracksConfig, _fit_trees  # the reference's
 
     def design(cues: dict[str, np.ndarray]) -> np.ndarray:
         return np.hstack([cues["base"]] + ([cues[group]] if group else []))
 
-    X = np.concatenate([design(c) for _, _, c in train])
-    y = np.concatenate([f for _, f, _ in train])
-    scores: dict[str, dict[str, list[float]]] = {}
-    for seed in range(seeds):
-        model = HistGradientBoostingClassifier(
-            max_iter=300, learning_rate=0.05, max_leaf_nodes=15, min_samples_leaf=20,
-            random_state=seed).fit(X, y)
-        for split, rows in evaluated.items():
-            hits: dict[str, list[bool]] = {}
-            for cause, flags, cues in rows:
-                p = model.predict_proba(design(cues))[:, 1]
-                hits.setdefault(cause, []).append(bool(flags[int(np.argmax(p))]))
-            for cause, h in hits.items():
-                scores.setdefault(split, {}).setdefault(cause, []).append(100.0 * np.mean(h))
-    return {s: {c: float(np.mean(v)) for c, v in by.items()} for s, by in scores.items()}
+    def scores(trees: TreeEnsemble, rows: list[Row]) -> dict[str, float]:
+        hits: dict[str, list[bool]] = {}
+        for cause, flags, cues in rows:
+            if cause is not None:
+                hits.setdefault(cause, []).append(
+                    bool(flags[int(np.argmax(trees.predict_proba(design(cues))))]))
+        return {c: 100.0 * float(np.mean(h)) for c, h in hits.items()}
+
+    cfg = SupervisedTracksConfig()
+    full = _fit_trees(np.concatenate([design(c) for _, _, c in train]),
+                      np.concatenate([f for _, f, _ in train]), cfg)
+
+    def val_top1(k: int) -> float:
+        hits = [bool(f[int(np.argmax(full.head(k).predict_proba(design(c))))])
+                for cause, f, c in val if cause is not None]
+        return float(np.mean(hits)) if hits else 0.0
+
+    chosen = full.head(max(cfg.iterations, key=lambda k: (val_top1(k), -k)))
+    return {split: scores(chosen, rows) for split, rows in evaluated.items()}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -148,23 +159,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--train-split", default="train")
+    p.add_argument("--val-split", default="val",
+                   help="the split the boosting iterations are chosen on (default: val)")
     p.add_argument("--splits", nargs="+", default=["val"])
     p.add_argument("--groups", nargs="+", default=list(GROUPS), choices=list(GROUPS))
-    p.add_argument("--seeds", type=int, default=3, help="classifier seeds (default: 3)")
     args = p.parse_args(argv)
     store = ClipStore(args.data)
 
-    def load(split: str) -> list:
+    def load(split: str) -> list[Row]:
         return rows_of([store.load(i, images=False) for i in store.ids(split)], args.groups)
 
-    train = load(args.train_split)
-    evaluated = {s: load(s) for s in args.splits}
-    table = {g: top1(train, evaluated, None if g == "base" else g, args.seeds)
+    train, val = load(args.train_split), load(args.val_split)
+    evaluated = {s: val if s == args.val_split else load(s) for s in args.splits}
+    table = {g: top1(train, val, evaluated, None if g == "base" else g)
              for g in ["base", *args.groups]}
     for split in args.splits:
         n = {c: sum(1 for cause, _, _ in evaluated[split] if cause == c) for c in AGENT_CAUSES}
-        print(f"\n{split}: top-1 (%) of the per-track classifier trained on "
-              f"{args.train_split}, mean of {args.seeds} seeds\n")
+        print(f"\n{split}: top-1 (%) of the reference's per-track classifier trained on "
+              f"{args.train_split}, iterations chosen on {args.val_split}\n")
         print("| cues | " + " | ".join(AGENT_CAUSES) + " |")
         print("|---|" + ":-:|" * len(AGENT_CAUSES))
         for group, by_split in table.items():
