@@ -118,6 +118,27 @@ def test_rerun_with_other_settings_is_refused(tmp_path: Path) -> None:
         generate_dataset(other, progress=False)
 
 
+def test_rerun_with_other_queued_leads_is_refused_and_an_older_dataset_resumes(
+        tmp_path: Path) -> None:
+    generate_dataset(_cfg(tmp_path, 1), progress=False)
+    info = tmp_path / "dataset.json"
+    record = json.loads(info.read_text())
+    del record["config"]["queued_lead"]  # a dataset made before the setting existed
+    info.write_text(json.dumps(record))
+    generate_dataset(_cfg(tmp_path, 2), progress=False)  # its default: the same settings
+    other = _cfg(tmp_path, 2)
+    other.queued_lead = 0.5
+    with pytest.raises(SimulationError, match="queued_lead"):
+        generate_dataset(other, progress=False)
+
+
+def test_queued_lead_out_of_range_is_a_clear_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--out", str(tmp_path / "x"), "--clips", "1",
+                 "--queued-lead", "1.5"]) == 2
+    assert "queued_lead must be in [0, 1], got 1.5" in capsys.readouterr().err
+
+
 def test_shards_split_the_clips_without_overlap(tmp_path: Path) -> None:
     for i in range(2):
         cfg = _cfg(tmp_path, 3)

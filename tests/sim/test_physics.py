@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any
 
+import numpy as np
 import pytest
 
 from raist.sim.config import SimConfig
@@ -11,6 +14,7 @@ from raist.sim.episode import Episode, run_episode, start_sumo
 from raist.sim.forking import fork_call
 from raist.sim.labels import UnresolvedError, cause_and_risk
 from raist.sim.netinfo import NetInfo
+from raist.sim.scenarios import LEAD, plan
 
 
 def _episode(info: NetInfo, types: str, name: str, cfg: SimConfig) -> Episode:
@@ -112,3 +116,31 @@ def test_frames_are_a_third_of_a_second_apart(small_net: NetInfo, types: str,
     for t in range(1, len(odo)):  # distance per frame = speed x 0.333 s (constant-ish speed)
         lo, hi = sorted((speeds[t - 1], speeds[t]))
         assert lo * 0.333 - 0.2 <= odo[t] - odo[t - 1] <= hi * 0.333 + 0.2
+
+
+def test_queued_lead_meets_the_crossing_traffic_and_the_ego_queues_behind_it(
+        small_net: NetInfo, types: str, empty_cfg: SimConfig) -> None:
+    cfg = dataclasses.replace(empty_cfg, queued_lead=1.0)
+    ep = _episode(small_net, types, "crossing_vehicle", cfg)
+    assert "lead_gap" in ep.scenario.params and LEAD not in ep.scenario.protagonists
+    ego = ep.frames[-1].ego
+    (lead,) = [a for a in ep.frames[-1].agents if a.sid == LEAD]
+    dx, dy = lead.x - ego.x, lead.y - ego.y
+    ahead = dx * math.cos(ego.heading) + dy * math.sin(ego.heading)
+    assert 3.0 < ahead < 15.0 and abs(dx * math.sin(ego.heading) - dy * math.cos(ego.heading)) < 2.0
+    assert lead.speed < cfg.go_speed  # it yields to the crossing traffic, the ego waits behind
+    cause, singles, groups = cause_and_risk(ep)
+    named = set(singles) | {s for g in groups for s in g}
+    assert cause == "crossing_vehicle" and named & set(ep.scenario.protagonists)
+
+
+def test_no_queued_lead_draws_nothing(small_net: NetInfo) -> None:
+    """Without queued leads a plan makes the same draws as before the setting existed."""
+    a_rng, b_rng = np.random.default_rng(3), np.random.default_rng(3)
+    a = plan("crossing_vehicle", small_net, a_rng)
+    b = plan("crossing_vehicle", small_net, b_rng, queued_lead=0.0)
+    assert a.params == b.params and "lead_gap" not in a.params
+    assert a_rng.random() == b_rng.random()
+    c = plan("crossing_vehicle", small_net, np.random.default_rng(3), queued_lead=1.0)
+    assert 10.0 <= c.params["lead_gap"] <= 20.0
+    assert {k: v for k, v in c.params.items() if k != "lead_gap"} == a.params

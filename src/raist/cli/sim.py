@@ -42,6 +42,10 @@ def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--shard", default="0/1", help="i/n: make only clips with index %% n == i")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=True,
                    help="render RGB, depth and instance frames (default: on)")
+    p.add_argument("--queued-lead", type=float, default=None, metavar="P",
+                   help="share of crossing_vehicle clips where a car ahead of the ego meets the "
+                        "crossing traffic first and the ego queues behind it, a chain whose root "
+                        "is the crossing vehicle (default: 0)")
     p.set_defaults(func=_run_simulate)
 
 
@@ -57,7 +61,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     fields: dict[str, Any] = {
         "out": args.out, "workers": args.workers or len(os.sched_getaffinity(0)),
         "shard": shard, "render": args.render}
-    for name in ("clips", "seed", "networks_per_family", "test_networks_per_family"):
+    for name in ("clips", "seed", "networks_per_family", "test_networks_per_family",
+                 "queued_lead"):
         if getattr(args, name) is not None:
             fields[name] = getattr(args, name)
     if args.family is not None:

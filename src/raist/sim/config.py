@@ -61,6 +61,8 @@ class SimConfig:
     background_persons: int = 14  # background pedestrians per clip [-]
     background_near: bool = True  # background origins prefer the template's junction
     max_attempts: int = 6  # scenario attempts per clip before falling back to a Go clip [-]
+    queued_lead: float = 0.0  # share of crossing_vehicle clips where a car ahead of the ego
+    #   yields to the crossing traffic first and the ego queues behind it (a chain) [-]
     val_fraction: float = 0.15  # share of non-test clips in the validation split [-]
 
     @property
@@ -72,6 +74,8 @@ class SimConfig:
         """Check ranges; raise ValueError naming the field, what came and how to fix it."""
         if self.clips < 1:
             raise ValueError(f"clips must be >= 1, got {self.clips}")
+        if not 0.0 <= self.queued_lead <= 1.0:
+            raise ValueError(f"queued_lead must be in [0, 1], got {self.queued_lead}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         i, n = self.shard

@@ -189,7 +189,7 @@ def prepare(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int) -> tup
         NoFitError: when the network has no place for the template.
     """
     rng = np.random.default_rng(seed)
-    sc = plan(name, info, rng)
+    sc = plan(name, info, rng, queued_lead=cfg.queued_lead)
     sc.setup(ts)
     if not sc.params.get("empty"):
         near = info.node_xy[sc.junction] if cfg.background_near else None

@@ -28,7 +28,8 @@ from raist.sim.config import SimConfig
 #: Settings that must match when a run resumes into an existing dataset folder.
 _FIXED = ("seed", "mix", "families", "test_families", "networks_per_family",
           "test_networks_per_family", "val_fraction", "render",
-          "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg")
+          "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg",
+          "queued_lead")
 
 
 class SimulationError(RuntimeError):
@@ -47,7 +48,8 @@ def _check_folder(cfg: SimConfig) -> Path:
     info = out / "dataset.json"
     mine = cfg.to_dict()
     if info.is_file():
-        old = json.loads(info.read_text())["config"]
+        # a setting a dataset predates reads as its default
+        old = SimConfig.from_dict(json.loads(info.read_text())["config"]).to_dict()
         diff = [k for k in _FIXED if old.get(k) != mine.get(k)]
         if diff:
             raise SimulationError(

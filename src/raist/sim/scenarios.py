@@ -18,6 +18,8 @@ from raist.sim.netinfo import EdgeInfo, NetInfo, turn_angle
 from raist.sim.traffic import random_color
 
 EGO = "ego"
+#: SUMO id of a ``crossing_vehicle`` scenario's queued lead (``SimConfig.queued_lead``).
+LEAD = "lead"
 #: Route distance to J within which a slow ego may be a key frame, per template [m]
 #: (``Scenario.key_ready``; the others use ``DEFAULT_KEY_RANGE``).
 KEY_RANGE: dict[str, float] = {"sign": 12.0, "red_light": 45.0}
@@ -84,13 +86,15 @@ class Scenario:
             return
         raise NoFitError(f"no junction of kind {kinds} fits template {self.name}")
 
-    def depart(self, distance_to: float) -> tuple[str, float]:
-        """Ego start edge and position ``self.approach`` before a point ``distance_to`` on e_in."""
+    def depart(self, distance_to: float, before: float | None = None) -> tuple[str, float]:
+        """Start edge and position ``before`` (default: ``self.approach``) metres before a point
+        ``distance_to`` on e_in, on the ego's route."""
         e_in = self.info.edges[self.e_in]
-        if self.approach <= distance_to - 1.0 or self.e_prev is None:
-            return e_in.id, max(0.0, distance_to - self.approach)
+        before = self.approach if before is None else before
+        if before <= distance_to - 1.0 or self.e_prev is None:
+            return e_in.id, max(0.0, distance_to - before)
         prev = self.info.edges[self.e_prev]
-        return prev.id, max(0.0, prev.length - (self.approach - distance_to))
+        return prev.id, max(0.0, prev.length - (before - distance_to))
 
     def dist_to(self, road: str, pos: float, target: float) -> float | None:
         """Route distance from the ego at (road, pos) to point ``target`` on e_in [m]."""
@@ -105,7 +109,10 @@ class Scenario:
     def setup(self, ts: Any) -> None:
         """Add the ego (and protagonists present from the start)."""
         e_in = self.info.edges[self.e_in]
-        edge, pos = self.depart(self.obstacle_pos or e_in.length)
+        if "lead_gap" in self.params:  # the lead starts where the ego would, the ego behind it
+            self._add_lead(ts)
+        edge, pos = self.depart(self.obstacle_pos or e_in.length,
+                                before=self.approach + self.params.get("lead_gap", 0.0))
         ts.route.add("ego_route", self.route)
         lane = "best" if self.ego_lane is None else str(self.info.edges[edge].first_lane)
         ts.vehicle.add(EGO, "ego_route", typeID="ego", departPos=f"{pos:.2f}", departSpeed="max",
@@ -137,6 +144,8 @@ class Scenario:
             return
         if self.name not in ("crossing_pedestrian", "crossing_vehicle"):
             return
+        if "lead_gap" in self.params and LEAD in ts.vehicle.getIDList():
+            road, pos = ts.vehicle.getRoadID(LEAD), ts.vehicle.getLanePosition(LEAD)
         d = self.dist_to(road, pos, self.info.edges[self.e_in].length)
         if d is None or d > self.params["trigger"]:
             return
@@ -162,6 +171,16 @@ class Scenario:
         return d is not None and -2.0 <= d <= limit
 
     # ------------------------------------------------------------------ protagonists
+
+    def _add_lead(self, ts: Any) -> None:
+        """A car ``lead_gap`` metres ahead of the ego on its route (not a protagonist: whether
+        it or the crossing traffic holds the ego is for the counterfactual search to say)."""
+        edge, pos = self.depart(self.info.edges[self.e_in].length)
+        route = self.route
+        ts.route.add("lead_route", route[route.index(edge):])
+        ts.vehicle.add(LEAD, "lead_route", typeID="car", departPos=f"{pos:.2f}",
+                       departSpeed="max", departLane="best")
+        ts.vehicle.setColor(LEAD, (*random_color(self.rng), 255))
 
     def _hold_red(self, ts: Any) -> None:
         tls = self.junction
@@ -247,8 +266,13 @@ def _is_minor_with_major_through(info: NetInfo, e: EdgeInfo, node: str) -> bool:
     return any(o.priority > e.priority for o in info.incoming(node))
 
 
-def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
+def plan(name: str, info: NetInfo, rng: np.random.Generator, queued_lead: float = 0.0
+         ) -> Scenario:
     """Plan template ``name`` on network ``info``.
+
+    With probability ``queued_lead`` a ``crossing_vehicle`` scenario gets a car 10-20 m ahead
+    of the ego on its route, which reaches the junction first (no draw is made at 0, so the
+    clips of a run without it stay as they were).
 
     Raises:
         NoFitError: when the network has no junction for it.
@@ -268,6 +292,8 @@ def plan(name: str, info: NetInfo, rng: np.random.Generator) -> Scenario:
         sc.params.update(foe_in=f_in.id, foe_out=outs[0].id, foes=int(rng.choice([1, 1, 2, 3])),
                          foe_lead=lead + float(rng.uniform(0.0, 1.0)),
                          trigger=info.edges[sc.e_in].speed * lead)
+        if queued_lead > 0 and rng.random() < queued_lead:
+            sc.params["lead_gap"] = float(rng.uniform(10.0, 20.0))
     elif name == "crossing_pedestrian":
         sc.pick_route(("priority", "traffic_light"),
                       lambda e, n: info.node_type[n] == "priority"
