@@ -87,8 +87,11 @@ class Scenario:
         raise NoFitError(f"no junction of kind {kinds} fits template {self.name}")
 
     def depart(self, distance_to: float, before: float | None = None) -> tuple[str, float]:
-        """Start edge and position ``before`` (default: ``self.approach``) metres before a point
-        ``distance_to`` on e_in, on the ego's route."""
+        """Start edge and position ``before`` metres before a point ``distance_to`` on e_in.
+
+        ``before`` defaults to ``self.approach`` (the ego's start); the point is on the ego's
+        route.
+        """
         e_in = self.info.edges[self.e_in]
         before = self.approach if before is None else before
         if before <= distance_to - 1.0 or self.e_prev is None:
@@ -173,8 +176,11 @@ class Scenario:
     # ------------------------------------------------------------------ protagonists
 
     def _add_lead(self, ts: Any) -> None:
-        """A car ``lead_gap`` metres ahead of the ego on its route (not a protagonist: whether
-        it or the crossing traffic holds the ego is for the counterfactual search to say)."""
+        """A car ``lead_gap`` metres ahead of the ego on its route.
+
+        It is not a protagonist: whether it or the crossing traffic holds the ego is for the
+        counterfactual search to say.
+        """
         edge, pos = self.depart(self.info.edges[self.e_in].length)
         route = self.route
         ts.route.add("lead_route", route[route.index(edge):])
