@@ -5,8 +5,9 @@ on clips of other families (e.g. ``--family varied``, the layout randomisation) 
 the validation and test clips of a benchmark of record, this script builds a third dataset
 folder whose clips are the base's and the extra run's, hard-linked (copied where links are not
 possible): its validation and test splits are the base's, clip for clip, and its training split
-is the base's followed by every clip of the extra run. Its feature caches hold the base's cached
-features (hard-linked too), so only the extra clips are extracted again. Tables made on it
+is the base's followed by every clip of the extra run (or those listed by ``--extra-ids``). Its
+feature caches hold the base's cached features (hard-linked too), so only the extra clips are
+extracted again. Tables made on it
 compare with the base's clip for clip.
 
 With ``--split NAME`` the extra clips become a split of their own instead (e.g. ``val_family``:
@@ -79,12 +80,39 @@ def merged_splits(base: dict[str, list[str]], extra_ids: list[str],
     return out
 
 
-def merge(base: Path, extra: Path, out: Path, split: str = "train") -> dict[str, list[str]]:
-    """Write the merged dataset ``out`` (see the module docstring); return its splits."""
+def _kept(rows: list[dict[str, Any]], ids_file: Path) -> list[dict[str, Any]]:
+    """The rows of the clips listed in ``ids_file`` (one clip id per line), in their order.
+
+    Raises:
+        ValueError: a listed id that the extra run does not hold, or an empty list.
+    """
+    wanted = [line.strip() for line in ids_file.read_text().splitlines() if line.strip()]
+    if not wanted:
+        raise ValueError(f"--extra-ids {ids_file} lists no clip id")
+    have = {row["clip_id"] for row in rows}
+    missing = [cid for cid in wanted if cid not in have]
+    if missing:
+        raise ValueError(f"--extra-ids {ids_file}: {len(missing)} ids (e.g. {missing[0]}) are "
+                         "not clips of the extra run; list ids of its manifest.jsonl")
+    keep = set(wanted)
+    return [row for row in rows if row["clip_id"] in keep]
+
+
+def merge(base: Path, extra: Path, out: Path, split: str = "train",
+          extra_ids: Path | None = None) -> dict[str, list[str]]:
+    """Write the merged dataset ``out`` (see the module docstring); return its splits.
+
+    ``extra_ids``: a file of clip ids; only those clips of the extra run join (default: all).
+    """
     splits_file = base / "splits.json"
     if not splits_file.is_file():
         raise ValueError(f"{splits_file} is missing: the base must be a finished dataset")
     base_rows, extra_rows = _rows(base), _rows(extra)
+    dropped: set[str] = set()
+    if extra_ids is not None:
+        kept = _kept(extra_rows, extra_ids)
+        dropped = {row["clip_id"] for row in extra_rows} - {row["clip_id"] for row in kept}
+        extra_rows = kept
     splits = merged_splits(json.loads(splits_file.read_text()),
                            [row["clip_id"] for row in extra_rows], split)
     if out.resolve() in (base.resolve(), extra.resolve()):
@@ -92,10 +120,11 @@ def merge(base: Path, extra: Path, out: Path, split: str = "train") -> dict[str,
     for folder, rows in ((base, base_rows), (extra, extra_rows)):
         for row in rows:
             _link(folder / row["path"], out / row["path"])
+        left_out = dropped if folder == extra else set()
         for sub in ("networks", "features"):
             if (folder / sub).is_dir():
                 for src in (folder / sub).rglob("*"):
-                    if src.is_file():
+                    if src.is_file() and src.stem not in left_out:
                         _link(src, out / src.relative_to(folder))
     record = json.loads((base / "dataset.json").read_text())
     record["extra_training_clips" if split == "train" else f"extra_split_{split}"] = {
@@ -119,9 +148,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", default="train",
                         help="the split the extra clips join: 'train' (default), or a new "
                              "split of their own, e.g. val_family")
+    parser.add_argument("--extra-ids", type=Path, default=None, metavar="FILE",
+                        help="only the extra run's clips listed in FILE (one id per line) join "
+                             "(default: every clip)")
     args = parser.parse_args(argv)
     try:
-        splits = merge(args.base, args.extra, args.out, args.split)
+        splits = merge(args.base, args.extra, args.out, args.split, args.extra_ids)
     except (OSError, ValueError, KeyError) as err:
         print(f"add_training_clips: {err}", file=sys.stderr)
         return 2

@@ -24,7 +24,8 @@ import numpy as np
 
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
-from raist.data.vocab import CATEGORIES
+from raist.data.vocab import AGENT_CAUSES, CATEGORIES
+from raist.io import atomic_write
 from raist.metrics.evaluate import gt_risk_ids
 from raist.risk.predictions import RiskPrediction, read_predictions
 from raist.risk.track_features import FEATURE_NAMES, track_features
@@ -50,6 +51,14 @@ def queued_blockers(clip: Clip, *, lane: float = 2.0, ahead: float = 15.0,
                 np.isfinite(speed) and speed < still):
             out.append(tid)
     return out
+
+
+def chain_clips(clips: Sequence[Clip], **blocker: float) -> list[str]:
+    """Ids of the Stop clips with an agent cause and a queued blocker (a chain's root is the
+    risk object), in order."""
+    return [c.clip_id for c in clips
+            if c.labels is not None and c.labels.cause in AGENT_CAUSES and gt_risk_ids(c)
+            and queued_blockers(c, **blocker)]
 
 
 def analyse(clips: Sequence[Clip], predictions: Sequence[RiskPrediction], cause: str,
@@ -87,19 +96,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Print the table (module docstring)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--split", default="test")
-    p.add_argument("--predictions", type=Path, nargs="+", required=True)
+    p.add_argument("--split", nargs="+", default=["test"], help="split(s) of --data")
+    p.add_argument("--predictions", type=Path, nargs="+", default=[])
+    p.add_argument("--write-ids", type=Path, default=None, metavar="FILE",
+                   help="write the ids of the split's clips with a chain (a Stop clip with an "
+                        "agent cause and a queued blocker), one per line, instead of the table "
+                        "(e.g. for benchmarks/add_training_clips.py --extra-ids)")
     p.add_argument("--cause", default="crossing_vehicle")
     p.add_argument("--lane", type=float, default=2.0, help="half width of the path [m]")
     p.add_argument("--ahead", type=float, default=15.0, help="at most this far ahead [m]")
     p.add_argument("--still", type=float, default=1.0, help="slower than this [m/s]")
     args = p.parse_args(argv)
     store = ClipStore(args.data)
-    clips = [store.load(i, images=False) for i in store.ids(args.split)]
+    clips = [store.load(i, images=False) for split in args.split for i in store.ids(split)]
+    split = "+".join(args.split)
+    if args.write_ids is not None:
+        ids = chain_clips(clips, lane=args.lane, ahead=args.ahead, still=args.still)
+        with atomic_write(args.write_ids, "w") as f:
+            f.write("".join(f"{cid}\n" for cid in ids))
+        print(f"{len(ids)} of {len(clips)} clips of {split} have a chain -> {args.write_ids}")
+        return 0
+    if not args.predictions:
+        p.error("give --predictions (the table) or --write-ids")
     preds = [q for path in args.predictions for q in read_predictions(path)]
     table, n_chain, n_plain = analyse(clips, preds, args.cause, lane=args.lane,
                                       ahead=args.ahead, still=args.still)
-    print(f"{args.cause} clips of {args.split}: {n_chain} with a queued blocker "
+    print(f"{args.cause} clips of {split}: {n_chain} with a queued blocker "
           f"(|x| < {args.lane:g} m, 0 < z < {args.ahead:g} m, world speed < {args.still:g} "
           f"m/s), {n_plain} without\n")
     print("| Method | names the risk object (with blocker) | names the blocker (with blocker) "

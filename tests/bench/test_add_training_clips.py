@@ -74,3 +74,25 @@ def test_extra_clips_as_a_split_of_their_own(tmp_path: Path) -> None:
     again = _run("--base", str(base), "--extra", str(extra), "--out", str(tmp_path / "o2"),
                  "--split", "val")
     assert again.returncode == 2 and "split of the base already" in again.stderr
+
+
+def test_only_the_listed_extra_clips_join(tmp_path: Path) -> None:
+    base, extra, out = tmp_path / "base", tmp_path / "extra", tmp_path / "out"
+    _dataset(base, ["s2-0", "s2-1", "s2-2"], {"train": ["s2-0"], "val": ["s2-1"],
+                                              "test": ["s2-2"]})
+    _dataset(extra, ["s5-0", "s5-1", "s5-2"], None)
+    ids = tmp_path / "ids.txt"
+    ids.write_text("s5-2\ns5-0\n")
+    res = _run("--base", str(base), "--extra", str(extra), "--out", str(out),
+               "--extra-ids", str(ids))
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / "splits.json").read_text())["train"] == ["s2-0", "s5-0", "s5-2"]
+    rows = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
+    assert [r["clip_id"] for r in rows] == ["s2-0", "s2-1", "s2-2", "s5-0", "s5-2"]
+    assert not (out / "clips" / "s5-1.npz").exists()
+    assert not (out / "features" / "small-0" / "s5-1.npz").exists()
+    assert (out / "features" / "small-0" / "s5-2.npz").read_bytes() == b"fs5-2"
+    ids.write_text("s5-0\ns5-9\n")
+    again = _run("--base", str(base), "--extra", str(extra), "--out", str(tmp_path / "o2"),
+                 "--extra-ids", str(ids))
+    assert again.returncode == 2 and "s5-9" in again.stderr and "not clips" in again.stderr
