@@ -2,14 +2,29 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from raist.data.clip import Clip, save_clip
+import numpy as np
+
+from raist.data.clip import Clip, Labels, save_clip
 from raist.data.store import DATASET_FORMAT_VERSION
 from raist.risk.predictions import RiskPrediction, write_predictions
+from tests.conftest import make_clip
+
+
+def crossing_vehicle_clips(n: int) -> list[Clip]:
+    """``n`` random clips c0 .. c<n-1>, each a crossing-vehicle stop caused by track 10."""
+    clips = []
+    for k in range(n):
+        clip = make_clip(f"c{k}", seed=k)
+        clips.append(dataclasses.replace(clip, labels=Labels(
+            stimulus=np.ones(clip.num_frames, np.int64), goal="cruising",
+            cause="crossing_vehicle", risk_ids=(10,))))
+    return clips
 
 
 def write_test_split(tmp_path: Path, clips: Sequence[Clip], preds: Sequence[RiskPrediction],

@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from raist.data.clip import Labels
 from raist.metrics.evaluate import gt_boxes
 from raist.risk.predictions import RiskPrediction
-from tests.bench.folders import write_test_split
-from tests.conftest import make_clip
+from tests.bench.folders import crossing_vehicle_clips, write_test_split
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from compare_benchmarks import main  # noqa: E402
@@ -21,12 +17,7 @@ from compare_benchmarks import main  # noqa: E402
 
 def _benches(tmp_path: Path) -> tuple[Path, Path, Path]:
     """Two benchmarks on 12 crossing-vehicle clips: A names the risk object, B a wrong box."""
-    clips = []
-    for k in range(12):
-        clip = make_clip(f"c{k}", seed=k)
-        clips.append(dataclasses.replace(clip, labels=Labels(
-            stimulus=np.ones(clip.num_frames, np.int64), goal="cruising",
-            cause="crossing_vehicle", risk_ids=(10,))))
+    clips = crossing_vehicle_clips(12)
     benches = []
     for name, right in (("a", True), ("b", False)):
         preds = [RiskPrediction(c.clip_id, "raist/s1", True, p_stop=0.9, scores={10: 0.9},

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from raist.data.clip import Clip, Labels, save_clip
+from raist.data.clip import Clip, save_clip
 from raist.data.store import DATASET_FORMAT_VERSION
 from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
-from tests.conftest import make_clip
+from tests.bench.folders import crossing_vehicle_clips
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from ensemble_benchmarks import main  # noqa: E402
@@ -21,12 +19,7 @@ from ensemble_benchmarks import main  # noqa: E402
 
 def _dataset(root: Path) -> dict[str, list[Clip]]:
     """Four crossing-vehicle clips (risk object: track 10), two in val and two in test."""
-    clips = []
-    for k in range(4):
-        clip = make_clip(f"c{k}", seed=k)
-        clips.append(dataclasses.replace(clip, labels=Labels(
-            stimulus=np.ones(clip.num_frames, np.int64), goal="cruising",
-            cause="crossing_vehicle", risk_ids=(10,))))
+    clips = crossing_vehicle_clips(4)
     rows = []
     for k, clip in enumerate(clips):
         save_clip(clip, root / "clips" / f"{clip.clip_id}.npz")
