@@ -27,22 +27,28 @@ def crossing_vehicle_clips(n: int) -> list[Clip]:
     return clips
 
 
+def write_dataset(data: Path, splits: dict[str, Sequence[Clip]]) -> None:
+    """A dataset folder at ``data`` holding ``splits`` (split name -> its clips)."""
+    rows = []
+    for clip in (c for clips in splits.values() for c in clips):
+        save_clip(clip, data / "clips" / f"{clip.clip_id}.npz")
+        cause = clip.labels.cause if clip.labels is not None else None
+        rows.append({"clip_id": clip.clip_id, "index": len(rows),
+                     "path": f"clips/{clip.clip_id}.npz", "cause": cause})
+    (data / "dataset.json").write_text(json.dumps(
+        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
+    (data / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    names = {"train": [], "val": [], "test": []} | {
+        split: [c.clip_id for c in clips] for split, clips in splits.items()}
+    (data / "splits.json").write_text(json.dumps(names))
+
+
 def write_test_split(tmp_path: Path, clips: Sequence[Clip], preds: Sequence[RiskPrediction],
                      thresholds: dict[str, Any]) -> tuple[Path, Path]:
     """A dataset whose test split is ``clips`` and a benchmark folder with run raist/s1's
     test predictions ``preds`` and ``thresholds`` (results.json); returns (bench, data)."""
     data, bench = tmp_path / "data", tmp_path / "bench"
-    rows = []
-    for k, clip in enumerate(clips):
-        save_clip(clip, data / "clips" / f"{clip.clip_id}.npz")
-        cause = clip.labels.cause if clip.labels is not None else None
-        rows.append({"clip_id": clip.clip_id, "index": k, "path": f"clips/{clip.clip_id}.npz",
-                     "cause": cause})
-    (data / "dataset.json").write_text(json.dumps(
-        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
-    (data / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (data / "splits.json").write_text(json.dumps(
-        {"train": [], "val": [], "test": [r["clip_id"] for r in rows]}))
+    write_dataset(data, {"test": clips})
     (bench / "predictions").mkdir(parents=True)
     write_predictions(bench / "predictions" / "raist-s1.test.jsonl", preds)
     (bench / "results.json").write_text(json.dumps({"thresholds": thresholds}))

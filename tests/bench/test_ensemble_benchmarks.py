@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from raist.data.clip import Clip, save_clip
-from raist.data.store import DATASET_FORMAT_VERSION
+from raist.data.clip import Clip
 from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
-from tests.bench.folders import crossing_vehicle_clips
+from tests.bench.folders import crossing_vehicle_clips, write_dataset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from ensemble_benchmarks import main  # noqa: E402
@@ -20,28 +20,23 @@ from ensemble_benchmarks import main  # noqa: E402
 def _dataset(root: Path) -> dict[str, list[Clip]]:
     """Four crossing-vehicle clips (risk object: track 10), two in val and two in test."""
     clips = crossing_vehicle_clips(4)
-    rows = []
-    for k, clip in enumerate(clips):
-        save_clip(clip, root / "clips" / f"{clip.clip_id}.npz")
-        rows.append({"clip_id": clip.clip_id, "index": k, "path": f"clips/{clip.clip_id}.npz",
-                     "cause": "crossing_vehicle"})
-    (root / "dataset.json").write_text(json.dumps(
-        {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION, "config": {}}))
-    (root / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (root / "splits.json").write_text(json.dumps(
-        {"train": [], "val": ["c0", "c1"], "test": ["c2", "c3"]}))
-    return {"val": clips[:2], "test": clips[2:]}
+    splits = {"val": clips[:2], "test": clips[2:]}
+    write_dataset(root, splits)
+    return splits
 
 
 def _bench(root: Path, splits: dict[str, list[Clip]], p_stop: float,
-           scores: dict[int, float], seeds: int = 1) -> Path:
-    """A benchmark folder whose row raist has ``seeds`` runs predicting ``scores`` everywhere."""
+           scores: dict[int, float], seeds: int = 1,
+           extra: dict[str, Any] | None = None) -> Path:
+    """A benchmark folder whose row raist has ``seeds`` runs predicting ``scores`` everywhere
+    (with ``extra``, e.g. the parts of a removal-head blend)."""
     (root / "predictions").mkdir(parents=True)
     for seed in range(1, seeds + 1):
         for split, clips in splits.items():
             write_predictions(root / "predictions" / f"raist-s{seed}.{split}.jsonl", [
                 RiskPrediction(c.clip_id, f"raist/s{seed}", True, p_stop=p_stop,
-                               scores=dict(scores), risk_id=max(scores, key=scores.__getitem__))
+                               scores=dict(scores), risk_id=max(scores, key=scores.__getitem__),
+                               extra=dict(extra or {}))
                 for c in clips])
     return root
 
@@ -66,6 +61,27 @@ def test_the_ensemble_is_the_mean_of_the_members_of_both_benchmarks(tmp_path: Pa
     info = json.loads((out / "both.json").read_text())
     assert info["head_weight"] is None  # members without a removal head: nothing to blend
     assert len(info["members"]) == 2
+
+
+def test_the_blend_of_the_mean_head_parts_is_chosen_on_validation(tmp_path: Path) -> None:
+    splits = _dataset(tmp_path / "data")
+    # masking alone (w = 0) names track 11, the head's "frees" names track 10 (the label).
+    # Mean parts: masked {10: 0.2, 11: 0.6}, frees {10: 0.9, 11: 0.1}; at P(Stop) = 1 the
+    # blend is (1 - w) masked + w frees, and track 10 leads for w > 1/3: the grid's 0.5.
+    a = _bench(tmp_path / "a", splits, 1.0, {10: 0.1, 11: 0.7, 12: 0.0},
+               extra={"masked": {10: 0.1, 11: 0.7, 12: 0.0}, "frees": {10: 1.0, 11: 0.0, 12: 0.0}})
+    b = _bench(tmp_path / "b", splits, 1.0, {10: 0.3, 11: 0.5, 12: 0.0},
+               extra={"masked": {10: 0.3, 11: 0.5, 12: 0.0}, "frees": {10: 0.8, 11: 0.2, 12: 0.0}})
+    out = tmp_path / "out"
+    assert main(["--data", str(tmp_path / "data"), "--member", str(a), "raist",
+                 "--member", str(b), "raist", "--seeds", "1", "--name", "head",
+                 "--out", str(out)]) == 0
+    info = json.loads((out / "head.json").read_text())
+    assert info["head_weight"] == 0.5
+    assert info["val_mean_macc"] == pytest.approx(100.0)
+    for p in read_predictions(out / "head.test.jsonl"):
+        assert p.risk_id == 10
+        assert p.scores == pytest.approx({10: 0.55, 11: 0.35, 12: 0.0})
 
 
 def test_a_missing_member_file_and_a_lone_member_are_refused(
