@@ -63,6 +63,10 @@ class ModelConfig:
     # (raist.model.relations.AgentInteractions)
     interaction_rounds: int = 1  # rounds of those messages: each round after the first
     # sends what every agent heard in the round before (AgentInteractions' rounds)
+    ego_intent: bool = False  # on (with removal_head): the removal head and the agents'
+    # messages also read the ego's intended manoeuvre at the next junction (left, right,
+    # straight or unknown; raist.data.intent), given with the clip or, absent, the goal
+    # head's own guess
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,9 @@ class TrainConfig:
     # against "its removal freed the ego" (the clip's risk objects or risk-group members)
     head_listwise: float = 0.0  # weight of the removal head's listwise loss: softmax
     # cross-entropy over each Stop clip's agents, its risk objects the targets (0: off)
+    intent_dropout: float = 0.0  # with ModelConfig.ego_intent: probability that a training
+    # clip's intent is hidden ("unknown") in a step, so that the network also serves clips
+    # whose intent nobody gives
     average_from: int | None = None  # stochastic weight averaging: the model written as best.pt
     # is the mean of the weights after every epoch from this one on, its batch-norm statistics
     # recomputed (None: the best checkpoint); ``monitor`` then only picks best-*.ckpt
@@ -125,6 +132,8 @@ class RiskConfig:
     head_weight: float = 1.0  # with a network's removal head: s_i = (1 - w) P(Go | clip
     # without i, by masking) + w (P(Go) + P(Stop) P(removing i frees the ego)); 0: masking only;
     # 1 was the best on the standard preset's validation split in all 6 runs (docs/results.md)
+    intent: str = "given"  # with a network that reads the ego's intent (ModelConfig.ego_intent):
+    # "given" (each clip's, raist.data.intent), "predicted" (its goal head) or "none" (unknown)
 
 
 @dataclass(frozen=True)

@@ -126,7 +126,9 @@ def _frees(model: RAIST, clip) -> np.ndarray:
                                   {"relational_cues": True, "head_track_cues": True},
                                   {"agent_interactions": True},
                                   {"relational_cues": True, "agent_interactions": True},
-                                  {"agent_interactions": True, "interaction_rounds": 2}])
+                                  {"agent_interactions": True, "interaction_rounds": 2},
+                                  {"agent_interactions": True, "ego_intent": True,
+                                   "num_goals": 7}])
 def test_masking_a_node_equals_removing_its_track_with_cues_in_the_head(cues):
     model = _model(1, **cues)
     clip = _cued("a", 5, 2)

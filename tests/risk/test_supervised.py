@@ -191,3 +191,52 @@ def test_camera_frame_switch_is_saved_with_the_model(tmp_path):
     assert back.world_frame is False
     (p,) = back.predict(dataset(1, 2, "te"))
     assert p.extra["world_frame"] is False
+
+
+def _two_crossing(clip_id: str, rng: np.random.Generator, goal: str, *, stop: bool) -> Clip:
+    """Two cars cross 10 m ahead, one on each side; in a Stop clip the one on the side of the
+    ego's turn is the risk object (left turn: x < 0; right turn: x > 0). Nothing else tells
+    them apart."""
+    t = np.arange(T) * DT
+    rows, ids = [], np.array([100, 101])
+    for side in (-1.0, 1.0):
+        x_key, speed = side * rng.uniform(2, 6), rng.uniform(1.5, 4)
+        rows.append(np.stack([x_key + side * speed * (t[-1] - t), np.full(T, 0.5),
+                              np.full(T, rng.uniform(9, 11))], 1))
+    order = rng.permutation(2)
+    position = np.stack(rows)[order].astype(np.float32)
+    ids = ids[order]
+    boxes = np.tile(np.array([10, 10, 40, 40], np.float32), (2, T, 1))
+    boxes[1, :, 0] += 1
+    tracks = Tracks(ids, np.full(2, 2), boxes, np.ones((2, T), bool), position)
+    risk = ((100,) if goal == "left_turn" else (101,)) if stop else ()
+    labels = Labels(np.full(T, STIMULI.index("stop" if stop else "go")), goal=goal,
+                    cause="crossing_vehicle" if stop else None, risk_ids=risk)
+    speed = np.linspace(6, 0.5, T) if stop else np.full(T, 6.0)
+    return Clip(clip_id, K, tracks, speed.astype(np.float32), labels,
+                meta={"frame_interval_s": DT, "ego_xy": [[0.0, 0.0, 0.0]] * T})
+
+
+def test_the_intent_tells_which_crossing_car_blocks_and_is_saved_with_the_model(tmp_path):
+    rng = np.random.default_rng(0)
+
+    def clips(n: int, prefix: str) -> list[Clip]:
+        return [_two_crossing(f"{prefix}{i}", rng, ("left_turn", "right_turn")[i % 2],
+                              stop=i % 4 < 2) for i in range(n)]
+
+    train, val, test = clips(80, "tr"), clips(16, "va"), clips(40, "te")
+    cfg = SupervisedTracksConfig(iterations=(10, 30), min_samples_leaf=5, ego_intent=True)
+    blind = fit_supervised_tracks(train, val, FAST)
+    told = fit_supervised_tracks(train, val, cfg)
+
+    def hits(model) -> int:
+        return sum(p.risk_id in c.labels.risk_ids
+                   for c, p in zip(test, model.predict(test, delta=0.0, epsilon=0.0),
+                                   strict=True) if c.labels.risk_ids)
+
+    told_hits, blind_hits = hits(told), hits(blind)
+    assert told_hits >= 18, told_hits  # of 20 Stop clips
+    assert blind_hits <= 14, blind_hits  # the cars mirror each other: half, without the intent
+    told.save(tmp_path / "told.npz")
+    back = load_model(tmp_path / "told.npz")
+    assert back.ego_intent is True and hits(back) == told_hits

@@ -102,6 +102,34 @@ def test_train_with_track_cues_then_identify(tmp_path: Path,
     assert "--no-context" in capsys.readouterr().err
 
 
+def test_train_with_the_ego_intent_then_identify_from_each_source(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, run = tmp_path / "data", tmp_path / "run"
+    _dataset(data)
+    args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+            "--backbone-weights", "none", "--no-context", "--track-cues", "--removal-head",
+            "--agent-interactions", "--ego-intent", "--intent-dropout", "0.5",
+            "--hidden-dim", "8", "--layers", "1", "--epochs", "1", "--batch-size", "4",
+            "--accelerator", "cpu"]
+    assert main(args) == 0
+    ckpt = read_checkpoint(run / "best.pt")
+    assert ckpt["model_config"].ego_intent is True
+    assert ckpt["record"]["train_config"]["intent_dropout"] == 0.5
+    frees = {}
+    for source in ("given", "predicted", "none"):
+        out = tmp_path / f"{source}.jsonl"
+        assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+                     "--out", str(out), "--intent", source]) == 0
+        frees[source] = [p.extra["frees"] for p in read_predictions(out)]
+    assert frees["given"] != frees["none"] and frees["predicted"] != frees["none"]
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "r2"), "--intent-dropout", "2"]) == 2
+    assert "--intent-dropout" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+              "--out", str(tmp_path / "x.jsonl"), "--intent", "oracle"])
+
+
 def test_training_subsets_are_nested_and_checked() -> None:
     from raist.cli.errors import CommandError
     from raist.cli.run import training_subset

@@ -169,6 +169,11 @@ def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     t.add_argument("--world-frame", action=argparse.BooleanOptionalAction, default=True,
                    help="compensate track motion for the ego's motion where the clips have "
                         "ego poses (default: on; off: camera-frame motion)")
+    t.add_argument("--ego-intent", action=argparse.BooleanOptionalAction, default=False,
+                   help="the track classifier also reads the ego's intended manoeuvre at the "
+                        "next junction (raist.data.intent: the clip's meta 'ego_intent', else "
+                        "the turn of its tactical-behaviour label), as RAIST's --ego-intent "
+                        "(default: off)")
     t.add_argument("--save", default=None, metavar="MODEL.npz",
                    help="write the trained model here")
     t.add_argument("--load", default=None, metavar="MODEL.npz",
@@ -190,7 +195,8 @@ def _run_baseline(args: argparse.Namespace) -> int:
         epsilon=args.epsilon, model_in=args.load, model_out=args.save, progress=True,
         supervised=SupervisedTracksConfig(seed=args.seed, negatives=args.negatives,
                                           delta_for=args.delta_for,
-                                          world_frame=args.world_frame))
+                                          world_frame=args.world_frame,
+                                          ego_intent=args.ego_intent))
     try:
         preds = run_baseline(clips, args.method, context=ctx)
     except (ValueError, FileNotFoundError) as err:

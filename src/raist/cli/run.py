@@ -229,6 +229,11 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                               "learnt from both agents' track cues and where they stand from "
                               "each other (raist.model.relations.AgentInteractions; default: "
                               "off)",
+        "ego_intent": "with --removal-head: the head and the agents' messages also read the "
+                      "ego's intended manoeuvre at the next junction (left, right, straight; "
+                      "raist.data.intent: the clip's meta 'ego_intent', else the turn of its "
+                      "tactical-behaviour label); identification takes it from raist identify "
+                      "--intent (default: off)",
     }
     for name, text in head_switches.items():
         g.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
@@ -283,6 +288,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="with --removal-head: weight of its listwise loss, a softmax over "
                         "each Stop clip's agents with its risk objects as the targets "
                         f"(default: {t.head_listwise}, off)")
+    g.add_argument("--intent-dropout", type=float, default=t.intent_dropout,
+                   help="with --ego-intent: probability that a training clip's intent is "
+                        "hidden ('unknown') in a step (default: "
+                        f"{t.intent_dropout})")
     g.add_argument("--size-pool", type=int, default=t.size_pool,
                    help="each batch holds clips of about one size (less padding), drawn from "
                         "pools of this many shuffled batches; 0: shuffled batches (default: "
@@ -323,7 +332,7 @@ def _raist_config(args: argparse.Namespace) -> Any:
         ego_feature=args.ego_feature, removal_head=args.removal_head,
         relational_cues=args.relational_cues, head_track_cues=args.head_track_cues,
         agent_interactions=args.agent_interactions,
-        interaction_rounds=args.interaction_rounds)
+        interaction_rounds=args.interaction_rounds, ego_intent=args.ego_intent)
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -359,7 +368,7 @@ def _run_train(args: argparse.Namespace) -> int:
         late_entry=args.late_entry, mirror=args.mirror, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,
-        head_listwise=args.head_listwise,
+        head_listwise=args.head_listwise, intent_dropout=args.intent_dropout,
         monitor=args.monitor,
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)
@@ -406,6 +415,7 @@ def training_subset(ids: list[str], count: int | None) -> list[str]:
 def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Declare ``raist identify``."""
     from raist.config import RiskConfig
+    from raist.data.intent import INTENT_SOURCES
 
     r = RiskConfig()
     p = sub.add_parser("identify", help="find the risk object of each Stop clip (causal test)")
@@ -440,6 +450,11 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                         "mean mAcc on that split)")
     p.add_argument("--groups", action=argparse.BooleanOptionalAction, default=r.groups,
                    help="also try risk groups (default: on)")
+    p.add_argument("--intent", default=r.intent, choices=list(INTENT_SOURCES),
+                   help="a network trained with --ego-intent: take the ego's intended manoeuvre "
+                        "from each clip ('given': its meta 'ego_intent', else the turn of its "
+                        "tactical-behaviour label), from the network's own goal head "
+                        f"('predicted') or nowhere ('none'; default: {r.intent})")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
     p.add_argument("--feature-weights", default=None,
                    help="override the backbone weights recorded in the checkpoint")
@@ -476,7 +491,7 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights,
-                                       name=args.name)
+                                       name=args.name, intent=args.intent)
     except IdentifyError as err:
         raise CommandError(str(err)) from None
     print(f"raist identify: {summary}")

@@ -17,6 +17,7 @@ from torch import Tensor
 
 from raist.data.clip import Clip, ClipValidationError
 from raist.data.egomotion import clip_ego_pose
+from raist.data.intent import INTENT_DIM, clip_intent, intent_vector
 from raist.data.vocab import CAUSE_CLASSES, GOALS
 
 
@@ -40,6 +41,10 @@ class Batch:
         goal: (B,) int64 or None; index into ``vocab.GOALS``.
         cause: (B,) int64 or None; index into ``vocab.CAUSE_CLASSES`` (0 = none).
         clip_ids: the B clip ids.
+        intent: (B, INTENT_DIM) float; the ego's intended manoeuvre, one-hot with an "unknown"
+            flag (``raist.data.intent``: the clip's ``ego_intent``, else the turn of its
+            tactical-behaviour label, else unknown). The network reads it with
+            ``ModelConfig.ego_intent``.
         risk: (B, V) bool or None; the node is one of the clip's risk objects
             (``labels.risk_ids``), or a member of one of its risk groups when it has no
             single risk object (the boxes the evaluator matches); None without labels.
@@ -58,6 +63,7 @@ class Batch:
     cause: Tensor | None
     clip_ids: list[str]
     risk: Tensor | None = None
+    intent: Tensor | None = None
 
     @property
     def size(self) -> int:
@@ -121,6 +127,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
     goal = np.zeros(B, np.int64)
     cause = np.zeros(B, np.int64)
     risk = np.zeros((B, V), bool)
+    intent = np.zeros((B, INTENT_DIM), np.float32)
     for b, clip in enumerate(clips):
         feats = clip.features
         assert feats is not None
@@ -144,6 +151,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         category[b, 1 : n + 1] = clip.tracks.category
         track_ids[b, 1 : n + 1] = clip.tracks.track_ids
         ego_pose[b] = clip_ego_pose(clip)  # (T, 3)
+        intent[b] = intent_vector(clip_intent(clip))
         if context is not None:
             assert feats.context is not None
             context[b] = feats.context.T
@@ -169,4 +177,5 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
         cause=torch.from_numpy(cause) if labelled else None,
         clip_ids=[c.clip_id for c in clips],
         risk=torch.from_numpy(risk) if labelled else None,
+        intent=torch.from_numpy(intent),
     )

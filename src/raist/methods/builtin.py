@@ -32,7 +32,8 @@ def _raist(model: RAIST, clips: Sequence[Clip], *, config: RiskConfig,
            seed: int = 0) -> list[RiskPrediction]:
     return identify_risk(model, clips, delta=config.delta, groups=config.groups,
                          group_sizes=config.group_sizes, group_candidates=config.group_candidates,
-                         batch_size=config.batch_size, head_weight=config.head_weight)
+                         batch_size=config.batch_size, head_weight=config.head_weight,
+                         intent=config.intent)
 
 
 def _random(model: None, clips: Sequence[Clip], *, config: RiskConfig,

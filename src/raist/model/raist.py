@@ -21,7 +21,8 @@ from torch import Tensor, nn
 
 from raist.config import ModelConfig
 from raist.data.batch import Batch
-from raist.data.vocab import CATEGORIES
+from raist.data.intent import GOAL_COLUMNS, INTENT_DIM
+from raist.data.vocab import CATEGORIES, GOALS
 from raist.features.cues import CUE_DIM
 from raist.model import graph
 from raist.model.layers import STGCNLayer, zero_invalid
@@ -102,7 +103,8 @@ def _head_cue_dim(config: ModelConfig) -> int:
     """Inputs of the removal head beside the node and pooled features."""
     return ((CUE_DIM if config.head_track_cues else 0)
             + (RELATION_DIM if config.relational_cues else 0)
-            + (2 * config.hidden_dim if config.agent_interactions else 0))
+            + (2 * config.hidden_dim if config.agent_interactions else 0)
+            + (INTENT_DIM if config.ego_intent else 0))
 
 
 def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
@@ -169,8 +171,16 @@ class RAIST(nn.Module):
             raise ValueError(f"ModelConfig.interaction_rounds: {config.interaction_rounds} "
                              "rounds of messages, but agent_interactions is off; turn it on "
                              "(--agent-interactions) or leave the rounds at 1")
+        if config.ego_intent and not config.removal_head:
+            raise ValueError("ModelConfig.ego_intent: only the removal head reads the ego's "
+                             "intent, and removal_head is off; turn it on (--removal-head)")
+        if config.ego_intent and config.num_goals != len(GOALS):
+            raise ValueError(f"ModelConfig.ego_intent: the goal head guesses the intent from "
+                             f"the {len(GOALS)} behaviours of vocab.GOALS, but num_goals is "
+                             f"{config.num_goals}; leave num_goals at {len(GOALS)}")
         self.interactions = AgentInteractions(
-            dim, config.interaction_rounds) if config.agent_interactions else None
+            dim, config.interaction_rounds, INTENT_DIM if config.ego_intent else 0,
+        ) if config.agent_interactions else None
         self.removal_head = nn.Sequential(
             nn.Linear(2 * dim + _head_cue_dim(config), dim), nn.ReLU(), nn.Linear(dim, 1),
         ) if config.removal_head else None
@@ -185,6 +195,7 @@ class RAIST(nn.Module):
             batch.context,
             category=batch.category,
             ego_pose=batch.ego_pose,
+            intent=batch.intent,
             return_adjacency=return_adjacency,
         )
 
@@ -198,6 +209,7 @@ class RAIST(nn.Module):
         *,
         category: Tensor | None = None,
         ego_pose: Tensor | None = None,
+        intent: Tensor | None = None,
         return_adjacency: bool = False,
         removal: bool = True,
     ) -> ModelOutput:
@@ -214,6 +226,9 @@ class RAIST(nn.Module):
                 when ``config.category_features`` is on.
             ego_pose: the ego's pose per frame in the key frame's camera frame (x, z, yaw;
                 ``Batch.ego_pose``); needed when ``config.motion_frame`` is "key".
+            intent: the ego's intended manoeuvre (``Batch.intent``, (B, INTENT_DIM)), read by
+                the removal head with ``config.ego_intent``; None: the goal head's own guess
+                (its probabilities summed per manoeuvre, ``raist.data.intent.GOAL_COLUMNS``).
             return_adjacency: also return the G of every layer.
             removal: run the removal head (when the network has one); False skips it where
                 only the Stop/Go logits are read (the masked rows of identification).
@@ -230,23 +245,40 @@ class RAIST(nn.Module):
         features, adjacency = self.encode(appearance, position, mask, vulnerable, context,
                                           category=category, ego_pose=ego_pose)
         pooled = self.dropout(self.readout(features, mask))
+        goal_logits = self.goal_head(pooled)
+        if removal and self.config.ego_intent and intent is None:
+            intent = self.guessed_intent(goal_logits)
         return ModelOutput(
             stop_logits=self.stop_head(pooled),
-            goal_logits=self.goal_head(pooled),
+            goal_logits=goal_logits,
             cause_logits=self.cause_head(pooled),
             adjacency=torch.stack(adjacency, dim=1) if return_adjacency else None,
             removal_logits=self.removal_logits(
-                features, mask, pooled, appearance=appearance) if removal else None,
+                features, mask, pooled, appearance=appearance, intent=intent)
+            if removal else None,
         )
 
+    @staticmethod
+    def guessed_intent(goal_logits: Tensor) -> Tensor:
+        """The goal head's guess of the ego's intent: its probabilities summed per manoeuvre.
+
+        Shape:
+            goal_logits (B, len(GOALS)) -> (B, INTENT_DIM), the "unknown" flag at 0.
+        """
+        prob = torch.softmax(goal_logits.detach(), dim=1)
+        parts = [prob[:, list(cols)].sum(dim=1) for cols in GOAL_COLUMNS]
+        return torch.stack([*parts, torch.zeros_like(parts[0])], dim=1)
+
     def removal_logits(self, features: Tensor, mask: Tensor, pooled: Tensor,
-                       appearance: Tensor | None = None) -> Tensor | None:
+                       appearance: Tensor | None = None,
+                       intent: Tensor | None = None) -> Tensor | None:
         """The removal head on every node: its mean over its frames beside the pooled clip.
 
         With ``config.head_track_cues`` the head also reads each node's track cues (the last
         ``CUE_DIM`` channels of ``appearance``), with ``config.relational_cues`` its
         ``relational_cues`` among the nodes of ``mask``, and with ``config.agent_interactions``
-        the messages of the other agents of ``mask`` (``AgentInteractions``).
+        the messages of the other agents of ``mask`` (``AgentInteractions``); with
+        ``config.ego_intent`` the head and the messages also read ``intent`` (B, INTENT_DIM).
 
         A node's entry depends on the others only through the graph layers, those cues and
         those messages, all recomputed from the nodes present, so masking a node leaves the
@@ -263,6 +295,11 @@ class RAIST(nn.Module):
         node = node.transpose(1, 2)  # (B, V, D)
         parts = [node, pooled[:, None].expand_as(node)]  # (B, V, D) each
         cfg = self.config
+        if cfg.ego_intent and (intent is None or intent.shape != (node.shape[0], INTENT_DIM)):
+            raise ValueError(
+                f"RAIST.removal_logits: ModelConfig.ego_intent is on, so intent must have "
+                f"shape ({node.shape[0]}, {INTENT_DIM}) (Batch.intent), got "
+                f"{None if intent is None else tuple(intent.shape)}")
         if cfg.relational_cues or cfg.head_track_cues or cfg.agent_interactions:
             if appearance is None:
                 raise ValueError("RAIST.removal_logits: ModelConfig.relational_cues, "
@@ -276,7 +313,11 @@ class RAIST(nn.Module):
             if cfg.relational_cues:
                 parts.append(relational_cues(cues, agents))  # (B, V, R)
             if self.interactions is not None:
-                parts.append(self.interactions(cues, agents))  # (B, V, 2D)
+                parts.append(self.interactions(
+                    cues, agents, intent if cfg.ego_intent else None))  # (B, V, 2D)
+        if cfg.ego_intent:
+            assert intent is not None  # checked above
+            parts.append(intent.to(node.dtype)[:, None].expand(-1, node.shape[1], -1))
         both = torch.cat(parts, dim=-1)  # (B, V, 2D [+ CUE_DIM] [+ R] [+ 2D])
         return self.removal_head(self.dropout(both)).squeeze(-1)  # (B, V)
 

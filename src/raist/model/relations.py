@@ -152,22 +152,29 @@ class AgentInteractions(nn.Module):
     what a queued car heard (a crossing car explains its stop) reaches the agents around it;
     the output is the last round's.
 
+    With ``context_dim`` > 0 every message also reads a vector of the whole clip (the ego's
+    intended manoeuvre, ``raist.data.intent``): which crossing car blocks the ego depends on
+    where the ego goes.
+
     Shape:
-        cues (B, V, CUE_DIM), agents (B, V) bool -> (B, V, 2 * hidden); 0 where not an agent.
+        cues (B, V, CUE_DIM), agents (B, V) bool, context (B, context_dim) -> (B, V, 2 * hidden);
+        0 where not an agent.
     """
 
-    def __init__(self, hidden: int, rounds: int = 1) -> None:
+    def __init__(self, hidden: int, rounds: int = 1, context_dim: int = 0) -> None:
         super().__init__()
         if rounds < 1:
             raise ValueError(f"AgentInteractions: rounds must be >= 1, got {rounds}")
         self.hidden = hidden
         self.rounds = rounds
+        self.context_dim = context_dim
+        pair = PAIR_GEOMETRY_DIM + context_dim
         self.message = nn.Sequential(
-            nn.Linear(2 * CUE_DIM + PAIR_GEOMETRY_DIM, hidden), nn.ReLU(),
+            nn.Linear(2 * CUE_DIM + pair, hidden), nn.ReLU(),
             nn.Linear(hidden, hidden), nn.ReLU())
         node = CUE_DIM + 2 * hidden  # an agent's cues and what it heard
         self.later = nn.ModuleList(
-            nn.Sequential(nn.Linear(2 * node + PAIR_GEOMETRY_DIM, hidden), nn.ReLU(),
+            nn.Sequential(nn.Linear(2 * node + pair, hidden), nn.ReLU(),
                           nn.Linear(hidden, hidden), nn.ReLU())
             for _ in range(rounds - 1))
 
@@ -176,7 +183,7 @@ class AgentInteractions(nn.Module):
         """Width of the output per agent: the mean and the maximum message."""
         return 2 * self.hidden
 
-    def forward(self, cues: Tensor, agents: Tensor) -> Tensor:
+    def forward(self, cues: Tensor, agents: Tensor, context: Tensor | None = None) -> Tensor:
         """Pooled messages from the other agents of the clip to every agent."""
         from raist.risk.track_features import LANE_HALF_WIDTH  # raist.risk imports the model
 
@@ -191,6 +198,13 @@ class AgentInteractions(nn.Module):
             _symlog(dx), _symlog(dz), torch.log1p(torch.hypot(dx, dz)),
             in_path[:, None, :].expand(B, V, V).to(cues.dtype), nearer.to(cues.dtype),
         ], dim=-1)  # (B, V, V, G)
+        if self.context_dim:
+            if context is None or context.shape != (B, self.context_dim):
+                raise ValueError(f"AgentInteractions: context expected shape ({B}, "
+                                 f"{self.context_dim}), got "
+                                 f"{None if context is None else tuple(context.shape)}")
+            geometry = torch.cat([geometry, context.to(cues.dtype)[:, None, None].expand(
+                B, V, V, self.context_dim)], dim=-1)  # (B, V, V, G + C)
         eye = torch.eye(V, dtype=torch.bool, device=cues.device)
         sends = agents[:, None, :] & agents[:, :, None] & ~eye  # (B, V, V): j -> i
         weight = sends[..., None].to(cues.dtype)

@@ -90,6 +90,7 @@ def identify_risk_ensemble(
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
+    intent: str = RiskConfig.intent,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 
@@ -104,9 +105,9 @@ def identify_risk_ensemble(
         return identify_risk(models[0], clips, delta=delta, groups=groups,
                              group_sizes=group_sizes, group_candidates=group_candidates,
                              batch_size=batch_size, progress=progress,
-                             head_weight=head_weight)
+                             head_weight=head_weight, intent=intent)
     members = [identify_risk(m, clips, delta=0.0, groups=groups, group_sizes=group_sizes,
                              group_candidates=group_candidates, batch_size=batch_size,
-                             progress=progress)
+                             progress=progress, intent=intent)
                for m in models]
     return average_predictions(clips, members, delta=delta, head_weight=head_weight)

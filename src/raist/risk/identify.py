@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from raist.config import RiskConfig
 from raist.data.clip import Clip
+from raist.data.intent import INTENT_SOURCES
 from raist.features.cache import FeatureExtractor, build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
@@ -105,16 +106,17 @@ def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[str, list[Any], 
 
 
 def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delta: float,
-              groups: bool, head_weight: float | None = None) -> list[RiskPrediction]:
+              groups: bool, head_weight: float | None = None,
+              intent: str = RiskConfig.intent) -> list[RiskPrediction]:
     """RAIST's (ensemble) identification, or the method's own (``raist.methods``)."""
     from raist.methods import identify
 
     weight = RiskConfig().head_weight if head_weight is None else head_weight
     if method == "raist":
         return identify_risk_ensemble(models, clips, delta=delta, groups=groups,
-                                      head_weight=weight)
+                                      head_weight=weight, intent=intent)
     return identify(method, models[0], clips, RiskConfig(delta=delta, groups=groups,
-                                                         head_weight=weight))
+                                                         head_weight=weight, intent=intent))
 
 
 def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
@@ -142,6 +144,7 @@ def identify_dataset(
     cache_dir: PathLike | None = None,
     feature_weights: str | None = None,
     name: str | None = None,
+    intent: str = RiskConfig.intent,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
 
@@ -152,6 +155,8 @@ def identify_dataset(
     (``raist.risk.intervention``); None: ``RiskConfig.head_weight``, or, with
     ``choose_delta_on``, the one of the best mean mAcc there (before the thresholds).
     ``name`` replaces the method name in the predictions (None: the network's method).
+    ``intent`` is where a network that reads the ego's intent takes it from
+    (``raist.data.intent.INTENT_SOURCES``), on ``choose_delta_on`` and ``split`` alike.
 
     ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
     ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
@@ -177,6 +182,8 @@ def identify_dataset(
         raise IdentifyError(f"--head-weight must be in [0, 1], got {head_weight}")
     if name is not None and not name.strip():
         raise IdentifyError("--name: give the predictions a method name, e.g. raist-ens")
+    if intent not in INTENT_SOURCES:
+        raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     method, models, record = load_members(ckpt)
     removals = get_method(method).removal_scores
     if epsilon and not removals:
@@ -201,7 +208,7 @@ def identify_dataset(
         if not any(c.labels is not None for c in tune):
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
         scored = _identify(method, models, tune, delta=0.0, groups=False,
-                           head_weight=head_weight)
+                           head_weight=head_weight, intent=intent)
         if head_weight is None and has_head_parts(scored):
             head_weight, _ = choose_head_weight(tune, scored)
             scored = reblend(tune, scored, head_weight)
@@ -218,10 +225,11 @@ def identify_dataset(
     clips = load_with_features(store, ids, extractor, desc=split)
     if epsilon or tau:
         preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups,
-                                         head_weight=head_weight), delta, epsilon or 0.0, tau)
+                                         head_weight=head_weight, intent=intent),
+                               delta, epsilon or 0.0, tau)
     else:
         preds = _identify(method, models, clips, delta=delta, groups=groups,
-                          head_weight=head_weight)
+                          head_weight=head_weight, intent=intent)
     if name is not None:
         preds = [dataclasses.replace(p, method=name) for p in preds]
     n = write_predictions(out, preds)

@@ -35,6 +35,7 @@ from torch import Tensor, nn
 from raist.config import RiskConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
+from raist.data.intent import INTENT_DIM, INTENT_SOURCES
 from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
@@ -159,6 +160,7 @@ def identify_risk(
     batch_size: int = 64,
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
+    intent: str = RiskConfig.intent,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -184,6 +186,9 @@ def identify_risk(
             bar's ``update``).
         head_weight: w of the blend with the removal head (module docstring); ignored for a
             network without one.
+        intent: where a network with ``ModelConfig.ego_intent`` takes the ego's intended
+            manoeuvre from (``raist.data.intent.INTENT_SOURCES``): "given" (each clip's
+            ``clip_intent``), "predicted" (the network's goal head) or "none" (unknown).
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
@@ -197,11 +202,13 @@ def identify_risk(
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     if not 0.0 <= head_weight <= 1.0:
         raise ValueError(f"head_weight must be in [0, 1], got {head_weight}")
+    if intent not in INTENT_SOURCES:
+        raise ValueError(f"intent must be one of {INTENT_SOURCES}, got {intent!r}")
     results: list[RiskPrediction] = []
     for start in range(0, len(clips), batch_size):
         chunk = clips[start : start + batch_size]
         results.extend(_identify_chunk(model, chunk, delta, groups, group_sizes,
-                                       group_candidates, batch_size, head_weight))
+                                       group_candidates, batch_size, head_weight, intent))
         if progress is not None:
             progress(len(chunk))
     return results
@@ -210,10 +217,10 @@ def identify_risk(
 def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
-    head_weight: float = RiskConfig.head_weight,
+    head_weight: float = RiskConfig.head_weight, intent: str = RiskConfig.intent,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
-    batch = collate(clips).to(_device(model))
+    batch = with_intent_source(collate(clips), intent).to(_device(model))
     with _inference(model), reuse.recording(model) as terms:
         out = model(batch, return_adjacency=True)
     assert out.adjacency is not None
@@ -262,6 +269,17 @@ def _identify_chunk(
         prediction.extra.update(extra)
         results.append(prediction)
     return results
+
+
+def with_intent_source(batch: Batch, source: str) -> Batch:
+    """``batch`` with its intent taken from ``source`` (``identify_risk``'s ``intent``)."""
+    if source == "given":
+        return batch
+    if source == "predicted":
+        return dataclasses.replace(batch, intent=None)
+    unknown = torch.zeros(batch.size, INTENT_DIM)
+    unknown[:, -1] = 1.0
+    return dataclasses.replace(batch, intent=unknown)
 
 
 def head_parts(prediction: RiskPrediction) -> tuple[dict[int, float], dict[int, float]] | None:

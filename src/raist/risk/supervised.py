@@ -85,6 +85,8 @@ class SupervisedTracksConfig:
     negatives: str = "all"  # negatives: "all" other tracks, or "stop": those of risk clips
     world_frame: bool = True  # ego-compensated motion where meta["ego_xy"] allows
     delta_for: str = "f1"  # validation objective of delta and epsilon: "f1" or "macc"
+    ego_intent: bool = False  # the track classifier also reads the ego's intended manoeuvre
+    # (``intent_columns``; raist.data.intent), as RAIST does with ModelConfig.ego_intent
 
 
 def risk_track_ids(clip: Clip) -> set[int]:
@@ -128,6 +130,38 @@ def decide(clip: Clip, s: ClipScores, delta: float, epsilon: float) -> RiskPredi
         extra={"delta": delta, "epsilon": epsilon, "world_frame": s.world_frame})
 
 
+#: Columns that ``SupervisedTracksConfig.ego_intent`` appends to every track's features: the
+#: clip's intent vector (``raist.data.intent.intent_vector``), then its manoeuvre flags times
+#: the track's lateral position at the key frame and times its lateral world velocity (a tree
+#: splits on one column at a time, so where the track is and where it goes, per manoeuvre).
+INTENT_COLUMNS: tuple[str, ...] = (
+    "intent_left", "intent_right", "intent_straight", "intent_unknown",
+    "left_x_key", "right_x_key", "straight_x_key",
+    "left_vx_world", "right_vx_world", "straight_vx_world",
+)  # fmt: skip
+
+
+def intent_columns(clip: Clip, feats: TrackFeatures) -> np.ndarray:
+    """float64 [N, len(INTENT_COLUMNS)] of ``clip``'s tracks (undefined products as NaN)."""
+    from raist.data.intent import INTENTS, clip_intent, intent_vector
+
+    vector = intent_vector(clip_intent(clip)).astype(np.float64)
+    names = list(FEATURE_NAMES)
+    x = feats.values[:, names.index("x_key")]
+    vx = feats.values[:, names.index("vx_world")]
+    n = len(INTENTS)
+    out = np.empty((len(feats.values), len(INTENT_COLUMNS)))
+    out[:, : n + 1] = vector
+    out[:, n + 1 : 2 * n + 1] = vector[None, :n] * x[:, None]
+    out[:, 2 * n + 1 :] = vector[None, :n] * vx[:, None]
+    return out
+
+
+def design(clip: Clip, feats: TrackFeatures, ego_intent: bool) -> np.ndarray:
+    """The track classifier's rows of ``clip``: its track features [+ ``intent_columns``]."""
+    return np.hstack([feats.values, intent_columns(clip, feats)]) if ego_intent else feats.values
+
+
 @dataclass(frozen=True)
 class SupervisedTracksModel:
     """The fitted reference: two tree ensembles and the thresholds chosen on validation."""
@@ -138,6 +172,7 @@ class SupervisedTracksModel:
     epsilon: float  # naming threshold of the third stage
     world_frame: bool = True  # features with ego-motion compensation (False: camera frame)
     record: dict[str, Any] = field(default_factory=dict)  # config, choices, validation numbers
+    ego_intent: bool = False  # the track rows end with ``INTENT_COLUMNS``
 
     def score(self, clips: Sequence[Clip], *, progress: bool = False) -> list[ClipScores]:
         """P(Stop) and per-track P(risk object) of each clip."""
@@ -145,7 +180,7 @@ class SupervisedTracksModel:
                  tqdm(clips, desc="track features", unit="clip", disable=not progress)]
         X_clip = np.stack([clip_features(c, f) for c, f in zip(clips, feats, strict=True)])
         p_stop = self.stop.predict_proba(X_clip) if clips else np.zeros(0)
-        rows = [f.values for f in feats]
+        rows = [design(c, f, self.ego_intent) for c, f in zip(clips, feats, strict=True)]
         p_all = self.tracks.predict_proba(np.concatenate(rows)) if rows else np.zeros(0)
         ends = np.cumsum([len(r) for r in rows])
         parts = np.split(p_all, ends[:-1]) if rows else []
@@ -165,7 +200,8 @@ class SupervisedTracksModel:
         header = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
                   "features": list(FEATURE_NAMES), "clip_features": list(CLIP_FEATURE_NAMES),
                   "delta": self.delta, "epsilon": self.epsilon,
-                  "world_frame": self.world_frame, "record": self.record}
+                  "world_frame": self.world_frame, "record": self.record,
+                  "ego_intent": self.ego_intent}
         arrays = {**self.tracks.to_arrays("tracks"), **self.stop.to_arrays("stop"),
                   "header": np.frombuffer(json.dumps(header).encode("utf-8"), np.uint8)}
         with atomic_write(path) as handle, zipfile.ZipFile(handle, "w") as archive:
@@ -202,7 +238,7 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
         return SupervisedTracksModel(
             TreeEnsemble.from_arrays(data, "tracks"), TreeEnsemble.from_arrays(data, "stop"),
             float(header["delta"]), float(header["epsilon"]), bool(header["world_frame"]),
-            dict(header.get("record", {})))
+            dict(header.get("record", {})), bool(header.get("ego_intent", False)))
     except KeyError as err:
         raise ValueError(f"{path}: {err.args[0]}; {fix}") from None
 
@@ -229,7 +265,7 @@ def _fit_trees(X: np.ndarray, y: np.ndarray, cfg: SupervisedTracksConfig) -> Tre
 
 
 def _top1(trees: TreeEnsemble, feats: Sequence[TrackFeatures],
-          clips: Sequence[Clip]) -> float:
+          clips: Sequence[Clip], ego_intent: bool = False) -> float:
     """Share of the clips with a risk object whose most probable track is one (0 if none)."""
     hits = n = 0
     for clip, f in zip(clips, feats, strict=True):
@@ -237,7 +273,8 @@ def _top1(trees: TreeEnsemble, feats: Sequence[TrackFeatures],
         if not risk or clip.num_agents == 0:
             continue
         n += 1
-        hits += int(clip.tracks.track_ids[int(np.argmax(trees.predict_proba(f.values)))] in risk)
+        p = trees.predict_proba(design(clip, f, ego_intent))
+        hits += int(clip.tracks.track_ids[int(np.argmax(p))] in risk)
     return hits / n if n else 0.0
 
 
@@ -297,13 +334,13 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
     for clip, f in zip(train, f_train, strict=True):
         risk = risk_track_ids(clip)
         if risk or cfg.negatives == "all":
-            rows.append(f.values)
+            rows.append(design(clip, f, cfg.ego_intent))
             ys.append(np.isin(clip.tracks.track_ids, sorted(risk)))
     if not rows:
         raise ValueError(f"{METHOD}: no training clip has a risk object; train on Stop clips "
                          "with labelled risk objects")
     full_tracks = _fit_trees(np.concatenate(rows), np.concatenate(ys), cfg)
-    top1 = {k: _top1(full_tracks.head(k), f_val, val) for k in cfg.iterations}
+    top1 = {k: _top1(full_tracks.head(k), f_val, val, cfg.ego_intent) for k in cfg.iterations}
     k_tracks = max(cfg.iterations, key=lambda k: (top1[k], -k))
     tracks = full_tracks.head(k_tracks)
 
@@ -316,7 +353,8 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
     k_stop = min(cfg.iterations, key=lambda k: (loss[k], k))
     stop = full_stop.head(k_stop)
 
-    model = SupervisedTracksModel(tracks, stop, 0.0, 0.0, cfg.world_frame)
+    model = SupervisedTracksModel(tracks, stop, 0.0, 0.0, cfg.world_frame,
+                                  ego_intent=cfg.ego_intent)
     scored = model.score(val)
     delta, epsilon, value = choose_delta_epsilon(val, scored, cfg.delta_for)
     record = {
@@ -327,7 +365,8 @@ def fit_supervised_tracks(train: Sequence[Clip], val: Sequence[Clip],
         "iterations_stop": k_stop, "val_stop_log_loss": {str(k): v for k, v in loss.items()},
         f"val_{cfg.delta_for}": value,
     }
-    return SupervisedTracksModel(tracks, stop, delta, epsilon, cfg.world_frame, record)
+    return SupervisedTracksModel(tracks, stop, delta, epsilon, cfg.world_frame, record,
+                                 cfg.ego_intent)
 
 
 def run_supervised_tracks(

@@ -7,7 +7,8 @@ ego's world pose from ``(x, y, heading)`` to ``(-x, y, pi - heading)`` and a yaw
 negative. The physics of the simulator is the same in the mirrored world, so the labels hold
 there: what stops the ego, and which removals free it, are the mirror images of the original
 ones, so the stimulus, the cause, the risk objects and the risk groups stay; a left turn
-becomes a right turn and a left lane change a right one (``MIRRORED_GOALS``).
+becomes a right turn and a left lane change a right one (``MIRRORED_GOALS``), and so does
+an intent given with the clip (``meta["ego_intent"]``, ``raist.data.intent``).
 
 What does not follow: the appearance features come from the unmirrored frames (the cached
 backbone output is not recomputed, and a 3-D CNN's features are not mirror-equivariant), so a
@@ -54,6 +55,8 @@ def mirrored(clip: Clip, *, track_cues: bool = False) -> Clip:
         world[:, 0] *= -1.0
         world[:, 2] = (math.pi - world[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
         meta["ego_xy"] = world.tolist()
+    if meta.get("ego_intent") in ("left", "right"):
+        meta["ego_intent"] = "right" if meta["ego_intent"] == "left" else "left"
     if meta.get("yaw_rate") is not None:
         meta["yaw_rate"] = [None if v is None else -float(v) for v in meta["yaw_rate"]]
     labels = clip.labels

@@ -133,6 +133,20 @@ def removal_ranking_loss(model: StopGoNetwork, batch: Batch,
     return loss.mean()
 
 
+def hide_intents(batch: Batch, rate: float) -> Batch:
+    """``batch`` with each clip's intent replaced by "unknown" with probability ``rate``.
+
+    Draws from torch's global generator (seeded per epoch in ``RaistModule``).
+    """
+    if rate <= 0 or batch.intent is None:
+        return batch
+    hide = torch.rand(batch.size, device=batch.intent.device) < rate  # (B,)
+    unknown = torch.zeros_like(batch.intent)
+    unknown[:, -1] = 1.0
+    return dataclasses.replace(
+        batch, intent=torch.where(hide[:, None], unknown, batch.intent))
+
+
 def removal_head_loss(removal_logits: Tensor | None, batch: Batch) -> Tensor | None:
     """Binary cross-entropy of the removal head on the agents of the Stop clips of ``batch``.
 
@@ -563,7 +577,8 @@ class RaistModule(L.LightningModule):
         Raises:
             NonFiniteLossError: when the loss is NaN or Inf (before its backward pass).
         """
-        losses = self.losses(batch, ranking=True)
+        losses = self.losses(hide_intents(batch, self.train_config.intent_dropout),
+                             ranking=True)
         check_finite_loss(losses, epoch=self.current_epoch, step=self.global_step,
                           batch=batch_idx)
         self.log_dict({f"train/{k}": v for k, v in losses.items()}, on_step=False,

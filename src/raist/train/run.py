@@ -108,6 +108,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if cfg.removal_head_weight < 0:
         raise ValueError(f"TrainConfig.removal_head_weight (--removal-head-weight) is a loss "
                          f"weight >= 0, got {cfg.removal_head_weight}")
+    if not 0.0 <= cfg.intent_dropout <= 1.0:
+        raise ValueError(f"TrainConfig.intent_dropout (--intent-dropout) is a probability in "
+                         f"[0, 1], got {cfg.intent_dropout}")
     if cfg.head_listwise < 0:
         raise ValueError(f"TrainConfig.head_listwise (--head-listwise) is a loss weight >= 0, "
                          f"got {cfg.head_listwise}")
