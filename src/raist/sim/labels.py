@@ -11,8 +11,11 @@ from raist.data.clip import Clip, Labels
 from raist.sim.capture import Capture
 from raist.sim.config import SimConfig
 from raist.sim.episode import Episode, stimulus
-from raist.sim.netinfo import turn_angle
+from raist.sim.netinfo import NetInfo, turn_angle
 from raist.sim.record import AgentSample
+
+#: A route that turns by more than this at its junction is a left or a right turn [rad].
+TURN_ANGLE = math.radians(35)
 
 
 class UnresolvedError(Exception):
@@ -31,15 +34,36 @@ def goal(ep: Episode) -> str:
         roads[-1] == sc.e_in and info.edges[sc.e_in].length - ep.frames[-1].ego.pos < 35.0)
     if not near_junction:
         return "cruising"
-    angle = turn_angle(info.edges[sc.e_in], info.edges[sc.e_out])
-    if angle > math.radians(35):
-        return "left_turn"
-    if angle < -math.radians(35):
-        return "right_turn"
+    turn = route_intent(info, sc.e_in, sc.e_out)
+    if turn != "straight":
+        return f"{turn}_turn"
     zebras = info.crossed.get(sc.junction, set())
     if sc.e_in in zebras or sc.e_out in zebras:
         return "crosswalk_passing"
     return "intersection_passing"
+
+
+def route_intent(info: NetInfo, e_in: str, e_out: str) -> str:
+    """The ego's manoeuvre at the junction between its route's edges ``e_in`` and ``e_out``.
+
+    "left" or "right" where the heading turns by more than ``TURN_ANGLE``, else "straight"
+    (``raist.data.intent.INTENTS``): what a navigation route tells the driver, however far the
+    junction still is.
+    """
+    angle = turn_angle(info.edges[e_in], info.edges[e_out])
+    return "left" if angle > TURN_ANGLE else "right" if angle < -TURN_ANGLE else "straight"
+
+
+def junction_edges(route: list[str], junction: str, info: NetInfo) -> tuple[str, str]:
+    """The edges of ``route`` into and out of ``junction`` (a clip's ``meta`` route and junction).
+
+    Raises:
+        ValueError: the route does not pass through the junction.
+    """
+    for a, b in zip(route, route[1:], strict=False):
+        if info.edges[a].dst == junction and info.edges[b].src == junction:
+            return a, b
+    raise ValueError(f"route {route} does not pass through junction {junction!r}")
 
 
 def agent_cause(a: AgentSample, ego: Any, route_ahead: list[str]) -> str:
@@ -148,6 +172,7 @@ def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimC
         "risk_out_of_view": out_of_view,
         "cause_all_agents": cause_all,
         "protagonists": ep.scenario.protagonists,
+        "ego_intent": route_intent(ep.scenario.info, ep.scenario.e_in, ep.scenario.e_out),
         "counterfactual": cf,
         "ego_xy": [[round(f.ego.x, 3), round(f.ego.y, 3), round(f.ego.heading, 4)]
                    for f in ep.frames],
