@@ -8,6 +8,8 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from raist.data.batch import collate
+from raist.data.vocab import GOALS
+from raist.features.cues import CUE_DIM
 from raist.model import RAIST, flops_per_clip
 from tests.conftest import make_clip
 from tests.model.helpers import random_inputs, tiny_config
@@ -57,6 +59,9 @@ def test_small_model_overfits_16_clips():
         {"motion_features": True},
         {"motion_features": True, "position_features": True, "readout": "max"},
         {"category_features": True, "readout": "mean+last"},
+        {"input_dim": 8 + CUE_DIM, "removal_head": True, "agent_interactions": True},
+        {"input_dim": 8 + CUE_DIM, "removal_head": True, "agent_interactions": True,
+         "relational_cues": True, "ego_intent": True, "num_goals": len(GOALS)},
     ],
 )
 def test_flops_per_clip_matches_torch_counter(overrides):

@@ -508,5 +508,6 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
         # the removal head's two layers on every node
         macs += V * ((2 * D + _head_cue_dim(config)) * D + D)
     if config.agent_interactions:
-        macs += V * V * ((2 * CUE_DIM + PAIR_GEOMETRY_DIM) * D + D * D)
+        pair = PAIR_GEOMETRY_DIM + (INTENT_DIM if config.ego_intent else 0)
+        macs += V * V * ((2 * CUE_DIM + pair) * D + D * D)
     return 2 * macs
