@@ -16,6 +16,7 @@ from raist.data.intent import (
     clip_intent,
     intent_from_goal,
     intent_vector,
+    with_ego_intent,
 )
 from raist.data.vocab import GOALS
 from raist.train.mirror import mirrored
@@ -73,3 +74,12 @@ def test_the_mirror_swaps_a_given_intent():
         assert clip_intent(out) == back
     # without a given intent it follows the mirrored label
     assert clip_intent(mirrored(_with_goal("left_turn"))) == "right"
+
+
+def test_a_known_manoeuvre_is_given_to_every_clip_of_a_drive():
+    clips = [make_clip("a", labels=False), _with_goal("left_turn", "b")]
+    given = with_ego_intent(clips, "right")
+    assert [clip_intent(c) for c in given] == ["right", "right"]
+    assert [clip_intent(c) for c in clips] == [None, "left"]  # the inputs are kept
+    with pytest.raises(ValueError, match="unknown intent 'back'"):
+        with_ego_intent(clips, "back")

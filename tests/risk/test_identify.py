@@ -68,6 +68,8 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
     assert meta["checkpoint"] == str(ckpt)
     with pytest.raises(IdentifyError, match="mp4"):
         identify_video(ckpt, video, tmp_path / "out.avi", cfg, front)
+    with pytest.raises(IdentifyError, match="--ego-intent: expected one of"):
+        identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, ego_intent="north")
 
 
 def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]

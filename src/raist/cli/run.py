@@ -415,7 +415,7 @@ def training_subset(ids: list[str], count: int | None) -> list[str]:
 def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Declare ``raist identify``."""
     from raist.config import RiskConfig
-    from raist.data.intent import INTENT_SOURCES
+    from raist.data.intent import INTENT_SOURCES, INTENTS
 
     r = RiskConfig()
     p = sub.add_parser("identify", help="find the risk object of each Stop clip (causal test)")
@@ -455,6 +455,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                         "from each clip ('given': its meta 'ego_intent', else the turn of its "
                         "tactical-behaviour label), from the network's own goal head "
                         f"('predicted') or nowhere ('none'; default: {r.intent})")
+    p.add_argument("--ego-intent", default=None, choices=list(INTENTS),
+                   help="with --video: the ego's manoeuvre at the next junction for every clip, "
+                        "for a network trained with --ego-intent (default: unknown)")
     p.add_argument("--cache-dir", default=None, help="feature cache (default: DATA/features)")
     p.add_argument("--feature-weights", default=None,
                    help="override the backbone weights recorded in the checkpoint")
@@ -481,7 +484,8 @@ def _run_identify(args: argparse.Namespace) -> int:
             summary = identify_video(args.ckpt, args.video, args.out, cfg, front,
                                      intrinsics_file=args.intrinsics, delta=args.delta,
                                      delta_for=args.delta_for, groups=args.groups,
-                                     feature_weights=args.feature_weights)
+                                     feature_weights=args.feature_weights,
+                                     ego_intent=args.ego_intent)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,

@@ -23,6 +23,7 @@ Sources, the first a clip has (``clip_intent``):
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -87,6 +88,20 @@ def intent_vector(intent: str | None) -> np.ndarray:
     return out
 
 
+def with_ego_intent(clips: list[Clip], intent: str) -> list[Clip]:
+    """``clips`` with ``meta["ego_intent"]`` set to ``intent`` (copies; the inputs are kept).
+
+    For the clips of one drive whose manoeuvre the user knows (``raist identify --video
+    --ego-intent``).
+
+    Raises:
+        ValueError: ``intent`` is not one of ``INTENTS``.
+    """
+    if intent not in INTENTS:
+        raise ValueError(f"unknown intent {intent!r}; expected one of {INTENTS}")
+    return [dataclasses.replace(c, meta={**c.meta, "ego_intent": intent}) for c in clips]
+
+
 #: For each entry of ``INTENTS``, the columns of ``vocab.GOALS`` that mean it: a goal head's
 #: probabilities summed over them give the network's own guess of the intent.
 GOAL_COLUMNS: tuple[tuple[int, ...], ...] = tuple(
@@ -94,4 +109,4 @@ GOAL_COLUMNS: tuple[tuple[int, ...], ...] = tuple(
 
 
 __all__ = ["GOAL_COLUMNS", "INTENTS", "INTENT_DIM", "INTENT_SOURCES", "TURN_GOALS",
-           "clip_intent", "intent_from_goal", "intent_vector"]
+           "clip_intent", "intent_from_goal", "intent_vector", "with_ego_intent"]

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from raist.config import RiskConfig
 from raist.data.clip import Clip
-from raist.data.intent import INTENT_SOURCES
+from raist.data.intent import INTENT_SOURCES, INTENTS, with_ego_intent
 from raist.features.cache import FeatureExtractor, build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
@@ -257,11 +257,14 @@ def identify_video(
     delta_for: str = "f1",
     groups: bool = True,
     feature_weights: str | None = None,
+    ego_intent: str | None = None,
 ) -> str:
     """Video -> clips (detect, track, depth, 3-D) -> risk identification -> annotated mp4.
 
     Writes ``out`` (the mp4), a JSON of the same stem (per-frame boxes, scores and P(stop)) and
-    ``<stem>.predictions.jsonl`` (one prediction per clip).
+    ``<stem>.predictions.jsonl`` (one prediction per clip). ``ego_intent`` ("left", "right",
+    "straight"; ``raist.data.intent``) is given to every clip, for a network trained with
+    ``--ego-intent``; None leaves it unknown.
 
     Returns:
         A one-line summary.
@@ -271,6 +274,8 @@ def identify_video(
 
     if Path(out).suffix.lower() != ".mp4":
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
+    if ego_intent is not None and ego_intent not in INTENTS:
+        raise IdentifyError(f"--ego-intent: expected one of {INTENTS}, got {ego_intent!r}")
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))
@@ -279,6 +284,8 @@ def identify_video(
                               intrinsics_file=intrinsics_file)
     except (PerceptionError, ValueError) as err:
         raise IdentifyError(str(err)) from None
+    if ego_intent is not None:
+        clips = with_ego_intent(clips, ego_intent)
     preds = _identify(method, models, extractor.with_features(clips), delta=delta,
                       groups=groups)
     stem = Path(out).with_suffix("")
