@@ -28,12 +28,12 @@ from tqdm.auto import tqdm
 
 from raist.data.clipfile import load_clip, save_clip
 from raist.data.intent import intent_from_goal
-from raist.data.store import ClipStore
+from raist.data.store import ClipStore, all_manifests
 from raist.sim.labels import junction_edges, route_intent
 from raist.sim.netinfo import NetInfo
 
-#: Files of a dataset folder linked as they are.
-TOP_FILES = ("dataset.json", "manifest.jsonl", "splits.json")
+#: Files of a dataset folder linked as they are, beside its manifests.
+TOP_FILES = ("dataset.json", "splits.json")
 
 
 def _link(src: Path, dst: Path) -> None:
@@ -60,6 +60,8 @@ def write(data: Path, out: Path, *, progress: bool = True) -> collections.Counte
     for name in TOP_FILES:
         if (data / name).is_file():
             _link(data / name, out / name)
+    for manifest in all_manifests(data):  # one, or one per shard of a sharded run
+        _link(manifest, out / manifest.relative_to(data))
     for sub in ("networks", "features"):
         if (data / sub).is_dir():
             for src in (data / sub).rglob("*"):

@@ -10,7 +10,7 @@ import pytest
 
 from raist.data.clipfile import load_clip, save_clip
 from raist.data.intent import clip_intent, intent_from_goal
-from raist.data.store import ClipStore
+from raist.data.store import ClipStore, manifest_name
 from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.sim.labels import junction_edges, route_intent
@@ -69,8 +69,11 @@ def test_an_older_dataset_gets_the_intents_and_a_rerun_resumes(simulated: Path,
         clip = load_clip(simulated / row["path"])
         wanted[clip.clip_id] = clip.meta.pop("ego_intent")
         save_clip(clip, old / row["path"])
+    # a sharded run keeps one manifest per shard: every one must come along
+    (old / "manifest.jsonl").rename(old / manifest_name((0, 2)))
     script = _script()
     counts = script.write(old, out, progress=False)
+    assert (out / manifest_name((0, 2))).is_file()
     assert sum(counts.values()) == len(wanted)
     back = ClipStore(out)
     assert {cid: back.load(cid, images=False).meta["ego_intent"] for cid in back.ids()} == wanted

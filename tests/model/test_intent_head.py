@@ -80,10 +80,14 @@ def test_identification_takes_the_intent_from_the_source_asked():
     given, none, predicted = heads("given"), heads("none"), heads("predicted")
     with torch.no_grad():
         unknown = torch.sigmoid(model(with_intent_source(batch, "none")).removal_logits)
+        straight = torch.sigmoid(model(dataclasses.replace(
+            batch, intent=_intent([[0, 0, 1, 0]] * 2))).removal_logits)
     for c, clip in enumerate(clips):
         ids = clip.tracks.track_ids.tolist()
         assert none[c] == pytest.approx({t: float(unknown[c, n + 1])
                                          for n, t in enumerate(ids)}, abs=1e-6)
+        assert given[c] == pytest.approx({t: float(straight[c, n + 1])
+                                          for n, t in enumerate(ids)}, abs=1e-6)
     assert given != none and predicted != none
     with pytest.raises(ValueError, match="intent must be one of"):
         identify_risk(model, clips, intent="oracle")

@@ -70,6 +70,8 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
         identify_video(ckpt, video, tmp_path / "out.avi", cfg, front)
     with pytest.raises(IdentifyError, match="--ego-intent: expected one of"):
         identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, ego_intent="north")
+    with pytest.raises(IdentifyError, match="--intent: expected one of"):
+        identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, intent="oracle")
 
 
 def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]

@@ -128,6 +128,17 @@ def test_train_with_the_ego_intent_then_identify_from_each_source(
     with pytest.raises(SystemExit):
         main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
               "--out", str(tmp_path / "x.jsonl"), "--intent", "oracle"])
+    capsys.readouterr()
+    no_intent = [a for a in args if a != "--ego-intent"]
+    assert main([*no_intent, "--out", str(tmp_path / "r3")]) == 2
+    assert "add --ego-intent" in capsys.readouterr().err
+    no_head = [a for a in args if a not in ("--removal-head", "--agent-interactions")]
+    assert main([*no_head, "--out", str(tmp_path / "r4")]) == 2
+    assert "--removal-head" in capsys.readouterr().err
+    ident = ["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
+             "--out", str(tmp_path / "y.jsonl")]
+    assert main([*ident, "--ego-intent", "left"]) == 2
+    assert "leave it out with --data" in capsys.readouterr().err
 
 
 def test_training_subsets_are_nested_and_checked() -> None:

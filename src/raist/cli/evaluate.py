@@ -173,7 +173,7 @@ def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="the track classifier also reads the ego's intended manoeuvre at the "
                         "next junction (raist.data.intent: the clip's meta 'ego_intent', else "
                         "the turn of its tactical-behaviour label), as RAIST's --ego-intent "
-                        "(default: off)")
+                        "(default: off; with --load the saved model's own setting applies)")
     t.add_argument("--save", default=None, metavar="MODEL.npz",
                    help="write the trained model here")
     t.add_argument("--load", default=None, metavar="MODEL.npz",

@@ -359,6 +359,13 @@ def _run_train(args: argparse.Namespace) -> int:
                            f"train, one of {network_methods()} (raist.methods)")
     model_cfg = (_raist_config(args) if args.method == "raist" else
                  network_config(args.method, hidden_dim=args.hidden_dim, dropout=args.dropout))
+    reads_intent = getattr(model_cfg, "ego_intent", False)
+    if reads_intent and not getattr(model_cfg, "removal_head", False):
+        raise CommandError("--ego-intent: only the removal head reads the ego's intent; train "
+                           "with --removal-head too")
+    if args.intent_dropout > 0 and not reads_intent:
+        raise CommandError(f"--intent-dropout {args.intent_dropout}: the network does not read "
+                           "the ego's intent; add --ego-intent or leave --intent-dropout at 0")
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
@@ -454,7 +461,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="a network trained with --ego-intent: take the ego's intended manoeuvre "
                         "from each clip ('given': its meta 'ego_intent', else the turn of its "
                         "tactical-behaviour label), from the network's own goal head "
-                        f"('predicted') or nowhere ('none'; default: {r.intent})")
+                        "('predicted': its soft guess of the label's turn, which the head never "
+                        "saw in training) or nowhere ('none'; default: "
+                        f"{r.intent}); a network trained without --ego-intent ignores it")
     p.add_argument("--ego-intent", default=None, choices=list(INTENTS),
                    help="with --video: the ego's manoeuvre at the next junction for every clip, "
                         "for a network trained with --ego-intent (default: unknown)")
@@ -468,6 +477,12 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 def _run_identify(args: argparse.Namespace) -> int:
     from raist.risk.identify import IdentifyError, identify_dataset, identify_video
 
+    if args.ego_intent is not None and not args.video:
+        raise CommandError("--ego-intent gives the manoeuvre of a --video's clips; a dataset's "
+                           "clips carry theirs (meta 'ego_intent'), so leave it out with --data")
+    if args.ego_intent is not None and args.intent != "given":
+        raise CommandError(f"--ego-intent {args.ego_intent} with --intent {args.intent}: the "
+                           "given manoeuvre would not be read; use --intent given (the default)")
     try:
         if args.video:
             from raist.perception.errors import PerceptionError
@@ -485,7 +500,7 @@ def _run_identify(args: argparse.Namespace) -> int:
                                      intrinsics_file=args.intrinsics, delta=args.delta,
                                      delta_for=args.delta_for, groups=args.groups,
                                      feature_weights=args.feature_weights,
-                                     ego_intent=args.ego_intent)
+                                     ego_intent=args.ego_intent, intent=args.intent)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,

@@ -258,13 +258,15 @@ def identify_video(
     groups: bool = True,
     feature_weights: str | None = None,
     ego_intent: str | None = None,
+    intent: str = RiskConfig.intent,
 ) -> str:
     """Video -> clips (detect, track, depth, 3-D) -> risk identification -> annotated mp4.
 
     Writes ``out`` (the mp4), a JSON of the same stem (per-frame boxes, scores and P(stop)) and
     ``<stem>.predictions.jsonl`` (one prediction per clip). ``ego_intent`` ("left", "right",
     "straight"; ``raist.data.intent``) is given to every clip, for a network trained with
-    ``--ego-intent``; None leaves it unknown.
+    ``--ego-intent``; None leaves it unknown. ``intent`` is where such a network takes it from
+    (``raist.data.intent.INTENT_SOURCES``).
 
     Returns:
         A one-line summary.
@@ -276,6 +278,8 @@ def identify_video(
         raise IdentifyError(f"--out {out}: with --video the output is an .mp4 file")
     if ego_intent is not None and ego_intent not in INTENTS:
         raise IdentifyError(f"--ego-intent: expected one of {INTENTS}, got {ego_intent!r}")
+    if intent not in INTENT_SOURCES:
+        raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))
@@ -287,7 +291,7 @@ def identify_video(
     if ego_intent is not None:
         clips = with_ego_intent(clips, ego_intent)
     preds = _identify(method, models, extractor.with_features(clips), delta=delta,
-                      groups=groups)
+                      groups=groups, intent=intent)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta,

@@ -193,6 +193,9 @@ def fit(
         log.info("%s.input_dim %d replaced by the features' size %d",
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
+    if train_config.intent_dropout > 0 and not getattr(model_config, "ego_intent", False):
+        raise ValueError("TrainConfig.intent_dropout (--intent-dropout) hides the ego's intent, "
+                         "and the network does not read it; train with --ego-intent")
     if train_config.head_listwise > 0 and not getattr(model_config, "removal_head", False):
         raise ValueError("TrainConfig.head_listwise (--head-listwise) is a loss of the removal "
                          "head, and the network has none; train with --removal-head")
