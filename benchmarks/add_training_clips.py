@@ -27,25 +27,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 from raist.data.store import all_manifests, read_manifest
-from raist.io import atomic_write, write_json
-
-
-def _link(src: Path, dst: Path) -> None:
-    """``dst`` as a hard link to ``src`` (a copy across file systems); kept if it exists."""
-    if dst.exists():
-        return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
+from raist.io import atomic_write, link_or_copy, write_json
 
 
 def _rows(folder: Path) -> list[dict[str, Any]]:
@@ -119,13 +106,13 @@ def merge(base: Path, extra: Path, out: Path, split: str = "train",
         raise ValueError(f"--out {out} must be a new folder, not one of the inputs")
     for folder, rows in ((base, base_rows), (extra, extra_rows)):
         for row in rows:
-            _link(folder / row["path"], out / row["path"])
+            link_or_copy(folder / row["path"], out / row["path"])
         left_out = dropped if folder == extra else set()
         for sub in ("networks", "features"):
             if (folder / sub).is_dir():
                 for src in (folder / sub).rglob("*"):
                     if src.is_file() and src.stem not in left_out:
-                        _link(src, out / src.relative_to(folder))
+                        link_or_copy(src, out / src.relative_to(folder))
     record = json.loads((base / "dataset.json").read_text())
     record["extra_training_clips" if split == "train" else f"extra_split_{split}"] = {
         "from": str(extra), "clips": len(extra_rows),

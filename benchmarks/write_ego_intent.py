@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import os
-import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,22 +27,12 @@ from tqdm.auto import tqdm
 from raist.data.clipfile import load_clip, save_clip
 from raist.data.intent import intent_from_goal
 from raist.data.store import ClipStore, all_manifests
+from raist.io import link_or_copy
 from raist.sim.labels import junction_edges, route_intent
 from raist.sim.netinfo import NetInfo
 
 #: Files of a dataset folder linked as they are, beside its manifests.
 TOP_FILES = ("dataset.json", "splits.json")
-
-
-def _link(src: Path, dst: Path) -> None:
-    """``dst`` as a hard link to ``src`` (a copy across file systems); kept if it exists."""
-    if dst.exists():
-        return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
 
 
 def write(data: Path, out: Path, *, progress: bool = True) -> collections.Counter[tuple[str, str]]:
@@ -59,14 +47,14 @@ def write(data: Path, out: Path, *, progress: bool = True) -> collections.Counte
     store = ClipStore(data)
     for name in TOP_FILES:
         if (data / name).is_file():
-            _link(data / name, out / name)
+            link_or_copy(data / name, out / name)
     for manifest in all_manifests(data):  # one, or one per shard of a sharded run
-        _link(manifest, out / manifest.relative_to(data))
+        link_or_copy(manifest, out / manifest.relative_to(data))
     for sub in ("networks", "features"):
         if (data / sub).is_dir():
             for src in (data / sub).rglob("*"):
                 if src.is_file():
-                    _link(src, out / src.relative_to(data))
+                    link_or_copy(src, out / src.relative_to(data))
     nets: dict[str, NetInfo] = {}
     counts: collections.Counter[tuple[str, str]] = collections.Counter()
     rows = store.entries()
