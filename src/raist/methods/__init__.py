@@ -25,6 +25,7 @@ METHODS: dict[str, MethodSpec] = {
     "random": builtin.RANDOM_SPEC,
     "range": builtin.RANGE_SPEC,
     "supervised-tracks": builtin.SUPERVISED_SPEC,
+    "supervised-tracks-intent": builtin.SUPERVISED_INTENT_SPEC,
     "raist": builtin.RAIST_SPEC,
     "li2020": li2020.SPEC,
     "attention-selector": attention_selector.SPEC,

@@ -5,15 +5,19 @@
   (``raist.risk.intervention.identify_risk``).
 - ``random`` and ``range``: ``raist.risk.baselines``, untrained.
 - ``supervised-tracks``: ``raist.risk.supervised``, a per-track classifier fitted on the risk
-  labels of the training split (``fit``), its iterations chosen on validation. Through the
-  registry it fires when P(Stop) >= ``RiskConfig.delta`` and names the most probable track of
-  every fired clip: its own naming threshold (epsilon, a track probability) is not the
-  removal gain of ``raist.risk.threshold``, so it is left at 0 here; ``raist baseline
-  --method supervised-tracks`` applies the delta and epsilon it chose on validation.
+  labels of the training split (``fit``), its iterations chosen on validation;
+  ``supervised-tracks-intent`` is the same given the ego's intent
+  (``SupervisedTracksConfig.ego_intent``), the reference of rows trained with
+  ``--ego-intent``. Through the registry it fires when P(Stop) >= ``RiskConfig.delta`` and
+  names the most probable track of every fired clip: its own naming threshold (epsilon, a
+  track probability) is not the removal gain of ``raist.risk.threshold``, so it is left at 0
+  here; ``raist baseline --method supervised-tracks`` applies the delta and epsilon it chose
+  on validation.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -25,7 +29,11 @@ from raist.model import RAIST
 from raist.risk.baselines import random_baseline, range_baseline
 from raist.risk.intervention import identify_risk
 from raist.risk.predictions import RiskPrediction
-from raist.risk.supervised import SupervisedTracksModel, fit_supervised_tracks
+from raist.risk.supervised import (
+    SupervisedTracksConfig,
+    SupervisedTracksModel,
+    fit_supervised_tracks,
+)
 
 
 def _raist(model: RAIST, clips: Sequence[Clip], *, config: RiskConfig,
@@ -54,6 +62,17 @@ def _supervised(model: SupervisedTracksModel, clips: Sequence[Clip], *, config: 
 
 def _fit_supervised(train: Sequence[Clip], val: Sequence[Clip]) -> SupervisedTracksModel:
     return fit_supervised_tracks(train, val)
+
+
+def _supervised_intent(model: SupervisedTracksModel, clips: Sequence[Clip], *,
+                       config: RiskConfig, seed: int = 0) -> list[RiskPrediction]:
+    return [dataclasses.replace(p, method="supervised-tracks-intent")
+            for p in _supervised(model, clips, config=config, seed=seed)]
+
+
+def _fit_supervised_intent(train: Sequence[Clip],
+                           val: Sequence[Clip]) -> SupervisedTracksModel:
+    return fit_supervised_tracks(train, val, SupervisedTracksConfig(ego_intent=True))
 
 
 RAIST_SPEC = MethodSpec(
@@ -85,4 +104,14 @@ SUPERVISED_SPEC = MethodSpec(
     identify=_supervised,
     fit=_fit_supervised,
     seeded=False,  # fitting draws nothing: the same clips give the same model
+)
+
+SUPERVISED_INTENT_SPEC = MethodSpec(
+    summary="Supervised tracks given the ego's intent (reference): the same trees, each track's "
+            "numbers beside the ego's intended turn (raist.data.intent), for rows trained with "
+            "--ego-intent",
+    trained_on="per-track numbers and the ego's intent; Stop/Go and risk-object labels",
+    identify=_supervised_intent,
+    fit=_fit_supervised_intent,
+    seeded=False,
 )

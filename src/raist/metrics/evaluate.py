@@ -73,6 +73,7 @@ METHOD_TITLES: dict[str, str] = {
     "raist": "RAIST (ours)",
     "raist@f1": "RAIST (ours), delta for F1",
     "supervised-tracks": "Supervised tracks (reference)",
+    "supervised-tracks-intent": "Supervised tracks given the ego's intent (reference)",
     "li2020": "Li et al. (2020)",
     "attention-selector": "Object-level Attention Selector",
     "raist-paper": "RAIST as the paper trains it",
