@@ -345,7 +345,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from raist.features.weights import WeightsUnavailableError
     from raist.methods import network_config, network_methods
     from raist.train.progress import TrainingBar
-    from raist.train.run import fit
+    from raist.train.run import check_intent_settings, fit
 
     weights = (DEFAULT_WEIGHTS[args.backbone] if args.backbone_weights is None
                else _none(args.backbone_weights))
@@ -359,13 +359,6 @@ def _run_train(args: argparse.Namespace) -> int:
                            f"train, one of {network_methods()} (raist.methods)")
     model_cfg = (_raist_config(args) if args.method == "raist" else
                  network_config(args.method, hidden_dim=args.hidden_dim, dropout=args.dropout))
-    reads_intent = getattr(model_cfg, "ego_intent", False)
-    if reads_intent and not getattr(model_cfg, "removal_head", False):
-        raise CommandError("--ego-intent: only the removal head reads the ego's intent; train "
-                           "with --removal-head too")
-    if args.intent_dropout > 0 and not reads_intent:
-        raise CommandError(f"--intent-dropout {args.intent_dropout}: the network does not read "
-                           "the ego's intent; add --ego-intent or leave --intent-dropout at 0")
     train_cfg = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
@@ -380,6 +373,7 @@ def _run_train(args: argparse.Namespace) -> int:
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)
     try:
+        check_intent_settings(model_cfg, train_cfg)  # before the features load
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
                                     progress=False)

@@ -35,7 +35,7 @@ from torch import Tensor, nn
 from raist.config import RiskConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
-from raist.data.intent import INTENT_DIM, INTENT_SOURCES
+from raist.data.intent import INTENT_SOURCES, intent_vector
 from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
@@ -277,8 +277,7 @@ def with_intent_source(batch: Batch, source: str) -> Batch:
         return batch
     if source == "predicted":
         return dataclasses.replace(batch, intent=None)
-    unknown = torch.zeros(batch.size, INTENT_DIM)
-    unknown[:, -1] = 1.0
+    unknown = torch.from_numpy(intent_vector(None)).expand(batch.size, -1)
     return dataclasses.replace(batch, intent=unknown)
 
 

@@ -16,6 +16,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from raist.config import TrainConfig
 from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
+from raist.data.intent import intent_vector
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
 from raist.train.guards import check_finite_loss
 from raist.train.sampler import PooledBatchSampler
@@ -141,10 +142,9 @@ def hide_intents(batch: Batch, rate: float) -> Batch:
     if rate <= 0 or batch.intent is None:
         return batch
     hide = torch.rand(batch.size, device=batch.intent.device) < rate  # (B,)
-    unknown = torch.zeros_like(batch.intent)
-    unknown[:, -1] = 1.0
+    unknown = torch.from_numpy(intent_vector(None)).to(batch.intent)  # (INTENT_DIM,)
     return dataclasses.replace(
-        batch, intent=torch.where(hide[:, None], unknown, batch.intent))
+        batch, intent=torch.where(hide[:, None], unknown[None], batch.intent))
 
 
 def removal_head_loss(removal_logits: Tensor | None, batch: Batch) -> Tensor | None:

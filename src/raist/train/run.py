@@ -91,6 +91,23 @@ MONITORS: tuple[str, ...] = ("val/loss", "val/stop_loss", "val/macc")
 MAXIMISED: tuple[str, ...] = ("val/macc",)
 
 
+def check_intent_settings(model_config: Any, train_config: TrainConfig) -> None:
+    """Refuse intent settings that would do nothing: cheap, so callers check before loading.
+
+    Raises:
+        ValueError: the network reads the ego's intent without a removal head, or
+            ``intent_dropout`` > 0 for a network that does not read it.
+    """
+    reads = getattr(model_config, "ego_intent", False)
+    if reads and not getattr(model_config, "removal_head", False):
+        raise ValueError("ModelConfig.ego_intent (--ego-intent): only the removal head reads "
+                         "the ego's intent; train with --removal-head too")
+    if train_config.intent_dropout > 0 and not reads:
+        raise ValueError(f"TrainConfig.intent_dropout (--intent-dropout "
+                         f"{train_config.intent_dropout}) hides the ego's intent, and the "
+                         "network does not read it; add --ego-intent or leave it at 0")
+
+
 def _check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
@@ -193,9 +210,7 @@ def fit(
         log.info("%s.input_dim %d replaced by the features' size %d",
                  type(model_config).__name__, model_config.input_dim, dim)
         model_config = dataclasses.replace(model_config, input_dim=dim)
-    if train_config.intent_dropout > 0 and not getattr(model_config, "ego_intent", False):
-        raise ValueError("TrainConfig.intent_dropout (--intent-dropout) hides the ego's intent, "
-                         "and the network does not read it; train with --ego-intent")
+    check_intent_settings(model_config, train_config)
     if train_config.head_listwise > 0 and not getattr(model_config, "removal_head", False):
         raise ValueError("TrainConfig.head_listwise (--head-listwise) is a loss of the removal "
                          "head, and the network has none; train with --removal-head")
