@@ -67,6 +67,9 @@ class ModelConfig:
     # messages also read the ego's intended manoeuvre at the next junction (left, right,
     # straight or unknown; raist.data.intent), given with the clip or, absent, the goal
     # head's own guess
+    intent_features: bool = False  # on (with ego_intent): every node's input also reads the
+    # ego's intent, so the graph layers and the Stop/Go head see it too; a clip without one
+    # reads "unknown" there (the goal head's guess comes after the layers)
 
 
 @dataclass(frozen=True)

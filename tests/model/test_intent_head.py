@@ -119,3 +119,53 @@ def test_settings_that_cannot_work_are_refused():
     batch = collate([_cued("a", 3, 1)])
     with pytest.raises(ValueError, match=rf"intent must have shape \(1, {INTENT_DIM}\)"):
         model(dataclasses.replace(batch, intent=torch.zeros(1, 3)))
+
+
+def test_with_intent_features_the_stop_go_head_reads_the_intent_and_none_is_unknown():
+    nodes = _model(5, agent_interactions=True, intent_features=True)
+    head_only = _model(5)
+    batch = collate([_cued("a", 4, 2), _cued("b", 3, 7)])
+
+    def stop(model: RAIST, rows: torch.Tensor | None) -> torch.Tensor:
+        with torch.no_grad():
+            return model(dataclasses.replace(batch, intent=rows)).stop_logits
+
+    left, right = _intent([[1, 0, 0, 0]] * 2), _intent([[0, 1, 0, 0]] * 2)
+    assert not torch.allclose(stop(nodes, left), stop(nodes, right))
+    torch.testing.assert_close(stop(nodes, None), stop(nodes, _intent([[0, 0, 0, 1]] * 2)))
+    torch.testing.assert_close(stop(head_only, left), stop(head_only, right))
+    with pytest.raises(ValueError, match="ego_intent is off"):
+        RAIST(tiny_config(num_goals=len(GOALS), removal_head=True, intent_features=True))
+    with pytest.raises(ValueError, match=rf"finite with shape \(2, {INTENT_DIM}\)"):
+        nodes.encode(batch.appearance, batch.position, batch.mask, batch.vulnerable,
+                     category=batch.category, intent=torch.zeros(2, 2))
+
+
+@pytest.mark.parametrize("source", ["given", "none"])
+def test_with_intent_features_masking_a_node_equals_removing_its_track(source):
+    model = _model(6, agent_interactions=True, intent_features=True)
+    clips = [_cued("a", 4, 3), _cued("b", 3, 8)]
+    batched = identify_risk(model, clips, delta=0.0, groups=False, intent=source)
+    with torch.no_grad():
+        for clip, pred in zip(clips, batched, strict=True):
+            for tid in clip.tracks.track_ids.tolist():
+                batch = with_intent_source(collate([clip.without_tracks([tid])]), source)
+                p_go = torch.softmax(model(batch).stop_logits, dim=1)[0, 0]
+                assert pred.extra["masked"][tid] == pytest.approx(float(p_go), abs=1e-5)
+    other = identify_risk(model, clips, delta=0.0, groups=False,
+                          intent="none" if source == "given" else "given")
+    assert [p.extra["masked"] for p in other] != [p.extra["masked"] for p in batched]
+
+
+def test_the_removal_ranking_loss_gives_the_masked_clips_their_intent():
+    from raist.train.module import removal_ranking_loss
+
+    model = _model(7, agent_interactions=True, intent_features=True)
+    clip = _cued("a", 4, 4)
+    clip.labels = dataclasses.replace(clip.labels, risk_ids=(int(clip.tracks.track_ids[1]),))
+    batch = collate([clip])
+    with torch.no_grad():
+        losses = [removal_ranking_loss(model, dataclasses.replace(batch, intent=_intent([row])),
+                                       candidates=8) for row in ([1, 0, 0, 0], [0, 1, 0, 0])]
+    assert losses[0] is not None and losses[1] is not None
+    assert float(losses[0]) != pytest.approx(float(losses[1]), abs=1e-6)

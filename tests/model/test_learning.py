@@ -62,6 +62,8 @@ def test_small_model_overfits_16_clips():
         {"input_dim": 8 + CUE_DIM, "removal_head": True, "agent_interactions": True},
         {"input_dim": 8 + CUE_DIM, "removal_head": True, "agent_interactions": True,
          "relational_cues": True, "ego_intent": True, "num_goals": len(GOALS)},
+        {"input_dim": 8 + CUE_DIM, "removal_head": True, "agent_interactions": True,
+         "ego_intent": True, "intent_features": True, "num_goals": len(GOALS)},
     ],
 )
 def test_flops_per_clip_matches_torch_counter(overrides):

@@ -109,11 +109,12 @@ def test_train_with_the_ego_intent_then_identify_from_each_source(
     args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
             "--backbone-weights", "none", "--no-context", "--track-cues", "--removal-head",
             "--agent-interactions", "--ego-intent", "--intent-dropout", "0.5",
-            "--hidden-dim", "8", "--layers", "1", "--epochs", "1", "--batch-size", "4",
+            "--intent-features", "--hidden-dim", "8", "--layers", "1", "--epochs", "1", "--batch-size", "4",
             "--accelerator", "cpu"]
     assert main(args) == 0
     ckpt = read_checkpoint(run / "best.pt")
     assert ckpt["model_config"].ego_intent is True
+    assert ckpt["model_config"].intent_features is True
     assert ckpt["record"]["train_config"]["intent_dropout"] == 0.5
     frees = {}
     for source in ("given", "predicted", "none"):
@@ -129,9 +130,12 @@ def test_train_with_the_ego_intent_then_identify_from_each_source(
         main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
               "--out", str(tmp_path / "x.jsonl"), "--intent", "oracle"])
     capsys.readouterr()
-    no_intent = [a for a in args if a != "--ego-intent"]
+    no_intent = [a for a in args if a not in ("--ego-intent", "--intent-features")]
     assert main([*no_intent, "--out", str(tmp_path / "r3")]) == 2
     assert "add --ego-intent" in capsys.readouterr().err
+    features_alone = [a for a in args if a not in ("--ego-intent", "--intent-dropout", "0.5")]
+    assert main([*features_alone, "--out", str(tmp_path / "r5")]) == 2
+    assert "train with --ego-intent too" in capsys.readouterr().err
     no_head = [a for a in args if a not in ("--removal-head", "--agent-interactions")]
     assert main([*no_head, "--out", str(tmp_path / "r4")]) == 2
     assert "--removal-head" in capsys.readouterr().err

@@ -234,6 +234,9 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                       "raist.data.intent: the clip's meta 'ego_intent', else the turn of its "
                       "tactical-behaviour label); identification takes it from raist identify "
                       "--intent (default: off)",
+        "intent_features": "with --ego-intent: every node's input also reads the intent, so "
+                           "the graph layers and the Stop/Go head see it too ('unknown' where "
+                           "raist identify --intent is 'predicted'; default: off)",
     }
     for name, text in head_switches.items():
         g.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
@@ -332,7 +335,8 @@ def _raist_config(args: argparse.Namespace) -> Any:
         ego_feature=args.ego_feature, removal_head=args.removal_head,
         relational_cues=args.relational_cues, head_track_cues=args.head_track_cues,
         agent_interactions=args.agent_interactions,
-        interaction_rounds=args.interaction_rounds, ego_intent=args.ego_intent)
+        interaction_rounds=args.interaction_rounds, ego_intent=args.ego_intent,
+        intent_features=args.intent_features)
 
 
 def _run_train(args: argparse.Namespace) -> int:

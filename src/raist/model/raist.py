@@ -21,7 +21,7 @@ from torch import Tensor, nn
 
 from raist.config import ModelConfig
 from raist.data.batch import Batch
-from raist.data.intent import GOAL_COLUMNS, INTENT_DIM
+from raist.data.intent import GOAL_COLUMNS, INTENT_DIM, intent_vector
 from raist.data.vocab import CATEGORIES, GOALS
 from raist.features.cues import CUE_DIM
 from raist.model import graph
@@ -142,6 +142,7 @@ class RAIST(nn.Module):
         pos_dim = 2 * config.fourier_features if config.position_features else 0
         pos_dim += MOTION_DIM if config.motion_features else 0
         pos_dim += len(CATEGORIES) if config.category_features else 0
+        pos_dim += INTENT_DIM if config.intent_features else 0
         self.input_proj = (
             nn.Linear(config.input_dim + pos_dim, dim)
             if config.input_dim != dim or pos_dim else None
@@ -178,6 +179,10 @@ class RAIST(nn.Module):
             raise ValueError(f"ModelConfig.ego_intent: the goal head guesses the intent from "
                              f"the {len(GOALS)} behaviours of vocab.GOALS, but num_goals is "
                              f"{config.num_goals}; leave num_goals at {len(GOALS)}")
+        if config.intent_features and not config.ego_intent:
+            raise ValueError("ModelConfig.intent_features: the node inputs read the ego's "
+                             "intent as the removal head does, and ego_intent is off; turn it "
+                             "on (--ego-intent)")
         self.interactions = AgentInteractions(
             dim, config.interaction_rounds, INTENT_DIM if config.ego_intent else 0,
         ) if config.agent_interactions else None
@@ -229,6 +234,8 @@ class RAIST(nn.Module):
             intent: the ego's intended manoeuvre (``Batch.intent``, (B, INTENT_DIM)), read by
                 the removal head with ``config.ego_intent``; None: the goal head's own guess
                 (its probabilities summed per manoeuvre, ``raist.data.intent.GOAL_COLUMNS``).
+                With ``config.intent_features`` every node's input reads it too (None:
+                "unknown" there, since the guess comes after the layers).
             return_adjacency: also return the G of every layer.
             removal: run the removal head (when the network has one); False skips it where
                 only the Stop/Go logits are read (the masked rows of identification).
@@ -243,7 +250,7 @@ class RAIST(nn.Module):
             (B, 2), (B, goals), (B, causes); adjacency (B, L, T, V, V).
         """
         features, adjacency = self.encode(appearance, position, mask, vulnerable, context,
-                                          category=category, ego_pose=ego_pose)
+                                          category=category, ego_pose=ego_pose, intent=intent)
         pooled = self.dropout(self.readout(features, mask))
         goal_logits = self.goal_head(pooled)
         if removal and self.config.ego_intent and intent is None:
@@ -350,8 +357,13 @@ class RAIST(nn.Module):
         *,
         category: Tensor | None = None,
         ego_pose: Tensor | None = None,
+        intent: Tensor | None = None,
     ) -> tuple[Tensor, list[Tensor]]:
         """Node features after the last layer, and the G of every layer (before pooling).
+
+        With ``config.intent_features`` every node's input ends with ``intent`` (B, INTENT_DIM;
+        None: "unknown"), the same on every node and frame, so masking a node still equals
+        removing its track.
 
         Shape:
             inputs as ``forward_tensors`` -> (B, D, T, V) and L x (B, T, V, V).
@@ -387,6 +399,8 @@ class RAIST(nn.Module):
                 onehot = (onehot * known[..., None]).to(x.dtype)  # (B, V, classes)
                 onehot = onehot[:, None].expand(-1, x.shape[1], -1, -1)  # (B, T, V, classes)
                 x = torch.cat([x, onehot], dim=-1)  # (B, T, V, .. + classes)
+            if self.config.intent_features:
+                x = torch.cat([x, self._node_intent(intent, x)], dim=-1)  # (.., + INTENT_DIM)
             x = self.input_proj(x).permute(0, 3, 1, 2)  # (B, D, T, V)
             x = zero_invalid(x, mask)
         if not self.config.ego_feature:
@@ -396,6 +410,22 @@ class RAIST(nn.Module):
             x, g = layer(x, position, mask, vulnerable)  # (B, D, T, V), (B, T, V, V)
             adjacency.append(g)
         return x, adjacency
+
+    @staticmethod
+    def _node_intent(intent: Tensor | None, x: Tensor) -> Tensor:
+        """``intent`` (B, INTENT_DIM; None: "unknown") on every node and frame of ``x``.
+
+        Shape:
+            x (B, T, V, C) -> (B, T, V, INTENT_DIM).
+        """
+        B, T, V, _ = x.shape
+        if intent is None:
+            intent = torch.from_numpy(intent_vector(None)).to(x).expand(B, -1)
+        elif tuple(intent.shape) != (B, INTENT_DIM) or not bool(torch.isfinite(intent).all()):
+            raise ValueError(f"RAIST input 'intent': ModelConfig.intent_features is on, so "
+                             f"intent must be finite with shape ({B}, {INTENT_DIM}) "
+                             f"(Batch.intent) or None, got {tuple(intent.shape)}")
+        return intent.to(x.dtype)[:, None, None].expand(B, T, V, INTENT_DIM)
 
     def _check_inputs(
         self,
@@ -487,7 +517,8 @@ def flops_per_clip(config: ModelConfig, num_frames: int, num_nodes: int) -> int:
     nodes = T * V
     extra = (2 * k if config.position_features else 0) + (
         MOTION_DIM if config.motion_features else 0) + (
-        len(CATEGORIES) if config.category_features else 0)  # inputs appended to a_i^t
+        len(CATEGORIES) if config.category_features else 0) + (
+        INTENT_DIM if config.intent_features else 0)  # inputs appended to a_i^t
     macs = nodes * 3 * d + nodes * d * k if config.position_features else 0  # theta, 2 pi B theta
     if config.input_dim != D or extra:  # the projection of [a, gamma, motion]
         macs += nodes * (config.input_dim + extra) * D

@@ -83,9 +83,14 @@ def _go_probability(
         context,
         category=batch.category.index_select(0, rows),  # (R, V)
         ego_pose=batch.ego_pose.index_select(0, rows),  # (R, T, 3)
-        **({"removal": False} if isinstance(model, RAIST) else {}),
+        **({"removal": False, "intent": _rows_of(batch.intent, rows)}
+           if isinstance(model, RAIST) else {}),
     )
     return torch.softmax(out.stop_logits, dim=1)[:, 0]  # (R,)
+
+
+def _rows_of(value: Tensor | None, rows: Tensor) -> Tensor | None:
+    return None if value is None else value.index_select(0, rows.to(value.device))
 
 
 def removal_scores(model: RAIST, batch_one_clip: Batch) -> Tensor:

@@ -18,6 +18,7 @@ from raist.data.batch import Batch, collate
 from raist.data.clip import Clip
 from raist.data.intent import intent_vector
 from raist.data.vocab import CAUSE_CLASSES, GOALS, STIMULI
+from raist.model.raist import RAIST
 from raist.train.guards import check_finite_loss
 from raist.train.sampler import PooledBatchSampler
 
@@ -125,7 +126,10 @@ def removal_ranking_loss(model: StopGoNetwork, batch: Batch,
         mask, batch.vulnerable.index_select(0, clip_of),
         None if batch.context is None else batch.context.index_select(0, clip_of),
         category=batch.category.index_select(0, clip_of),
-        ego_pose=batch.ego_pose.index_select(0, clip_of))
+        ego_pose=batch.ego_pose.index_select(0, clip_of),
+        **({"removal": False,  # only the Stop/Go logits are read
+            "intent": None if batch.intent is None else batch.intent.index_select(0, clip_of)}
+           if isinstance(model, RAIST) else {}))
     freeing = -(out.stop_logits[:, 1] - out.stop_logits[:, 0])  # (M,) higher = frees more
     lowest = torch.finfo(freeing.dtype).min
     score = freeing.new_full(chosen.shape, lowest).masked_scatter(chosen, freeing)  # (S, k)

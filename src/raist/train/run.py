@@ -95,13 +95,17 @@ def check_intent_settings(model_config: Any, train_config: TrainConfig) -> None:
     """Refuse intent settings that would do nothing: cheap, so callers check before loading.
 
     Raises:
-        ValueError: the network reads the ego's intent without a removal head, or
+        ValueError: the network reads the ego's intent without a removal head, its node
+            inputs read it without ``ego_intent``, or
             ``intent_dropout`` > 0 for a network that does not read it.
     """
     reads = getattr(model_config, "ego_intent", False)
     if reads and not getattr(model_config, "removal_head", False):
         raise ValueError("ModelConfig.ego_intent (--ego-intent): only the removal head reads "
                          "the ego's intent; train with --removal-head too")
+    if getattr(model_config, "intent_features", False) and not reads:
+        raise ValueError("ModelConfig.intent_features (--intent-features): the node inputs "
+                         "read the intent of --ego-intent; train with --ego-intent too")
     if train_config.intent_dropout > 0 and not reads:
         raise ValueError(f"TrainConfig.intent_dropout (--intent-dropout "
                          f"{train_config.intent_dropout}) hides the ego's intent, and the "
