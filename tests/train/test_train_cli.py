@@ -109,8 +109,8 @@ def test_train_with_the_ego_intent_then_identify_from_each_source(
     args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
             "--backbone-weights", "none", "--no-context", "--track-cues", "--removal-head",
             "--agent-interactions", "--ego-intent", "--intent-dropout", "0.5",
-            "--intent-features", "--hidden-dim", "8", "--layers", "1", "--epochs", "1", "--batch-size", "4",
-            "--accelerator", "cpu"]
+            "--intent-features", "--hidden-dim", "8", "--layers", "1", "--epochs", "1",
+            "--batch-size", "4", "--accelerator", "cpu"]
     assert main(args) == 0
     ckpt = read_checkpoint(run / "best.pt")
     assert ckpt["model_config"].ego_intent is True
