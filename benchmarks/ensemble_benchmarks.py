@@ -18,7 +18,11 @@ validation mean mAcc), and writes the validation and test predictions, every cli
         --compare raist-both raist-std
 
 Writes OUT/NAME.val.jsonl, OUT/NAME.test.jsonl and OUT/NAME.json (the members, the chosen w
-and its validation mean mAcc).
+and its validation mean mAcc). Like ``raist benchmark``, it also chooses the ensemble's
+operating point on validation (the best F1 with at most ``--max-false-alarm`` % false alarms:
+delta, epsilon and tau, ``choose_thresholds``) and writes the test predictions decided there
+as OUT/NAME.test.at-val.jsonl (method ``NAME@f1``), whose F1 and false alarms ``raist
+evaluate`` reports.
 """
 
 from __future__ import annotations
@@ -36,7 +40,13 @@ from raist.io import write_json
 from raist.risk.ensemble import average_predictions
 from raist.risk.intervention import reblend
 from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
-from raist.risk.threshold import choose_head_weight, has_head_parts
+from raist.risk.threshold import (
+    EPSILON_GRID,
+    choose_head_weight,
+    choose_thresholds,
+    has_head_parts,
+    with_threshold,
+)
 
 SPLITS = ("val", "test")
 
@@ -79,6 +89,23 @@ def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path],
     return out, weight, val_macc
 
 
+def at_validation_thresholds(val: Sequence[Clip], preds: dict[str, list[RiskPrediction]],
+                              name: str, max_false_alarm: float | None
+                              ) -> tuple[list[RiskPrediction], dict[str, float]]:
+    """The test predictions decided at the thresholds of the best validation F1.
+
+    Returns:
+        ``(test predictions named NAME@f1, {"delta", "epsilon", "tau", "val_f1",
+        "val_false_alarm"})``.
+    """
+    best = choose_thresholds(val, preds["val"], epsilons=EPSILON_GRID, objective="f1",
+                             max_false_alarm=max_false_alarm)
+    decided = with_threshold(preds["test"], best.delta, best.epsilon, best.tau)
+    chosen = {"delta": best.delta, "epsilon": best.epsilon, "tau": best.tau,
+              "val_f1": best.value, "val_false_alarm": best.false_alarm}
+    return [dataclasses.replace(p, method=f"{name}@f1") for p in decided], chosen
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Write the ensemble's predictions (module docstring)."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -90,6 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="seeds 1 .. N of each member row")
     p.add_argument("--name", required=True, help="the method name written into the predictions")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--max-false-alarm", type=float, default=15.0,
+                   help="the most validation false alarms (percent) of the operating point "
+                        "(default: 15, as raist benchmark's)")
     args = p.parse_args(argv)
     try:
         store = ClipStore(args.data)
@@ -97,15 +127,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         stems = [stem for bench, row in args.member
                  for stem in member_runs(Path(bench), row, args.seeds)]
         preds, weight, val_macc = ensemble(clips, stems, args.name)
+        decided, thresholds = at_validation_thresholds(clips["val"], preds, args.name,
+                                                       args.max_false_alarm)
     except (OSError, ValueError, KeyError) as err:
         print(f"ensemble_benchmarks: {err}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     for split in SPLITS:
         write_predictions(args.out / f"{args.name}.{split}.jsonl", preds[split])
+    write_predictions(args.out / f"{args.name}.test.at-val.jsonl", decided)
     info: dict[str, Any] = {"name": args.name, "data": str(args.data),
                             "members": [str(s) for s in stems], "head_weight": weight,
-                            "val_mean_macc": val_macc}
+                            "val_mean_macc": val_macc, "thresholds": thresholds}
     write_json(args.out / f"{args.name}.json", info)
     shown = "no removal head" if weight is None else f"w = {weight:g}, val mean mAcc {val_macc:.2f}"
     print(f"{args.name}: {len(stems)} networks, {shown} -> "

@@ -61,6 +61,13 @@ def test_the_ensemble_is_the_mean_of_the_members_of_both_benchmarks(tmp_path: Pa
     info = json.loads((out / "both.json").read_text())
     assert info["head_weight"] is None  # members without a removal head: nothing to blend
     assert len(info["members"]) == 2
+    # the operating point: every validation clip names its risk object at P(Stop) 0.7, so F1 is
+    # 100 at any delta up to 0.7, and the smallest is taken; test is decided there
+    assert info["thresholds"]["val_f1"] == pytest.approx(100.0)
+    assert info["thresholds"]["delta"] <= 0.7
+    decided = read_predictions(out / "both.test.at-val.jsonl")
+    assert [p.clip_id for p in decided] == [c.clip_id for c in splits["test"]]
+    assert all(p.method == "both@f1" and p.fired and p.risk_id == 10 for p in decided)
 
 
 def test_the_blend_of_the_mean_head_parts_is_chosen_on_validation(tmp_path: Path) -> None:
