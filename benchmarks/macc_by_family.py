@@ -11,6 +11,9 @@ reads any runs of a finished benchmark, on either split.
 
     python benchmarks/macc_by_family.py --bench runs/benchmark --data data/standard \
         --split test --runs raist/s1 raist/s2 raist/s3
+
+``--predictions FILE ...`` scores prediction files instead (e.g. an ensemble across
+benchmarks written by ``ensemble_benchmarks.py``), every clip firing as stored.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from common import run_predictions
+from raist.risk.predictions import RiskPrediction, read_predictions
 from raist.bench.aggregate import family_of
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
@@ -35,14 +39,21 @@ from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
 def macc_by_family(bench: Path, clips: Sequence[Clip],
                    run: str, split: str) -> dict[tuple[str, str], tuple[int, float]]:
     """{(family, cause): (samples, mAcc %)} of ``run`` on ``clips`` (those of ``split``)."""
-    by_clip = {p.clip_id: p for p in run_predictions(bench, run, split, clips, decided=False)}
+    preds = run_predictions(bench, run, split, clips, decided=False)
+    return family_table(clips, preds, f"{bench}: run {run}", split)
+
+
+def family_table(clips: Sequence[Clip], predictions: Sequence[RiskPrediction], source: str,
+                 split: str) -> dict[tuple[str, str], tuple[int, float]]:
+    """{(family, cause): (samples, mAcc %)} of ``predictions`` (from ``source``) on ``clips``."""
+    by_clip = {p.clip_id: p for p in predictions}
     cells: dict[tuple[str, str], MeanAccuracy] = defaultdict(lambda: MeanAccuracy(IOU_THRESHOLDS))
     for clip in clips:
         if clip.labels is None or clip.labels.cause not in AGENT_CAUSES or not gt_risk_ids(clip):
             continue
         pred = by_clip.get(clip.clip_id)
         if pred is None:
-            raise ValueError(f"{bench}: run {run} has no prediction for clip {clip.clip_id} "
+            raise ValueError(f"{source} has no prediction for clip {clip.clip_id} "
                              f"of the {split} split")
         cells[(family_of(clip), str(clip.labels.cause))].update(
             pred.risk_box if pred.fired else None, gt_boxes(clip))
@@ -55,21 +66,31 @@ def macc_by_family(bench: Path, clips: Sequence[Clip],
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bench", type=Path, required=True, help="a raist benchmark --out")
+    parser.add_argument("--bench", type=Path, help="a raist benchmark --out")
     parser.add_argument("--data", type=Path, required=True, help="its dataset")
     parser.add_argument("--split", default="test")
-    parser.add_argument("--runs", nargs="+", required=True,
-                        help="runs averaged into one row, e.g. raist/s1 raist/s2 raist/s3")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--runs", nargs="+",
+                        help="runs of --bench averaged into one row, e.g. raist/s1 raist/s2")
+    source.add_argument("--predictions", nargs="+", type=Path,
+                        help="prediction files of the split averaged into one row instead")
     args = parser.parse_args(argv)
+    if args.runs and args.bench is None:
+        parser.error("--runs names runs of a benchmark: give its folder with --bench")
     try:
         store = ClipStore(args.data)
         clips = [store.load(cid, images=False) for cid in store.ids(args.split)]
-        tables = [macc_by_family(args.bench, clips, run, args.split) for run in args.runs]
+        if args.runs:
+            tables = [macc_by_family(args.bench, clips, run, args.split) for run in args.runs]
+        else:
+            tables = [family_table(clips, read_predictions(path), str(path), args.split)
+                      for path in args.predictions]
     except (OSError, ValueError, KeyError) as err:
         print(f"macc_by_family: {err}", file=sys.stderr)
         return 2
     families = sorted({fam for t in tables for fam, _ in t})
-    print(f"{', '.join(args.runs)} on {args.split} (mean over the runs; n samples)\n")
+    names = args.runs or [str(path) for path in args.predictions]
+    print(f"{', '.join(names)} on {args.split} (mean over the runs; n samples)\n")
     print("| family | " + " | ".join(AGENT_CAUSES) + " |")
     print("|---|" + ":-:|" * len(AGENT_CAUSES))
     for fam in families:

@@ -57,3 +57,16 @@ def test_a_missing_prediction_is_named(tmp_path: Path,
     path.write_text("".join(path.read_text().splitlines(keepends=True)[1:]))
     assert main(["--bench", str(bench), "--data", str(data), "--runs", "raist/s1"]) == 2
     assert "no prediction for clip a0" in capsys.readouterr().err
+
+
+def test_prediction_files_give_the_same_cells(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    bench, data = _bench(tmp_path)
+    path = bench / "predictions" / "raist-s1.test.jsonl"
+    assert main(["--data", str(data), "--predictions", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "| grid | 50.0 (n 2) | - | - | - |" in out
+    assert "| suburb | 100.0 (n 1) | - | - | 0.0 (n 1) |" in out
+    with pytest.raises(SystemExit):
+        main(["--data", str(data), "--runs", "raist/s1"])
+    assert "--bench" in capsys.readouterr().err
