@@ -27,13 +27,13 @@ from pathlib import Path
 import numpy as np
 
 from common import run_predictions
-from raist.risk.predictions import RiskPrediction, read_predictions
 from raist.bench.aggregate import family_of
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.evaluate import gt_boxes, gt_risk_ids
 from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
+from raist.risk.predictions import RiskPrediction, read_predictions
 
 
 def macc_by_family(bench: Path, clips: Sequence[Clip],
