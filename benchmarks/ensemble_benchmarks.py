@@ -17,12 +17,16 @@ validation mean mAcc), and writes the validation and test predictions, every cli
         --predictions runs/ensembles/raist-both.test.jsonl runs/ensembles/raist-std.test.jsonl \\
         --compare raist-both raist-std
 
-Writes OUT/NAME.val.jsonl, OUT/NAME.test.jsonl and OUT/NAME.json (the members, the chosen w
-and its validation mean mAcc). Like ``raist benchmark``, it also chooses the ensemble's
-operating point on validation (the best F1 with at most ``--max-false-alarm`` % false alarms:
-delta, epsilon and tau, ``choose_thresholds``) and writes the test predictions decided there
-as OUT/NAME.test.at-val.jsonl (method ``NAME@f1``), whose F1 and false alarms ``raist
-evaluate`` reports.
+Writes OUT/NAME.val.jsonl, OUT/NAME.test.jsonl and OUT/NAME.json (the members, the chosen w and
+its validation mean mAcc). ``--choose-on val val_family`` chooses w on the clips of several
+validation splits pooled (e.g. ``val_family``, a split of a family that no member trained on,
+``benchmarks/add_training_clips.py --split``; each member then needs its predictions of that
+split beside the others'), writes those splits' predictions too, and records the mean mAcc of
+the pool and each split's mAcc per cause in NAME.json. Like ``raist benchmark``, it also
+chooses the ensemble's operating point on validation (the best F1 with at most ``--max-false-alarm``
+% false alarms: delta, epsilon and tau, ``choose_thresholds``) and writes the test
+predictions decided there as OUT/NAME.test.at-val.jsonl (method ``NAME@f1``), whose F1 and
+false alarms ``raist evaluate`` reports.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from typing import Any
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.io import write_json
+from raist.metrics.evaluate import evaluate_predictions
 from raist.risk.ensemble import average_predictions
 from raist.risk.intervention import reblend
 from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
@@ -66,27 +71,45 @@ def _in_order(path: Path, clips: Sequence[Clip]) -> list[RiskPrediction]:
     return [by_clip[c.clip_id] for c in clips]
 
 
-def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path],
-             name: str) -> tuple[dict[str, list[RiskPrediction]], float | None, float | None]:
-    """The mean of the members' predictions on every split, re-blended at the w chosen on val.
+def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
+             choose_on: Sequence[str] = ("val",)
+             ) -> tuple[dict[str, list[RiskPrediction]], float | None, float | None]:
+    """The mean of the members' predictions on every split of ``clips``, re-blended at the w
+    chosen on the clips of the ``choose_on`` splits pooled.
 
     Returns:
-        ``({split: predictions}, w, validation mean mAcc at w)``; w and the mAcc are None when
-        the members have no removal head.
+        ``({split: predictions}, w, mean mAcc at w on the pooled choice splits)``; w and the
+        mAcc are None when the members have no removal head.
     """
     if len(stems) < 2:
         raise ValueError(f"an ensemble needs two or more member runs, got {len(stems)}")
     out: dict[str, list[RiskPrediction]] = {}
-    for split in SPLITS:
-        members = [_in_order(Path(f"{stem}.{split}.jsonl"), clips[split]) for stem in stems]
-        mean = average_predictions(clips[split], members, delta=0.0)
+    for split, of_split in clips.items():
+        members = [_in_order(Path(f"{stem}.{split}.jsonl"), of_split) for stem in stems]
+        mean = average_predictions(of_split, members, delta=0.0)
         out[split] = [dataclasses.replace(p, method=name) for p in mean]
     if not has_head_parts(out["val"]):
         return out, None, None
-    weight, val_macc = choose_head_weight(clips["val"], out["val"])
-    for split in SPLITS:
-        out[split] = reblend(clips[split], out[split], weight)
+    weight, val_macc = choose_head_weight([c for s in choose_on for c in clips[s]],
+                                          [p for s in choose_on for p in out[s]])
+    for split, of_split in clips.items():
+        out[split] = reblend(of_split, out[split], weight)
     return out, weight, val_macc
+
+
+def macc_per_cause(clips: Sequence[Clip], predictions: Sequence[RiskPrediction]
+                   ) -> dict[str, float | None]:
+    """mAcc per cause (percent) of predictions that all fire, without intervals."""
+    result = evaluate_predictions(clips, predictions, resamples=0)
+    (method,) = result["methods"].values()
+    return dict(method["mAcc"])
+
+
+def _split_ids(store: ClipStore, split: str) -> list[str]:
+    ids = store.ids(split)
+    if not ids:
+        raise ValueError(f"the dataset has no clip in split {split!r}")
+    return ids
 
 
 def at_validation_thresholds(val: Sequence[Clip], preds: dict[str, list[RiskPrediction]],
@@ -117,30 +140,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="seeds 1 .. N of each member row")
     p.add_argument("--name", required=True, help="the method name written into the predictions")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--choose-on", nargs="+", default=["val"], metavar="SPLIT",
+                   help="the validation split(s) whose clips, pooled, choose the blend w "
+                        "(default: val; e.g. val val_family); the operating point stays on val")
     p.add_argument("--max-false-alarm", type=float, default=15.0,
                    help="the most validation false alarms (percent) of the operating point "
                         "(default: 15, as raist benchmark's)")
     args = p.parse_args(argv)
     try:
         store = ClipStore(args.data)
-        clips = {s: [store.load(cid, images=False) for cid in store.ids(s)] for s in SPLITS}
+        if "test" in args.choose_on:
+            raise ValueError("--choose-on: the test split cannot choose anything; give "
+                             "validation splits")
+        splits = list(dict.fromkeys([*SPLITS, *args.choose_on]))
+        clips = {s: [store.load(cid, images=False) for cid in _split_ids(store, s)]
+                 for s in splits}
         stems = [stem for bench, row in args.member
                  for stem in member_runs(Path(bench), row, args.seeds)]
-        preds, weight, val_macc = ensemble(clips, stems, args.name)
+        preds, weight, val_macc = ensemble(clips, stems, args.name, args.choose_on)
         decided, thresholds = at_validation_thresholds(clips["val"], preds, args.name,
                                                        args.max_false_alarm)
     except (OSError, ValueError, KeyError) as err:
         print(f"ensemble_benchmarks: {err}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    for split in SPLITS:
+    for split in splits:
         write_predictions(args.out / f"{args.name}.{split}.jsonl", preds[split])
     write_predictions(args.out / f"{args.name}.test.at-val.jsonl", decided)
     info: dict[str, Any] = {"name": args.name, "data": str(args.data),
                             "members": [str(s) for s in stems], "head_weight": weight,
                             "val_mean_macc": val_macc, "thresholds": thresholds}
+    if args.choose_on != ["val"]:
+        info["chosen_on"] = args.choose_on
+        info["macc"] = {s: macc_per_cause(clips[s], preds[s]) for s in args.choose_on}
     write_json(args.out / f"{args.name}.json", info)
-    shown = "no removal head" if weight is None else f"w = {weight:g}, val mean mAcc {val_macc:.2f}"
+    shown = ("no removal head" if weight is None else
+             f"w = {weight:g}, mean mAcc {val_macc:.2f} on {' + '.join(args.choose_on)}")
     print(f"{args.name}: {len(stems)} networks, {shown} -> "
           f"{args.out}/{args.name}.{{val,test}}.jsonl")
     return 0

@@ -91,6 +91,44 @@ def test_the_blend_of_the_mean_head_parts_is_chosen_on_validation(tmp_path: Path
         assert p.scores == pytest.approx({10: 0.55, 11: 0.35, 12: 0.0})
 
 
+def test_the_blend_can_be_chosen_on_validation_splits_pooled(tmp_path: Path) -> None:
+    clips = crossing_vehicle_clips(8)
+    splits = {"val": clips[:2], "test": clips[2:4], "val_family": clips[4:]}
+    write_dataset(tmp_path / "data", splits)
+    # masking names the label (track 10) on val's 2 clips, the head on val_family's 4; at
+    # P(Stop) = 1 only w = 0 names it on val (w < 1/6) and only w = 1 on val_family (w > 5/6)
+    right, wrong = {10: 0.6, 11: 0.4, 12: 0.0}, {10: 0.0, 11: 1.0, 12: 0.0}
+    parts = {"val": (right, wrong), "test": (right, wrong), "val_family": (wrong, right)}
+    benches = []
+    for name in ("a", "b"):
+        (tmp_path / name / "predictions").mkdir(parents=True)
+        for split, of_split in splits.items():
+            masked, frees = parts[split]
+            write_predictions(tmp_path / name / "predictions" / f"raist-s1.{split}.jsonl", [
+                RiskPrediction(c.clip_id, "raist/s1", True, p_stop=1.0, scores=dict(masked),
+                               risk_id=10, extra={"masked": masked, "frees": frees})
+                for c in of_split])
+        benches += ["--member", str(tmp_path / name), "raist"]
+    args = ["--data", str(tmp_path / "data"), *benches, "--seeds", "1"]
+    assert main([*args, "--name", "v", "--out", str(tmp_path / "v")]) == 0
+    assert json.loads((tmp_path / "v" / "v.json").read_text())["head_weight"] == 0.0
+    assert not (tmp_path / "v" / "v.val_family.jsonl").exists()
+    # pooled, val_family's four clips outvote val's two: the head alone (the grid's top w)
+    assert main([*args, "--name", "p", "--out", str(tmp_path / "p"),
+                 "--choose-on", "val", "val_family"]) == 0
+    info = json.loads((tmp_path / "p" / "p.json").read_text())
+    assert info["head_weight"] == 1.0
+    assert info["val_mean_macc"] == pytest.approx(100.0 * 4 / 6)
+    assert info["chosen_on"] == ["val", "val_family"]
+    assert info["macc"]["val"]["crossing_vehicle"] == pytest.approx(0.0)
+    assert info["macc"]["val_family"]["crossing_vehicle"] == pytest.approx(100.0)
+    family = read_predictions(tmp_path / "p" / "p.val_family.jsonl")
+    assert [p.clip_id for p in family] == [c.clip_id for c in splits["val_family"]]
+    assert all(p.risk_id == 10 for p in family)
+    assert main([*args, "--name", "t", "--out", str(tmp_path / "t"),
+                 "--choose-on", "val", "test"]) == 2
+
+
 def test_a_missing_member_file_and_a_lone_member_are_refused(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     splits = _dataset(tmp_path / "data")
