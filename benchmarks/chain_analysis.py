@@ -28,7 +28,7 @@ from raist.data.vocab import AGENT_CAUSES, CATEGORIES
 from raist.io import atomic_write
 from raist.metrics.evaluate import gt_risk_ids
 from raist.risk.predictions import RiskPrediction, read_predictions
-from raist.risk.track_features import FEATURE_NAMES, track_features
+from raist.risk.track_features import stopped_in_path
 
 #: Category indices of motor vehicles (car, motorcycle, bus, truck).
 VEHICLES = frozenset(CATEGORIES.index(c) for c in ("car", "motorcycle", "bus", "truck"))
@@ -37,20 +37,10 @@ VEHICLES = frozenset(CATEGORIES.index(c) for c in ("car", "motorcycle", "bus", "
 def queued_blockers(clip: Clip, *, lane: float = 2.0, ahead: float = 15.0,
                     still: float = 1.0) -> list[int]:
     """Track ids of the clip's non-risk vehicles that stand in the ego's path just ahead."""
-    values = track_features(clip).values
-    col = {name: k for k, name in enumerate(FEATURE_NAMES)}
     risk = set(gt_risk_ids(clip))
-    tr = clip.tracks
-    out = []
-    for row, tid in enumerate(tr.track_ids.tolist()):
-        v = values[row]
-        if tid in risk or int(tr.category[row]) not in VEHICLES or v[col["present_at_key"]] < 1:
-            continue
-        speed = v[col["speed_world"]]
-        if abs(v[col["x"]]) < lane and 0 < v[col["z"]] < ahead and (
-                np.isfinite(speed) and speed < still):
-            out.append(tid)
-    return out
+    ids = clip.tracks.track_ids.tolist()
+    rows = stopped_in_path(clip, lane=lane, ahead=ahead, still=still, categories=VEHICLES)
+    return [ids[row] for row in rows if ids[row] not in risk]
 
 
 def chain_clips(clips: Sequence[Clip], **blocker: float) -> list[str]:

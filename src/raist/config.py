@@ -137,6 +137,8 @@ class RiskConfig:
     # 1 was the best on the standard preset's validation split in all 6 runs (docs/results.md)
     intent: str = "given"  # with a network that reads the ego's intent (ModelConfig.ego_intent):
     # "given" (each clip's, raist.data.intent), "predicted" (its goal head) or "none" (unknown)
+    queue_release: bool = False  # removing a track also removes the road users queued in the
+    # ego's path for it (raist.risk.intervention.queue_held)
 
 
 @dataclass(frozen=True)

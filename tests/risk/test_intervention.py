@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 
@@ -199,3 +200,43 @@ def test_identify_by_removal_is_identify_risk_without_groups():
         assert a.p_stop == pytest.approx(b.p_stop, abs=1e-6)
         assert a.scores == pytest.approx(b.scores, abs=1e-5)
     assert sum(p.fired for p in plain) == 2
+
+
+def _queue_scene() -> Clip:
+    """A stopped ego's view: rows 0 and 1 stand in its path 6 and 12 m ahead (a car, a
+    bicycle), row 2 is a car crossing 14 m ahead at 3 m/s, row 3 a person standing 4 m ahead,
+    row 4 a car parked 5 m to the side 9 m ahead. No ego poses: camera-frame motion."""
+    base = make_clip("queue", num_agents=5, seed=4)
+    T = base.num_frames
+    t = np.arange(T, dtype=np.float32) / 3.0  # 3 frames/s
+    position = np.zeros((5, T, 3), np.float32)
+    position[0, :, 2], position[1, :, 2] = 6.0, 12.0
+    position[1, :, 0] = 0.5
+    position[2, :, 0], position[2, :, 2] = -6.0 + 3.0 * t, 14.0
+    position[3, :, 0], position[3, :, 2] = 0.5, 4.0
+    position[4, :, 0], position[4, :, 2] = 5.0, 9.0
+    tracks = Tracks(base.tracks.track_ids, np.array([2, 1, 2, 0, 2]), base.tracks.boxes,
+                    np.ones((5, T), bool), position, np.ones((5, T), np.float32))
+    return dataclasses.replace(base, tracks=tracks, ego_speed=np.zeros(T, np.float32))
+
+
+def test_queue_release_removes_the_queue_each_track_holds():
+    from raist.risk.intervention import queue_held
+    from raist.risk.track_features import stopped_in_path
+
+    clip = _queue_scene()
+    assert stopped_in_path(clip) == [0, 1]  # not the person, the crossing or the parked car
+    # each track holds the queued road users nearer to the ego than itself
+    assert queue_held(clip) == [(), (0,), (0, 1), (), (0,)]
+    model = _model(2, readout="last", motion_features=True, position_features=True)
+    ids = clip.tracks.track_ids.tolist()
+    (released,) = identify_risk(model, [clip], delta=0.0, queue_release=True, batch_size=3)
+    (plain,) = identify_risk(model, [clip], delta=0.0, batch_size=3)
+    for row, held in enumerate(queue_held(clip)):
+        gone = [ids[row], *(ids[k] for k in held)]
+        assert released.scores[ids[row]] == pytest.approx(_go(model, clip.without_tracks(gone)),
+                                                          abs=1e-5)
+        assert plain.scores[ids[row]] == pytest.approx(_go(model, clip.without_tracks(gone[:1])),
+                                                       abs=1e-5)
+    assert released.groups == pytest.approx(plain.groups)  # groups are removed as they are
+    assert released.scores[ids[2]] != pytest.approx(plain.scores[ids[2]], abs=1e-4)

@@ -462,6 +462,11 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                         "('predicted': its soft guess of the label's turn, which the head never "
                         "saw in training) or nowhere ('none'; default: "
                         f"{r.intent}); a network trained without --ego-intent ignores it")
+    p.add_argument("--queue-release", action=argparse.BooleanOptionalAction,
+                   default=r.queue_release,
+                   help="RAIST: removing a track also removes the road users that stand in the "
+                        "ego's path nearer than it, taken to queue for it (a hand-built model "
+                        "of how the others react to a removal; default: off)")
     p.add_argument("--ego-intent", default=None, choices=list(INTENTS),
                    help="with --video: the ego's manoeuvre at the next junction for every clip, "
                         "for a network trained with --ego-intent (default: unknown)")
@@ -498,7 +503,8 @@ def _run_identify(args: argparse.Namespace) -> int:
                                      intrinsics_file=args.intrinsics, delta=args.delta,
                                      delta_for=args.delta_for, groups=args.groups,
                                      feature_weights=args.feature_weights,
-                                     ego_intent=args.ego_intent, intent=args.intent)
+                                     ego_intent=args.ego_intent, intent=args.intent,
+                                     queue_release=args.queue_release)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,
@@ -508,7 +514,8 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        groups=args.groups,
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights,
-                                       name=args.name, intent=args.intent)
+                                       name=args.name, intent=args.intent,
+                                       queue_release=args.queue_release)
     except IdentifyError as err:
         raise CommandError(str(err)) from None
     print(f"raist identify: {summary}")

@@ -91,6 +91,7 @@ def identify_risk_ensemble(
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
+    queue_release: bool = RiskConfig.queue_release,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 
@@ -105,9 +106,10 @@ def identify_risk_ensemble(
         return identify_risk(models[0], clips, delta=delta, groups=groups,
                              group_sizes=group_sizes, group_candidates=group_candidates,
                              batch_size=batch_size, progress=progress,
-                             head_weight=head_weight, intent=intent)
+                             head_weight=head_weight, intent=intent,
+                             queue_release=queue_release)
     members = [identify_risk(m, clips, delta=0.0, groups=groups, group_sizes=group_sizes,
                              group_candidates=group_candidates, batch_size=batch_size,
-                             progress=progress, intent=intent)
+                             progress=progress, intent=intent, queue_release=queue_release)
                for m in models]
     return average_predictions(clips, members, delta=delta, head_weight=head_weight)

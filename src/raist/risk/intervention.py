@@ -18,6 +18,13 @@ removed crossing car drives on). Masking cannot show that reaction: the rest of 
 is still as observed. Its estimate of the same interventional quantity is
 ``h_i = P(Go) + P(Stop) f_i``, and the single-track score is the blend
 ``s_i = (1 - w) P(Go | clip without i) + w h_i`` (``head_weight`` w; 0 is masking alone).
+
+**Queue release** (``queue_release``) is a hand-built model of that reaction for masking: the
+road users that stand in the ego's path just ahead (``track_features.stopped_in_path``) are
+taken to wait for what is in front of them, so removing track i also removes the ones of them
+nearer to the ego than i (``queue_held``): without the crossing car, the car queued for it
+drives on and leaves the ego's path. The nearest of them and anything nearer than the queue
+are removed alone, as without the option.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ from raist.data.intent import INTENT_SOURCES, intent_vector
 from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
+from raist.risk.track_features import stopped_in_path, track_features
 
 if TYPE_CHECKING:
     from raist.methods.spec import StopGoNetwork
@@ -154,6 +162,19 @@ def _group_removals(
             for combo in itertools.combinations(best, size)]
 
 
+def queue_held(clip: Clip) -> list[tuple[int, ...]]:
+    """For every track row, the rows of the queue it holds (module docstring, queue release).
+
+    The queue of row r: the tracks that stand in the ego's path just ahead
+    (``stopped_in_path``), other than r, nearer to the ego than r at its reference frame
+    (``track_features``' ``z``). Empty for a track whose ``z`` is undefined.
+    """
+    tf = track_features(clip)
+    queue = stopped_in_path(clip, tf)
+    z = tf.column("z")
+    return [tuple(k for k in queue if k != r and z[k] < z[r]) for r in range(clip.num_agents)]
+
+
 def identify_risk(
     model: RAIST,
     clips: Sequence[Clip],
@@ -166,6 +187,7 @@ def identify_risk(
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
+    queue_release: bool = RiskConfig.queue_release,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -194,6 +216,7 @@ def identify_risk(
         intent: where a network with ``ModelConfig.ego_intent`` takes the ego's intended
             manoeuvre from (``raist.data.intent.INTENT_SOURCES``): "given" (each clip's
             ``clip_intent``), "predicted" (the network's goal head) or "none" (unknown).
+        queue_release: removing a track also removes the queue it holds (``queue_held``).
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
@@ -213,7 +236,8 @@ def identify_risk(
     for start in range(0, len(clips), batch_size):
         chunk = clips[start : start + batch_size]
         results.extend(_identify_chunk(model, chunk, delta, groups, group_sizes,
-                                       group_candidates, batch_size, head_weight, intent))
+                                       group_candidates, batch_size, head_weight, intent,
+                                       queue_release))
         if progress is not None:
             progress(len(chunk))
     return results
@@ -223,6 +247,7 @@ def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
     head_weight: float = RiskConfig.head_weight, intent: str = RiskConfig.intent,
+    queue_release: bool = RiskConfig.queue_release,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
     batch = with_intent_source(collate(clips), intent).to(_device(model))
@@ -240,7 +265,9 @@ def _identify_chunk(
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
     for c, clip in enumerate(clips):
-        jobs.extend((c, (n,), False) for n in range(1, clip.num_agents + 1))
+        held = queue_held(clip) if queue_release else [()] * clip.num_agents
+        jobs.extend((c, (n, *(k + 1 for k in held[n - 1])), False)
+                    for n in range(1, clip.num_agents + 1))
         if groups and p_stop[c] >= delta:
             jobs.extend((c, combo, True) for combo in _group_removals(
                 strength[c], clip.num_agents, group_sizes, group_candidates))

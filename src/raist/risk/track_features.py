@@ -373,3 +373,36 @@ def clip_features(clip: Clip, tf: TrackFeatures) -> np.ndarray:
             out["lead_z"] = float(col("z")[lead])
             out["lead_speed_world"] = float(col("speed_world")[lead])
     return np.array([out[k] for k in CLIP_FEATURE_NAMES], np.float64)
+
+
+#: Classes that queue on the road: every class but the pedestrian (a person standing in the
+#: ego's path is crossing it, not waiting in a queue).
+QUEUEING_CATEGORIES: frozenset[int] = frozenset(
+    CATEGORIES.index(c) for c in ("bicycle", "car", "motorcycle", "bus", "truck"))
+
+
+def stopped_in_path(clip: Clip, tf: TrackFeatures | None = None, *, lane: float = 2.0,
+                    ahead: float = 15.0, still: float = 1.0,
+                    categories: frozenset[int] = QUEUEING_CATEGORIES) -> list[int]:
+    """Rows of the tracks that stand in the ego's straight path just ahead at the key frame.
+
+    Without ego poses the speed is the camera-frame one, which a moving ego makes large, so the
+    set is then mostly empty.
+
+    Args:
+        clip: the clip.
+        tf: its ``track_features`` (computed when None).
+        lane: at most this far to the side of the ego's straight path (``|x|``) [m].
+        ahead: between 0 and this far ahead (``z``) [m].
+        still: slower than this in the world frame (``speed_world``; a track whose speed is
+            undefined is left out) [m/s].
+        categories: class indices (``vocab.CATEGORIES``) that count; every track must also be
+            present at the key frame.
+    """
+    tf = track_features(clip) if tf is None else tf
+    speed = tf.column("speed_world")
+    keep = ((tf.column("present_at_key") >= 1) & (np.abs(tf.column("x")) < lane)
+            & (tf.column("z") > 0) & (tf.column("z") < ahead)
+            & np.isfinite(speed) & (speed < still)
+            & np.isin(clip.tracks.category, sorted(categories)))
+    return np.flatnonzero(keep).tolist()
