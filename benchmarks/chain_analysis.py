@@ -11,6 +11,10 @@ object (top-1 track id) and how often it names the blocker, on the clips with an
 
     python benchmarks/chain_analysis.py --data data/standard --split test \
         --predictions runs/standard/range.test.jsonl runs/standard/raist-cf-s1.test.jsonl
+
+``--head-weight W`` first blends the scores of predictions that kept the parts of a removal-head
+blend again at W (``raist.risk.intervention.reblend``; 0: masking alone), so that one file shows
+what masking and the head each name.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES, CATEGORIES
 from raist.io import atomic_write
 from raist.metrics.evaluate import gt_risk_ids
+from raist.risk.intervention import reblend
 from raist.risk.predictions import RiskPrediction, read_predictions
 from raist.risk.track_features import stopped_in_path
 
@@ -92,6 +97,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="write the ids of the split's clips with a chain (a Stop clip with an "
                         "agent cause and a queued blocker), one per line, instead of the table "
                         "(e.g. for benchmarks/add_training_clips.py --extra-ids)")
+    p.add_argument("--head-weight", type=float, default=None, metavar="W",
+                   help="blend the removal-head parts of the predictions again at W first "
+                        "(0: masking alone, 1: the head alone; default: as written)")
     p.add_argument("--cause", default="crossing_vehicle")
     p.add_argument("--lane", type=float, default=2.0, help="half width of the path [m]")
     p.add_argument("--ahead", type=float, default=15.0, help="at most this far ahead [m]")
@@ -109,6 +117,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.predictions:
         p.error("give --predictions (the table) or --write-ids")
     preds = [q for path in args.predictions for q in read_predictions(path)]
+    if args.head_weight is not None:
+        if not 0.0 <= args.head_weight <= 1.0:
+            p.error(f"--head-weight must be in [0, 1], got {args.head_weight}")
+        preds = reblend(clips, [q for q in preds if q.clip_id in {c.clip_id for c in clips}],
+                        args.head_weight)
     table, n_chain, n_plain = analyse(clips, preds, args.cause, lane=args.lane,
                                       ahead=args.ahead, still=args.still)
     print(f"{args.cause} clips of {split}: {n_chain} with a queued blocker "
