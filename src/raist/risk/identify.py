@@ -274,7 +274,8 @@ def identify_video(
     "straight"; ``raist.data.intent``) is given to every clip, for a network trained with
     ``--ego-intent``; None leaves it unknown. ``intent`` is where such a network takes it from
     (``raist.data.intent.INTENT_SOURCES``). ``queue_release`` as for ``identify_dataset``
-    (a video's clips carry no ego poses, so it only reaches tracks that stand still on screen).
+    (a video's clips carry no ego poses, so "still" is read in the camera frame, where it
+    holds while the ego stands).
 
     Returns:
         A one-line summary.
