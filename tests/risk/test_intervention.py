@@ -240,3 +240,20 @@ def test_queue_release_removes_the_queue_each_track_holds():
                                                        abs=1e-5)
     assert released.groups == pytest.approx(plain.groups)  # groups are removed as they are
     assert released.scores[ids[2]] != pytest.approx(plain.scores[ids[2]], abs=1e-4)
+
+
+def test_queue_release_reaches_the_method_registry_and_the_ensemble():
+    from raist.config import RiskConfig
+    from raist.methods import identify
+    from raist.risk.ensemble import identify_risk_ensemble
+
+    clip = _queue_scene()
+    models = [_model(seed, readout="last", motion_features=True) for seed in (2, 3)]
+    members = [identify_risk(m, [clip], delta=0.0, queue_release=True)[0] for m in models]
+    (via,) = identify("raist", models[0], [clip], RiskConfig(delta=0.0, queue_release=True))
+    assert via.scores == pytest.approx(members[0].scores)
+    (mean,) = identify_risk_ensemble(models, [clip], delta=0.0, queue_release=True)
+    assert mean.scores == pytest.approx(
+        {k: (members[0].scores[k] + members[1].scores[k]) / 2 for k in mean.scores})
+    (plain,) = identify_risk_ensemble(models, [clip], delta=0.0)
+    assert plain.scores != pytest.approx(mean.scores, abs=1e-4)
