@@ -139,6 +139,8 @@ class RiskConfig:
     # "given" (each clip's, raist.data.intent), "predicted" (its goal head) or "none" (unknown)
     queue_release: bool = False  # removing a track also removes the road users queued in the
     # ego's path for it (raist.risk.intervention.queue_held)
+    queue_gate: float | None = None  # with queue_release and a removal head: release only the
+    # queued road users whose own removal the head scores below this (None: all of them)
 
 
 @dataclass(frozen=True)

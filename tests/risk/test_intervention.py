@@ -257,3 +257,24 @@ def test_queue_release_reaches_the_method_registry_and_the_ensemble():
         {k: (members[0].scores[k] + members[1].scores[k]) / 2 for k in mean.scores})
     (plain,) = identify_risk_ensemble(models, [clip], delta=0.0)
     assert plain.scores != pytest.approx(mean.scores, abs=1e-4)
+
+
+def test_the_queue_gate_keeps_the_queue_members_that_the_head_holds_responsible():
+    clip = _queue_scene()
+    model = _model(2, readout="last", motion_features=True, removal_head=True)
+    ids = clip.tracks.track_ids.tolist()
+    (plain,) = identify_risk(model, [clip], delta=0.0, head_weight=0.0)
+    frees = {int(k): v for k, v in plain.extra["frees"].items()}
+    gate = (frees[ids[0]] + frees[ids[1]]) / 2  # one of the two queued road users passes
+    assert frees[ids[0]] != frees[ids[1]]
+    (gated,) = identify_risk(model, [clip], delta=0.0, head_weight=0.0, queue_release=True,
+                             queue_gate=gate)
+    released = [k for k in (0, 1) if frees[ids[k]] < gate]
+    # the crossing car (row 2) holds the queue rows 0 and 1; only the ones below the gate go
+    gone = [ids[2], *(ids[k] for k in released)]
+    assert gated.scores[ids[2]] == pytest.approx(_go(model, clip.without_tracks(gone)), abs=1e-5)
+    (ungated,) = identify_risk(model, [clip], delta=0.0, head_weight=0.0, queue_release=True)
+    (off,) = identify_risk(model, [clip], delta=0.0, head_weight=0.0, queue_gate=gate)
+    assert ungated.scores[ids[2]] == pytest.approx(
+        _go(model, clip.without_tracks([ids[2], ids[0], ids[1]])), abs=1e-5)
+    assert off.scores == pytest.approx(plain.scores)  # the gate alone releases nothing

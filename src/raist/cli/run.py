@@ -467,6 +467,10 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="RAIST: removing a track also removes the road users that stand in the "
                         "ego's path nearer than it, taken to queue for it (a hand-built model "
                         "of how the others react to a removal; default: off)")
+    p.add_argument("--queue-gate", type=float, default=r.queue_gate, metavar="G",
+                   help="with --queue-release and a network with a removal head: release only "
+                        "the queued road users whose own removal the head scores below G "
+                        "(default: all of them)")
     p.add_argument("--ego-intent", default=None, choices=list(INTENTS),
                    help="with --video: the ego's manoeuvre at the next junction for every clip, "
                         "for a network trained with --ego-intent (default: unknown)")
@@ -504,7 +508,8 @@ def _run_identify(args: argparse.Namespace) -> int:
                                      delta_for=args.delta_for, groups=args.groups,
                                      feature_weights=args.feature_weights,
                                      ego_intent=args.ego_intent, intent=args.intent,
-                                     queue_release=args.queue_release)
+                                     queue_release=args.queue_release,
+                                     queue_gate=args.queue_gate)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
                                        delta=args.delta, delta_for=args.delta_for,
@@ -515,7 +520,8 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights,
                                        name=args.name, intent=args.intent,
-                                       queue_release=args.queue_release)
+                                       queue_release=args.queue_release,
+                                       queue_gate=args.queue_gate)
     except IdentifyError as err:
         raise CommandError(str(err)) from None
     print(f"raist identify: {summary}")

@@ -41,7 +41,8 @@ def _raist(model: RAIST, clips: Sequence[Clip], *, config: RiskConfig,
     return identify_risk(model, clips, delta=config.delta, groups=config.groups,
                          group_sizes=config.group_sizes, group_candidates=config.group_candidates,
                          batch_size=config.batch_size, head_weight=config.head_weight,
-                         intent=config.intent, queue_release=config.queue_release)
+                         intent=config.intent, queue_release=config.queue_release,
+                         queue_gate=config.queue_gate)
 
 
 def _random(model: None, clips: Sequence[Clip], *, config: RiskConfig,

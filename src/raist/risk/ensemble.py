@@ -92,6 +92,7 @@ def identify_risk_ensemble(
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
     queue_release: bool = RiskConfig.queue_release,
+    queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).
 
@@ -107,9 +108,10 @@ def identify_risk_ensemble(
                              group_sizes=group_sizes, group_candidates=group_candidates,
                              batch_size=batch_size, progress=progress,
                              head_weight=head_weight, intent=intent,
-                             queue_release=queue_release)
+                             queue_release=queue_release, queue_gate=queue_gate)
     members = [identify_risk(m, clips, delta=0.0, groups=groups, group_sizes=group_sizes,
                              group_candidates=group_candidates, batch_size=batch_size,
-                             progress=progress, intent=intent, queue_release=queue_release)
+                             progress=progress, intent=intent, queue_release=queue_release,
+                             queue_gate=queue_gate)
                for m in models]
     return average_predictions(clips, members, delta=delta, head_weight=head_weight)

@@ -108,7 +108,8 @@ def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[str, list[Any], 
 def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delta: float,
               groups: bool, head_weight: float | None = None,
               intent: str = RiskConfig.intent,
-              queue_release: bool = RiskConfig.queue_release) -> list[RiskPrediction]:
+              queue_release: bool = RiskConfig.queue_release,
+              queue_gate: float | None = RiskConfig.queue_gate) -> list[RiskPrediction]:
     """RAIST's (ensemble) identification, or the method's own (``raist.methods``)."""
     from raist.methods import identify
 
@@ -116,10 +117,10 @@ def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delt
     if method == "raist":
         return identify_risk_ensemble(models, clips, delta=delta, groups=groups,
                                       head_weight=weight, intent=intent,
-                                      queue_release=queue_release)
+                                      queue_release=queue_release, queue_gate=queue_gate)
     return identify(method, models[0], clips, RiskConfig(
         delta=delta, groups=groups, head_weight=weight, intent=intent,
-        queue_release=queue_release))
+        queue_release=queue_release, queue_gate=queue_gate))
 
 
 def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
@@ -149,6 +150,7 @@ def identify_dataset(
     name: str | None = None,
     intent: str = RiskConfig.intent,
     queue_release: bool = RiskConfig.queue_release,
+    queue_gate: float | None = RiskConfig.queue_gate,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
 
@@ -161,7 +163,8 @@ def identify_dataset(
     ``name`` replaces the method name in the predictions (None: the network's method).
     ``intent`` is where a network that reads the ego's intent takes it from
     (``raist.data.intent.INTENT_SOURCES``), on ``choose_delta_on`` and ``split`` alike, and
-    ``queue_release`` RAIST's queue release (``raist.risk.intervention.queue_held``).
+    ``queue_release`` and ``queue_gate`` RAIST's queue release
+    (``raist.risk.intervention.queue_held``).
 
     ``ckpt`` is one checkpoint or several (an ensemble: the members' mean P(Stop) and s_i,
     ``raist.risk.ensemble``). ``delta`` None uses, with ``choose_delta_on``, the threshold
@@ -213,7 +216,8 @@ def identify_dataset(
         if not any(c.labels is not None for c in tune):
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
         scored = _identify(method, models, tune, delta=0.0, groups=False,
-                           head_weight=head_weight, intent=intent, queue_release=queue_release)
+                           head_weight=head_weight, intent=intent,
+                          queue_release=queue_release, queue_gate=queue_gate)
         if head_weight is None and has_head_parts(scored):
             head_weight, _ = choose_head_weight(tune, scored)
             scored = reblend(tune, scored, head_weight)
@@ -231,11 +235,12 @@ def identify_dataset(
     if epsilon or tau:
         preds = with_threshold(_identify(method, models, clips, delta=0.0, groups=groups,
                                          head_weight=head_weight, intent=intent,
-                                         queue_release=queue_release),
+                                         queue_release=queue_release, queue_gate=queue_gate),
                                delta, epsilon or 0.0, tau)
     else:
         preds = _identify(method, models, clips, delta=delta, groups=groups,
-                          head_weight=head_weight, intent=intent, queue_release=queue_release)
+                          head_weight=head_weight, intent=intent,
+                          queue_release=queue_release, queue_gate=queue_gate)
     if name is not None:
         preds = [dataclasses.replace(p, method=name) for p in preds]
     n = write_predictions(out, preds)
@@ -266,6 +271,7 @@ def identify_video(
     ego_intent: str | None = None,
     intent: str = RiskConfig.intent,
     queue_release: bool = RiskConfig.queue_release,
+    queue_gate: float | None = RiskConfig.queue_gate,
 ) -> str:
     """Video -> clips (detect, track, depth, 3-D) -> risk identification -> annotated mp4.
 
@@ -273,7 +279,8 @@ def identify_video(
     ``<stem>.predictions.jsonl`` (one prediction per clip). ``ego_intent`` ("left", "right",
     "straight"; ``raist.data.intent``) is given to every clip, for a network trained with
     ``--ego-intent``; None leaves it unknown. ``intent`` is where such a network takes it from
-    (``raist.data.intent.INTENT_SOURCES``). ``queue_release`` as for ``identify_dataset``
+    (``raist.data.intent.INTENT_SOURCES``). ``queue_release`` and ``queue_gate`` as for
+    ``identify_dataset``
     (a video's clips carry no ego poses, so "still" is read in the camera frame, where it
     holds while the ego stands).
 
@@ -300,7 +307,8 @@ def identify_video(
     if ego_intent is not None:
         clips = with_ego_intent(clips, ego_intent)
     preds = _identify(method, models, extractor.with_features(clips), delta=delta,
-                      groups=groups, intent=intent, queue_release=queue_release)
+                      groups=groups, intent=intent, queue_release=queue_release,
+                      queue_gate=queue_gate)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta,

@@ -24,7 +24,10 @@ road users that stand in the ego's path just ahead (``track_features.stopped_in_
 taken to wait for what is in front of them, so removing track i also removes the ones of them
 nearer to the ego than i (``queue_held``): without the crossing car, the car queued for it
 drives on and leaves the ego's path. The nearest of them and anything nearer than the queue
-are removed alone, as without the option.
+are removed alone, as without the option. With ``queue_gate`` g and a removal head, only the
+queued road users k whose own removal the head gives less than g (``f_k < g``) are released
+with the track: a queue member that the head holds responsible itself (a car parked in the
+lane, the head of a jam) stays.
 """
 
 from __future__ import annotations
@@ -188,6 +191,7 @@ def identify_risk(
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
     queue_release: bool = RiskConfig.queue_release,
+    queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
 
@@ -217,6 +221,8 @@ def identify_risk(
             manoeuvre from (``raist.data.intent.INTENT_SOURCES``): "given" (each clip's
             ``clip_intent``), "predicted" (the network's goal head) or "none" (unknown).
         queue_release: removing a track also removes the queue it holds (``queue_held``).
+        queue_gate: with ``queue_release`` and a removal head, release only the queue members
+            whose f is below this (module docstring); None: every member.
 
     Returns:
         One prediction per clip, in order (``method`` = "raist"): ``p_stop``, ``fired`` =
@@ -237,7 +243,7 @@ def identify_risk(
         chunk = clips[start : start + batch_size]
         results.extend(_identify_chunk(model, chunk, delta, groups, group_sizes,
                                        group_candidates, batch_size, head_weight, intent,
-                                       queue_release))
+                                       queue_release, queue_gate))
         if progress is not None:
             progress(len(chunk))
     return results
@@ -248,6 +254,7 @@ def _identify_chunk(
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
     head_weight: float = RiskConfig.head_weight, intent: str = RiskConfig.intent,
     queue_release: bool = RiskConfig.queue_release,
+    queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
     batch = with_intent_source(collate(clips), intent).to(_device(model))
@@ -266,6 +273,8 @@ def _identify_chunk(
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
     for c, clip in enumerate(clips):
         held = queue_held(clip) if queue_release else [()] * clip.num_agents
+        if queue_gate is not None and frees is not None:
+            held = [tuple(k for k in queue if frees[c, k + 1] < queue_gate) for queue in held]
         jobs.extend((c, (n, *(k + 1 for k in held[n - 1])), False)
                     for n in range(1, clip.num_agents + 1))
         if groups and p_stop[c] >= delta:
