@@ -144,3 +144,22 @@ def test_no_queued_lead_draws_nothing(small_net: NetInfo) -> None:
     c = plan("crossing_vehicle", small_net, np.random.default_rng(3), queued_lead=1.0)
     assert 10.0 <= c.params["lead_gap"] <= 20.0
     assert {k: v for k, v in c.params.items() if k != "lead_gap"} == a.params
+
+
+def test_the_queued_lead_drives_on_in_the_branch_without_the_crossing_car(
+        small_net: NetInfo, types: str, empty_cfg: SimConfig) -> None:
+    cfg = dataclasses.replace(empty_cfg, queued_lead=1.0)
+    ep = _episode(small_net, types, "crossing_vehicle", cfg)
+    assert ep.risk is not None and LEAD in ep.risk.candidates
+    factual = ep.risk.factual_moved[LEAD]
+    foes = set(ep.scenario.protagonists)
+    freeing = [b for b in ep.risk.branches
+               if b.freed and LEAD not in b.removed and set(b.removed) & foes]
+    assert freeing, [(b.removed, b.freed) for b in ep.risk.branches]
+    # without the crossing car the car queued for it drives on: farther than in the real world
+    assert freeing[0].moved[LEAD] > factual + 2.0
+    # the lead's own removal leaves the crossing car where it was: it drives as in the real world
+    own = _branch(ep, (LEAD,))
+    for sid, metres in own.moved.items():
+        assert sid != LEAD
+        assert metres == pytest.approx(ep.risk.factual_moved[sid], abs=0.5)

@@ -7,6 +7,12 @@ end of the horizon and it has driven at least ``go_gain`` farther than in the un
 (for a Deviate key frame: it keeps its lane and its speed). Where no single removal frees the
 ego, sets are tried (the pedestrians, the crossing vehicles, growing prefixes of the queue
 ahead, then everyone) and shrunk greedily to minimal sets.
+
+Each branch also records how far every other candidate vehicle drove from F to K
+(``Branch.moved``), and the episode records the same in the unchanged world
+(``RiskResult.factual_moved``): a vehicle that drives farther without an agent than with it
+was held by that agent (a car queued for the crossing car drives on without it), the pairwise
+"who waits for whom" that node masking cannot see.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ class Branch:
     max_speed: float  # ego's highest speed in the branch [m/s]
     gain: float  # extra distance driven versus the unchanged world, at the last frame run [m]
     frames: int  # frames run after F
+    moved: dict[str, float] = field(default_factory=dict)  # SUMO id -> metres driven from F to
+    # K (or to the last frame run, if earlier) by each other candidate vehicle still present
 
 
 @dataclass
@@ -43,11 +51,29 @@ class RiskResult:
     branches: list[Branch] = field(default_factory=list)  # every branch run (evidence)
     candidates: list[str] = field(default_factory=list)  # agents considered
     baseline_speed: float = 0.0  # ego's highest speed in the unchanged world after F [m/s]
+    factual_moved: dict[str, float] = field(default_factory=dict)  # the same as
+    # ``Branch.moved`` in the unchanged world (filled by the episode as it replays F to K)
+
+
+def odometers(ts: Any, ids: list[str] | tuple[str, ...]) -> dict[str, float]:
+    """Distance driven so far by each vehicle of ``ids`` [m]; persons and gone vehicles skipped."""
+    present = set(ts.vehicle.getIDList())
+    return {sid: float(ts.vehicle.getDistance(sid)) for sid in ids if sid in present}
+
+
+def moved_since(ts: Any, start: dict[str, float]) -> dict[str, float]:
+    """Metres driven since ``start`` (``odometers``) by each of its vehicles still present."""
+    now = odometers(ts, list(start))
+    return {sid: round(now[sid] - start[sid], 3) for sid in start if sid in now}
 
 
 def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
-            trace: list[EgoSample], fork: int, key: int, kind: str, step: int) -> Branch:
-    """Body of one forked branch (runs in the child)."""
+            trace: list[EgoSample], fork: int, key: int, kind: str, step: int,
+            watch: tuple[str, ...] = ()) -> Branch:
+    """Body of one forked branch (runs in the child).
+
+    ``watch``: the candidates whose distance driven from F to K goes into ``Branch.moved``.
+    """
     from raist.sim.episode import advance
 
     persons = set(ts.person.getIDList())
@@ -56,6 +82,8 @@ def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
             ts.person.remove(sid)
         else:
             ts.vehicle.remove(sid)
+    start = odometers(ts, [s for s in watch if s not in removed])
+    moved: dict[str, float] = {}
     horizon = int(math.ceil(cfg.cf_horizon * cfg.frame_rate))
     lane0 = trace[fork].lane
     best, gain = 0.0, 0.0
@@ -63,20 +91,22 @@ def _branch(ts: Any, sc: Scenario, cfg: SimConfig, removed: tuple[str, ...],
     went, ego = False, None
     for k in range(fork + 1, last + 1):
         step, ego = advance(ts, sc, step, cfg.steps_per_frame)
+        if k == key or (ego is None and k < key):
+            moved = moved_since(ts, start)
         if ego is None:  # left the network: it certainly went
-            return Branch(removed, True, best, gain, k - fork)
+            return Branch(removed, True, best, gain, k - fork, moved)
         best = max(best, ego.speed)
         gain = ego.odometer - trace[k].odometer
         if kind == "deviate":
             if k == key:
                 freed = ego.lane == lane0 and ego.speed >= cfg.go_speed
-                return Branch(removed, freed, best, gain, k - fork)
+                return Branch(removed, freed, best, gain, k - fork, moved)
         elif k >= key and ego.speed >= cfg.go_speed:
             went = True
     # free: it went at or after K, is still moving at the end (not just rolling up to the
     # next halt, e.g. a stop line behind a removed leader) and got clearly farther
     freed = went and ego is not None and ego.speed >= cfg.stop_speed and gain >= cfg.go_gain
-    return Branch(removed, freed, best, gain, last - fork)
+    return Branch(removed, freed, best, gain, last - fork, moved)
 
 
 #: Pedestrians farther than this from the ego at F are not removal candidates [m].
@@ -130,7 +160,8 @@ def identify(ts: Any, sc: Scenario, cfg: SimConfig, frame: FrameRecord, trace: l
     res.baseline_speed = max(t.speed for t in trace[fork + 1:]) if len(trace) > fork + 1 else 0.0
 
     def run(removed: tuple[str, ...]) -> Branch:
-        br = fork_call(lambda: _branch(ts, sc, cfg, removed, trace, fork, key, kind, step))
+        br = fork_call(lambda: _branch(ts, sc, cfg, removed, trace, fork, key, kind, step,
+                                       tuple(res.candidates)))
         res.branches.append(br)
         return br
 
@@ -164,4 +195,4 @@ def identify(ts: Any, sc: Scenario, cfg: SimConfig, frame: FrameRecord, trace: l
     return res
 
 
-__all__ = ["EGO", "Branch", "RiskResult", "candidates", "identify"]
+__all__ = ["EGO", "Branch", "RiskResult", "candidates", "identify", "moved_since", "odometers"]

@@ -229,6 +229,7 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int,
     fork = fork_frame(trace, key, start, trigger_frame) if kind != "go" else key
     frames: list[FrameRecord] = []
     step, risk, next_tls = 0, None, None
+    odo_at_fork: dict[str, float] = {}
     for k in range(key + 1):
         step, ego = advance(ts, sc, step, spf)
         if ego is None:
@@ -238,7 +239,10 @@ def run_episode(ts: Any, info: NetInfo, name: str, cfg: SimConfig, seed: int,
                                       record_lights(ts, ego, table)))
         if k == fork and kind != "go":
             risk = counterfactual.identify(ts, sc, cfg, frames[-1], trace, fork, key, kind, step)
+            odo_at_fork = counterfactual.odometers(ts, risk.candidates)
         if k == key:
+            if risk is not None:
+                risk.factual_moved = counterfactual.moved_since(ts, odo_at_fork)
             nxt = ts.vehicle.getNextTLS(EGO)
             if nxt:
                 next_tls = (nxt[0][0], float(nxt[0][2]), str(nxt[0][3]).lower())

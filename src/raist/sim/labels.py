@@ -156,9 +156,10 @@ def build_clip(clip_id: str, ep: Episode, cap: Capture, K: np.ndarray, cfg: SimC
             "branches": [
                 {"removed": list(b.removed), "track_ids": [row.get(s) for s in b.removed],
                  "freed": b.freed, "max_speed": round(b.max_speed, 3), "gain": round(b.gain, 3),
-                 "frames": b.frames}
+                 "frames": b.frames, "moved": b.moved}
                 for b in ep.risk.branches
             ],
+            "factual_moved": ep.risk.factual_moved,
         }
     meta = {
         **meta,
