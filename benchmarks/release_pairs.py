@@ -16,6 +16,7 @@ holds the ego). Datasets simulated before these records existed have none and ar
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -84,12 +85,19 @@ def main(argv: Sequence[str] | None = None) -> int:
            else [i for split in args.split for i in store.ids(split)])
     clips = [store.load(i, images=False) for i in ids]
     table = summarise(clips, stood=args.stood, release=args.release)
+    window = [c.key_frame - int(cf["fork_frame"]) for c in clips
+              if c.labels is not None and c.labels.cause in AGENT_CAUSES
+              and (cf := c.meta.get("counterfactual") or {}).get("factual_moved")
+              and "fork_frame" in cf]
     if not table:
         print(f"release_pairs: no Stop clip of {args.data} has branch records (moved, "
               "factual_moved); simulate it again with this version of raist", file=sys.stderr)
         return 2
     print(f"Stop clips of {args.data} with an agent cause; stood: < {args.stood:g} m from F to "
           f"K; released: >= {args.release:g} m farther without one agent\n")
+    if window:
+        print(f"F to K: {statistics.median(window):g} frames at the median, {min(window)} to "
+              f"{max(window)}\n")
     print("| cause | clips | vehicles that stood | released by some removal "
           "| released by a risk object |")
     print("|---|:-:|:-:|:-:|:-:|")

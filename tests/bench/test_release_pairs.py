@@ -16,6 +16,7 @@ from release_pairs import main, released_pairs  # noqa: E402
 
 #: The lead stood (0.2 m); without the crossing car it drives 5 m, without the bus 0.5 m.
 CHAIN = {"counterfactual": {
+    "fork_frame": 1,
     "factual_moved": {"lead": 0.2, "foe": 20.0, "bus": 0.0},
     "branches": [
         {"removed": ["foe"], "freed": True, "moved": {"lead": 5.2, "bus": 0.0}},
@@ -44,6 +45,7 @@ def test_the_table_counts_per_cause_and_an_old_dataset_is_refused(
     write_dataset(tmp_path / "data", {"test": clips})
     assert main(["--data", str(tmp_path / "data")]) == 0
     out = capsys.readouterr().out
+    assert f"F to K: {clips[0].key_frame - 1} frames at the median" in out
     assert "| congestion | 1 | 2 | 1 (50 %) | 0 (0 %) |" in out  # the bus releases nobody
     assert "| crossing_vehicle | 1 | 2 | 1 (50 %) | 1 (50 %) |" in out
     old = crossing_vehicle_clips(1)
