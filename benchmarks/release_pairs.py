@@ -27,16 +27,21 @@ from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 
 
+def has_records(meta: dict[str, Any]) -> bool:
+    """Whether a clip's counterfactual evidence holds the branch records (``factual_moved``)."""
+    return "factual_moved" in (meta.get("counterfactual") or {})
+
+
 def released_pairs(meta: dict[str, Any], *, stood: float = 1.0,
                    release: float = 1.0) -> dict[str, list[str]]:
     """For every vehicle that stood from F to K: the SUMO ids whose removal alone released it.
 
     Empty when the clip has no branch records (no counterfactual search, or an older dataset).
     """
-    cf = meta.get("counterfactual") or {}
-    factual = cf.get("factual_moved")
-    if not factual:
+    if not has_records(meta):
         return {}
+    cf = meta["counterfactual"]
+    factual = cf["factual_moved"]
     out: dict[str, list[str]] = {k: [] for k, metres in factual.items() if metres < stood}
     for branch in cf.get("branches", []):
         if len(branch["removed"]) != 1:
@@ -52,11 +57,10 @@ def summarise(clips: Sequence[Clip], *, stood: float, release: float) -> dict[st
     """Per cause: [clips with records, stood vehicles, released, released by a risk object]."""
     table: dict[str, list[int]] = {}
     for clip in clips:
-        if clip.labels is None or clip.labels.cause not in AGENT_CAUSES:
+        if clip.labels is None or clip.labels.cause not in AGENT_CAUSES or not has_records(
+                clip.meta):
             continue
         pairs = released_pairs(clip.meta, stood=stood, release=release)
-        if not pairs and not (clip.meta.get("counterfactual") or {}).get("factual_moved"):
-            continue
         risk = set(clip.meta.get("risk_sumo_ids", []))
         row = table.setdefault(clip.labels.cause, [0, 0, 0, 0])
         row[0] += 1
@@ -85,10 +89,9 @@ def main(argv: Sequence[str] | None = None) -> int:
            else [i for split in args.split for i in store.ids(split)])
     clips = [store.load(i, images=False) for i in ids]
     table = summarise(clips, stood=args.stood, release=args.release)
-    window = [c.key_frame - int(cf["fork_frame"]) for c in clips
+    window = [c.key_frame - int(c.meta["counterfactual"]["fork_frame"]) for c in clips
               if c.labels is not None and c.labels.cause in AGENT_CAUSES
-              and (cf := c.meta.get("counterfactual") or {}).get("factual_moved")
-              and "fork_frame" in cf]
+              and has_records(c.meta) and "fork_frame" in c.meta["counterfactual"]]
     if not table:
         print(f"release_pairs: no Stop clip of {args.data} has branch records (moved, "
               "factual_moved); simulate it again with this version of raist", file=sys.stderr)

@@ -153,3 +153,10 @@ def test_cli_identify_blends_a_removal_head_at_the_given_weight(  # type: ignore
     assert main(["identify", "--ckpt", str(ckpt), "--data", str(tmp_path / "ds"),
                  "--out", str(tmp_path / "bad.jsonl"), "--head-weight", "2"]) == 2
     assert "--head-weight" in capsys.readouterr().err
+
+
+def test_cli_identify_refuses_a_queue_gate_without_queue_release(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["identify", "--ckpt", str(tmp_path / "m.pt"), "--data", str(tmp_path),
+                 "--out", str(tmp_path / "p.jsonl"), "--queue-gate", "0.5"]) == 2
+    assert "add --queue-release" in capsys.readouterr().err

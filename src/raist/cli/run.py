@@ -484,6 +484,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 def _run_identify(args: argparse.Namespace) -> int:
     from raist.risk.identify import IdentifyError, identify_dataset, identify_video
 
+    if args.queue_gate is not None and not args.queue_release:
+        raise CommandError(f"--queue-gate {args.queue_gate} gates the queue release: add "
+                           "--queue-release (without it no queue is released)")
     if args.ego_intent is not None and not args.video:
         raise CommandError("--ego-intent gives the manoeuvre of a --video's clips; a dataset's "
                            "clips carry theirs (meta 'ego_intent'), so leave it out with --data")
