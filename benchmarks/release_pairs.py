@@ -25,11 +25,7 @@ from typing import Any
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
-
-
-def has_records(meta: dict[str, Any]) -> bool:
-    """Whether a clip's counterfactual evidence holds the branch records (``factual_moved``)."""
-    return "factual_moved" in (meta.get("counterfactual") or {})
+from raist.risk.release import has_records
 
 
 def released_pairs(meta: dict[str, Any], *, stood: float = 1.0,

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from raist.data.vocab import CAUSE_CLASSES, GOALS
+
+if TYPE_CHECKING:
+    from raist.risk.release import ReleaseModel
 
 
 @dataclass(frozen=True)
@@ -137,8 +141,9 @@ class RiskConfig:
     # 1 was the best on the standard preset's validation split in all 6 runs (docs/results.md)
     intent: str = "given"  # with a network that reads the ego's intent (ModelConfig.ego_intent):
     # "given" (each clip's, raist.data.intent), "predicted" (its goal head) or "none" (unknown)
-    queue_release: bool = False  # removing a track also removes the road users queued in the
-    # ego's path for it (raist.risk.intervention.queue_held)
+    queue_release: bool | ReleaseModel = False  # removing a track also removes the road users
+    # queued in the ego's path for it (raist.risk.intervention.queue_held): True for the
+    # hand-built rule, a raist.risk.release.ReleaseModel for the learnt release
     queue_gate: float | None = None  # with queue_release and a removal head: release only the
     # queued road users whose own removal the head scores below this (None: all of them)
 

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from raist import __version__
 from raist.cli.bench import add_benchmark
 from raist.cli.errors import CommandError
-from raist.cli.evaluate import add_baseline, add_evaluate
+from raist.cli.evaluate import add_baseline, add_evaluate, add_fit_release
 from raist.cli.hdd import add_hdd
 from raist.cli.run import add_demo, add_identify, add_train
 from raist.cli.sim import add_merge_shards, add_show, add_simulate
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_merge_shards(sub)
     add_evaluate(sub)
     add_baseline(sub)
+    add_fit_release(sub)
     add_benchmark(sub)
     add_extract(sub)
     add_hdd(sub)

@@ -219,3 +219,49 @@ def _run_baseline(args: argparse.Namespace) -> int:
     if args.save:
         print(f"  model -> {args.save}")
     return 0
+
+
+def add_fit_release(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Declare ``raist fit-release``."""
+    p = sub.add_parser("fit-release",
+                       help="learn who drives on when an agent is removed, from a simulated "
+                            "dataset's counterfactual branches (raist identify --release-model)")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="dataset folder(s) simulated with branch records (raist simulate)")
+    p.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
+    p.add_argument("--train-split", default="train",
+                   help="split of each --data to fit on (default: train)")
+    p.add_argument("--val-split", default="val",
+                   help="split of each --data to choose the iterations on (default: val)")
+    p.add_argument("--release", type=float, default=None, metavar="M",
+                   help="a queued road user is released when it drives at least M metres "
+                        "farther without the removed agent (default: 1)")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="release where the model's probability is at least this (default: "
+                        "0.5; raist identify --release-threshold overrides it)")
+    p.set_defaults(func=_run_fit_release)
+
+
+def _run_fit_release(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+
+    from raist.risk.release import ReleaseConfig, fit_release
+
+    cfg = ReleaseConfig()
+    if args.release is not None:
+        cfg = dataclasses.replace(cfg, release=args.release)
+    if args.threshold is not None:
+        if not 0.0 <= args.threshold <= 1.0:
+            raise CommandError(f"--threshold {args.threshold}: give a probability in [0, 1]")
+        cfg = dataclasses.replace(cfg, threshold=args.threshold)
+    train = [c for d in args.data for c in _load_clips(d, args.train_split)]
+    val = [c for d in args.data for c in _load_clips(d, args.val_split)]
+    try:
+        model = fit_release(train, val, cfg, progress=True)
+    except ValueError as err:
+        raise CommandError(str(err)) from None
+    model.save(args.out)
+    shown = {k: v for k, v in model.record.items() if k != "config"}
+    print(f"raist fit-release: wrote {args.out}\n{json.dumps(shown, indent=1)}")
+    return 0

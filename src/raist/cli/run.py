@@ -471,6 +471,14 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
                    help="with --queue-release and a network with a removal head: release only "
                         "the queued road users whose own removal the head scores below G "
                         "(default: all of them)")
+    p.add_argument("--release-model", default=None, metavar="MODEL.npz",
+                   help="RAIST: queue release learnt from the simulator's branches (raist "
+                        "fit-release): removing a track also removes the queued road users "
+                        "that the model says drive on without it; replaces the rule of "
+                        "--queue-release")
+    p.add_argument("--release-threshold", type=float, default=None, metavar="T",
+                   help="with --release-model: release where its probability is at least T "
+                        "(default: the model's own, 0.5 unless fitted otherwise)")
     p.add_argument("--ego-intent", default=None, choices=list(INTENTS),
                    help="with --video: the ego's manoeuvre at the next junction for every clip, "
                         "for a network trained with --ego-intent (default: unknown)")
@@ -481,12 +489,32 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.set_defaults(func=_run_identify)
 
 
+def _queue_release(args: argparse.Namespace) -> Any:
+    """``--queue-release`` (the rule) or the model of ``--release-model``, for identify."""
+    if args.release_model is None:
+        if args.release_threshold is not None:
+            raise CommandError("--release-threshold sets the threshold of a learnt release: "
+                               "add --release-model MODEL.npz")
+        return bool(args.queue_release)
+    from raist.risk.release import load_release_model
+
+    try:
+        model = load_release_model(args.release_model)
+        if args.release_threshold is not None:
+            model = model.with_threshold(args.release_threshold)
+    except (FileNotFoundError, ValueError) as err:
+        raise CommandError(str(err)) from None
+    return model
+
+
 def _run_identify(args: argparse.Namespace) -> int:
     from raist.risk.identify import IdentifyError, identify_dataset, identify_video
 
-    if args.queue_gate is not None and not args.queue_release:
+    queue_release = _queue_release(args)
+    if args.queue_gate is not None and not queue_release:
         raise CommandError(f"--queue-gate {args.queue_gate} gates the queue release: add "
-                           "--queue-release (without it no queue is released)")
+                           "--queue-release or --release-model (without them no queue is "
+                           "released)")
     if args.ego_intent is not None and not args.video:
         raise CommandError("--ego-intent gives the manoeuvre of a --video's clips; a dataset's "
                            "clips carry theirs (meta 'ego_intent'), so leave it out with --data")
@@ -511,7 +539,7 @@ def _run_identify(args: argparse.Namespace) -> int:
                                      delta_for=args.delta_for, groups=args.groups,
                                      feature_weights=args.feature_weights,
                                      ego_intent=args.ego_intent, intent=args.intent,
-                                     queue_release=args.queue_release,
+                                     queue_release=queue_release,
                                      queue_gate=args.queue_gate)
         else:
             summary = identify_dataset(args.ckpt, args.data, args.split, args.out,
@@ -523,7 +551,7 @@ def _run_identify(args: argparse.Namespace) -> int:
                                        cache_dir=args.cache_dir,
                                        feature_weights=args.feature_weights,
                                        name=args.name, intent=args.intent,
-                                       queue_release=args.queue_release,
+                                       queue_release=queue_release,
                                        queue_gate=args.queue_gate)
     except IdentifyError as err:
         raise CommandError(str(err)) from None

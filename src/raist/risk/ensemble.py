@@ -16,7 +16,13 @@ from collections.abc import Callable, Sequence
 from raist.config import RiskConfig
 from raist.data.clip import Clip
 from raist.model import RAIST
-from raist.risk.intervention import blend_scores, decide, head_parts, identify_risk
+from raist.risk.intervention import (
+    QueueRelease,
+    blend_scores,
+    decide,
+    head_parts,
+    identify_risk,
+)
 from raist.risk.predictions import RiskGroup, RiskPrediction
 
 
@@ -91,7 +97,7 @@ def identify_risk_ensemble(
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
-    queue_release: bool = RiskConfig.queue_release,
+    queue_release: QueueRelease = RiskConfig.queue_release,
     queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification with the members' mean (module docstring).

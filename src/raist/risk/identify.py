@@ -19,6 +19,7 @@ from raist.features.cache import FeatureExtractor, build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
 from raist.risk.ensemble import identify_risk_ensemble
+from raist.risk.intervention import QueueRelease
 from raist.risk.predictions import RiskPrediction, write_predictions
 from raist.train.checkpoint import CheckpointError, load_method
 
@@ -108,7 +109,7 @@ def load_members(ckpts: PathLike | Sequence[PathLike]) -> tuple[str, list[Any], 
 def _identify(method: str, models: Sequence[Any], clips: Sequence[Clip], *, delta: float,
               groups: bool, head_weight: float | None = None,
               intent: str = RiskConfig.intent,
-              queue_release: bool = RiskConfig.queue_release,
+              queue_release: QueueRelease = RiskConfig.queue_release,
               queue_gate: float | None = RiskConfig.queue_gate) -> list[RiskPrediction]:
     """RAIST's (ensemble) identification, or the method's own (``raist.methods``)."""
     from raist.methods import identify
@@ -149,7 +150,7 @@ def identify_dataset(
     feature_weights: str | None = None,
     name: str | None = None,
     intent: str = RiskConfig.intent,
-    queue_release: bool = RiskConfig.queue_release,
+    queue_release: QueueRelease = RiskConfig.queue_release,
     queue_gate: float | None = RiskConfig.queue_gate,
 ) -> str:
     """Identify risk objects on a dataset split and write the predictions as JSON lines.
@@ -270,7 +271,7 @@ def identify_video(
     feature_weights: str | None = None,
     ego_intent: str | None = None,
     intent: str = RiskConfig.intent,
-    queue_release: bool = RiskConfig.queue_release,
+    queue_release: QueueRelease = RiskConfig.queue_release,
     queue_gate: float | None = RiskConfig.queue_gate,
 ) -> str:
     """Video -> clips (detect, track, depth, 3-D) -> risk identification -> annotated mp4.

@@ -27,7 +27,9 @@ drives on and leaves the ego's path. The nearest of them and anything nearer tha
 are removed alone, as without the option. With ``queue_gate`` g and a removal head, only the
 queued road users k whose own removal the head gives less than g (``f_k < g``) are released
 with the track: a queue member that the head holds responsible itself (a car parked in the
-lane, the head of a jam) stays.
+lane, the head of a jam) stays. Given a ``raist.risk.release.ReleaseModel`` instead of True,
+the release is learnt: removing i removes the queued road users that the model, fitted on the
+simulator's branch records of who drove on without whom, gives at least its threshold.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from raist.data.intent import INTENT_SOURCES, intent_vector
 from raist.data.vocab import AGENT_CAUSES, CAUSE_CLASSES
 from raist.model import RAIST, reuse
 from raist.risk.predictions import RiskGroup, RiskPrediction
+from raist.risk.release import ReleaseModel
 from raist.risk.track_features import stopped_in_path, track_features
 
 if TYPE_CHECKING:
@@ -56,6 +59,8 @@ if TYPE_CHECKING:
 
 #: ``RiskPrediction.method`` of the network's identifications.
 METHOD = "raist"
+#: What ``queue_release`` takes: off, the hand-built rule (True) or a learnt release model.
+QueueRelease = bool | ReleaseModel
 
 
 @contextmanager
@@ -165,14 +170,18 @@ def _group_removals(
             for combo in itertools.combinations(best, size)]
 
 
-def queue_held(clip: Clip) -> list[tuple[int, ...]]:
+def queue_held(clip: Clip, release: ReleaseModel | None = None) -> list[tuple[int, ...]]:
     """For every track row, the rows of the queue it holds (module docstring, queue release).
 
     The queue of row r: the tracks that stand in the ego's path just ahead
     (``stopped_in_path``), other than r, nearer to the ego than r at its reference frame
-    (``track_features``' ``z``). Empty for a track whose ``z`` is undefined.
+    (``track_features``' ``z``). Empty for a track whose ``z`` is undefined. With a
+    ``release`` model: the queued tracks that it releases when r is removed
+    (``ReleaseModel.held``).
     """
     tf = track_features(clip)
+    if release is not None:
+        return release.held(clip, tf)
     queue = stopped_in_path(clip, tf)
     z = tf.column("z")
     return [tuple(k for k in queue if k != r and z[k] < z[r]) for r in range(clip.num_agents)]
@@ -190,7 +199,7 @@ def identify_risk(
     progress: Callable[[int], object] | None = None,
     head_weight: float = RiskConfig.head_weight,
     intent: str = RiskConfig.intent,
-    queue_release: bool = RiskConfig.queue_release,
+    queue_release: QueueRelease = RiskConfig.queue_release,
     queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """Two-stage causal risk identification for every clip (paper Sec. IV).
@@ -220,7 +229,8 @@ def identify_risk(
         intent: where a network with ``ModelConfig.ego_intent`` takes the ego's intended
             manoeuvre from (``raist.data.intent.INTENT_SOURCES``): "given" (each clip's
             ``clip_intent``), "predicted" (the network's goal head) or "none" (unknown).
-        queue_release: removing a track also removes the queue it holds (``queue_held``).
+        queue_release: removing a track also removes the queue it holds (``queue_held``): True
+            for the hand-built rule, a ``ReleaseModel`` for the learnt release.
         queue_gate: with ``queue_release`` and a removal head, release only the queue members
             whose f is below this (module docstring); None: every member.
 
@@ -253,7 +263,7 @@ def _identify_chunk(
     model: RAIST, clips: Sequence[Clip], delta: float, groups: bool,
     group_sizes: Sequence[int], group_candidates: int, batch_size: int,
     head_weight: float = RiskConfig.head_weight, intent: str = RiskConfig.intent,
-    queue_release: bool = RiskConfig.queue_release,
+    queue_release: QueueRelease = RiskConfig.queue_release,
     queue_gate: float | None = RiskConfig.queue_gate,
 ) -> list[RiskPrediction]:
     """``identify_risk`` of at most ``batch_size`` clips: one stage-1 forward, then stage 2."""
@@ -272,7 +282,8 @@ def _identify_chunk(
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
     for c, clip in enumerate(clips):
-        held = queue_held(clip) if queue_release else [()] * clip.num_agents
+        learnt = queue_release if isinstance(queue_release, ReleaseModel) else None
+        held = queue_held(clip, learnt) if queue_release else [()] * clip.num_agents
         if queue_gate is not None and frees is not None:
             held = [tuple(k for k in queue if frees[c, k + 1] < queue_gate) for queue in held]
         jobs.extend((c, (n, *(k + 1 for k in held[n - 1])), False)

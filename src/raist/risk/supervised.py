@@ -41,9 +41,7 @@ A model is saved as ``.npz`` (``save`` / ``load_model``): the trees as plain arr
 
 from __future__ import annotations
 
-import json
 import os
-import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -52,7 +50,6 @@ import numpy as np
 from tqdm import tqdm
 
 from raist.data.clip import Clip
-from raist.io import atomic_write
 from raist.risk.predictions import RiskPrediction
 from raist.risk.threshold import DELTA_GRID
 from raist.risk.track_features import (
@@ -62,7 +59,7 @@ from raist.risk.track_features import (
     clip_features,
     track_features,
 )
-from raist.risk.trees import TreeEnsemble
+from raist.risk.trees import TreeEnsemble, fit_boosted, read_model_file, write_model_file
 
 #: Name of the method in the prediction files.
 METHOD = "supervised-tracks"
@@ -202,13 +199,8 @@ class SupervisedTracksModel:
                   "delta": self.delta, "epsilon": self.epsilon,
                   "world_frame": self.world_frame, "record": self.record,
                   "ego_intent": self.ego_intent}
-        arrays = {**self.tracks.to_arrays("tracks"), **self.stop.to_arrays("stop"),
-                  "header": np.frombuffer(json.dumps(header).encode("utf-8"), np.uint8)}
-        with atomic_write(path) as handle, zipfile.ZipFile(handle, "w") as archive:
-            for name, value in arrays.items():
-                with archive.open(f"{name}.npy", "w") as member:
-                    np.lib.format.write_array(member, np.ascontiguousarray(value),
-                                              allow_pickle=False)
+        write_model_file(path, header, {**self.tracks.to_arrays("tracks"),
+                                        **self.stop.to_arrays("stop")})
 
 
 def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
@@ -224,9 +216,8 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
                                 "baseline --method supervised-tracks --save MODEL")
     fix = f"re-train it with raist baseline --method {METHOD} --save {path}"
     try:
-        data = np.load(path, allow_pickle=False)
-        header = json.loads(bytes(data["header"]).decode("utf-8"))
-    except (OSError, ValueError, KeyError) as err:
+        header, data = read_model_file(path)
+    except ValueError as err:
         raise ValueError(f"{path}: not a {MODEL_FORMAT} model file ({err}); {fix}") from None
     for key, want in (("format", MODEL_FORMAT), ("version", MODEL_VERSION),
                       ("features", list(FEATURE_NAMES)),
@@ -248,20 +239,14 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
 
 def _fit_trees(X: np.ndarray, y: np.ndarray, cfg: SupervisedTracksConfig) -> TreeEnsemble:
     """A HistGradientBoostingClassifier with ``max(cfg.iterations)`` iterations, as arrays."""
-    from sklearn.ensemble import HistGradientBoostingClassifier
-
-    if len(np.unique(y)) < 2:
-        raise ValueError(f"{METHOD}: the training rows hold one class only ({int(y[0])}); "
-                         "train on a dataset with Stop and Go clips and labelled risk objects")
-    model = HistGradientBoostingClassifier(
-        learning_rate=cfg.learning_rate, max_iter=max(cfg.iterations),
-        max_leaf_nodes=cfg.max_leaf_nodes, min_samples_leaf=cfg.min_samples_leaf,
-        l2_regularization=cfg.l2_regularization, early_stopping=False,
-        random_state=cfg.seed)
-    X = X.copy()
-    X[:, np.isnan(X).all(axis=0)] = 0.0  # a column with no value at all: constant, never split
-    model.fit(X, y.astype(np.int64))
-    return TreeEnsemble.from_sklearn(model)
+    try:
+        return fit_boosted(X, y, iterations=max(cfg.iterations),
+                           learning_rate=cfg.learning_rate, max_leaf_nodes=cfg.max_leaf_nodes,
+                           min_samples_leaf=cfg.min_samples_leaf,
+                           l2_regularization=cfg.l2_regularization, seed=cfg.seed)
+    except ValueError as err:
+        raise ValueError(f"{METHOD}: {err}; train on a dataset with Stop and Go clips and "
+                         "labelled risk objects") from None
 
 
 def _top1(trees: TreeEnsemble, feats: Sequence[TrackFeatures],

@@ -182,7 +182,7 @@ def _derivatives(t: np.ndarray, xz: np.ndarray, t0: float) -> tuple[np.ndarray, 
     return vel, acc
 
 
-def _closest_approach(p: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+def closest_approach(p: np.ndarray, v: np.ndarray) -> tuple[float, float]:
     """Time in [0, HORIZON] and distance of closest approach of ``p + v t`` to the origin."""
     if not np.isfinite(v).all():
         return math.nan, math.nan
@@ -283,7 +283,7 @@ def track_features(clip: Clip, *, world_frame: bool = True,
         if speed >= MIN_MOVING_SPEED:
             out[n, col["heading_rel"]] = math.atan2(v_w[0], v_w[1])
         p_w = xz_world[n, t_ref[n]]
-        out[n, [col["tca"], col["dca"]]] = _closest_approach(p_w, v_w - ego_v)
+        out[n, [col["tca"], col["dca"]]] = closest_approach(p_w, v_w - ego_v)
         out[n, [col["t_cross"], col["z_cross"]]] = _path_crossing(p_w, v_w)
 
     rows = np.arange(N)

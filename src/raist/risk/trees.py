@@ -12,10 +12,15 @@ numpy arrays for an ``.npz`` file. Only the installed scikit-learn is read here 
 
 from __future__ import annotations
 
+import json
+import os
+import zipfile
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from raist.io import atomic_write
 
 #: Node arrays of a ``TreeEnsemble``, in the order written to a file.
 NODE_FIELDS: tuple[str, ...] = ("feature", "threshold", "missing_left", "left", "right",
@@ -165,3 +170,55 @@ class TreeEnsemble:
             raise ValueError(f"model file: trees {prefix!r} have node indices outside their "
                              "arrays; the file is damaged, re-save the model")
         return trees
+
+
+def fit_boosted(X: np.ndarray, y: np.ndarray, *, iterations: int, learning_rate: float,
+                max_leaf_nodes: int, min_samples_leaf: int, l2_regularization: float,
+                seed: int = 0) -> TreeEnsemble:
+    """A scikit-learn ``HistGradientBoostingClassifier`` fitted on (X, y), as a ``TreeEnsemble``.
+
+    No early stopping and no subsampling: the same rows give the same trees. A column without
+    any value (all NaN) is set to 0, so that it is constant and never split on.
+
+    Raises:
+        ValueError: when ``y`` holds one class only.
+    """
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    if len(np.unique(y)) < 2:
+        raise ValueError(f"the training rows hold one class only ({int(np.asarray(y)[0])})")
+    model = HistGradientBoostingClassifier(
+        learning_rate=learning_rate, max_iter=iterations, max_leaf_nodes=max_leaf_nodes,
+        min_samples_leaf=min_samples_leaf, l2_regularization=l2_regularization,
+        early_stopping=False, random_state=seed)
+    X = np.array(X, dtype=np.float64)
+    X[:, np.isnan(X).all(axis=0)] = 0.0
+    model.fit(X, np.asarray(y).astype(np.int64))
+    return TreeEnsemble.from_sklearn(model)
+
+
+def write_model_file(path: str | os.PathLike[str], header: dict[str, Any],
+                     arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` and a JSON ``header`` as an ``.npz`` file (no pickle), atomically."""
+    arrays = {**arrays, "header": np.frombuffer(json.dumps(header).encode("utf-8"), np.uint8)}
+    with atomic_write(path) as handle, zipfile.ZipFile(handle, "w") as archive:
+        for name, value in arrays.items():
+            with archive.open(f"{name}.npy", "w") as member:
+                np.lib.format.write_array(member, np.ascontiguousarray(value),
+                                          allow_pickle=False)
+
+
+def read_model_file(path: str | os.PathLike[str]) -> tuple[dict[str, Any], Any]:
+    """The JSON header and the arrays (``np.load``'s mapping) of a ``write_model_file`` file.
+
+    Raises:
+        ValueError: when the file cannot be read as such a file (the message names why).
+    """
+    try:
+        data = np.load(path, allow_pickle=False)
+        header = json.loads(bytes(data["header"]).decode("utf-8"))
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(str(err)) from None
+    if not isinstance(header, dict):
+        raise ValueError("its header is not a JSON object")
+    return header, data
