@@ -138,6 +138,9 @@ def test_a_fitted_model_learns_who_releases_and_survives_a_round_trip(tmp_path: 
     assert record["train_pairs"] == 40 * 6 and record["train_released"] == 40 * 2
     assert record["iterations"] in (10, 30) and record["val_auc"] == pytest.approx(1.0)
     assert model.held(_jittered(99)) == [(), (), (0, 1), (), ()]
+    assert record["val_precision"] == 1.0 and record["val_recall"] == 1.0
+    # the rule also releases the car queued behind the bicycle and the parked car
+    assert record["val_rule_precision"] < 0.7
     path = tmp_path / "release.npz"
     model.save(path)
     again = load_release_model(path)

@@ -243,6 +243,12 @@ def roc_auc(p: np.ndarray, y: np.ndarray) -> float | None:
     return float(roc_auc_score(y, p)) if len(np.unique(y)) == 2 else None
 
 
+def _precision_recall(prefix: str, released: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+    """Precision and recall of ``released`` against the labels (None where undefined)."""
+    return {f"{prefix}_precision": float(y[released].mean()) if released.any() else None,
+            f"{prefix}_recall": float(released[y == 1].mean()) if (y == 1).any() else None}
+
+
 def fit_release(train: Sequence[Clip], val: Sequence[Clip], cfg: ReleaseConfig | None = None,
                 *, progress: bool = False) -> ReleaseModel:
     """Fit on the labelled pairs of ``train``; choose the iterations on those of ``val``.
@@ -273,13 +279,17 @@ def fit_release(train: Sequence[Clip], val: Sequence[Clip], cfg: ReleaseConfig |
     trees = full.head(k_best)
     p_va = trees.predict_proba(X_va)
     release_va = p_va >= cfg.threshold
+    # the hand-built rule on the same pairs: release every queue member nearer than the track
+    # (a queued track is present at the key frame, so its z_key is its camera z there)
+    rule_va = X_va[:, PAIR_FEATURE_NAMES.index("removed_z")] > X_va[
+        :, PAIR_FEATURE_NAMES.index("queued_z_key")]
     record = {
         "config": {**asdict(cfg), "iterations": list(cfg.iterations)},  # as JSON reads it
         "train_clips": len(train), "val_clips": len(val), "train_pairs": int(y_tr.size), "train_released": int(y_tr.sum()),
         "val_pairs": int(y_va.size), "val_released": int(y_va.sum()),
         "iterations": k_best, "val_log_loss": {str(k): v for k, v in loss.items()},
         "val_auc": roc_auc(p_va, y_va),
-        "val_precision": (float(y_va[release_va].mean()) if release_va.any() else None),
-        "val_recall": (float(release_va[y_va == 1].mean()) if (y_va == 1).any() else None),
+        **_precision_recall("val", release_va, y_va),
+        **_precision_recall("val_rule", rule_va, y_va),
     }
     return ReleaseModel(trees, cfg.threshold, record)
