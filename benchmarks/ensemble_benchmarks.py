@@ -47,6 +47,7 @@ from raist.risk.intervention import reblend
 from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
 from raist.risk.threshold import (
     EPSILON_GRID,
+    HEAD_WEIGHT_GRID,
     choose_head_weight,
     choose_thresholds,
     has_head_parts,
@@ -72,10 +73,10 @@ def _in_order(path: Path, clips: Sequence[Clip]) -> list[RiskPrediction]:
 
 
 def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
-             choose_on: Sequence[str] = ("val",)
+             choose_on: Sequence[str] = ("val",), grid: Sequence[float] = HEAD_WEIGHT_GRID
              ) -> tuple[dict[str, list[RiskPrediction]], float | None, float | None]:
     """The mean of the members' predictions on every split of ``clips``, re-blended at the w
-    chosen on the clips of the ``choose_on`` splits pooled.
+    of ``grid`` chosen on the clips of the ``choose_on`` splits pooled (one w: fixed there).
 
     Returns:
         ``({split: predictions}, w, mean mAcc at w on the pooled choice splits)``; w and the
@@ -91,7 +92,7 @@ def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
     if not has_head_parts(out["val"]):
         return out, None, None
     weight, val_macc = choose_head_weight([c for s in choose_on for c in clips[s]],
-                                          [p for s in choose_on for p in out[s]])
+                                          [p for s in choose_on for p in out[s]], grid)
     for split, of_split in clips.items():
         out[split] = reblend(of_split, out[split], weight)
     return out, weight, val_macc
@@ -143,6 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--choose-on", nargs="+", default=["val"], metavar="SPLIT",
                    help="the validation split(s) whose clips, pooled, choose the blend w "
                         "(default: val; e.g. val val_family); the operating point stays on val")
+    p.add_argument("--head-weight", type=float, default=None, metavar="W",
+                   help="fix the blend at W instead of choosing it (e.g. 0: masking alone)")
     p.add_argument("--max-false-alarm", type=float, default=15.0,
                    help="the most validation false alarms (percent) of the operating point "
                         "(default: 15, as raist benchmark's)")
@@ -157,7 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for s in splits}
         stems = [stem for bench, row in args.member
                  for stem in member_runs(Path(bench), row, args.seeds)]
-        preds, weight, val_macc = ensemble(clips, stems, args.name, args.choose_on)
+        grid = HEAD_WEIGHT_GRID if args.head_weight is None else (args.head_weight,)
+        preds, weight, val_macc = ensemble(clips, stems, args.name, args.choose_on, grid)
         decided, thresholds = at_validation_thresholds(clips["val"], preds, args.name,
                                                        args.max_false_alarm)
     except (OSError, ValueError, KeyError) as err:

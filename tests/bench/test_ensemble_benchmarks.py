@@ -125,6 +125,10 @@ def test_the_blend_can_be_chosen_on_validation_splits_pooled(tmp_path: Path) -> 
     family = read_predictions(tmp_path / "p" / "p.val_family.jsonl")
     assert [p.clip_id for p in family] == [c.clip_id for c in splits["val_family"]]
     assert all(p.risk_id == 10 for p in family)
+    # a fixed blend is not chosen: the head alone, though validation alone would take w = 0
+    assert main([*args, "--name", "h", "--out", str(tmp_path / "h"), "--head-weight", "1"]) == 0
+    fixed = json.loads((tmp_path / "h" / "h.json").read_text())
+    assert fixed["head_weight"] == 1.0 and fixed["val_mean_macc"] == pytest.approx(0.0)
     assert main([*args, "--name", "t", "--out", str(tmp_path / "t"),
                  "--choose-on", "val", "test"]) == 2
 

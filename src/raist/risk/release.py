@@ -127,6 +127,17 @@ def pair_rows(clip: Clip, tf: TrackFeatures | None = None
     return pairs, X
 
 
+def rule_releases(X: np.ndarray) -> np.ndarray:
+    """The hand-built rule's release of each pair row (``raist identify --queue-release``).
+
+    It releases where the removed track is farther ahead than the queued one. A queued track is
+    present at the key frame, so its ``queued_z_key`` is its camera ``z`` there, which the rule
+    compares.
+    """
+    return X[:, PAIR_FEATURE_NAMES.index("removed_z")] > X[
+        :, PAIR_FEATURE_NAMES.index("queued_z_key")]
+
+
 def has_records(meta: dict[str, Any]) -> bool:
     """Whether a clip's counterfactual evidence holds the branch records (``factual_moved``)."""
     return "factual_moved" in (meta.get("counterfactual") or {})
@@ -279,13 +290,11 @@ def fit_release(train: Sequence[Clip], val: Sequence[Clip], cfg: ReleaseConfig |
     trees = full.head(k_best)
     p_va = trees.predict_proba(X_va)
     release_va = p_va >= cfg.threshold
-    # the hand-built rule on the same pairs: release every queue member nearer than the track
-    # (a queued track is present at the key frame, so its z_key is its camera z there)
-    rule_va = X_va[:, PAIR_FEATURE_NAMES.index("removed_z")] > X_va[
-        :, PAIR_FEATURE_NAMES.index("queued_z_key")]
+    rule_va = rule_releases(X_va)
     record = {
         "config": {**asdict(cfg), "iterations": list(cfg.iterations)},  # as JSON reads it
-        "train_clips": len(train), "val_clips": len(val), "train_pairs": int(y_tr.size), "train_released": int(y_tr.sum()),
+        "train_clips": len(train), "val_clips": len(val),
+        "train_pairs": int(y_tr.size), "train_released": int(y_tr.sum()),
         "val_pairs": int(y_va.size), "val_released": int(y_va.sum()),
         "iterations": k_best, "val_log_loss": {str(k): v for k, v in loss.items()},
         "val_auc": roc_auc(p_va, y_va),
