@@ -97,6 +97,9 @@ class TrainConfig:
     # the agent redrawn every epoch
     others_near: float = 0.0  # > 0: draw those agents with weight exp(-distance / this)
     # to the ego at the key frame (hard negatives: the nearest agents); 0: uniformly
+    counterfactual_release: bool = False  # a counterfactual clip also drops the queued road
+    # users that the simulator's branch let drive on (raist.risk.release.released_by; needs
+    # branch records): without the crossing car, the car queued for it is gone too
     late_entry: float = 0.0  # augmentation: probability that a training track is hidden before a
     # random frame (an agent that enters the view late), redrawn every epoch
     mirror: float = 0.0  # augmentation: probability that a training clip is mirrored into a

@@ -377,3 +377,32 @@ def test_late_entry_dataset_redraws_per_epoch_and_wraps_the_counterfactual_set()
     assert data.base.epoch == 1
     epoch1 = [data[i].tracks.present for i in range(len(data))]
     assert any((a != b).any() for a, b in zip(epoch0, epoch1, strict=True))
+
+
+def test_counterfactual_release_drops_what_the_branch_let_drive_on():
+    from raist.train.module import CounterfactualDataset
+    from tests.risk.test_release import _queue_scene, _with_records
+
+    # rows / ids: 10 queued car, 11 queued bicycle, 12 crossing car, 13 person, 14 parked car
+    clip = _with_records(_queue_scene(), [
+        {"removed": ["x2"], "moved": {"q0": 6.0, "q1": 6.0, "c4": 0.0}},
+        {"removed": ["q1"], "moved": {"q0": 3.0, "x2": 5.0, "c4": 0.0}},
+        {"removed": ["q0"], "moved": {"q1": 0.0, "x2": 5.0, "c4": 0.0}},
+    ], {"q0": 0.0, "q1": 0.0, "x2": 5.0, "c4": 0.0})
+    clip.labels = dataclasses.replace(clip.labels, cause="crossing_vehicle", risk_ids=(12,))
+    plain = CounterfactualDataset([clip], seed=0, others_per_clip=1)
+    assert plain[1].tracks.track_ids.tolist() == [10, 11, 13, 14]  # the queue still stands
+    data = CounterfactualDataset([clip], seed=0, others_per_clip=1, release=True)
+    freed = data[1]
+    assert freed.clip_id == "queue~without-12-10-11" and not freed.labels.is_stop
+    assert freed.tracks.track_ids.tolist() == [13, 14]
+    seen = set()
+    for epoch in range(30):
+        data.set_epoch(epoch)
+        still = data[2]
+        assert still.labels.is_stop and data.item_agents(2) == still.num_agents
+        seen.add(still.clip_id)
+    # the queued car stays a candidate of its own; without the bicycle the car behind it goes
+    assert seen == {"queue~without-10", "queue~without-11-10", "queue~without-13",
+                    "queue~without-14"}
+    assert data.item_agents(1) == 2

@@ -272,6 +272,12 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="with --counterfactual-training: draw the removed non-risk agent with "
                         "weight exp(-distance to the ego / this), the nearest most often "
                         f"(default: {t.others_near}, uniformly)")
+    g.add_argument("--counterfactual-release", action=argparse.BooleanOptionalAction,
+                   default=t.counterfactual_release,
+                   help="with --counterfactual-training: each clip without an agent also "
+                        "drops the queued road users that the simulator's branch let drive on "
+                        "without it (needs a dataset simulated with branch records; default: "
+                        "off)")
     g.add_argument("--late-entry", type=float, default=t.late_entry,
                    help="augmentation: probability that a training track is hidden before a "
                         f"random frame, redrawn every epoch (default: {t.late_entry})")
@@ -368,7 +374,7 @@ def _run_train(args: argparse.Namespace) -> int:
         class_weighting=args.class_weighting, seed=args.seed, accelerator=args.accelerator,
         counterfactual_training=args.counterfactual_training,
         counterfactual_others=args.counterfactual_others, others_near=args.others_near,
-        weight_decay=args.weight_decay,
+        counterfactual_release=args.counterfactual_release, weight_decay=args.weight_decay,
         late_entry=args.late_entry, mirror=args.mirror, removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,

@@ -163,6 +163,33 @@ def pair_labels(clip: Clip, pairs: Sequence[tuple[int, int]], *,
     return out
 
 
+def released_by(clip: Clip, removed: Sequence[int], *,
+                release: float = ReleaseConfig.release) -> tuple[int, ...]:
+    """Track ids of the queued tracks that the branch removing exactly ``removed`` released.
+
+    ``removed`` are track ids; the branch is the one whose removed SUMO ids are theirs (a
+    single agent or a risk group). A queued track (``queued_tracks``) is released when it drove
+    at least ``release`` metres farther from F to K there than in the unchanged world. Empty
+    without branch records or without such a branch. Counterfactual training
+    (``TrainConfig.counterfactual_release``) removes these with the agents.
+    """
+    meta = clip.meta
+    sumo = meta.get("sumo_ids")
+    if not removed or sumo is None or not has_records(meta):
+        return ()
+    rows = [clip.tracks.index_of(t) for t in removed]
+    wanted = {sumo[r] for r in rows}
+    cf = meta["counterfactual"]
+    branch = next((b for b in cf.get("branches", []) if set(b["removed"]) == wanted), None)
+    if branch is None:
+        return ()
+    factual, moved = cf["factual_moved"], branch.get("moved", {})
+    ids = clip.tracks.track_ids
+    return tuple(int(ids[k]) for k in queued_tracks(clip, track_features(clip))
+                 if k not in rows and sumo[k] in moved and sumo[k] in factual
+                 and moved[sumo[k]] - factual[sumo[k]] >= release)
+
+
 @dataclass(frozen=True)
 class ReleaseModel:
     """The fitted release classifier and its threshold."""

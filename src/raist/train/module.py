@@ -79,10 +79,10 @@ def _freed(clip: Clip, ids: tuple[int, ...]) -> Clip:
     return freed
 
 
-def _still(clip: Clip, other: int) -> Clip:
-    """``clip`` without one non-causal agent: still a Stop clip."""
-    still = clip.without_tracks([other])
-    still.clip_id = f"{clip.clip_id}~without-{other}"
+def _still(clip: Clip, other: int, released: Sequence[int] = ()) -> Clip:
+    """``clip`` without one non-causal agent (and what it ``released``): still a Stop clip."""
+    still = clip.without_tracks([other, *released])
+    still.clip_id = f"{clip.clip_id}~without-{'-'.join(map(str, (other, *released)))}"
     return still
 
 
@@ -217,23 +217,41 @@ class CounterfactualDataset(Dataset[Clip]):
     its distance to the ego [position units] at the key frame (the nearest frame it is
     present): the agents nearest the ego, such as the car queued ahead for the same crossing
     vehicle, are the ones a removal test most easily mistakes for the cause. 0 draws uniformly.
+
+    With ``release``, every removal also drops the queued road users that the simulator's
+    branch of that removal let drive on (``raist.risk.release.released_by``, from the branch
+    records): the clip without the crossing car then has no car standing ahead for it either,
+    as in the re-simulated world whose outcome is the label. Clips without records are
+    intervened on as without it.
     """
 
     def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1,
-                 others_near: float = 0.0) -> None:
+                 others_near: float = 0.0, release: bool = False) -> None:
+        from raist.risk.release import released_by
+
         self.clips = list(clips)
         self.seed = seed
         self.epoch = 0
         self.freed: list[tuple[int, tuple[int, ...]]] = []  # (clip index, removed ids)
         # (clip index, candidate ids, their draw probabilities or None for uniform)
         self.others: list[tuple[int, list[int], np.ndarray | None]] = []
+        # (clip index, removed id) -> what goes with it (with ``release``)
+        self.released: dict[tuple[int, int], tuple[int, ...]] = {}
         for index, clip in enumerate(self.clips):
             removals = _causal_removals(clip)
-            self.freed.extend((index, ids) for ids in removals)
+            # the queued car released by the crossing one stays a candidate of its own
+            # removal: without it alone the ego still stops
             candidates = _non_causal(clip, removals) if removals else []
+            if release:
+                removals = [tuple(dict.fromkeys((*ids, *released_by(clip, ids))))
+                            for ids in removals]
+            self.freed.extend((index, ids) for ids in removals)
             if candidates:
                 probs = _nearness(clip, candidates, others_near) if others_near > 0 else None
                 self.others.extend((index, candidates, probs) for _ in range(others_per_clip))
+                if release:
+                    self.released.update(((index, c), released_by(clip, (c,)))
+                                         for c in candidates)
 
     @property
     def num_counterfactual(self) -> int:
@@ -259,7 +277,14 @@ class CounterfactualDataset(Dataset[Clip]):
         if item < n + m:
             index, ids = self.freed[item - n]
             return self.clips[index].num_agents - len(set(ids))
-        return self.clips[self.others[item - n - m][0]].num_agents - 1
+        index, other = self._other(item)
+        return self.clips[index].num_agents - 1 - len(self.released.get((index, other), ()))
+
+    def _other(self, item: int) -> tuple[int, int]:
+        """(clip index, the non-causal agent drawn) of an item of the third part."""
+        index, candidates, probs = self.others[item - len(self.clips) - len(self.freed)]
+        rng = np.random.default_rng((self.seed, self.epoch, item))
+        return index, int(rng.choice(candidates, p=probs))
 
     def __getitem__(self, item: int) -> Clip:
         n, m = len(self.clips), len(self.freed)
@@ -268,9 +293,8 @@ class CounterfactualDataset(Dataset[Clip]):
         if item < n + m:
             index, ids = self.freed[item - n]
             return _freed(self.clips[index], ids)
-        index, candidates, probs = self.others[item - n - m]
-        rng = np.random.default_rng((self.seed, self.epoch, item))
-        return _still(self.clips[index], int(rng.choice(candidates, p=probs)))
+        index, other = self._other(item)
+        return _still(self.clips[index], other, self.released.get((index, other), ()))
 
 
 def _nearness(clip: Clip, ids: Sequence[int], scale: float) -> np.ndarray:

@@ -236,7 +236,8 @@ def fit(
     if train_config.counterfactual_training:
         train_set = CounterfactualDataset(train_clips, seed=train_config.seed,
                                           others_per_clip=train_config.counterfactual_others,
-                                          others_near=train_config.others_near)
+                                          others_near=train_config.others_near,
+                                          release=train_config.counterfactual_release)
         record["n_counterfactual"] = train_set.num_counterfactual
         labelled = train_set.epoch_clips()
     if train_config.late_entry > 0:
