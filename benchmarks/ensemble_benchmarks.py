@@ -22,7 +22,9 @@ its validation mean mAcc). ``--choose-on val val_family`` chooses w on the clips
 validation splits pooled (e.g. ``val_family``, a split of a family that no member trained on,
 ``benchmarks/add_training_clips.py --split``; each member then needs its predictions of that
 split beside the others'), writes those splits' predictions too, and records the mean mAcc of
-the pool and each split's mAcc per cause in NAME.json. Like ``raist benchmark``, it also
+the pool and each split's mAcc per cause in NAME.json. ``--no-test`` leaves the test split
+out (its members need no test predictions), for a configuration that validation does not keep;
+``--head-weight W`` fixes the blend instead of choosing it. Like ``raist benchmark``, it also
 chooses the ensemble's operating point on validation (the best F1 with at most ``--max-false-alarm``
 % false alarms: delta, epsilon and tau, ``choose_thresholds``) and writes the test
 predictions decided there as OUT/NAME.test.at-val.jsonl (method ``NAME@f1``), whose F1 and
@@ -146,6 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "(default: val; e.g. val val_family); the operating point stays on val")
     p.add_argument("--head-weight", type=float, default=None, metavar="W",
                    help="fix the blend at W instead of choosing it (e.g. 0: masking alone)")
+    p.add_argument("--no-test", action="store_true",
+                   help="validation only: read and write no test predictions and choose no "
+                        "operating point (for a configuration that validation does not keep)")
     p.add_argument("--max-false-alarm", type=float, default=15.0,
                    help="the most validation false alarms (percent) of the operating point "
                         "(default: 15, as raist benchmark's)")
@@ -155,22 +160,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "test" in args.choose_on:
             raise ValueError("--choose-on: the test split cannot choose anything; give "
                              "validation splits")
-        splits = list(dict.fromkeys([*SPLITS, *args.choose_on]))
+        splits = list(dict.fromkeys([*(("val",) if args.no_test else SPLITS),
+                                     *args.choose_on]))
         clips = {s: [store.load(cid, images=False) for cid in _split_ids(store, s)]
                  for s in splits}
         stems = [stem for bench, row in args.member
                  for stem in member_runs(Path(bench), row, args.seeds)]
         grid = HEAD_WEIGHT_GRID if args.head_weight is None else (args.head_weight,)
         preds, weight, val_macc = ensemble(clips, stems, args.name, args.choose_on, grid)
-        decided, thresholds = at_validation_thresholds(clips["val"], preds, args.name,
-                                                       args.max_false_alarm)
+        decided, thresholds = ([], {}) if args.no_test else at_validation_thresholds(
+            clips["val"], preds, args.name, args.max_false_alarm)
     except (OSError, ValueError, KeyError) as err:
         print(f"ensemble_benchmarks: {err}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     for split in splits:
         write_predictions(args.out / f"{args.name}.{split}.jsonl", preds[split])
-    write_predictions(args.out / f"{args.name}.test.at-val.jsonl", decided)
+    if not args.no_test:
+        write_predictions(args.out / f"{args.name}.test.at-val.jsonl", decided)
     info: dict[str, Any] = {"name": args.name, "data": str(args.data),
                             "members": [str(s) for s in stems], "head_weight": weight,
                             "val_mean_macc": val_macc, "thresholds": thresholds}

@@ -131,6 +131,15 @@ def test_the_blend_can_be_chosen_on_validation_splits_pooled(tmp_path: Path) -> 
     assert fixed["head_weight"] == 1.0 and fixed["val_mean_macc"] == pytest.approx(0.0)
     assert main([*args, "--name", "t", "--out", str(tmp_path / "t"),
                  "--choose-on", "val", "test"]) == 2
+    # validation only: the members' test files are not needed, and none is written
+    for name in ("a", "b"):
+        (tmp_path / name / "predictions" / "raist-s1.test.jsonl").unlink()
+    assert main([*args, "--name", "n", "--out", str(tmp_path / "n")]) == 2
+    assert main([*args, "--name", "n", "--out", str(tmp_path / "n"), "--no-test",
+                 "--choose-on", "val", "val_family"]) == 0
+    assert sorted(f.name for f in (tmp_path / "n").iterdir()) == [
+        "n.json", "n.val.jsonl", "n.val_family.jsonl"]
+    assert json.loads((tmp_path / "n" / "n.json").read_text())["head_weight"] == 1.0
 
 
 def test_a_missing_member_file_and_a_lone_member_are_refused(
