@@ -188,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     shown = ("no removal head" if weight is None else
              f"w = {weight:g}, mean mAcc {val_macc:.2f} on {' + '.join(args.choose_on)}")
     print(f"{args.name}: {len(stems)} networks, {shown} -> "
-          f"{args.out}/{args.name}.{{val,test}}.jsonl")
+          f"{args.out}/{args.name}.{{{','.join(splits)}}}.jsonl")
     return 0
 
 

@@ -168,3 +168,20 @@ def test_cli_identify_checks_the_release_flags(tmp_path: Path,
     assert "add --release-model" in capsys.readouterr().err
     assert main([*base, "--release-model", str(tmp_path / "none.npz")]) == 2
     assert "raist fit-release" in capsys.readouterr().err
+
+
+def test_cli_fit_release_writes_a_model_that_identify_reads(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]):
+    from tests.bench.folders import write_dataset
+
+    write_dataset(tmp_path / "data", {"train": [_jittered(s) for s in range(40)],
+                                      "val": [_jittered(s) for s in range(40, 50)]})
+    out = tmp_path / "release.npz"
+    assert main(["fit-release", "--data", str(tmp_path / "data"), "--out", str(out),
+                 "--threshold", "0.4"]) == 0
+    assert '"train_pairs": 240' in capsys.readouterr().out
+    model = load_release_model(out)
+    assert model.threshold == 0.4 and model.held(_jittered(99)) == [(), (), (0, 1), (), ()]
+    write_dataset(tmp_path / "old", {"train": [_queue_scene()], "val": [_queue_scene()]})
+    assert main(["fit-release", "--data", str(tmp_path / "old"), "--out", str(out)]) == 2
+    assert "simulate the dataset again" in capsys.readouterr().err
