@@ -305,10 +305,7 @@ def fit_release(train: Sequence[Clip], val: Sequence[Clip], cfg: ReleaseConfig |
                              "'factual_moved'); simulate the dataset again with this version "
                              "of raist")
     try:
-        full = fit_boosted(X_tr, y_tr, iterations=max(cfg.iterations),
-                           learning_rate=cfg.learning_rate, max_leaf_nodes=cfg.max_leaf_nodes,
-                           min_samples_leaf=cfg.min_samples_leaf,
-                           l2_regularization=cfg.l2_regularization, seed=cfg.seed)
+        full = fit_boosted(X_tr, y_tr, cfg)
     except ValueError as err:
         raise ValueError(f"queue release: {err}; fit on clips where some removal releases a "
                          "queued road user") from None

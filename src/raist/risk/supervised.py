@@ -240,10 +240,7 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
 def _fit_trees(X: np.ndarray, y: np.ndarray, cfg: SupervisedTracksConfig) -> TreeEnsemble:
     """A HistGradientBoostingClassifier with ``max(cfg.iterations)`` iterations, as arrays."""
     try:
-        return fit_boosted(X, y, iterations=max(cfg.iterations),
-                           learning_rate=cfg.learning_rate, max_leaf_nodes=cfg.max_leaf_nodes,
-                           min_samples_leaf=cfg.min_samples_leaf,
-                           l2_regularization=cfg.l2_regularization, seed=cfg.seed)
+        return fit_boosted(X, y, cfg)
     except ValueError as err:
         raise ValueError(f"{METHOD}: {err}; train on a dataset with Stop and Go clips and "
                          "labelled risk objects") from None

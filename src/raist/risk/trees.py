@@ -16,7 +16,7 @@ import json
 import os
 import zipfile
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -172,13 +172,40 @@ class TreeEnsemble:
         return trees
 
 
-def fit_boosted(X: np.ndarray, y: np.ndarray, *, iterations: int, learning_rate: float,
-                max_leaf_nodes: int, min_samples_leaf: int, l2_regularization: float,
-                seed: int = 0) -> TreeEnsemble:
+class BoostingSettings(Protocol):
+    """What ``fit_boosted`` reads of a config (``SupervisedTracksConfig``, ``ReleaseConfig``)."""
+
+    @property
+    def iterations(self) -> tuple[int, ...]:
+        """Boosting iterations tried; the most of them is fitted, fewer are ``head`` views."""
+
+    @property
+    def learning_rate(self) -> float:
+        """Shrinkage of each boosting step."""
+
+    @property
+    def max_leaf_nodes(self) -> int:
+        """Leaves per tree."""
+
+    @property
+    def min_samples_leaf(self) -> int:
+        """Rows per leaf, at least."""
+
+    @property
+    def l2_regularization(self) -> float:
+        """L2 penalty on leaf values."""
+
+    @property
+    def seed(self) -> int:
+        """``random_state`` of the classifier (fitting draws nothing)."""
+
+
+def fit_boosted(X: np.ndarray, y: np.ndarray, settings: BoostingSettings) -> TreeEnsemble:
     """A scikit-learn ``HistGradientBoostingClassifier`` fitted on (X, y), as a ``TreeEnsemble``.
 
-    No early stopping and no subsampling: the same rows give the same trees. A column without
-    any value (all NaN) is set to 0, so that it is constant and never split on.
+    ``max(settings.iterations)`` boosting iterations; no early stopping and no subsampling:
+    the same rows give the same trees. A column without any value (all NaN) is set to 0, so
+    that it is constant and never split on.
 
     Raises:
         ValueError: when ``y`` holds one class only.
@@ -188,9 +215,10 @@ def fit_boosted(X: np.ndarray, y: np.ndarray, *, iterations: int, learning_rate:
     if len(np.unique(y)) < 2:
         raise ValueError(f"the training rows hold one class only ({int(np.asarray(y)[0])})")
     model = HistGradientBoostingClassifier(
-        learning_rate=learning_rate, max_iter=iterations, max_leaf_nodes=max_leaf_nodes,
-        min_samples_leaf=min_samples_leaf, l2_regularization=l2_regularization,
-        early_stopping=False, random_state=seed)
+        learning_rate=settings.learning_rate, max_iter=max(settings.iterations),
+        max_leaf_nodes=settings.max_leaf_nodes, min_samples_leaf=settings.min_samples_leaf,
+        l2_regularization=settings.l2_regularization, early_stopping=False,
+        random_state=settings.seed)
     X = np.array(X, dtype=np.float64)
     X[:, np.isnan(X).all(axis=0)] = 0.0
     model.fit(X, np.asarray(y).astype(np.int64))
