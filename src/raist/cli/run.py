@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raist.cli.errors import CommandError
 from raist.cli.video import add_front_end_flags, front_end_config
+
+if TYPE_CHECKING:
+    from raist.risk.intervention import QueueRelease
 
 
 def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -495,7 +498,7 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.set_defaults(func=_run_identify)
 
 
-def _queue_release(args: argparse.Namespace) -> Any:
+def _queue_release(args: argparse.Namespace) -> QueueRelease:
     """``--queue-release`` (the rule) or the model of ``--release-model``, for identify."""
     if args.release_model is None:
         if args.release_threshold is not None:
