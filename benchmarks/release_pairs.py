@@ -25,7 +25,7 @@ from typing import Any
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
-from raist.risk.release import has_records
+from raist.risk.release import has_records, release_label
 
 
 def released_pairs(meta: dict[str, Any], *, stood: float = 1.0,
@@ -43,8 +43,8 @@ def released_pairs(meta: dict[str, Any], *, stood: float = 1.0,
         if len(branch["removed"]) != 1:
             continue
         (j,) = branch["removed"]
-        for k, metres in branch.get("moved", {}).items():
-            if k in out and metres - factual[k] >= release:
+        for k in branch.get("moved", {}):
+            if k in out and release_label(branch["moved"], factual, k, release) == 1:
                 out[k].append(j)
     return out
 

@@ -20,7 +20,7 @@ from raist.risk.release import (
     pair_labels,
     pair_rows,
 )
-from raist.risk.trees import TreeEnsemble
+from raist.risk.trees import TreeEnsemble, write_model_file
 from tests.risk.test_intervention import _go, _model, _queue_scene
 
 SUMO = ["q0", "q1", "x2", "p3", "c4"]  # the queue scene's rows: queued car, queued bicycle,
@@ -158,6 +158,10 @@ def test_a_damaged_or_missing_model_file_is_refused_with_the_fix(tmp_path: Path)
     bad.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a raist-queue-release model file"):
         load_release_model(bad)
+    other = tmp_path / "other.npz"  # a model file of another kind (e.g. supervised-tracks)
+    write_model_file(other, {"format": "raist-supervised-tracks", "version": 1}, {})
+    with pytest.raises(ValueError, match="header field 'format' expected 'raist-queue-release'"):
+        load_release_model(other)
 
 
 def test_cli_identify_checks_the_release_flags(tmp_path: Path,

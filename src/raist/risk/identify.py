@@ -218,7 +218,7 @@ def identify_dataset(
             raise IdentifyError(f"--choose-delta-on {choose_delta_on}: its clips have no labels")
         scored = _identify(method, models, tune, delta=0.0, groups=False,
                            head_weight=head_weight, intent=intent,
-                          queue_release=queue_release, queue_gate=queue_gate)
+                           queue_release=queue_release, queue_gate=queue_gate)
         if head_weight is None and has_head_parts(scored):
             head_weight, _ = choose_head_weight(tune, scored)
             scored = reblend(tune, scored, head_weight)

@@ -281,8 +281,8 @@ def _identify_chunk(
 
     # every removal to score: (clip index, node indices, group or not)
     jobs: list[tuple[int, tuple[int, ...], bool]] = []
+    learnt = queue_release if isinstance(queue_release, ReleaseModel) else None
     for c, clip in enumerate(clips):
-        learnt = queue_release if isinstance(queue_release, ReleaseModel) else None
         held = queue_held(clip, learnt) if queue_release else [()] * clip.num_agents
         if queue_gate is not None and frees is not None:
             held = [tuple(k for k in queue if frees[c, k + 1] < queue_gate) for queue in held]

@@ -51,7 +51,13 @@ from raist.risk.track_features import (
     stopped_in_path,
     track_features,
 )
-from raist.risk.trees import TreeEnsemble, fit_boosted, read_model_file, write_model_file
+from raist.risk.trees import (
+    TreeEnsemble,
+    check_header,
+    fit_boosted,
+    read_model_file,
+    write_model_file,
+)
 
 #: ``format`` and ``version`` in a saved model's header.
 MODEL_FORMAT = "raist-queue-release"
@@ -143,6 +149,18 @@ def has_records(meta: dict[str, Any]) -> bool:
     return "factual_moved" in (meta.get("counterfactual") or {})
 
 
+def release_label(moved: dict[str, float], factual: dict[str, float], sid: str,
+                  release: float = 1.0) -> int:
+    """Whether vehicle ``sid`` was released in a branch: 1, 0, or -1 without a record of it.
+
+    Released: it drove at least ``release`` metres farther in the branch (``moved``) than in the
+    unchanged world (``factual``).
+    """
+    if sid not in moved or sid not in factual:
+        return -1
+    return int(moved[sid] - factual[sid] >= release)
+
+
 def pair_labels(clip: Clip, pairs: Sequence[tuple[int, int]], *,
                 release: float = ReleaseConfig.release) -> np.ndarray:
     """1 (released), 0 (not) or -1 (no record) for every (removed, queued) row pair."""
@@ -157,13 +175,12 @@ def pair_labels(clip: Clip, pairs: Sequence[tuple[int, int]], *,
               if len(b["removed"]) == 1}
     for p, (j, k) in enumerate(pairs):
         moved = single.get(sumo[j])
-        if moved is None or sumo[k] not in moved or sumo[k] not in factual:
-            continue
-        out[p] = int(moved[sumo[k]] - factual[sumo[k]] >= release)
+        if moved is not None:
+            out[p] = release_label(moved, factual, sumo[k], release)
     return out
 
 
-def released_by(clip: Clip, removed: Sequence[int], *,
+def released_by(clip: Clip, removed: Sequence[int], *, tf: TrackFeatures | None = None,
                 release: float = ReleaseConfig.release) -> tuple[int, ...]:
     """Track ids of the queued tracks that the branch removing exactly ``removed`` released.
 
@@ -171,7 +188,8 @@ def released_by(clip: Clip, removed: Sequence[int], *,
     single agent or a risk group). A queued track (``queued_tracks``) is released when it drove
     at least ``release`` metres farther from F to K there than in the unchanged world. Empty
     without branch records or without such a branch. Counterfactual training
-    (``TrainConfig.counterfactual_release``) removes these with the agents.
+    (``TrainConfig.counterfactual_release``) removes these with the agents. ``tf``: the clip's
+    ``track_features`` (computed when None).
     """
     meta = clip.meta
     sumo = meta.get("sumo_ids")
@@ -185,9 +203,9 @@ def released_by(clip: Clip, removed: Sequence[int], *,
         return ()
     factual, moved = cf["factual_moved"], branch.get("moved", {})
     ids = clip.tracks.track_ids
-    return tuple(int(ids[k]) for k in queued_tracks(clip, track_features(clip))
-                 if k not in rows and sumo[k] in moved and sumo[k] in factual
-                 and moved[sumo[k]] - factual[sumo[k]] >= release)
+    queue = queued_tracks(clip, track_features(clip) if tf is None else tf)
+    return tuple(int(ids[k]) for k in queue
+                 if k not in rows and release_label(moved, factual, sumo[k], release) == 1)
 
 
 @dataclass(frozen=True)
@@ -245,11 +263,8 @@ def load_release_model(path: str | os.PathLike[str]) -> ReleaseModel:
         header, data = read_model_file(path)
     except ValueError as err:
         raise ValueError(f"{path}: not a {MODEL_FORMAT} model file ({err}); {fix}") from None
-    for key, want in (("format", MODEL_FORMAT), ("version", MODEL_VERSION),
-                      ("features", list(PAIR_FEATURE_NAMES))):
-        if header.get(key) != want:
-            raise ValueError(f"{path}: header field {key!r} expected {want!r}, got "
-                             f"{header.get(key)!r}; {fix}")
+    check_header(path, header, {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+                                "features": list(PAIR_FEATURE_NAMES)}, fix)
     try:
         return ReleaseModel(TreeEnsemble.from_arrays(data, "release"),
                             float(header["threshold"]), dict(header.get("record", {})))

@@ -59,7 +59,13 @@ from raist.risk.track_features import (
     clip_features,
     track_features,
 )
-from raist.risk.trees import TreeEnsemble, fit_boosted, read_model_file, write_model_file
+from raist.risk.trees import (
+    TreeEnsemble,
+    check_header,
+    fit_boosted,
+    read_model_file,
+    write_model_file,
+)
 
 #: Name of the method in the prediction files.
 METHOD = "supervised-tracks"
@@ -219,12 +225,9 @@ def load_model(path: str | os.PathLike[str]) -> SupervisedTracksModel:
         header, data = read_model_file(path)
     except ValueError as err:
         raise ValueError(f"{path}: not a {MODEL_FORMAT} model file ({err}); {fix}") from None
-    for key, want in (("format", MODEL_FORMAT), ("version", MODEL_VERSION),
-                      ("features", list(FEATURE_NAMES)),
-                      ("clip_features", list(CLIP_FEATURE_NAMES))):
-        if header.get(key) != want:
-            raise ValueError(f"{path}: header field {key!r} expected {want!r}, got "
-                             f"{header.get(key)!r}; {fix}")
+    check_header(path, header, {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+                                "features": list(FEATURE_NAMES),
+                                "clip_features": list(CLIP_FEATURE_NAMES)}, fix)
     try:
         return SupervisedTracksModel(
             TreeEnsemble.from_arrays(data, "tracks"), TreeEnsemble.from_arrays(data, "stop"),

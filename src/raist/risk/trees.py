@@ -250,3 +250,16 @@ def read_model_file(path: str | os.PathLike[str]) -> tuple[dict[str, Any], Any]:
     if not isinstance(header, dict):
         raise ValueError("its header is not a JSON object")
     return header, data
+
+
+def check_header(path: str | os.PathLike[str], header: dict[str, Any],
+                 expected: dict[str, Any], fix: str) -> None:
+    """Refuse a model file whose header differs from ``expected`` in any field.
+
+    Raises:
+        ValueError: naming the first field that differs, what was expected and the ``fix``.
+    """
+    for key, want in expected.items():
+        if header.get(key) != want:
+            raise ValueError(f"{path}: header field {key!r} expected {want!r}, got "
+                             f"{header.get(key)!r}; {fix}")

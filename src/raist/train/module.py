@@ -228,6 +228,7 @@ class CounterfactualDataset(Dataset[Clip]):
     def __init__(self, clips: Sequence[Clip], seed: int = 0, others_per_clip: int = 1,
                  others_near: float = 0.0, release: bool = False) -> None:
         from raist.risk.release import released_by
+        from raist.risk.track_features import track_features
 
         self.clips = list(clips)
         self.seed = seed
@@ -242,15 +243,16 @@ class CounterfactualDataset(Dataset[Clip]):
             # the queued car released by the crossing one stays a candidate of its own
             # removal: without it alone the ego still stops
             candidates = _non_causal(clip, removals) if removals else []
+            tf = track_features(clip) if release and removals else None
             if release:
-                removals = [tuple(dict.fromkeys((*ids, *released_by(clip, ids))))
+                removals = [tuple(dict.fromkeys((*ids, *released_by(clip, ids, tf=tf))))
                             for ids in removals]
             self.freed.extend((index, ids) for ids in removals)
             if candidates:
                 probs = _nearness(clip, candidates, others_near) if others_near > 0 else None
                 self.others.extend((index, candidates, probs) for _ in range(others_per_clip))
                 if release:
-                    self.released.update(((index, c), released_by(clip, (c,)))
+                    self.released.update(((index, c), released_by(clip, (c,), tf=tf))
                                          for c in candidates)
 
     @property
