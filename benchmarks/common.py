@@ -48,3 +48,18 @@ def run_predictions(bench: Path, run: str, split: str, clips: Sequence[Clip], *,
     if decided:
         preds = with_threshold(preds, t["delta"], t.get("epsilon", 0.0), t.get("tau", 0.0))
     return preds
+
+
+def predictions_in_order(path: Path, clips: Sequence[Clip]) -> list[RiskPrediction]:
+    """The predictions of ``path`` for ``clips``, in their order.
+
+    Raises:
+        ValueError: the file has no prediction for a clip, naming the first.
+    """
+    by_clip = {p.clip_id: p for p in read_predictions(path)}
+    missing = [c.clip_id for c in clips if c.clip_id not in by_clip]
+    if missing:
+        raise ValueError(f"{path} has no prediction for {len(missing)} clip(s) of the split, "
+                         f"e.g. {missing[0]!r}; is it a prediction file of this dataset's "
+                         "split, made by `raist benchmark` at delta = 0?")
+    return [by_clip[c.clip_id] for c in clips]

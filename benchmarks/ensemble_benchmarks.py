@@ -40,13 +40,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from common import predictions_in_order
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.io import write_json
 from raist.metrics.evaluate import evaluate_predictions
 from raist.risk.ensemble import average_predictions
 from raist.risk.intervention import reblend
-from raist.risk.predictions import RiskPrediction, read_predictions, write_predictions
+from raist.risk.predictions import RiskPrediction, write_predictions
 from raist.risk.threshold import (
     EPSILON_GRID,
     HEAD_WEIGHT_GRID,
@@ -64,16 +65,6 @@ def member_runs(bench: Path, row: str, seeds: int) -> list[Path]:
     return [bench / "predictions" / f"{row}-s{s}" for s in range(1, seeds + 1)]
 
 
-def _in_order(path: Path, clips: Sequence[Clip]) -> list[RiskPrediction]:
-    by_clip = {p.clip_id: p for p in read_predictions(path)}
-    missing = [c.clip_id for c in clips if c.clip_id not in by_clip]
-    if missing:
-        raise ValueError(f"{path} has no prediction for {len(missing)} clip(s) of the split, "
-                         f"e.g. {missing[0]!r}; is it a prediction file of this dataset's "
-                         "split, made by `raist benchmark` at delta = 0?")
-    return [by_clip[c.clip_id] for c in clips]
-
-
 def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
              choose_on: Sequence[str] = ("val",), grid: Sequence[float] = HEAD_WEIGHT_GRID
              ) -> tuple[dict[str, list[RiskPrediction]], float | None, float | None]:
@@ -88,7 +79,7 @@ def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
         raise ValueError(f"an ensemble needs two or more member runs, got {len(stems)}")
     out: dict[str, list[RiskPrediction]] = {}
     for split, of_split in clips.items():
-        members = [_in_order(Path(f"{stem}.{split}.jsonl"), of_split) for stem in stems]
+        members = [predictions_in_order(Path(f"{stem}.{split}.jsonl"), of_split) for stem in stems]
         mean = average_predictions(of_split, members, delta=0.0)
         out[split] = [dataclasses.replace(p, method=name) for p in mean]
     if not has_head_parts(out["val"]):
