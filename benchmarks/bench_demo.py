@@ -85,7 +85,7 @@ def parts(folder: Path, rounds: int) -> None:
     from raist.features.dataset import load_with_features
     from raist.train.module import (
         CounterfactualDataset,
-        LateEntryDataset,
+        HiddenFramesDataset,
         class_weights,
         item_agents,
         module_from_configs,
@@ -97,7 +97,8 @@ def parts(folder: Path, rounds: int) -> None:
     ids = store.ids()[:48]
     train = load_with_features(store, store.ids("train"), build_extractor(
         feature_config(cfg), folder / "data" / "features", progress=False), progress=False)
-    items = LateEntryDataset(CounterfactualDataset(train, seed=1, others_per_clip=2), 0.3, 1)
+    items = HiddenFramesDataset(CounterfactualDataset(train, seed=1, others_per_clip=2),
+                                late_entry=0.3, seed=1)
     order = np.random.default_rng(0).permutation(len(items))[:40 * 16]
     shuffled = [collate([items[int(i)] for i in order[k : k + 16]])
                 for k in range(0, len(order), 16)]

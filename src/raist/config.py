@@ -102,6 +102,8 @@ class TrainConfig:
     # branch records): without the crossing car, the car queued for it is gone too
     late_entry: float = 0.0  # augmentation: probability that a training track is hidden before a
     # random frame (an agent that enters the view late), redrawn every epoch
+    early_exit: float = 0.0  # augmentation: probability that a training track is hidden after a
+    # random frame (an agent that leaves the view before the key frame), redrawn every epoch
     mirror: float = 0.0  # augmentation: probability that a training clip is mirrored into a
     # left-hand-traffic world (raist.train.mirror: its labels hold, left and right swap),
     # redrawn every epoch

@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from raist.train.module import CounterfactualDataset, LateEntryDataset, item_agents
+from raist.train.module import CounterfactualDataset, HiddenFramesDataset, item_agents
 from raist.train.run import fit
 from raist.train.sampler import PooledBatchSampler
 from tests.conftest import make_clip
@@ -45,8 +45,8 @@ def test_the_draws_follow_seed_and_epoch():
 def test_item_agents_equals_the_built_items():
     stop = make_clip("s", num_agents=5, seed=3)  # risk object 10
     stop.labels.risk_groups = ((11, 12),)
-    data = LateEntryDataset(CounterfactualDataset([stop, *_clips(3)], seed=0, others_per_clip=2),
-                            0.5, seed=0)
+    data = HiddenFramesDataset(CounterfactualDataset([stop, *_clips(3)], seed=0, others_per_clip=2),
+                               late_entry=0.5, early_exit=0.5, seed=0)
     assert len(data) > 4  # counterfactual items follow the clips
     for epoch in range(3):
         data.set_epoch(epoch)

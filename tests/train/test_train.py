@@ -192,6 +192,7 @@ def test_fit_rejects_empty_split(tmp_path):
 
 @pytest.mark.parametrize("change, match", [
     ({"late_entry": 1.5}, "late-entry"),
+    ({"early_exit": -0.1}, "early-exit"),
     ({"mirror": -0.1}, "--mirror"),
     ({"removal_head_weight": -1.0}, "removal-head-weight"),
     ({"removal_ranking": -1.0}, "removal-ranking"),
@@ -362,13 +363,54 @@ def test_late_entries_hide_the_start_of_tracks_and_keep_their_last_frame():
     assert late_entries(clip, rng, prob=0.0) is clip
 
 
+def test_early_exits_hide_the_end_of_tracks_and_keep_their_first_frame():
+    from raist.train.module import early_exits
+
+    clip = make_clip("a", num_agents=4, num_frames=6, seed=5)
+    clip.tracks.present[:] = True
+    clip.tracks.present[2, :2] = False  # present from frame 2 on
+    clip.tracks.present[3, 1:] = False  # one present frame: never changed
+    rng = np.random.default_rng(0)
+    early = early_exits(clip, rng, prob=1.0)
+    present = early.tracks.present
+    last = present.shape[1] - 1 - present[:, ::-1].argmax(axis=1)
+    assert (last[:3] < 5).all()  # every track with two or more frames now ends earlier
+    for n, start in enumerate((0, 0, 2)):  # ...and is present from its start to its new end
+        assert present[n, start:last[n] + 1].all() and not present[n, last[n] + 1:].any()
+        assert not present[n, :start].any()
+    np.testing.assert_array_equal(present[3], clip.tracks.present[3])
+    assert clip.tracks.present[:2].all()  # the input is not modified
+    assert early.labels == clip.labels
+    assert early_exits(clip, rng, prob=0.0) is clip
+
+
+def test_hidden_frames_draw_late_entries_as_before_and_early_exits_apart():
+    from raist.train.module import HiddenFramesDataset, early_exits, late_entries
+
+    clips = _clips(4)
+    for c in clips:
+        c.tracks.present[:] = True
+    late = HiddenFramesDataset(clips, late_entry=0.5, seed=3)
+    both = HiddenFramesDataset(clips, late_entry=0.5, early_exit=0.5, seed=3)
+    late.set_epoch(2)
+    both.set_epoch(2)
+    for i, clip in enumerate(clips):
+        # the late entries come from (seed, epoch, item, 1) with or without early exits
+        expected = late_entries(clip, np.random.default_rng((3, 2, i, 1)), 0.5)
+        np.testing.assert_array_equal(late[i].tracks.present, expected.tracks.present)
+        then = early_exits(expected, np.random.default_rng((3, 2, i, 2)), 0.5)
+        np.testing.assert_array_equal(both[i].tracks.present, then.tracks.present)
+    assert HiddenFramesDataset(clips, early_exit=1.0)[0].tracks.present[:, -1].sum() < len(
+        clips[0].tracks.track_ids)
+
+
 def test_late_entry_dataset_redraws_per_epoch_and_wraps_the_counterfactual_set():
-    from raist.train.module import CounterfactualDataset, LateEntryDataset
+    from raist.train.module import CounterfactualDataset, HiddenFramesDataset
 
     clips = _clips(6)
     for c in clips:
         c.tracks.present[:] = True
-    data = LateEntryDataset(CounterfactualDataset(clips, seed=0), prob=0.5, seed=0)
+    data = HiddenFramesDataset(CounterfactualDataset(clips, seed=0), late_entry=0.5, seed=0)
     assert len(data) == len(data.base)
     epoch0 = [data[i].tracks.present.copy() for i in range(len(data))]
     assert [data[i].tracks.present.tolist() for i in range(len(data))] == [

@@ -284,6 +284,10 @@ def add_train(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--late-entry", type=float, default=t.late_entry,
                    help="augmentation: probability that a training track is hidden before a "
                         f"random frame, redrawn every epoch (default: {t.late_entry})")
+    g.add_argument("--early-exit", type=float, default=t.early_exit,
+                   help="augmentation: probability that a training track is hidden after a "
+                        "random frame (an agent that leaves the view before the key frame), "
+                        f"redrawn every epoch (default: {t.early_exit}, off)")
     g.add_argument("--mirror", type=float, default=t.mirror,
                    help="augmentation: probability that a training clip is mirrored into a "
                         "left-hand-traffic world (left and right goals swap; the track cues "
@@ -378,7 +382,8 @@ def _run_train(args: argparse.Namespace) -> int:
         counterfactual_training=args.counterfactual_training,
         counterfactual_others=args.counterfactual_others, others_near=args.others_near,
         counterfactual_release=args.counterfactual_release, weight_decay=args.weight_decay,
-        late_entry=args.late_entry, mirror=args.mirror, removal_ranking=args.removal_ranking,
+        late_entry=args.late_entry, early_exit=args.early_exit, mirror=args.mirror,
+        removal_ranking=args.removal_ranking,
         ranking_candidates=args.ranking_candidates, average_from=args.average_from,
         size_pool=args.size_pool, removal_head_weight=args.removal_head_weight,
         head_listwise=args.head_listwise, intent_dropout=args.intent_dropout,

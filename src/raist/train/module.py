@@ -315,6 +315,29 @@ def _nearness(clip: Clip, ids: Sequence[int], scale: float) -> np.ndarray:
     return weight / weight.sum()
 
 
+def _hide_frames(clip: Clip, rng: np.random.Generator, prob: float, *, start: bool) -> Clip:
+    """``clip`` with the start (``start``) or the end of some tracks hidden.
+
+    Each track of two or more present frames, with probability ``prob``, loses its frames
+    before a frame drawn uniformly among its present frames but the first (``start``), or
+    after one drawn among them but the last. Returns ``clip`` itself when no track changes.
+    """
+    present = clip.tracks.present.copy()  # (N, T)
+    changed = False
+    for n in range(present.shape[0]):
+        frames = np.flatnonzero(present[n])
+        if len(frames) < 2 or rng.random() >= prob:
+            continue
+        if start:
+            present[n, : frames[rng.integers(1, len(frames))]] = False
+        else:
+            present[n, frames[rng.integers(0, len(frames) - 1)] + 1:] = False
+        changed = True
+    if not changed:
+        return clip
+    return dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, present=present))
+
+
 def late_entries(clip: Clip, rng: np.random.Generator, prob: float) -> Clip:
     """``clip`` with some tracks that start later, as when an agent enters the view late.
 
@@ -323,34 +346,39 @@ def late_entries(clip: Clip, rng: np.random.Generator, prob: float) -> Clip:
     always stays. Labels are unchanged: the agents and what they cause are the same, only
     seen for fewer frames. Returns ``clip`` itself when no track changes.
     """
-    present = clip.tracks.present.copy()  # (N, T)
-    changed = False
-    for n in range(present.shape[0]):
-        frames = np.flatnonzero(present[n])
-        if len(frames) < 2 or rng.random() >= prob:
-            continue
-        present[n, : frames[rng.integers(1, len(frames))]] = False
-        changed = True
-    if not changed:
-        return clip
-    return dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, present=present))
+    return _hide_frames(clip, rng, prob, start=True)
 
 
-class LateEntryDataset(Dataset[Clip]):
-    """A training set whose items get ``late_entries``, redrawn every epoch.
+def early_exits(clip: Clip, rng: np.random.Generator, prob: float) -> Clip:
+    """``clip`` with some tracks that end earlier, as when an agent leaves the view early.
 
-    The draws come from ``(seed, epoch, item)``; ``set_epoch`` is passed on to the wrapped set
-    when it has one (a ``CounterfactualDataset``).
+    A crossing car that the camera loses as the ego turns away from it is one. Each track with
+    two or more present frames is, with probability ``prob``, hidden after a frame drawn
+    uniformly among its present frames before the last; its first present frame always stays.
+    Labels are unchanged: the agent is still in the world and causes what it caused, only the
+    camera stops seeing it. Returns ``clip`` itself when no track changes.
+    """
+    return _hide_frames(clip, rng, prob, start=False)
+
+
+class HiddenFramesDataset(Dataset[Clip]):
+    """A training set whose items get ``late_entries`` and ``early_exits``, redrawn every epoch.
+
+    The draws come from ``(seed, epoch, item)``, the late entries' first (so that a set without
+    early exits draws what it drew before they existed); ``set_epoch`` is passed on to the
+    wrapped set when it has one (a ``CounterfactualDataset``).
     """
 
-    def __init__(self, base: Sequence[Clip] | Dataset[Clip], prob: float, seed: int = 0) -> None:
+    def __init__(self, base: Sequence[Clip] | Dataset[Clip], late_entry: float = 0.0,
+                 early_exit: float = 0.0, seed: int = 0) -> None:
         self.base = base
-        self.prob = prob
+        self.late_entry = late_entry
+        self.early_exit = early_exit
         self.seed = seed
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
-        """Redraw the late entries (and the wrapped set's draws) for ``epoch``."""
+        """Redraw the hidden frames (and the wrapped set's draws) for ``epoch``."""
         self.epoch = epoch
         if isinstance(self.base, CounterfactualDataset):
             self.base.set_epoch(epoch)
@@ -359,12 +387,18 @@ class LateEntryDataset(Dataset[Clip]):
         return len(self.base)  # type: ignore[arg-type]
 
     def item_agents(self, item: int) -> int:
-        """Agents of item ``item`` (late entries hide frames, never tracks)."""
+        """Agents of item ``item`` (hidden frames never remove a track)."""
         return item_agents(self.base, item)
 
     def __getitem__(self, item: int) -> Clip:
-        rng = np.random.default_rng((self.seed, self.epoch, item, 1))
-        return late_entries(self.base[item], rng, self.prob)
+        clip = self.base[item]
+        if self.late_entry > 0:
+            clip = late_entries(clip, np.random.default_rng((self.seed, self.epoch, item, 1)),
+                                self.late_entry)
+        if self.early_exit > 0:
+            clip = early_exits(clip, np.random.default_rng((self.seed, self.epoch, item, 2)),
+                               self.early_exit)
+        return clip
 
 
 class TrainingEpochs(L.Callback):

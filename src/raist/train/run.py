@@ -26,7 +26,7 @@ from raist.train.mirror import MirrorDataset
 from raist.train.module import (
     ClipDataModule,
     CounterfactualDataset,
-    LateEntryDataset,
+    HiddenFramesDataset,
     TrainingEpochs,
     ValidationRiskIdentification,
     class_weights,
@@ -126,6 +126,9 @@ def _check_train_config(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.late_entry <= 1.0:
         raise ValueError(f"TrainConfig.late_entry (--late-entry) is a probability in [0, 1], "
                          f"got {cfg.late_entry}")
+    if not 0.0 <= cfg.early_exit <= 1.0:
+        raise ValueError(f"TrainConfig.early_exit (--early-exit) is a probability in [0, 1], "
+                         f"got {cfg.early_exit}")
     if cfg.removal_head_weight < 0:
         raise ValueError(f"TrainConfig.removal_head_weight (--removal-head-weight) is a loss "
                          f"weight >= 0, got {cfg.removal_head_weight}")
@@ -240,8 +243,9 @@ def fit(
                                           release=train_config.counterfactual_release)
         record["n_counterfactual"] = train_set.num_counterfactual
         labelled = train_set.epoch_clips()
-    if train_config.late_entry > 0:
-        train_set = LateEntryDataset(train_set, train_config.late_entry, seed=train_config.seed)
+    if train_config.late_entry > 0 or train_config.early_exit > 0:
+        train_set = HiddenFramesDataset(train_set, train_config.late_entry,
+                                        train_config.early_exit, seed=train_config.seed)
     if train_config.mirror > 0:
         cues = bool((record.get("features") or {}).get("track_cues", False))
         train_set = MirrorDataset(train_set, train_config.mirror, seed=train_config.seed,
