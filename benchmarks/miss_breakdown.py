@@ -12,8 +12,8 @@ like, from ``raist.risk.track_features`` and the clip's meta:
   track seen once);
 - ``tracks``: how many tracks the clip has (up to 5, 6-9, 10 and more);
 - ``intent``: the turn of the ego's route at its junction (``meta.ego_intent``);
-- ``queued car named``: among the misses, whether the named track stands in the ego's path
-  ahead (``track_features.stopped_in_path``), the chain error of ``chain_analysis.py``.
+- ``queued car named``: among the misses, whether the named track is a vehicle queued in the
+  ego's path ahead (``chain_analysis.queued_blockers``), the chain error of that script.
 
     python benchmarks/miss_breakdown.py --data data/standard-intent-valfam \\
         --split val_family --cause crossing_vehicle \\
@@ -33,12 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from chain_analysis import queued_blockers
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.evaluate import gt_risk_ids
 from raist.risk.predictions import RiskPrediction, read_predictions
-from raist.risk.track_features import stopped_in_path, track_features
+from raist.risk.track_features import track_features
 
 #: Distance bands of the risk object [m]: (upper bound, label).
 DISTANCE_BANDS: tuple[tuple[float, str], ...] = (
@@ -70,8 +71,7 @@ def clip_buckets(clip: Clip, named: int | None) -> dict[str, str]:
         "intent": str(clip.meta.get("ego_intent", "unknown")),
     }
     if named not in gt_risk_ids(clip):
-        queue = {ids[r] for r in stopped_in_path(clip, tf)}
-        out["queued car named"] = "yes" if named in queue else "no"
+        out["queued car named"] = "yes" if named in queued_blockers(clip) else "no"
     return out
 
 

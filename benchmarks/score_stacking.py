@@ -74,7 +74,8 @@ class Scored:
 
 
 def _ranks(values: np.ndarray) -> np.ndarray:
-    """Each value's rank in [0, 1]: 0 the lowest, 1 the highest (0 for a single value)."""
+    """Each value's rank in [0, 1]: 0 the lowest, 1 the highest (0 for a single value); equal
+    values are ranked in track order."""
     order = np.argsort(values, kind="stable")
     ranks = np.empty(len(values))
     ranks[order] = np.arange(len(values))
