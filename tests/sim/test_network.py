@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -38,6 +39,19 @@ def test_every_family_has_every_junction_kind_and_yielding_zebras(name: str,
     geo = info.geometry
     assert geo.roads and geo.sidewalks and geo.crossings and geo.lane_markings and geo.stop_lines
     assert all(p.shape[1] == 2 for p in geo.roads)
+
+
+def test_town_blocks_are_shorter_than_every_other_familys() -> None:
+    town = FAMILIES["town"]
+    assert all(town.block[0] < fam.block[0] for name, fam in FAMILIES.items() if name != "town")
+    nodes, edges, _ = plain_xml(NetworkSpec("town", 3))
+    xy = {m[1]: (float(m[2]), float(m[3]))
+          for m in re.finditer(r'<node id="(\w+)" x="([-\d.]+)" y="([-\d.]+)"', nodes)}
+    roads = re.findall(r'from="(\w+)" to="(\w+)"', edges)
+    lengths = [math.dist(xy[a], xy[b]) for a, b in roads]
+    slack = 2 * town.jitter * math.sqrt(2)  # both ends displaced
+    assert len(roads) > 0 and len(xy) >= 9
+    assert town.block[0] - slack <= min(lengths) and max(lengths) <= town.block[1] + slack
 
 
 def test_built_networks_are_cached(tmp_path: Path) -> None:

@@ -44,6 +44,10 @@ def test_the_varied_family_is_drawn_only_when_named() -> None:
     varied.validate()
     assert plan_families(varied) == ["varied"]
     assert {clip_plan(varied, i)[0] for i in range(50)} == {"varied"}
+    town = _cfg(families=("town",), test_families=(), test_networks_per_family=0)
+    town.validate()
+    assert plan_families(town) == ["town"]
+    assert {clip_plan(town, i)[0] for i in range(50)} == {"town"}
 
 
 def test_network_seeds_depend_on_the_master_seed() -> None:

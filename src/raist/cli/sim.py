@@ -34,7 +34,8 @@ def add_simulate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--family", action="append", default=None,
                    help=f"network family to use (repeatable; one of {', '.join(FAMILIES)}; "
                         f"default: {', '.join(DEFAULT_FAMILIES)}; 'varied' randomises the layout "
-                        "and is drawn only when named)")
+                        "and 'town' has short blocks for validation; both are drawn only "
+                        "when named)")
     p.add_argument("--test-family", action="append", default=None,
                    help="family held out as the test split (repeatable)")
     p.add_argument("--workers", type=int, default=None,
