@@ -55,10 +55,10 @@ FAMILIES: dict[str, Family] = {
     # (``raist simulate --family varied``).
     "varied": Family((3, 5), (3, 4), (70.0, 130.0), (1, 2, 3), (1,), (8.33, 11.11, 13.89),
                      (8.33, 11.11), (1.0, 1.0, 1.0, 1.0), 8.0),
-    # A town centre for validation on a family that no training clip shares, ``varied``
-    # included: blocks shorter than any other family's, lights and all-way stops more common
-    # than elsewhere, junctions displaced by up to 4 m. Only drawn when asked for
-    # (``raist simulate --family town``).
+    # A family for validation that no training set uses, ``varied`` included: blocks shorter
+    # than any other family's, lights and all-way stops 73 % of the junctions drawn past the
+    # guaranteed ones (40-50 % elsewhere), junctions displaced by up to 4 m. Only drawn when
+    # asked for (``raist simulate --family town``).
     "town": Family((3, 4), (3, 4), (60.0, 80.0), (1, 2), (1,), (11.11,), (8.33,),
                    (2.0, 1.0, 2.0, 0.5), 4.0),
 }
