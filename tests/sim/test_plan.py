@@ -37,7 +37,7 @@ def test_without_held_out_families_test_still_gets_unseen_networks() -> None:
         assert per[(fam, "test")] == per[(fam, "val")] == 2
 
 
-def test_the_varied_family_is_drawn_only_when_named() -> None:
+def test_the_varied_and_town_families_are_drawn_only_when_named() -> None:
     assert plan_families(_cfg()) == ["arterial", "grid_large", "grid_small", "suburb"]
     assert plan_families(_cfg(test_families=())) == plan_families(_cfg())
     varied = _cfg(families=("varied",), test_families=(), test_networks_per_family=0)
