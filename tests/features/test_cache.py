@@ -78,6 +78,31 @@ def test_changed_clip_invalidates(tmp_path):
     assert ex.computed == 5
 
 
+def test_instance_map_counts_only_for_the_extractor_that_reads_it(tmp_path):
+    clip = random_clip("c", T=4)
+    instance = np.zeros(clip.frames.shape[:3], np.int32)
+    instance[:, 10:20, 10:30] = 1
+    loaded = dataclasses.replace(clip, instance=instance)  # every image field loaded
+    other = instance.copy()
+    other[:, 10:20, 10:30] = 2
+    # without the context no instance map is read: a clip loaded with or without it is a hit
+    plain = _extractor(tmp_path / "plain", context=False)
+    assert plain.image_fields == ("frames",)
+    first = plain.features(loaded)
+    np.testing.assert_array_equal(plain.features(clip).agent, first.agent)
+    plain.features(dataclasses.replace(clip, instance=other))
+    assert plain.computed == 1
+    # with the context the masks come from the instance map, so a changed map recomputes
+    masked = _extractor(tmp_path / "masked", context=True)
+    masked.features(loaded)
+    masked.features(loaded)
+    assert masked.computed == 1
+    masked.features(dataclasses.replace(clip, instance=other))
+    assert masked.computed == 2
+    assert clip_fingerprint(loaded) != clip_fingerprint(clip)
+    assert clip_fingerprint(loaded, instance=False) == clip_fingerprint(clip)
+
+
 def test_changed_backbone_or_context_invalidates(tmp_path):
     clip = random_clip("c", T=4)
     a = _extractor(tmp_path, seed=0)

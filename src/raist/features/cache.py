@@ -51,17 +51,19 @@ def _digest(*arrays: np.ndarray | None) -> str:
     return h.hexdigest()
 
 
-def clip_fingerprint(clip: Clip) -> tuple[str, str]:
+def clip_fingerprint(clip: Clip, *, instance: bool = True) -> tuple[str, str]:
     """(frames digest, tracks digest) of a clip: a change of either invalidates its cache entry.
 
-    The tracks digest covers boxes, presence, the instance map and T; the frames digest the RGB
-    bytes ("" when the clip has no frames).
+    The tracks digest covers boxes, presence, the instance map (with ``instance``) and T; the
+    frames digest the RGB bytes ("" when the clip has no frames). An extractor without the
+    static-scene context never reads the instance map, so it fingerprints without it, and a
+    clip loaded with or without its instance map has one entry.
     """
     tr = clip.tracks
     tracks = _digest(
         tr.boxes.astype(np.float32),
         tr.present.astype(bool),
-        clip.instance,
+        clip.instance if instance else None,
         np.asarray([clip.num_frames]),
     )
     frames = "" if clip.frames is None else _digest(clip.frames)
@@ -181,11 +183,15 @@ class FeatureExtractor:
         return self.cache_dir / self.backbone_key / f"{_safe_name(clip.clip_id)}.npz"
 
     # ------------------------------------------------------------------ cache io
+    def _fingerprint(self, clip: Clip) -> tuple[str, str]:
+        """``clip_fingerprint`` of the fields this extractor reads (``image_fields``)."""
+        return clip_fingerprint(clip, instance="instance" in self.image_fields)
+
     def _load(self, clip: Clip) -> Features | None:
         path = self.cache_path(clip)
         if path is None or not path.is_file():
             return None
-        frames_d, tracks_d = clip_fingerprint(clip)
+        frames_d, tracks_d = self._fingerprint(clip)
         try:
             with np.load(path, allow_pickle=False) as data:
                 if str(data["tracks_digest"]) != tracks_d:
@@ -209,7 +215,7 @@ class FeatureExtractor:
         path = self.cache_path(clip)
         if path is None:
             return
-        frames_d, tracks_d = clip_fingerprint(clip)
+        frames_d, tracks_d = self._fingerprint(clip)
         arrays: dict[str, np.ndarray] = {
             "agent": feats.agent, "ego": feats.ego,
             "frames_digest": np.asarray(frames_d), "tracks_digest": np.asarray(tracks_d),
