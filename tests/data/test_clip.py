@@ -29,6 +29,7 @@ def test_key_frame_defaults_to_last(clip):
         ("present", np.ones((3, 5), np.float32), "bool dtype"),
         ("category", np.array([0, 1, 9]), "tracks.category"),
         ("track_ids", np.array([1, 1, 2]), "unique"),
+        ("track_ids", np.array([-1, 1, 2]), r"ids >= 0 .*got \[-1\]"),
     ],
 )
 def test_bad_track_fields_name_the_field(clip, field, value, needle):

@@ -53,7 +53,7 @@ def test_cells_on_the_identity_resample_are_the_point_estimates():
         assert 100 * cells["false_alarm"][0] == pytest.approx(m["false_alarm"])
 
 
-def test_f1_is_undefined_without_named_or_true_pairs():
+def test_f1_is_zero_naming_no_one_and_undefined_without_pairs():
     scores = ClipScores(np.array([0, NO_AGENT]), np.zeros(2), np.zeros(2, np.int64),
                         np.array([0, 1]), np.array([1, 0]), np.array([False, True]))
     idx = np.array([[0, 1], [0, 1]])
@@ -63,8 +63,11 @@ def test_f1_is_undefined_without_named_or_true_pairs():
     silent = ClipScores(np.array([0]), np.zeros(1), np.zeros(1, np.int64), np.zeros(1, np.int64),
                         np.ones(1, np.int64), np.zeros(1, bool))
     cells = cell_values(silent, np.zeros((3, 1), np.int64))
-    assert np.isnan(cells["f1"]).all() and np.isnan(cells["false_alarm"]).all()
-    assert np.isnan(cells["parked_vehicle"]).all()
+    assert cells["f1"].tolist() == [0.0, 0.0, 0.0]  # a risk object, no one named: recall 0
+    assert np.isnan(cells["false_alarm"]).all() and np.isnan(cells["parked_vehicle"]).all()
+    empty = ClipScores(np.array([NO_AGENT]), np.zeros(1), np.zeros(1, np.int64),
+                       np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1, bool))
+    assert np.isnan(cell_values(empty, np.zeros((2, 1), np.int64))["f1"]).all()  # no pairs
 
 
 def test_percentile_interval():

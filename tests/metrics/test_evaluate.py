@@ -38,6 +38,16 @@ def test_gt_ids_and_nearest_frame_box(clips):
     np.testing.assert_array_equal(gt_box(clips[1], 4), [50, 50, 60, 60])
 
 
+def test_a_clip_with_single_risk_objects_and_a_group_counts_both():
+    boxes = {1: [0, 0, 100, 100], 2: [200, 0, 300, 100], 3: [0, 120, 100, 200]}
+    both = hand_clip("both", boxes, "congestion", risk_ids=(1,), risk_groups=((3, 2),))
+    assert gt_risk_ids(both) == (1, 2, 3)
+    res = evaluate_predictions([both], [pred("both", "m", True, 3, (0, 120, 100, 200))],
+                               resamples=0)["methods"]["m"]
+    assert res["mAcc"]["congestion"] == 100.0  # a member of the group is a risk object
+    assert (res["precision"], res["recall"]) == (100.0, pytest.approx(100 / 3))
+
+
 def test_nearest_frame_tie_takes_the_earlier():
     c = hand_clip("x", {1: [0, 0, 10, 10]}, "congestion", (1,), present={1: [1, 3]})
     c.tracks.boxes[0, 1] = [1, 1, 2, 2]
@@ -78,7 +88,8 @@ def test_evaluate_hand_computed(clips):
     assert n["mAcc"]["crossing_vehicle"] == 0.0  # did not fire
     assert n["mAcc"]["crossing_pedestrian"] == 0.0  # no prediction
     assert (n["n_predictions"], n["n_missing"], n["n_unknown_clips"]) == (2, 2, 1)
-    assert n["f1"] is None and n["false_alarm"] == 0.0  # the Go clip fired, naming nothing
+    # the Go clip fired, naming nothing; naming no one where there are risk objects is F1 0
+    assert n["f1"] == 0.0 and n["false_alarm"] == 0.0
     assert n["stop_accuracy"] == 0.0  # one clip with P(Stop): Go, predicted Stop
 
 
@@ -90,6 +101,8 @@ def test_fired_without_box_is_wrong(clips):
 def test_predictions_of_another_split_are_an_error(clips):
     with pytest.raises(ValueError, match="another split"):
         evaluate_predictions(clips, [pred("nope", "m", True)])
+    with pytest.raises(ValueError, match="method 'stale' .* another split"):  # one of two
+        evaluate_predictions(clips, [pred("cv", "m", True), pred("nope", "stale", True)])
     with pytest.raises(ValueError, match="two predictions"):
         evaluate_predictions(clips, [pred("cv", "m", True), pred("cv", "m", False)])
 

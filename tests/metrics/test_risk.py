@@ -90,6 +90,9 @@ def test_pair_f1_undefined_and_zero():
     f = PairF1()
     f.update([1], [2])
     assert f.compute().f1 == 0.0
+    silent = PairF1()
+    silent.update([], [2])  # risk objects, none named: recall 0, so F1 0, not undefined
+    assert silent.compute().precision is None and silent.compute().f1 == 0.0
 
 
 def test_false_alarm_rate():

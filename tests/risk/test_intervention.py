@@ -113,6 +113,18 @@ def test_clip_without_agents_fires_by_p_stop_but_names_no_object():
     assert removal_scores(model, collate([empty])).shape == (0,)
 
 
+def test_a_non_finite_removal_score_is_an_error_naming_the_clip_and_track():
+    from raist.risk.intervention import decide
+
+    clip = make_clip("nan", num_agents=2, seed=0)
+    first, second = (int(t) for t in clip.tracks.track_ids)
+    assert decide(clip, 0.9, {first: 0.2, second: 0.8}, (), 0.5).risk_id == second
+    for scores in ({second: float("nan"), first: 0.95}, {first: 0.95, second: float("nan")}):
+        with pytest.raises(ValueError, match=rf"clip 'nan': removal scores of tracks \[{second}\]"):
+            decide(clip, 0.9, scores, (), 0.5)
+    assert decide(clip, 0.2, {first: float("nan")}, (), 0.5).risk_id is None  # not fired
+
+
 def test_prediction_round_trips_through_json():
     model = _model()
     clip = make_clip("j", num_agents=4, seed=2)

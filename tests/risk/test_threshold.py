@@ -183,3 +183,33 @@ def test_a_false_alarm_cap_passes_where_no_clip_can_raise_one():
     free = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,))
     capped = choose_thresholds(clips, preds, grid=grid, epsilons=(0.0,), max_false_alarm=0.0)
     assert capped.delta == free.delta == 0.25 and capped.value == pytest.approx(100.0)
+
+
+def test_a_given_epsilon_is_the_rule_delta_is_chosen_with():
+    from raist.risk.identify import tuning_grids
+    from raist.risk.threshold import EPSILON_GRID, TAU_GRID
+
+    assert tuning_grids("f1", 0.1, True) == ((0.1,), TAU_GRID)
+    assert tuning_grids("f1", None, True) == (EPSILON_GRID, TAU_GRID)
+    assert tuning_grids("f1", None, False) == ((0.0,), TAU_GRID)
+    assert tuning_grids("macc", 0.1, True) == ((0.1,), (0.0,))
+    assert tuning_grids("macc", None, True) == ((0.0,), (0.0,))
+    # two Stop clips whose risk object 10 frees the ego (P(Stop) 0.9 and 0.3) and three stops at
+    # a sign where no removal helps (P(Stop) 0.5, the best removal raises P(Go) by 0.02)
+    clips, preds = [], []
+    for i, p_stop in enumerate((0.9, 0.3)):
+        clips.append(make_clip(f"stop{i}", num_agents=2, seed=i))
+        preds.append(_pred(f"stop{i}", p_stop, 10))
+    for i in range(3):
+        sign = make_clip(f"sign{i}", num_agents=2, seed=2 + i)
+        sign.labels = Labels(np.ones(sign.num_frames, np.int64), cause="sign")
+        clips.append(sign)
+        preds.append(dataclasses.replace(_pred(f"sign{i}", 0.5, 11), scores={11: 0.52}))
+    # without the third stage the best delta leaves the second stop out (F1 2/3); with epsilon
+    # 0.1 every clip may fire, the signs naming no one (F1 100)
+    alone = choose_thresholds(clips, preds, epsilons=(0.0,), taus=(0.0,))
+    assert alone.delta == pytest.approx(0.55) and alone.value == pytest.approx(200 / 3)
+    epsilons, taus = tuning_grids("f1", 0.1, True)
+    chosen = choose_thresholds(clips, preds, epsilons=epsilons, taus=taus)
+    assert chosen.delta == pytest.approx(0.05) and chosen.epsilon == pytest.approx(0.1)
+    assert chosen.value == pytest.approx(100.0) and chosen.false_alarm == 0.0

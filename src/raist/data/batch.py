@@ -161,7 +161,7 @@ def collate(clips: Sequence[Clip], *, num_nodes: int | None = None) -> Batch:
             stop[b] = int(lab.is_stop)
             goal[b] = GOALS.index(lab.goal)
             cause[b] = CAUSE_CLASSES.index(lab.cause) if lab.cause else 0
-            blamed = lab.risk_ids or tuple(i for g in lab.risk_groups for i in g)
+            blamed = (*lab.risk_ids, *(i for g in lab.risk_groups for i in g))
             risk[b, 1 : n + 1] = np.isin(clip.tracks.track_ids, list(blamed))
     return Batch(
         appearance=torch.from_numpy(appearance),

@@ -12,7 +12,7 @@ field                   shape / dtype         meaning
 ``depth``               float32 [T, H, W]     depth along the optical axis (finite), optional
 ``instance``            int32 [T, H, W]       track index + 1 per pixel (0 = background), optional
 ``ego_speed``           float32 [T]           ego speed [m/s], NaN where unknown (never inf)
-``tracks.track_ids``    int64 [N]             stable ids within the clip (unique)
+``tracks.track_ids``    int64 [N]             stable ids within the clip (unique, >= 0)
 ``tracks.category``     int64 [N]             index into ``vocab.CATEGORIES``
 ``tracks.boxes``        float32 [N, T, 4]     x1, y1, x2, y2 [px]; ignored where not present
 ``tracks.present``      bool [N, T]           tracklet presence r_i
@@ -262,6 +262,10 @@ class Clip:
             _fail(cid, "tracks.track_ids", "ids that fit int64", f"{int(ids.max())}")
         if np.unique(ids).size != N:
             _fail(cid, "tracks.track_ids", "unique ids", f"duplicates in {ids.tolist()}")
+        if N and int(ids.min()) < 0:
+            _fail(cid, "tracks.track_ids", "ids >= 0 (negative ids mark padded nodes and "
+                  "annotated boxes without a track)", f"{sorted(i for i in ids.tolist() if i < 0)}",
+                  "renumber the tracks from 0")
         cat = _check_array(cid, "tracks.category", tr.category, (N,), "i")
         if N and (cat.min() < 0 or cat.max() >= len(CATEGORIES)):
             _fail(cid, "tracks.category", f"indices into {CATEGORIES}", f"{cat.tolist()}")

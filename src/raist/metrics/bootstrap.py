@@ -100,7 +100,7 @@ def cell_values(scores: ClipScores, idx: np.ndarray) -> dict[str, np.ndarray]:
     pred = scores.predicted[pairs].sum(axis=1)
     gt = scores.ground_truth[pairs].sum(axis=1)
     f1 = np.full(b, np.nan)
-    ok = (pred > 0) & (gt > 0)  # precision and recall defined; F1 = 2 TP / (predicted + gt)
+    ok = (pred + gt) > 0  # F1 = 2 TP / (predicted + gt), as PairF1; 0 for a resample naming no one
     f1[ok] = 2.0 * tp[ok] / (pred[ok] + gt[ok])
     out["f1"] = f1
     no_agent = idx[:, scores.stratum == NO_AGENT]  # (B, n_no_agent)

@@ -2,8 +2,8 @@
 
 Ground truth per clip (``Clip.labels``):
 
-- the risk objects are ``labels.risk_ids``; a clip that has only ``labels.risk_groups`` takes the
-  members of all its groups (naming any member of a group counts as finding the risk);
+- the risk objects are ``labels.risk_ids`` and the members of every group of
+  ``labels.risk_groups`` (naming any member of a group counts as finding the risk);
 - a ground-truth box is the risk object's box at ``labels.key_frame``, or, where the object is not
   present there, at the nearest frame where it is (the earlier one on a tie);
 - a clip with annotated boxes (``meta["risk_boxes"]``, HDD's risk-object lists matched to tracks
@@ -38,6 +38,7 @@ seed 0 unless told otherwise). All reported numbers are percent.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -81,11 +82,14 @@ METHOD_TITLES: dict[str, str] = {
 
 
 def gt_risk_ids(clip: Clip) -> tuple[int, ...]:
-    """Track ids of the clip's risk objects: ``risk_ids``, else the members of ``risk_groups``."""
+    """Track ids of the clip's risk objects: ``risk_ids`` and the members of ``risk_groups``.
+
+    ``risk_ids`` come first, in their order, then the group members not among them, sorted.
+    """
     lab = _labels(clip)
-    if lab.risk_ids:
-        return tuple(lab.risk_ids)
-    return tuple(sorted({i for g in lab.risk_groups for i in g}))
+    singles = tuple(lab.risk_ids)
+    members = sorted({i for g in lab.risk_groups for i in g} - set(singles))
+    return singles + tuple(members)
 
 
 def annotated_boxes(clip: Clip) -> np.ndarray | None:
@@ -188,6 +192,19 @@ def clip_stratum(clip: Clip) -> int:
     return AGENT_CAUSES.index(cause) if scorable else UNSCORABLE
 
 
+def check_unique_ids(clips: Sequence[Clip]) -> None:
+    """Raise ValueError naming the repeated ids when two of ``clips`` share an id.
+
+    A clip counted twice would weigh twice in every cell and pass a paired comparison's least
+    number of samples that the split does not hold.
+    """
+    ids = [c.clip_id for c in clips]
+    if len(set(ids)) != len(ids):
+        counts = Counter(ids)
+        dup = sorted(i for i, k in counts.items() if k > 1)
+        raise ValueError(f"clip ids must be unique, repeated: {dup[:5]}")
+
+
 def score_method(
     clips: Sequence[Clip], by_clip: dict[str, RiskPrediction]
 ) -> tuple[dict[str, Any], ClipScores]:
@@ -201,6 +218,7 @@ def score_method(
         The method's entry of ``evaluate_predictions`` without intervals, and its
         ``ClipScores`` (in the order of ``clips``).
     """
+    check_unique_ids(clips)
     thresholds = np.asarray(IOU_THRESHOLDS)
     macc = {cause: MeanAccuracy(IOU_THRESHOLDS) for cause in AGENT_CAUSES}
     pairs, false_alarm, stop = PairF1(), FalseAlarmRate(), BinaryStats(0.5)
@@ -297,13 +315,12 @@ def evaluate_predictions(
 
     Raises:
         ValueError: when a clip has no labels, two clips share an id, a method predicts a clip
-            twice, no prediction matches any clip, or ``resamples`` is negative.
+            twice, no prediction of some method matches a clip (predictions of another split), or
+            ``resamples`` is negative.
     """
     clip_list = list(clips)
     ids = [c.clip_id for c in clip_list]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise ValueError(f"clip ids must be unique, repeated: {dup[:5]}")
+    check_unique_ids(clip_list)
     if resamples < 0:
         raise ValueError(f"resamples: expected a number of bootstrap resamples >= 0 (0: no "
                          f"intervals), got {resamples}")
@@ -312,11 +329,13 @@ def evaluate_predictions(
     grouped = group_by_method(predictions)
     methods = {name: _evaluate_method(clip_list, by_clip, boot)
                for name, by_clip in grouped.items()}
-    if clip_list and grouped and all(m["n_predictions"] == 0 for m in methods.values()):
-        some = next(iter(next(iter(grouped.values()))))
+    stale = [name for name, m in methods.items() if m["n_predictions"] == 0]
+    if clip_list and stale:
+        some = next(iter(grouped[stale[0]]))
         raise ValueError(
-            f"no prediction matches a clip of the evaluated set (e.g. prediction clip {some!r}, "
-            f"data clip {ids[0]!r}); were the predictions made on another split?"
+            f"no prediction of method {stale[0]!r} matches a clip of the evaluated set (e.g. "
+            f"prediction clip {some!r}, data clip {ids[0]!r}); were its predictions made on "
+            "another split?"
         )
     return {
         "methods": methods,

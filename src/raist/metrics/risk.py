@@ -124,7 +124,10 @@ class MeanAccuracy:
 
 @dataclass
 class PRF:
-    """Precision, recall and F1 as fractions (None where the denominator is 0), with counts."""
+    """Precision, recall and F1 as fractions (None where the denominator is 0), with counts.
+
+    F1 = 2 TP / (predicted + ground truth): 0 when either count is 0 and the other is not.
+    """
 
     precision: float | None
     recall: float | None
@@ -138,8 +141,8 @@ class PairF1:
     """Precision / recall / F1 over (clip, agent) pairs.
 
     Per clip, the predicted positive pairs are the agents the method named (its ``risk_id`` when it
-    fired) and the ground-truth positive pairs are the clip's risk objects (``risk_ids``, or the
-    members of ``risk_groups`` when the clip has only groups). A true positive is a pair in both.
+    fired) and the ground-truth positive pairs are the clip's risk objects (``risk_ids`` and the
+    members of ``risk_groups``). A true positive is a pair in both.
     """
 
     def __init__(self) -> None:
@@ -173,13 +176,10 @@ class PairF1:
         """Precision = TP / predicted, recall = TP / ground truth, F1 their harmonic mean."""
         precision = self._tp / self._pred if self._pred else None
         recall = self._tp / self._gt if self._gt else None
-        f1: float | None
-        if precision is None or recall is None:
-            f1 = None
-        elif precision + recall == 0:
-            f1 = 0.0
-        else:
-            f1 = 2 * precision * recall / (precision + recall)
+        # F1 = 2 TP / (predicted + ground truth): 0 for a method that names no one where there are
+        # risk objects, undefined only where there are neither predictions nor risk objects
+        denominator = self._pred + self._gt
+        f1 = 2 * self._tp / denominator if denominator else None
         return PRF(precision, recall, f1, self._tp, self._pred, self._gt)
 
 

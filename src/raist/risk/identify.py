@@ -134,6 +134,24 @@ def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
     return recorded_delta(record, delta, delta_for)
 
 
+def tuning_grids(delta_for: str, epsilon: float | None,
+                 removals: bool) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The epsilons and taus that ``--choose-delta-on`` searches with delta.
+
+    A given ``epsilon`` is the rule applied to the split read, so delta and tau are chosen with
+    it; otherwise epsilon is searched only for ``"f1"`` and a method that scores removals. The
+    cause gate tau is searched only for ``"f1"`` (mAcc never gains from naming fewer).
+    """
+    from raist.risk.threshold import EPSILON_GRID, TAU_GRID
+
+    taus = TAU_GRID if delta_for == "f1" else (0.0,)
+    if epsilon is not None:
+        return (epsilon,), taus
+    if delta_for == "f1" and removals:
+        return EPSILON_GRID, taus
+    return (0.0,), taus
+
+
 def identify_dataset(
     ckpt: PathLike | Sequence[PathLike],
     data: PathLike,
@@ -180,7 +198,6 @@ def identify_dataset(
     from raist.methods import get_method
     from raist.risk.intervention import reblend
     from raist.risk.threshold import (
-        TAU_GRID,
         choose_head_weight,
         choose_thresholds,
         has_head_parts,
@@ -198,6 +215,8 @@ def identify_dataset(
     if epsilon and not removals:
         raise IdentifyError(f"--epsilon: method {method!r} does not score removals, so no "
                             "least rise of P(Go) applies; leave --epsilon out")
+    if epsilon is not None and epsilon < 0:
+        raise IdentifyError(f"--epsilon must be >= 0 (a rise of P(Go)), got {epsilon}")
     try:
         store = ClipStore(data)
         ids = store.ids(split)
@@ -222,15 +241,12 @@ def identify_dataset(
         if head_weight is None and has_head_parts(scored):
             head_weight, _ = choose_head_weight(tune, scored)
             scored = reblend(tune, scored, head_weight)
-        epsilons = (0.0,) if delta_for != "f1" or epsilon is not None or not removals else None
-        chosen = (choose_thresholds(tune, scored, objective=delta_for) if epsilons is None
-                  else choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for,
-                                         taus=(0.0,) if delta_for != "f1" else TAU_GRID))
+        epsilons, taus = tuning_grids(delta_for, epsilon, removals)
+        chosen = choose_thresholds(tune, scored, epsilons=epsilons, objective=delta_for,
+                                   taus=taus)
         delta = chosen.delta
         epsilon = chosen.epsilon if epsilon is None else epsilon
         tau = chosen.tau
-    if epsilon is not None and epsilon < 0:
-        raise IdentifyError(f"--epsilon must be >= 0 (a rise of P(Go)), got {epsilon}")
     delta = ensemble_delta(record, delta, delta_for, len(models))
     clips = load_with_features(store, ids, extractor, desc=split)
     if epsilon or tau:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
@@ -370,7 +371,7 @@ def reblend(clips: Sequence[Clip], predictions: Sequence[RiskPrediction],
         risk_id, risk_box = p.risk_id, p.risk_box
         if risk_id is not None and scores:
             clip = by_id[p.clip_id]
-            risk_id = max(scores, key=lambda k: scores[k])
+            risk_id = best_track(p.clip_id, scores)
             risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
         out.append(dataclasses.replace(p, scores=scores, risk_id=risk_id, risk_box=risk_box))
     return out
@@ -397,6 +398,21 @@ def agent_cause_probability(cause_logits: Tensor | None) -> Tensor | None:
     return mass.clamp(0.0, 1.0)  # a sum of rounded probabilities can pass 1 by an ulp
 
 
+def best_track(clip_id: str, scores: dict[int, float]) -> int:
+    """``argmax s_i`` over the tracks of ``scores`` (the first on a tie).
+
+    Raises:
+        ValueError: naming the clip and the tracks when a score is NaN or infinite, where the
+            argmax would depend on the order of the tracks.
+    """
+    bad = [tid for tid, s in scores.items() if not math.isfinite(s)]
+    if bad:
+        raise ValueError(f"clip {clip_id!r}: removal scores of tracks {bad[:5]} are not finite "
+                         f"({[scores[t] for t in bad[:5]]}); the network or its features hold "
+                         "NaN or Inf (check the clip's features and the checkpoint)")
+    return max(scores, key=lambda k: scores[k])
+
+
 def decide(
     clip: Clip, p_stop: float, scores: dict[int, float], groups: tuple[RiskGroup, ...],
     delta: float, method: str = METHOD, p_agent_cause: float | None = None,
@@ -410,7 +426,7 @@ def decide(
     fired = p_stop >= delta
     risk_id = risk_box = None
     if fired and scores:
-        risk_id = max(scores, key=lambda k: scores[k])
+        risk_id = best_track(clip.clip_id, scores)
         risk_box = _box_at(clip, clip.tracks.index_of(risk_id), clip.key_frame)
     return RiskPrediction(
         clip_id=clip.clip_id, method=method, fired=fired, p_stop=p_stop, scores=scores,
