@@ -12,6 +12,32 @@ from pathlib import Path
 from typing import IO, Any
 
 
+def check_output_file(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a file that can be written: its folder made, writable, and not a folder itself.
+
+    Commands call it on their output paths before the work, so that a wrong ``--out`` fails at
+    once rather than after it.
+
+    Raises:
+        OSError: naming the path and what to do (``IsADirectoryError``, ``PermissionError``).
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise IsADirectoryError(f"{target} is a folder; give the path of a file to write")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OSError(
+            f"cannot create folder {target.parent} for {target.name}: {err.strerror}; "
+            "choose a writable output folder"
+        ) from err
+    if not os.access(target.parent, os.W_OK):
+        raise PermissionError(
+            f"folder {target.parent} is not writable; choose a writable output folder"
+        )
+    return target
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path`` and rename it onto ``path`` on success.
@@ -26,18 +52,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
     Yields:
         The open temporary file.
     """
-    target = Path(path)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OSError(
-            f"cannot create folder {target.parent} for {target.name}: {err.strerror}; "
-            "choose a writable output folder"
-        ) from err
-    if not os.access(target.parent, os.W_OK):
-        raise PermissionError(
-            f"folder {target.parent} is not writable; choose a writable output folder"
-        )
+    target = check_output_file(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, mode) as handle:
@@ -78,3 +93,17 @@ def link_or_copy(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> No
         os.link(src, dst)
     except OSError:
         shutil.copy2(src, dst)
+
+
+def error_message(err: BaseException) -> str:
+    """The text of ``err`` for a one-line message.
+
+    An ``OSError``'s reason with its file name (``str`` of one made by the system leads with
+    the errno, its first argument); a ``KeyError``'s own message without the quotes ``str``
+    adds.
+    """
+    if isinstance(err, OSError) and err.strerror and err.filename is not None:
+        return f"{err.filename}: {err.strerror}"
+    if isinstance(err, KeyError) and err.args and isinstance(err.args[0], str):
+        return err.args[0]
+    return str(err) or type(err).__name__

@@ -145,6 +145,33 @@ def _last_weights(run):
             if k.startswith("model.")}
 
 
+def test_a_resume_with_other_settings_or_a_damaged_checkpoint_is_refused(tmp_path):
+    clips = _clips(12)
+    run = tmp_path / "run"
+    fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=1))
+    before = (run / "checkpoints" / "last.ckpt").read_bytes()
+    with pytest.raises(ValueError, match=r"other settings \(model_config.hidden_dim: 8 -> 16"):
+        fit(clips[:8], clips[8:], run, dataclasses.replace(TINY, hidden_dim=16), FAST)
+    with pytest.raises(ValueError, match=r"train_config.learning_rate: 0.001 -> 0.01.*--no-resume"):
+        fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, learning_rate=0.01))
+    with pytest.raises(ValueError, match="clip_ids"):  # other training clips, same count
+        fit(clips[4:], clips[:4], run, TINY, FAST)
+    assert (run / "checkpoints" / "last.ckpt").read_bytes() == before  # nothing was trained
+    (run / "checkpoints" / "last.ckpt").write_bytes(before[: len(before) // 2])
+    with pytest.raises(ValueError, match=r"last.ckpt is damaged .*delete it"):
+        fit(clips[:8], clips[8:], run, TINY, FAST)
+    # without resuming the folder trains again from scratch
+    assert fit(clips[:8], clips[8:], run, TINY, FAST, resume=False).epochs_run == 2
+
+
+def test_fit_refuses_fewer_than_one_epoch(tmp_path):
+    clips = _clips(6)
+    for epochs in (0, -1):
+        with pytest.raises(ValueError, match=r"--epochs\) is a number of passes >= 1"):
+            fit(clips[:4], clips[4:], tmp_path / "run", TINY,
+                dataclasses.replace(FAST, epochs=epochs))
+
+
 def test_weight_averaging_is_the_mean_over_epochs_and_survives_a_resume(tmp_path):
     from raist.model import RAIST
     from raist.train.averaging import recompute_batch_norm

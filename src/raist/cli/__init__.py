@@ -59,6 +59,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"raist {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:
+        # a damaged or missing input file, an output that cannot be written: what the command
+        # did not catch itself is still one line that names the file (imported here, so that
+        # `raist --help` loads no numpy)
+        from raist.data.clip import ClipValidationError
+        from raist.io import error_message
+
+        if not isinstance(err, ClipValidationError | OSError):
+            raise
+        print(f"raist {args.command}: error: {error_message(err)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

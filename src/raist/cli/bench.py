@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 from raist.cli.errors import CommandError
 from raist.cli.run import epoch_or_none
+from raist.io import error_message
 
 if TYPE_CHECKING:
     from raist.bench import BenchmarkConfig
@@ -220,7 +221,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     try:
         run_benchmark(cfg)
     except (BenchmarkError, ValueError, OSError, KeyError) as err:
-        raise CommandError(err.args[0] if err.args else str(err)) from None
+        raise CommandError(error_message(err)) from None
     return 0
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from raist.cli.errors import CommandError
+from raist.cli.errors import CommandError, check_outputs
 
 if TYPE_CHECKING:
     from raist.data.clip import Clip
@@ -87,6 +87,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from raist.metrics.evaluate import evaluate_predictions, format_table
     from raist.risk.predictions import PredictionFormatError, read_predictions
 
+    check_outputs(json=args.json, md=args.md, iou_plot=args.iou_plot)
     preds = []
     for path in args.predictions:
         try:
@@ -188,6 +189,7 @@ def _run_baseline(args: argparse.Namespace) -> int:
     from raist.risk.predictions import write_predictions
     from raist.risk.supervised import SupervisedTracksConfig
 
+    check_outputs(out=args.out, save=args.save)
     clips = _load_clips(args.data, args.split)
     ctx = BaselineContext(
         seed=args.seed, train=lambda: _load_clips(args.data, args.train_split),
@@ -247,6 +249,8 @@ def _run_fit_release(args: argparse.Namespace) -> int:
     import json
 
     from raist.risk.release import ReleaseConfig, fit_release
+
+    check_outputs(out=args.out)
 
     cfg = ReleaseConfig()
     if args.release is not None:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from raist.cli.errors import CommandError
+from raist.cli.errors import CommandError, check_outputs
 from raist.cli.video import add_front_end_flags, front_end_config
+from raist.io import error_message
 
 if TYPE_CHECKING:
     from raist.risk.intervention import QueueRelease
@@ -362,7 +363,7 @@ def _run_train(args: argparse.Namespace) -> int:
     from raist.features.weights import WeightsUnavailableError
     from raist.methods import network_config, network_methods
     from raist.train.progress import TrainingBar
-    from raist.train.run import check_intent_settings, fit
+    from raist.train.run import check_intent_settings, check_train_config, fit
 
     weights = (DEFAULT_WEIGHTS[args.backbone] if args.backbone_weights is None
                else _none(args.backbone_weights))
@@ -391,7 +392,8 @@ def _run_train(args: argparse.Namespace) -> int:
         devices=args.devices, strategy=args.strategy, precision=args.precision,
         progress_bar=args.verbose)
     try:
-        check_intent_settings(model_cfg, train_cfg)  # before the features load
+        check_train_config(train_cfg)  # before the features load
+        check_intent_settings(model_cfg, train_cfg)
         store = ClipStore(args.data)
         extractor = build_extractor(feature_cfg, args.cache_dir or default_cache_dir(args.data),
                                     progress=False)
@@ -405,7 +407,7 @@ def _run_train(args: argparse.Namespace) -> int:
                          resume=args.resume, report=bar, name=f"seed {args.seed}",
                          verbose=args.verbose)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
-        raise CommandError(err.args[0] if err.args else str(err)) from None
+        raise CommandError(error_message(err)) from None
     print(f"raist train: best {result.monitor} {result.best_monitor:.4f}; "
           f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
     return 0
@@ -524,6 +526,7 @@ def _queue_release(args: argparse.Namespace) -> QueueRelease:
 def _run_identify(args: argparse.Namespace) -> int:
     from raist.risk.identify import IdentifyError, identify_dataset, identify_video
 
+    check_outputs(out=args.out)
     queue_release = _queue_release(args)
     if args.queue_gate is not None and not queue_release:
         raise CommandError(f"--queue-gate {args.queue_gate} gates the queue release: add "

@@ -87,9 +87,12 @@ def front_end_config(args: argparse.Namespace) -> ExtractConfig:
     from raist.perception.config import VideoConfig, profile_config, replace_nested
 
     base = profile_config(args.profile)
-    video = VideoConfig(fps=args.fps, height=args.height, width=args.width,
-                        clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
-                        max_seconds=args.max_seconds)
+    try:
+        video = VideoConfig(fps=args.fps, height=args.height, width=args.width,
+                            clip_len=args.clip_len, stride=args.stride, hfov_deg=args.hfov,
+                            max_seconds=args.max_seconds)
+    except ValueError as err:
+        raise CommandError(str(err)) from None
     cfg = replace_nested(
         base,
         detector={"arch": args.detector, "score_threshold": args.score_threshold,

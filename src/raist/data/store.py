@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Collection
 from pathlib import Path
 from typing import Any
@@ -140,6 +141,7 @@ class ClipStore:
                 seen.setdefault(row["clip_id"], row)
         self._rows = sorted(seen.values(), key=lambda r: (int(r.get("index", 0)), r["clip_id"]))
         self._by_id = {r["clip_id"]: r for r in self._rows}
+        self._warned: set[str] = set()
         splits = self.root / "splits.json"
         self.splits: dict[str, list[str]] = (
             _check_splits(splits, _read_json(splits, "fix it or delete it to use no splits"))
@@ -157,6 +159,13 @@ class ClipStore:
             known = sorted(self.splits) or "none (no splits.json)"
             raise KeyError(f"split {split!r} not in {self.root}/splits.json; known: {known}")
         members = set(self.splits[split])
+        missing = members - self._by_id.keys()
+        if missing and split not in self._warned:
+            self._warned.add(split)
+            warnings.warn(f"split {split!r} of {self.root} lists {len(missing)} clip(s) that its "
+                          f"manifest does not hold (e.g. {sorted(missing)[:3]}); they are left "
+                          "out. Rerun `raist simulate` with the same settings to remake them",
+                          stacklevel=2)
         return [r for r in self._rows if r["clip_id"] in members]
 
     def load(self, clip_id: str, *, images: bool | Collection[str] = True) -> Clip:

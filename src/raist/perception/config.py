@@ -8,6 +8,7 @@ Deep SORT) and the libraries' published settings elsewhere; they are the ``accur
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 
@@ -22,6 +23,21 @@ class VideoConfig:
     stride: int = 20  # frames between the starts of consecutive clips
     hfov_deg: float = 90.0  # horizontal field of view for the default intrinsics [deg]
     max_seconds: float | None = None  # decode at most this many seconds of video [s]; None = all
+
+    def __post_init__(self) -> None:
+        def positive(name: str, value: float, flag: str) -> None:
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"VideoConfig.{name} ({flag}) must be a finite number > 0, "
+                                 f"got {value}")
+
+        positive("fps", self.fps, "--fps")
+        for name in ("height", "width", "clip_len", "stride"):
+            positive(name, getattr(self, name), f"--{name.replace('_', '-')}")
+        if not 0 < self.hfov_deg < 180:
+            raise ValueError(f"VideoConfig.hfov_deg (--hfov) is a field of view in (0, 180) "
+                             f"degrees, got {self.hfov_deg}")
+        if self.max_seconds is not None:
+            positive("max_seconds", self.max_seconds, "--max-seconds")
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from raist.data.intent import INTENT_SOURCES, INTENTS, with_ego_intent
 from raist.features.cache import FeatureExtractor, build_extractor
 from raist.features.config import FeatureConfig
 from raist.features.weights import WeightsUnavailableError
+from raist.io import error_message
 from raist.risk.ensemble import identify_risk_ensemble
 from raist.risk.intervention import QueueRelease
 from raist.risk.predictions import RiskPrediction, write_predictions
@@ -134,6 +135,12 @@ def ensemble_delta(record: dict[str, Any], delta: float | None, delta_for: str,
     return recorded_delta(record, delta, delta_for)
 
 
+def check_delta(delta: float | None) -> None:
+    """Raise IdentifyError unless ``delta`` is None or a probability in [0, 1]."""
+    if delta is not None and not 0.0 <= delta <= 1.0:  # False for NaN too
+        raise IdentifyError(f"--delta is a threshold on P(Stop) in [0, 1], got {delta}")
+
+
 def tuning_grids(delta_for: str, epsilon: float | None,
                  removals: bool) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The epsilons and taus that ``--choose-delta-on`` searches with delta.
@@ -206,6 +213,7 @@ def identify_dataset(
 
     if head_weight is not None and not 0.0 <= head_weight <= 1.0:
         raise IdentifyError(f"--head-weight must be in [0, 1], got {head_weight}")
+    check_delta(delta)
     if name is not None and not name.strip():
         raise IdentifyError("--name: give the predictions a method name, e.g. raist-ens")
     if intent not in INTENT_SOURCES:
@@ -222,7 +230,7 @@ def identify_dataset(
         ids = store.ids(split)
         tune_ids = store.ids(choose_delta_on) if choose_delta_on is not None else []
     except (FileNotFoundError, ValueError, KeyError) as err:
-        raise IdentifyError(err.args[0] if err.args else str(err)) from None
+        raise IdentifyError(error_message(err)) from None
     if not ids:
         raise IdentifyError(f"split {split!r} of {data} holds no clips")
     tau = 0.0  # the cause gate, chosen with the thresholds on --choose-delta-on
@@ -313,6 +321,7 @@ def identify_video(
         raise IdentifyError(f"--ego-intent: expected one of {INTENTS}, got {ego_intent!r}")
     if intent not in INTENT_SOURCES:
         raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
+    check_delta(delta)
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))

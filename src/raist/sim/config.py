@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -84,8 +85,9 @@ class SimConfig:
         unknown = sorted(set(self.mix) - set(SCENARIOS))
         if unknown:
             raise ValueError(f"mix: unknown scenario(s) {unknown}; known: {', '.join(SCENARIOS)}")
-        if any(w < 0 for w in self.mix.values()) or sum(self.mix.values()) <= 0:
-            raise ValueError(f"mix: weights must be >= 0 and not all 0, got {self.mix}")
+        if not all(math.isfinite(w) and w >= 0 for w in self.mix.values()) or \
+                sum(self.mix.values()) <= 0:
+            raise ValueError(f"mix: weights must be finite, >= 0 and not all 0, got {self.mix}")
         from raist.sim.network import FAMILIES
 
         for name in (*self.families, *self.test_families):

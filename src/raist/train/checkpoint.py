@@ -173,6 +173,10 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
             unknown method, or a field of the wrong type.
     """
     p = Path(path)
+    if p.is_dir():
+        hint = f"; pass {p / 'best.pt'}" if (p / "best.pt").is_file() else \
+            "; pass the best.pt of a training run"
+        raise CheckpointError(f"checkpoint {p} is a folder{hint}")
     if not p.is_file():
         raise CheckpointError(f"checkpoint {p} does not exist; pass the best.pt of a training run")
     raw = _load(p)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
+import json
 import logging
 import os
 import time
@@ -112,8 +114,70 @@ def check_intent_settings(model_config: Any, train_config: TrainConfig) -> None:
                          "network does not read it; add --ego-intent or leave it at 0")
 
 
-def _check_train_config(cfg: TrainConfig) -> None:
+#: TrainConfig fields a resumed run may change: how long it runs and on what hardware.
+RESUMABLE_CHANGES = frozenset({"epochs", "num_workers", "accelerator", "devices", "strategy",
+                               "precision", "progress_bar"})
+#: the run folder's record of what its checkpoints were trained with, written before the first
+#: epoch and compared on every resume.
+SETTINGS_FILE = "settings.json"
+
+
+def run_settings(model_config: Any, train_config: TrainConfig, record: dict[str, Any],
+                 train_clips: Sequence[Clip], val_clips: Sequence[Clip]) -> dict[str, Any]:
+    """What a resumed run must share with the run it resumes (JSON values).
+
+    The clips are compared by their ids (a digest of the training and the validation ids), so
+    that the same dataset under another path still resumes.
+    """
+    train = {k: v for k, v in dataclasses.asdict(train_config).items()
+             if k not in RESUMABLE_CHANGES}
+    digest = hashlib.sha256()
+    for split in (train_clips, val_clips):
+        digest.update("\n".join(c.clip_id for c in split).encode() + b"\0")
+    data = {"features": record.get("features"), "n_train": len(train_clips),
+            "n_val": len(val_clips), "clip_ids": digest.hexdigest()[:16]}
+    return json.loads(json.dumps({"model_config": dataclasses.asdict(model_config),
+                                  "train_config": train, **data}, default=str))
+
+
+def check_resume(out: Path, settings: dict[str, Any]) -> None:
+    """Raise ValueError when ``out``'s checkpoints were trained with other ``settings``.
+
+    Also when ``out/checkpoints/last.ckpt`` cannot be read. A run folder from before
+    ``SETTINGS_FILE`` existed is resumed unchecked.
+    """
+    last = out / "checkpoints" / "last.ckpt"
+    try:
+        torch.load(last, map_location="cpu", weights_only=False, mmap=True)
+    except Exception as err:  # noqa: BLE001 - any failure to read it means the same to the user
+        raise ValueError(f"{last} is damaged ({type(err).__name__}: {err}); delete it to resume "
+                         "from the epoch before, or train again with --no-resume") from None
+    path = out / SETTINGS_FILE
+    if not path.exists():
+        return
+    try:
+        before = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path} is damaged ({err}); delete it to resume unchecked, or train "
+                         "again with --no-resume") from None
+    changed = []
+    for part in ("model_config", "train_config"):
+        old, new = before.get(part, {}), settings[part]
+        changed += [f"{part}.{k}: {old.get(k)!r} -> {new.get(k)!r}"
+                    for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+    changed += [f"{k}: {before.get(k)!r} -> {v!r}" for k, v in settings.items()
+                if k not in ("model_config", "train_config") and before.get(k) != v]
+    if changed:
+        raise ValueError(f"{out} holds a run trained with other settings ({'; '.join(changed[:4])}"
+                         f"{'; ...' if len(changed) > 4 else ''}); train into another --out, or "
+                         "with --no-resume to start this one again")
+
+
+def check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
+    if cfg.epochs < 1:
+        raise ValueError(f"TrainConfig.epochs (--epochs) is a number of passes >= 1, "
+                         f"got {cfg.epochs}")
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
         raise ValueError(f"TrainConfig.average_from (--average-from) is an epoch in "
                          f"[0, {cfg.epochs}), got {cfg.average_from}")
@@ -197,7 +261,7 @@ def fit(
         NonFiniteLossError: (a ValueError) when the training loss or the weights stop being
             finite.
     """
-    _check_train_config(train_config)
+    check_train_config(train_config)
     if not train_clips or not val_clips:
         raise ValueError(
             f"training needs clips in both splits, got {len(train_clips)} train and "
@@ -299,8 +363,12 @@ def fit(
             plugins=[atomic_checkpoint_io()],
         )
     last = ckpt_dir / "last.ckpt"
-    start = time.perf_counter()
+    settings = run_settings(model_config, train_config, record, train_clips, val_clips)
     resuming = resume and last.exists()
+    if resuming:
+        check_resume(out, settings)
+    write_json(out / SETTINGS_FILE, settings)
+    start = time.perf_counter()
     with lightning_info_off(verbose), leafspec_deprecation_off(verbose), (
             resume_warning_off(ckpt_dir, verbose) if resuming else contextlib.nullcontext()):
         trainer.fit(module, datamodule=data, ckpt_path=str(last) if resuming else None)
