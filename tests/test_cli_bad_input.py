@@ -1,4 +1,4 @@
-"""Bad input to the command line: one line that names what is wrong, exit status 2, before the work."""
+"""Bad input to the command line: one line naming what is wrong, exit status 2, before the work."""
 
 from __future__ import annotations
 
