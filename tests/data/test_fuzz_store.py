@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -107,6 +108,8 @@ _SPLITS = st.dictionaries(st.sampled_from(["train", "val", "test"]),
                           st.lists(st.sampled_from(["s0-000001", "s0-000002"]), max_size=3))
 
 
+# manifests with rows dropped leave split members out, with a warning the test does not read
+@pytest.mark.filterwarnings("ignore:split .* lists .* clip\\(s\\) that its manifest")
 @given(info=st.sampled_from([_VALID] * 3) | json_values | st.binary(max_size=8),
        splits=st.none() | _SPLITS | _SPLITS | st.binary(max_size=8) | json_values
        | st.dictionaries(st.text(max_size=3), json_values, max_size=2),
