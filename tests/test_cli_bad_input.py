@@ -120,3 +120,10 @@ def test_video_settings_and_the_mix_are_checked(tmp_path: Path,
                                "--mix", f"crossing_vehicle={weight}"])
         assert "weights must be finite" in line
     assert not (tmp_path / "s" / "dataset.json").exists()
+
+
+def test_hdd_prepare_names_a_missing_root(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    line = _error(capsys, ["hdd", "prepare", "--root", str(tmp_path / "nothing"), "--out",
+                           str(tmp_path / "out"), "--profile", "cpu"])
+    assert f"--root {tmp_path / 'nothing'}: no such folder" in line

@@ -110,3 +110,20 @@ def test_splits_by_network_without_test_families() -> None:
     assert not (nets["train"] & nets["val"]) and not (nets["train"] & nets["test"])
     with pytest.raises(ValueError, match="val_fraction"):
         make_splits(rows, val_fraction=1.0)
+
+
+def test_a_stopped_simulation_or_a_shard_says_how_to_finish_it(tmp_path: Path) -> None:
+    _dataset(tmp_path)
+    (tmp_path / "splits.json").unlink()
+    write_json(tmp_path / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
+                                           "config": {"clips": 5, "shard": [0, 1]}})
+    with pytest.raises(KeyError, match=r"incomplete: 3 of 5 clips .* rerun `raist simulate`"):
+        ClipStore(tmp_path).ids("test")
+    write_json(tmp_path / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
+                                           "config": {"clips": 6, "shard": [1, 2]}})
+    with pytest.raises(KeyError, match=r"shard 1/2 of a dataset.*`raist merge-shards`"):
+        ClipStore(tmp_path).ids("test")
+    write_json(tmp_path / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
+                                           "config": {"clips": 3}})
+    with pytest.raises(KeyError, match=r"known: none \(no splits.json\)"):  # complete, no splits
+        ClipStore(tmp_path).ids("test")

@@ -149,6 +149,10 @@ def test_a_fitted_model_learns_who_releases_and_survives_a_round_trip(tmp_path: 
     assert again.threshold == model.threshold and again.record == record
     with pytest.raises(ValueError, match="simulate the dataset again"):
         fit_release([_queue_scene()], val, cfg)  # no records: no labelled pair
+    no_queue = [_jittered(60).without_tracks([10, 11])]  # records, but no one queued
+    with pytest.raises(ValueError, match=r"val clips have no labelled pair \(1 of 1 with branch "
+                                         r"records, none .* queued .*simulate more clips"):
+        fit_release(train, no_queue, cfg)
 
 
 def test_a_damaged_or_missing_model_file_is_refused_with_the_fix(tmp_path: Path):

@@ -51,6 +51,7 @@ def _shard(text: str) -> tuple[int, int]:
 
 def _run_prepare(args: argparse.Namespace) -> int:
     import dataclasses
+    from pathlib import Path
 
     from raist.data.hdd import DEFAULT_LABELS, DEFAULT_LAYOUT, HDDFormatError
     from raist.data.hdd_settings import load_settings
@@ -64,6 +65,9 @@ def _run_prepare(args: argparse.Namespace) -> int:
         prepare_dataset,
     )
 
+    if not Path(args.root).is_dir():
+        raise CommandError(f"--root {args.root}: no such folder; give the folder that holds "
+                           "HDD's release (its splits/, camera/, ... folders; docs/hdd.md)")
     shard = _shard(args.shard)
     front_cfg = front_end_config(args)
     max_seconds = args.max_seconds if args.max_seconds is not None else (

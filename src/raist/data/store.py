@@ -156,6 +156,17 @@ class ClipStore:
         if split is None:
             return list(self._rows)
         if split not in self.splits:
+            if not self.splits:
+                expected = (self.info.get("config") or {}).get("clips")
+                shard = (self.info.get("config") or {}).get("shard")
+                if isinstance(shard, list) and len(shard) == 2 and shard[1] > 1:
+                    raise KeyError(f"{self.root} is shard {shard[0]}/{shard[1]} of a dataset, "
+                                   "with no splits yet; join the shards with `raist "
+                                   "merge-shards` and read the merged folder")
+                if isinstance(expected, int) and len(self._rows) < expected:
+                    raise KeyError(f"{self.root} is incomplete: {len(self._rows)} of {expected} "
+                                   "clips and no splits.json yet (its simulation was stopped); "
+                                   "rerun `raist simulate` with the same settings to finish it")
             known = sorted(self.splits) or "none (no splits.json)"
             raise KeyError(f"split {split!r} not in {self.root}/splits.json; known: {known}")
         members = set(self.splits[split])

@@ -154,7 +154,9 @@ def gt_box(clip: Clip, track_id: int) -> np.ndarray:
 def _labels(clip: Clip) -> Any:
     if clip.labels is None:
         raise ValueError(
-            f"clip {clip.clip_id!r} has no labels; evaluate on a labelled split (e.g. --split test)"
+            f"clip {clip.clip_id!r} has no labels: only clips with labels can be scored (a "
+            "simulated dataset's, or HDD's with its risk lists; clips extracted from a video "
+            "have none)"
         )
     return clip.labels
 

@@ -313,12 +313,17 @@ def fit_release(train: Sequence[Clip], val: Sequence[Clip], cfg: ReleaseConfig |
     cfg = cfg or ReleaseConfig()
     X_tr, y_tr = labelled_pairs(train, release=cfg.release, progress=progress, desc="train")
     X_va, y_va = labelled_pairs(val, release=cfg.release, progress=progress, desc="val")
-    for name, y in (("train", y_tr), ("val", y_va)):
-        if not y.size:
-            raise ValueError(f"queue release: the {name} clips have no labelled pair (clips "
-                             "with queued tracks and counterfactual branch records 'moved', "
-                             "'factual_moved'); simulate the dataset again with this version "
-                             "of raist")
+    for name, clips, y in (("train", train, y_tr), ("val", val, y_va)):
+        if y.size:
+            continue
+        recorded = sum(has_records(c.meta) for c in clips)
+        if not recorded:
+            raise ValueError(f"queue release: none of the {len(clips)} {name} clips has the "
+                             "counterfactual branch records ('moved', 'factual_moved'); "
+                             "simulate the dataset again with this version of raist")
+        raise ValueError(f"queue release: the {name} clips have no labelled pair ({recorded} of "
+                         f"{len(clips)} with branch records, none with a road user queued in "
+                         "the ego's path); simulate more clips")
     try:
         full = fit_boosted(X_tr, y_tr, cfg)
     except ValueError as err:
