@@ -260,3 +260,13 @@ def test_a_second_round_sends_what_each_agent_heard_in_the_first():
         AgentInteractions(4, rounds=0)
     with pytest.raises(ValueError, match="agent_interactions is off"):
         RAIST(tiny_config(input_dim=8 + CUE_DIM, removal_head=True, interaction_rounds=2))
+
+
+def test_interactions_give_finite_input_gradients_on_the_diagonal_and_padding():
+    torch.manual_seed(0)
+    cues = torch.zeros(1, 4, CUE_DIM)  # agents 1 and 2 at the same key position as the ego
+    cues[0, 2, CUE_NAMES.index("x_key")] = _symlog(3.0)
+    cues.requires_grad_(True)
+    agents = torch.tensor([[False, True, True, False]])  # the last is padding
+    AgentInteractions(4)(cues, agents).sum().backward()
+    assert cues.grad is not None and torch.isfinite(cues.grad).all()

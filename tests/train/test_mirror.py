@@ -111,3 +111,18 @@ def test_heading_is_wrapped():
     clip.meta["ego_xy"] = [[0.0, 0.0, math.pi - 0.01 * k] for k in range(clip.num_frames)]
     out = mirrored(clip)
     assert all(-math.pi <= h < math.pi for _, _, h in out.meta["ego_xy"])
+
+
+def test_the_mirror_draws_apart_from_the_early_exits():
+    from raist.train.module import HiddenFramesDataset
+
+    clips = [make_clip(f"c{i}", num_agents=1, seed=i) for i in range(300)]
+    data = MirrorDataset(HiddenFramesDataset(clips, early_exit=0.3, seed=0), 0.5, seed=0)
+    exited = mirrored_too = 0
+    for i, clip in enumerate(clips):
+        out = data[i]
+        if not np.array_equal(out.tracks.present, clip.tracks.present):
+            exited += 1
+            mirrored_too += out.clip_id.endswith("~mirrored")
+    # one shared draw mirrored every clip whose track exits early; independent, about half
+    assert exited > 60 and 0.3 < mirrored_too / exited < 0.7

@@ -37,6 +37,21 @@ def test_class_weights_are_inverse_frequency():
     assert w["goal"][0] == pytest.approx(1.0)
 
 
+def test_class_weights_count_the_goals_of_the_mirrored_epochs():
+    from raist.data.vocab import GOALS
+
+    clips = _clips(10)
+    for k, clip in enumerate(clips):
+        clip.labels.goal = "left_turn" if k < 8 else "right_turn"
+    left, right = GOALS.index("left_turn"), GOALS.index("right_turn")
+    plain = class_weights(clips, TINY)["goal"]
+    assert plain[left] == pytest.approx(10 / (2 * 8)) and plain[right] == pytest.approx(10 / 4)
+    half = class_weights(clips, TINY, mirror=0.5)["goal"]  # 5 left, 5 right expected
+    assert half[left] == pytest.approx(1.0) and half[right] == pytest.approx(1.0)
+    most = class_weights(clips, TINY, mirror=0.75)["goal"]  # 3.5 left, 6.5 right
+    assert most[left] == pytest.approx(10 / (2 * 3.5)) and most[right] == pytest.approx(10 / 13)
+
+
 def test_model_file_round_trip(tmp_path):
     from raist.model import RAIST
 

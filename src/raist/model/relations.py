@@ -194,8 +194,15 @@ class AgentInteractions(nn.Module):
         dz = z[:, None, :] - z[:, :, None]
         in_path = agents & (col["path_offset_key"].abs() <= math.log1p(LANE_HALF_WIDTH)) & (z > 0)
         nearer = in_path[:, None, :] & (z[:, None, :] < z[:, :, None])  # (B, V, V)
+        eye = torch.eye(V, dtype=torch.bool, device=cues.device)
+        sends = agents[:, None, :] & agents[:, :, None] & ~eye  # (B, V, V): j -> i
+        # hypot's gradient at (0, 0) is NaN (the diagonal, padded pairs): the pairs that send
+        # nothing take the distance without a gradient, the same value
+        distance = torch.where(sends, torch.hypot(torch.where(sends, dx, 1.0),
+                                                  torch.where(sends, dz, 1.0)),
+                               torch.hypot(dx, dz).detach())
         geometry = torch.stack([
-            _symlog(dx), _symlog(dz), torch.log1p(torch.hypot(dx, dz)),
+            _symlog(dx), _symlog(dz), torch.log1p(distance),
             in_path[:, None, :].expand(B, V, V).to(cues.dtype), nearer.to(cues.dtype),
         ], dim=-1)  # (B, V, V, G)
         if self.context_dim:
@@ -205,8 +212,6 @@ class AgentInteractions(nn.Module):
                                  f"{None if context is None else tuple(context.shape)}")
             geometry = torch.cat([geometry, context.to(cues.dtype)[:, None, None].expand(
                 B, V, V, self.context_dim)], dim=-1)  # (B, V, V, G + C)
-        eye = torch.eye(V, dtype=torch.bool, device=cues.device)
-        sends = agents[:, None, :] & agents[:, :, None] & ~eye  # (B, V, V): j -> i
         weight = sends[..., None].to(cues.dtype)
         count = weight.sum(dim=2).clamp(min=1.0)  # (B, V, 1)
 

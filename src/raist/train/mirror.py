@@ -108,5 +108,6 @@ class MirrorDataset(Dataset[Clip]):
 
     def __getitem__(self, item: int) -> Clip:
         clip = self.base[item]
-        rng = np.random.default_rng((self.seed, self.epoch, item, 2))
+        # a stream of its own: (seed, epoch, item, 2) is the early exits' (HiddenFramesDataset)
+        rng = np.random.default_rng((self.seed, self.epoch, item, 3))
         return mirrored(clip, track_cues=self.track_cues) if rng.random() < self.prob else clip

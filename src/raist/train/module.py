@@ -26,12 +26,15 @@ if TYPE_CHECKING:
     from raist.methods.spec import StopGoNetwork
 
 
-def class_weights(clips: Sequence[Clip], model_config: Any) -> dict[str, list[float]]:
-    """Inverse-frequency class weights per task, normalised to mean 1 over present classes.
+def class_weights(clips: Sequence[Clip], model_config: Any,
+                  mirror: float = 0.0) -> dict[str, list[float]]:
+    """Inverse-frequency class weights per task: total / (classes present x count of the class).
 
     Classes absent from ``clips`` get weight 1 (they never appear in the loss anyway).
     ``model_config`` gives the numbers of goals and causes (the vocabularies' sizes for a
-    network config without them).
+    network config without them). ``mirror`` is the probability that a training clip is
+    mirrored (``TrainConfig.mirror``), which swaps left and right goals: the goal counts are
+    the expected ones of the mirrored epochs.
     """
     batch_labels = collate_labels(clips)
     sizes = {"stop": 2, "goal": getattr(model_config, "num_goals", len(GOALS)),
@@ -39,6 +42,13 @@ def class_weights(clips: Sequence[Clip], model_config: Any) -> dict[str, list[fl
     out: dict[str, list[float]] = {}
     for task, target in batch_labels.items():
         counts = np.bincount(target, minlength=sizes[task]).astype(np.float64)
+        if task == "goal" and mirror > 0:
+            from raist.train.mirror import MIRRORED_GOALS
+
+            swapped = np.zeros_like(counts)
+            for k, goal in enumerate(GOALS[: len(counts)]):
+                swapped[GOALS.index(MIRRORED_GOALS.get(goal, goal))] += counts[k]
+            counts = (1.0 - mirror) * counts + mirror * swapped
         weights = np.ones(sizes[task])
         seen = counts > 0
         weights[seen] = counts[seen].sum() / (seen.sum() * counts[seen])

@@ -315,7 +315,8 @@ def fit(
         train_set = MirrorDataset(train_set, train_config.mirror, seed=train_config.seed,
                                   track_cues=cues)
     module = module_from_configs(model_config, train_config,
-                                 class_weights(labelled, model_config), record)
+                                 class_weights(labelled, model_config, train_config.mirror),
+                                 record)
     data = ClipDataModule(train_set, val_clips, train_config)
     ckpt_dir = out / "checkpoints"
     best_cb = L.pytorch.callbacks.ModelCheckpoint(
