@@ -62,6 +62,9 @@ def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     methods = {p.method for p in read_predictions(out / "predictions.jsonl")}
     assert methods == {"raist", "raist@f1", "random", "range"}
     assert "raist demo --quick" in (out / "results.md").read_text()
+    # the "delta for F1" row's operating point is raist benchmark's: a cap on validation alarms
+    assert "best validation F1 with at most 15 % validation false alarms" in printed
+    assert "with at most 15 % validation false alarms" in (out / "results.md").read_text()
     assert set(results["comparisons"]) == {"range", "random"}
     assert "RAIST (ours)" in printed and "paired 95 % bootstrap intervals" in printed
     assert "paired 95 % bootstrap intervals" in (out / "results.md").read_text()

@@ -198,6 +198,9 @@ class DemoConfig:
     # wheel: the best RAIST on the standard preset, 6x the feature time; docs/benchmarks.md)
     context: bool = False  # static-scene context (inpainting + ResNet-18); off: CPU budget
     examples: int = 4  # test clips drawn with risk scores and interaction edges
+    # the operating point of the "delta for F1" row, as raist benchmark's: the best validation
+    # F1 among the thresholds with at most this many validation false alarms [%] (None: no cap)
+    max_false_alarm: float | None = 15.0
 
     @property
     def head_reads_relations(self) -> bool:

@@ -153,22 +153,25 @@ def run_demo(
     with _bar(len(models) * (len(splits["val"]) + len(test)), "identify", "clip") as bar:
         # The Table I row fires on every clip, as random and range do: mAcc never penalises
         # firing (it can only fall as delta grows), so that row compares which object each
-        # method names. The second row (RiskBench's view) uses the delta and epsilon with the
-        # best validation F1.
+        # method names. The second row (RiskBench's view) uses the delta, epsilon and tau with
+        # the best validation F1 among those within cfg.max_false_alarm validation false alarms.
         # A network with a removal head blends it with masking at the w of the best
         # validation mAcc (raist.risk.threshold.choose_head_weight); without one, w is 0.
         val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False,
                                             progress=bar.update)
         weight, _ = choose_head_weight(splits["val"], val_scored)
         val_scored = reblend(splits["val"], val_scored, weight)
-        chosen = choose_thresholds(splits["val"], val_scored, objective="f1")
+        chosen = choose_thresholds(splits["val"], val_scored, objective="f1",
+                                   max_false_alarm=cfg.max_false_alarm)
         scored = reblend(test, identify_risk_ensemble(
             models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
             group_candidates=risk.group_candidates, batch_size=risk.batch_size,
             progress=bar.update), weight)
     head = f"; removal-head blend w = {weight:.2f}" if has_head_parts(scored) else ""
+    cap = _cap(cfg.max_false_alarm)
     log(f"   delta = 0 (Table I row){head}; delta = {chosen.delta:.2f}, epsilon = "
-        f"{chosen.epsilon:.2f}, tau = {chosen.tau:.2f} (best validation F1)")
+        f"{chosen.epsilon:.2f}, tau = {chosen.tau:.2f} (best validation F1{cap}; "
+        f"{chosen.false_alarm:.1f} % validation false alarms)")
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD)
                 for p in with_threshold(scored, chosen.delta, chosen.epsilon, chosen.tau)]
@@ -346,7 +349,8 @@ def _results_markdown(
         f"training. mAcc (%) over IoU thresholds 0.50:0.05:0.95 (a clip where a method does not "
         f"fire counts as wrong). RAIST (ours) fires on every clip (delta = 0), as random and "
         f"range do, so the mAcc columns compare which object each method names; the row "
-        f"\"delta for F1\" fires at the Stop threshold chosen for the best validation F1.\n\n"
+        f"\"delta for F1\" names an agent at the thresholds chosen for the best validation F1"
+        f"{_cap(cfg.max_false_alarm)}.\n\n"
         f"{table}\n{readings}\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"{_seeds(cfg)}, "
@@ -371,6 +375,12 @@ def _batches(cfg: DemoConfig) -> str:
         return (f"batches of {cfg.batch_size} clips of about one size from pools of "
                 f"{cfg.size_pool} batches")
     return f"shuffled batches of {cfg.batch_size} clips"
+
+
+def _cap(max_false_alarm: float | None) -> str:
+    """How the "delta for F1" thresholds are capped, for a sentence."""
+    return ("" if max_false_alarm is None
+            else f" with at most {max_false_alarm:g} % validation false alarms")
 
 
 def _seeds(cfg: DemoConfig) -> str:
