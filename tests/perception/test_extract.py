@@ -29,8 +29,9 @@ def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type:
     clips = extract_clips(path, cfg, GivenDetector([scene.detections(i) for i in idx]),
                           DeepSortTracker(cfg.tracker), GivenDepth(depth),
                           intrinsics=scene.K.astype(np.float32), progress=False)
-    assert [c.clip_id for c in clips] == ["scene_000000", "scene_000004"]
-    for c, start in zip(clips, (0, 4), strict=True):
+    # 12 frames: windows at 0 and 4, and the last one [7, 12) that covers the end
+    assert [c.clip_id for c in clips] == ["scene_000000", "scene_000004", "scene_000007"]
+    for c, start in zip(clips, (0, 4, 7), strict=True):
         assert c.num_frames == 5 and c.num_agents == 3 and c.labels is None
         assert c.frames is not None and c.frames.shape == (5, 200, 356, 3)
         assert np.isnan(c.ego_speed).all()
@@ -42,15 +43,16 @@ def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type:
     np.testing.assert_array_equal(clips[0].tracks.track_ids, clips[1].tracks.track_ids)
     manifest = write_dataset(clips, tmp_path / "ds", {"source": "video"}, progress=False)
     lines = [json.loads(x) for x in manifest.read_text().splitlines()]
-    assert [x["clip_id"] for x in lines] == ["scene_000000", "scene_000004"]
+    assert [x["clip_id"] for x in lines] == ["scene_000000", "scene_000004", "scene_000007"]
     assert lines[1]["path"] == "clips/scene_000004.npz" and lines[1]["num_agents"] == 3
     assert lines[1]["start_time"] == pytest.approx(4 / 3)
     back = load_clip(tmp_path / "ds" / lines[1]["path"])
     np.testing.assert_array_equal(back.tracks.boxes, clips[1].tracks.boxes)
     info = json.loads((tmp_path / "ds" / "dataset.json").read_text())
-    assert info["num_clips"] == 2
+    assert info["num_clips"] == 3
     store = ClipStore(tmp_path / "ds")
-    assert store.ids("test") == ["scene_000000", "scene_000004"] and store.ids("train") == []
+    assert store.ids("test") == ["scene_000000", "scene_000004", "scene_000007"]
+    assert store.ids("train") == []
     np.testing.assert_array_equal(store.load("scene_000000").tracks.position,
                                   clips[0].tracks.position)
 

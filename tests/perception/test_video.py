@@ -118,6 +118,10 @@ def test_container_without_frames(tmp_path: Path) -> None:
 def test_clip_windows() -> None:
     assert clip_windows(12, 5, 5) == [(0, 5), (5, 10)]
     assert clip_windows(12, 5, 2) == [(0, 5), (2, 7), (4, 9), (6, 11)]
+    # the video's last frames in a last window that overlaps the one before
+    assert clip_windows(12, 5, 5, cover_tail=True) == [(0, 5), (5, 10), (7, 12)]
+    assert clip_windows(12, 5, 2, cover_tail=True) == [(0, 5), (2, 7), (4, 9), (6, 11), (7, 12)]
+    assert clip_windows(10, 5, 5, cover_tail=True) == [(0, 5), (5, 10)]  # nothing left over
     with pytest.raises(VideoError, match="a clip needs 20 frames"):
         clip_windows(12, 20, 20, source="v.mp4")
 
@@ -169,3 +173,43 @@ def test_synthetic_scene_decodes(tmp_path: Path) -> None:
     b = sc.boxes(0)[0]
     cu, cv = int((b[0] + b[2]) / 2), int((b[1] + b[3]) / 2)
     np.testing.assert_allclose(v.frames[0, cv, cu].astype(int), sc.colours[0], atol=12)
+
+
+def _turned(path: Path, matrix: tuple[int, ...]) -> Path:
+    """A 64 x 48 video, a white band on its left, with ``matrix`` as its track's display
+    matrix (the rotation metadata a phone writes)."""
+    import struct
+
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=10)
+        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
+        img = np.zeros((48, 64, 3), np.uint8)
+        img[:, :16] = 255
+        for _ in range(10):
+            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    data = bytearray(path.read_bytes())
+    at = data.find(b"tkhd")
+    # the matrix follows version and flags, the times and id, 8 reserved bytes, layer,
+    # alternate group, volume and 2 reserved bytes
+    at += 4 + 4 + (32 if data[at + 4] == 1 else 20) + 8 + 8
+    data[at:at + 36] = struct.pack(">9i", *matrix)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_video_shown_upside_down_is_read_as_shown_and_a_quarter_turn_is_refused(
+        tmp_path: Path) -> None:
+    cfg = VideoConfig(fps=5, height=48, width=64)
+    plain = _turned(tmp_path / "plain.mp4", (65536, 0, 0, 0, 65536, 0, 0, 0, 1 << 30))
+    upside = _turned(tmp_path / "upside.mp4",
+                     (-65536, 0, 0, 0, -65536, 0, 64 << 16, 48 << 16, 1 << 30))
+    for path, band in ((plain, (0, 15)), (upside, (48, 63))):
+        frame = read_video(path, cfg, progress=False).frames[0]
+        white = np.flatnonzero(frame.mean(axis=(0, 2)) > 128)
+        assert (white[0], white[-1]) == band, path.name
+    quarter = _turned(tmp_path / "quarter.mp4", (0, 65536, 0, -65536, 0, 0, 0, 0, 1 << 30))
+    with pytest.raises(VideoError, match=r"quarter.mp4 is to be shown turned by -?90 degrees"):
+        read_video(quarter, cfg, progress=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -72,6 +73,39 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
         identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, ego_intent="north")
     with pytest.raises(IdentifyError, match="--intent: expected one of"):
         identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, intent="oracle")
+
+
+def test_the_annotated_video_draws_overlapping_clips_once(scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from raist.perception.video import read_video
+
+    video, front = scene
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    cfg = ExtractConfig(video=VideoConfig(clip_len=6, stride=4))
+    decoded = read_video(video, cfg.video, progress=False)
+    assert decoded.num_frames == 12
+    summary = identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, delta=0.0)
+    # windows [0, 6), [4, 10) and the last one that covers the end, [6, 12)
+    assert "3 clips" in summary
+    meta = json.loads((tmp_path / "out.json").read_text())
+    assert meta["num_frames"] == 12 and meta["fps"] == 3.0
+    assert [f["time"] for f in meta["frames"]] == pytest.approx(list(decoded.times))
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        assert container.streams.video[0].average_rate == 3
+        assert sum(1 for _ in container.decode(video=0)) == 12
+
+
+def test_the_annotated_video_plays_at_a_rate_that_is_not_whole(tmp_path: Path) -> None:
+    import numpy as np
+
+    from raist.viz.video import write_annotated_video
+
+    frames = np.zeros((5, 16, 16, 3), np.uint8)
+    boxes = np.zeros((0, 5, 4), np.float32)
+    write_annotated_video(frames, boxes, np.zeros(0, np.int64), {}, None, None,
+                          tmp_path / "v.mp4", fps=2.5, progress=False)
+    with av.open(str(tmp_path / "v.mp4")) as container:
+        assert container.streams.video[0].average_rate == Fraction(5, 2)
+    assert json.loads((tmp_path / "v.json").read_text())["fps"] == 2.5
 
 
 def test_cli_identify_on_a_dataset(  # type: ignore[no-untyped-def]

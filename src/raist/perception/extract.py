@@ -185,7 +185,7 @@ def clips_from_video(
     """Run the front end on decoded frames and cut clips (see ``extract_clips``)."""
     vc = config.video
     windows = clip_windows(video.num_frames, vc.clip_len, vc.stride, source=str(video.path),
-                           fps=vc.fps)
+                           fps=vc.fps, cover_tail=True)
     p = perceive(video, config, detector, tracker, depth, K)
     stem = _slug(video.path.stem)
     return [cut_clip(p, start, end, config, f"{stem}_{start:06d}")

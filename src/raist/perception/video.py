@@ -128,8 +128,17 @@ def iter_resampled(
         count = 0
 
         def emit(t: float, frame: av.VideoFrame) -> tuple[float, float, np.ndarray]:
-            img = frame.reformat(width=config.width, height=config.height, format="rgb24")
-            return k * period, t, img.to_ndarray()
+            rotation = float(getattr(frame, "rotation", 0) or 0)
+            turn = round(rotation) % 360
+            if turn not in (0, 180):
+                raise VideoError(f"{p} is to be shown turned by {rotation:g} degrees (its rotation "
+                                 "metadata), which raist does not apply: turn the video upright "
+                                 "first (e.g. `ffmpeg -i IN -c:a copy OUT` applies it)")
+            img = frame.reformat(width=config.width, height=config.height,
+                                 format="rgb24").to_ndarray()
+            if turn == 180:  # a camera mounted upside down: read as it is shown
+                img = np.ascontiguousarray(img[::-1, ::-1])
+            return k * period, t, img
 
         for t, frame in _iter_source(container, p):
             count += 1
@@ -192,8 +201,12 @@ def read_video(
 
 
 def clip_windows(num_frames: int, clip_len: int, stride: int, *, source: str = "video",
-                 fps: float = 3.0) -> list[tuple[int, int]]:
+                 fps: float = 3.0, cover_tail: bool = False) -> list[tuple[int, int]]:
     """Frame windows ``[start, end)`` of the clips cut from ``num_frames`` frames.
+
+    They start at 0, ``stride``, ``2 stride``, ...; ``cover_tail`` adds a last window ending at
+    the last frame where those leave frames after the last window (it overlaps the one before),
+    so that every frame of the video's end is in a clip.
 
     Raises:
         VideoError: when fewer than ``clip_len`` frames are available.
@@ -207,7 +220,10 @@ def clip_windows(num_frames: int, clip_len: int, stride: int, *, source: str = "
             f"a clip needs {clip_len} frames ({clip_len / fps:.2f} s); use a longer video "
             f"or a smaller --clip-len"
         )
-    return [(s, s + clip_len) for s in range(0, num_frames - clip_len + 1, stride)]
+    windows = [(s, s + clip_len) for s in range(0, num_frames - clip_len + 1, stride)]
+    if cover_tail and windows[-1][1] < num_frames:
+        windows.append((num_frames - clip_len, num_frames))
+    return windows
 
 
 def intrinsics_from_hfov(height: int, width: int, hfov_deg: float = 90.0,

@@ -337,7 +337,7 @@ def identify_video(
                       queue_gate=queue_gate)
     stem = Path(out).with_suffix("")
     write_predictions(f"{stem}.predictions.jsonl", preds)
-    json_path = annotate_video_clips(clips, preds, out, delta=delta,
+    json_path = annotate_video_clips(clips, preds, out, delta=delta, fps=config.video.fps,
                                      meta={"video": str(video), "checkpoint": _names(ckpt)})
     fired = [p for p in preds if p.fired]
     return (f"{len(clips)} clips of {video}, {len(fired)} Stop (P(stop) >= {delta}) -> {out}, "
@@ -353,24 +353,39 @@ def _names(ckpts: PathLike | Sequence[PathLike]) -> str | list[str]:
 
 def annotate_video_clips(
     clips: list[Clip], preds: list[RiskPrediction], out: str | os.PathLike[str],
-    *, delta: float, meta: dict[str, Any] | None = None,
+    *, delta: float, fps: float = 3.0, meta: dict[str, Any] | None = None,
 ) -> Path:
-    """One annotated mp4 over consecutive clips: per-clip risk scores, P(stop) per frame."""
+    """One annotated mp4 over the clips of a video: risk scores and P(stop) per frame.
+
+    Clips that carry their frames' times (``meta["frame_times"]``, as ``extract_clips`` cuts
+    them) are laid out on the video's time line: each frame is drawn once, in time order, with
+    the prediction of the latest clip that holds it (overlapping clips, the last window that
+    covers the video's end), and its time goes into the JSON. Other clips are drawn one after
+    the other. ``fps`` is the frame rate of the clips, and of the mp4.
+    """
     import numpy as np
 
     from raist.viz.video import write_annotated_video
 
-    frames, boxes, ids, scores, chosen, p_stop = [], [], [], [], [], []
-    for clip, pred in zip(clips, preds, strict=True):
+    timed = all(isinstance(c.meta.get("frame_times"), list)
+                and len(c.meta["frame_times"]) == c.num_frames for c in clips)
+    slots: dict[Any, tuple[int, int]] = {}  # (time or position) -> (clip, frame)
+    for k, clip in enumerate(clips):
         if clip.frames is None:
             raise IdentifyError(f"clip {clip.clip_id!r} has no frames to draw")
         for t in range(clip.num_frames):
-            rows = np.flatnonzero(clip.tracks.present[:, t])
-            frames.append(clip.frames[t])
-            boxes.append(clip.tracks.boxes[rows, t])
-            ids.append(clip.tracks.track_ids[rows])
-            scores.append(pred.scores)
-            chosen.append(pred.risk_id)
-            p_stop.append(pred.p_stop if pred.p_stop is not None else float("nan"))
+            slots[round(clip.meta["frame_times"][t], 6) if timed else (k, t)] = (k, t)
+    frames, boxes, ids, scores, chosen, p_stop = [], [], [], [], [], []
+    for k, t in (slots[key] for key in sorted(slots)):
+        clip, pred = clips[k], preds[k]
+        rows = np.flatnonzero(clip.tracks.present[:, t])
+        frames.append(clip.frames[t])  # type: ignore[index]
+        boxes.append(clip.tracks.boxes[rows, t])
+        ids.append(clip.tracks.track_ids[rows])
+        scores.append(pred.scores)
+        chosen.append(pred.risk_id)
+        p_stop.append(pred.p_stop if pred.p_stop is not None else float("nan"))
+    times = sorted(slots) if timed else None
     return write_annotated_video(np.stack(frames), boxes, ids, scores, chosen,
-                                 np.asarray(p_stop), out, threshold=delta, meta=meta)
+                                 np.asarray(p_stop), out, fps=fps, threshold=delta,
+                                 times=times, meta=meta)

@@ -9,8 +9,10 @@ the current value as text. A JSON file with the same stem holds every number dra
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -146,6 +148,7 @@ def write_annotated_video(
     threshold: float = 0.5,
     scale: int = 2,
     num_frames: int | None = None,
+    times: Sequence[float] | None = None,
     meta: Mapping[str, Any] | None = None,
     progress: bool = True,
 ) -> Path:
@@ -166,6 +169,7 @@ def write_annotated_video(
         threshold: the Stop decision threshold delta drawn in the strip.
         scale: integer upscaling of the frames.
         num_frames: T when ``frames`` is an iterator without a length.
+        times: each frame's time in the source video [s] (T values), written in the JSON.
         meta: extra fields for the JSON (e.g. clip id, checkpoint).
         progress: show a tqdm bar.
     """
@@ -182,6 +186,10 @@ def write_annotated_video(
     if ps is not None and ps.shape[0] != T:
         raise ValueError(f"p_stop: expected {T} values (one per frame), got {ps.shape[0]}")
     scores_t, chosen_t = _per_frame_risk(risk_scores, chosen_risk_id, T)
+    if times is not None and len(times) != T:
+        raise ValueError(f"times: expected {T} values (one per frame), got {len(times)}")
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps: expected a frame rate > 0, got {fps}")
     written = 0
     with atomic_write(out, "wb") as handle, av.open(handle, "w", format="mp4") as container:
         stream = None
@@ -195,7 +203,9 @@ def write_annotated_video(
                 _draw_strip(img.shape[1] * scale, ps, t, threshold)], axis=0)
             canvas = canvas[: canvas.shape[0] // 2 * 2, : canvas.shape[1] // 2 * 2]
             if stream is None:
-                stream = container.add_stream("libx264", rate=max(1, round(fps)))
+                # a rational rate, so that 2.5 or 29.97 fps play at their own speed
+                stream = container.add_stream("libx264",
+                                              rate=Fraction(fps).limit_denominator(1001))
                 stream.width, stream.height = canvas.shape[1], canvas.shape[0]
                 stream.pix_fmt = "yuv420p"
                 stream.options = {"crf": "18"}
@@ -220,7 +230,8 @@ def write_annotated_video(
                                            for v in ps],
         "chosen_risk_id": chosen_t[0] if constant else None,
         "risk_scores": {str(k): v for k, v in sorted(scores_t[0].items())} if constant else None,
-        "frames": [{"t": t, "track_ids": ids.tolist(), "boxes": np.round(bx, 2).tolist(),
+        "frames": [{"t": t, **({} if times is None else {"time": float(times[t])}),
+                    "track_ids": ids.tolist(), "boxes": np.round(bx, 2).tolist(),
                     "chosen_risk_id": chosen_t[t],
                     "risk_scores": {str(k): v for k, v in sorted(scores_t[t].items())}}
                    for t, (ids, bx) in enumerate(per_frame)],
