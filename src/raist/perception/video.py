@@ -134,8 +134,8 @@ def iter_resampled(
                 raise VideoError(f"{p} is to be shown turned by {rotation:g} degrees (its rotation "
                                  "metadata), which raist does not apply: turn the video upright "
                                  "first (e.g. `ffmpeg -i IN -c:a copy OUT` applies it)")
-            img = frame.reformat(width=config.width, height=config.height,
-                                 format="rgb24").to_ndarray()
+            img: np.ndarray = frame.reformat(width=config.width, height=config.height,
+                                             format="rgb24").to_ndarray()
             if turn == 180:  # a camera mounted upside down: read as it is shown
                 img = np.ascontiguousarray(img[::-1, ::-1])
             return k * period, t, img
