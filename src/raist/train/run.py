@@ -148,10 +148,11 @@ def check_resume(out: Path, settings: dict[str, Any]) -> None:
     """
     last = out / "checkpoints" / "last.ckpt"
     try:
-        torch.load(last, map_location="cpu", weights_only=False, mmap=True)
+        torch.load(last, map_location="cpu", weights_only=True, mmap=True)
     except Exception as err:  # noqa: BLE001 - any failure to read it means the same to the user
-        raise ValueError(f"{last} is damaged ({type(err).__name__}: {err}); delete it to resume "
-                         "from the epoch before, or train again with --no-resume") from None
+        raise ValueError(f"{last} is damaged ({type(err).__name__}: {err}); delete it, or train "
+                         "again with --no-resume: the run then starts from its first epoch"
+                         ) from None
     path = out / SETTINGS_FILE
     if not path.exists():
         return
