@@ -92,6 +92,23 @@ def test_evaluate_into_a_folder_fails_before_the_work(
                    "file to write"
 
 
+def test_an_error_under_a_progress_bar_starts_a_line(
+        trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, _ = trained
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy, ignore=shutil.ignore_patterns("features"))
+    preds = tmp_path / "p.jsonl"
+    assert main(["baseline", "--data", str(copy), "--method", "range", "--out", str(preds)]) == 0
+    last = json.loads((copy / "splits.json").read_text())["test"][-1]
+    clip = copy / "clips" / f"{last}.npz"
+    clip.write_bytes(clip.read_bytes()[:200])
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(copy), "--predictions", str(preds)]) == 2
+    err = capsys.readouterr().err
+    assert "loading:" in err  # the clips were loading under a bar when the damaged one came
+    assert "\nraist evaluate: error: " in err and f"{last}.npz is not a raist clip" in err
+
+
 def test_train_refuses_fewer_than_one_epoch_and_a_resume_with_other_settings(
         trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data, ckpt = trained

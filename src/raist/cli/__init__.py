@@ -46,6 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def end_progress_bars() -> None:
+    """Close the progress bars that an error left open, so that its message starts a line.
+
+    A bar draws itself with a carriage return and no newline; a message written while one is
+    open goes on the bar's line. Closing a bar writes its last state and the newline.
+    """
+    std = sys.modules.get("tqdm.std")
+    if std is not None:
+        for bar in list(std.tqdm._instances):
+            bar.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``raist`` console script."""
     parser = build_parser()
@@ -54,9 +66,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except CommandError as err:
+        end_progress_bars()
         print(f"raist {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        end_progress_bars()
         print(f"raist {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as err:
@@ -68,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if not isinstance(err, ClipValidationError | OSError):
             raise
+        end_progress_bars()
         print(f"raist {args.command}: error: {error_message(err)}", file=sys.stderr)
         return 2
 
