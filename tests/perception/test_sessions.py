@@ -9,6 +9,7 @@ from PIL import Image
 from raist.data.batch import collate
 from raist.data.clip import Features
 from raist.data.egomotion import clip_ego_pose, pose_source
+from raist.data.hdd import HDDFormatError
 from raist.data.vocab import GOALS, STIMULI
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
@@ -73,3 +74,19 @@ def test_can_speed_and_yaw_rate_give_the_ego_poses(tmp_path: Path) -> None:
     clip.features = Features(np.zeros((0, 5, 2), np.float32), np.zeros((5, 2), np.float32))
     np.testing.assert_allclose(collate([clip]).ego_pose[0].numpy(), expected, atol=1e-5)
     assert result.unused == []
+
+
+@pytest.mark.parametrize("damage", ["truncated", "not an image"])
+def test_a_damaged_frame_image_is_an_error_naming_the_file(tmp_path: Path, damage: str) -> None:
+    _write_session(tmp_path)
+    cam = tmp_path / "camera" / SESSION
+    for i in range(36):
+        Image.fromarray(np.full((20, 36, 3), 128, np.uint8)).save(cam / f"{i:06d}.jpg")
+    bad = cam / "000003.jpg"
+    data = bad.read_bytes()
+    bad.write_bytes(data[: len(data) // 2] if damage == "truncated" else b"not a jpeg")
+    front = FrontEnd(GivenDetector([Detections.empty()] * 11), IouTracker(),
+                     GivenDepth(np.ones((11, 200, 356), np.float32)))
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=5))
+    with pytest.raises(HDDFormatError, match=r"000003\.jpg.*damaged"):
+        prepare_session(tmp_path, SESSION, cfg, front, progress=False)

@@ -39,6 +39,7 @@ from raist.data.clip import Clip, Labels
 from raist.data.hdd import (
     DEFAULT_LABELS,
     DEFAULT_LAYOUT,
+    HDDFormatError,
     HDDLabelMap,
     HDDLayout,
     HDDSession,
@@ -63,14 +64,23 @@ DEFAULT_MATCH = MatchConfig()
 
 def read_frames(paths: list[Path], height: int, width: int, *, progress: bool = True
                 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """Load and resize images to uint8 [K, H, W, 3] RGB; returns them and the source (H0, W0)."""
+    """Load and resize images to uint8 [K, H, W, 3] RGB; returns them and the source (H0, W0).
+
+    Raises:
+        HDDFormatError: naming an image that cannot be read (missing, truncated, not an image).
+    """
     frames = np.zeros((len(paths), height, width, 3), np.uint8)
     size = (0, 0)
     for k, p in enumerate(tqdm(paths, desc="frames", unit="frame", disable=not progress)):
-        with Image.open(p) as img:
-            size = (img.height, img.width)
-            frames[k] = np.asarray(img.convert("RGB").resize((width, height),
-                                                             Image.Resampling.BILINEAR))
+        try:
+            with Image.open(p) as img:
+                size = (img.height, img.width)
+                frames[k] = np.asarray(img.convert("RGB").resize((width, height),
+                                                                 Image.Resampling.BILINEAR))
+        except (OSError, ValueError, SyntaxError) as err:
+            raise HDDFormatError(
+                f"frame image {p} cannot be read, it is missing or damaged "
+                f"({type(err).__name__}: {err}); copy it again from the HDD release") from None
     return frames, size
 
 
@@ -199,7 +209,7 @@ def prepare_session(
         progress: show tqdm bars.
 
     Raises:
-        HDDFormatError: a missing or malformed session file.
+        HDDFormatError: a missing or malformed session file or frame image.
         VideoError: a session shorter than one clip.
         IntrinsicsError: an unreadable intrinsics file.
     """
