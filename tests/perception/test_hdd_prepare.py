@@ -213,3 +213,16 @@ def test_benchmark_on_the_prepared_fixture_gives_table_one(prepared: tuple[Fixtu
     test = [store.load(i, images=False) for i in store.ids("test")]
     by_hand = evaluate_predictions(test, identify("range", None, test), resamples=200, seed=0)
     assert results["methods"]["range"] == by_hand["methods"]["range"]
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--max-sessions", "0"), ("--max-sessions", "-1"),
+                                             ("--val-sessions", "-2")])
+def test_session_counts_below_their_least_are_refused(tmp_path: Path, flag: str, value: str,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    (tmp_path / "hdd").mkdir()
+    assert main(["hdd", "prepare", "--root", str(tmp_path / "hdd"), "--out",
+                 str(tmp_path / "out"), flag, value]) == 2
+    err = capsys.readouterr().err
+    assert flag in err and value in err
+    assert not (tmp_path / "out").exists()

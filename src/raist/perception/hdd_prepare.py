@@ -81,6 +81,15 @@ class HDDPrepareConfig:
     max_seconds: float | None = None  # read at most this many seconds per session [s]
     max_sessions: int | None = None  # take at most this many sessions of each split
 
+    def __post_init__(self) -> None:
+        if self.val_sessions < 0:
+            raise ValueError(f"HDDPrepareConfig.val_sessions (--val-sessions) is a number of "
+                             f"sessions >= 0, got {self.val_sessions}")
+        if self.max_sessions is not None and self.max_sessions < 1:
+            raise ValueError(f"HDDPrepareConfig.max_sessions (--max-sessions) is a number of "
+                             f"sessions >= 1, got {self.max_sessions}; leave it out to take "
+                             "all")
+
 
 @dataclass
 class PrepareSummary:
@@ -99,7 +108,7 @@ def plan_sessions(root: str | os.PathLike[str], cfg: HDDPrepareConfig) -> list[t
     """``[(session, split)]``: train, val, test sessions, each in split-file order."""
     split = read_split(Path(root), cfg.layout)
     train = list(split["train"])
-    n_val = min(max(cfg.val_sessions, 0), max(len(train) - 1, 0))
+    n_val = min(cfg.val_sessions, max(len(train) - 1, 0))
     chosen = set(np.random.default_rng(cfg.split_seed).permutation(len(train))[:n_val].tolist())
     parts = {"train": [s for i, s in enumerate(train) if i not in chosen],
              "val": [s for i, s in enumerate(train) if i in chosen], "test": list(split["test"])}
