@@ -15,6 +15,7 @@ from raist.perception.detect import (
     GivenDetector,
     _to_detections,
     build_faster_rcnn,
+    read_detections_csv,
 )
 from raist.perception.errors import WeightsNotFoundError
 
@@ -93,3 +94,22 @@ def test_weights_file_roundtrip(tmp_path: Path) -> None:
 def test_given_detector_needs_enough_frames() -> None:
     with pytest.raises(ValueError, match="holds 0 frames"):
         GivenDetector([]).detect(np.zeros((1, 4, 4, 3), np.uint8))
+
+
+def test_detections_csv_rows_scaled_filtered_and_checked(tmp_path: Path) -> None:
+    path = tmp_path / "dets.csv"
+    path.write_text("frame,x1,y1,x2,y2,score,category\n"
+                    "3,10,20,30,40,0.9,car\n"
+                    "3,50,20,70,40,0.3,person\n"  # below the score threshold
+                    "3,50,20,70,40,0.95,traffic light\n"  # not a road agent
+                    "5,0,0,20,10,0.5,bus\n")
+    dets = read_detections_csv(path, [3, 4, 5], scale=(0.5, 2.0), min_score=0.5)
+    assert [len(d) for d in dets] == [1, 0, 1]
+    np.testing.assert_allclose(dets[0].boxes, [[5, 40, 15, 80]])
+    assert dets[0].category.tolist() == [CATEGORIES.index("car")]
+    assert dets[2].scores.tolist() == [0.5] and dets[2].category.tolist() == [4]
+    assert [len(d) for d in read_detections_csv(path, [3], min_score=0.0)] == [2]
+    for score in ("nan", "1.5", "-0.1"):
+        path.write_text(f"frame,x1,y1,x2,y2,score,category\n3,10,20,30,40,{score},car\n")
+        with pytest.raises(ValueError, match=r"dets\.csv:2: field 'score'"):
+            read_detections_csv(path, [3])

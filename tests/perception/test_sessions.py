@@ -90,3 +90,20 @@ def test_a_damaged_frame_image_is_an_error_naming_the_file(tmp_path: Path, damag
     cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=5))
     with pytest.raises(HDDFormatError, match=r"000003\.jpg.*damaged"):
         prepare_session(tmp_path, SESSION, cfg, front, progress=False)
+
+
+def test_detections_from_a_csv_keep_the_score_threshold(tmp_path: Path) -> None:
+    _write_session(tmp_path)
+    cam = tmp_path / "camera" / SESSION
+    for i in range(36):
+        Image.fromarray(np.zeros((20, 36, 3), np.uint8)).save(cam / f"{i:06d}.jpg")
+    rows = "".join(f"{i},4,4,12,16,{0.9 if i < 18 else 0.2},car\n" for i in range(36))
+    (tmp_path / "dets.csv").write_text("frame,x1,y1,x2,y2,score,category\n" + rows)
+    front = FrontEnd(GivenDetector([]), IouTracker(),
+                     GivenDepth(np.ones((11, 200, 356), np.float32)))
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=5))
+    a, b = prepare_session(tmp_path, SESSION, cfg, front, detections=tmp_path / "dets.csv",
+                           progress=False).clips
+    assert a.num_agents == 1 and a.tracks.present.all()  # camera frames 0-13: score 0.9
+    assert b.meta["source_frames"] == [17, 20, 23, 27, 30]  # from frame 18 on: score 0.2
+    assert b.num_agents == 1 and b.tracks.present[0].tolist() == [True] + [False] * 4

@@ -34,7 +34,8 @@ def add_hdd(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="also cut a clip every --stride frames (default: on)")
     q.add_argument("--detections", default=None, metavar="DIR",
                    help="per-session detection csv files DIR/<session>.csv "
-                        "(frame,x1,y1,x2,y2,score,category) used instead of the detector")
+                        "(frame,x1,y1,x2,y2,score,category) used instead of the detector; "
+                        "rows scored below --score-threshold are skipped")
     add_front_end_flags(q.add_argument_group("video front end"), depth_maps=False)
     q.set_defaults(func=_run_prepare)
 

@@ -254,18 +254,20 @@ class GivenDetector:
 
 
 def read_detections_csv(path: str | os.PathLike[str], frame_numbers: Sequence[int] | np.ndarray,
-                        scale: tuple[float, float] = (1.0, 1.0)) -> list[Detections]:
+                        scale: tuple[float, float] = (1.0, 1.0), *,
+                        min_score: float = 0.0) -> list[Detections]:
     """Detections made elsewhere, for the given camera frames (e.g. a detector run on a GPU).
 
     The file is a csv with the header ``frame,x1,y1,x2,y2,score,category``: a camera frame
     number, a box in the pixels of the source image, a score in [0, 1] and a class name of
-    ``CATEGORIES`` (rows of other classes are skipped, as the detector skips them). Frames
-    without rows have no detections.
+    ``CATEGORIES``. Rows of other classes and rows scored below ``min_score`` are skipped, as
+    the detector skips them. Frames without rows have no detections.
 
     Args:
         path: the csv file.
         frame_numbers: the camera frame of each resampled frame, in order.
         scale: (x, y) factors from source pixels to output pixels (W / W0, H / H0).
+        min_score: least score kept (``DetectorConfig.score_threshold``).
 
     Returns:
         One ``Detections`` per entry of ``frame_numbers``.
@@ -290,7 +292,10 @@ def read_detections_csv(path: str | os.PathLike[str], frame_numbers: Sequence[in
             except (KeyError, TypeError, ValueError) as err:
                 raise ValueError(f"{p}:{n}: expected columns frame,x1,y1,x2,y2,score,category "
                                  f"with numbers and a class name ({err})") from None
-            if name not in CATEGORIES:
+            if not 0.0 <= score <= 1.0:
+                raise ValueError(f"{p}:{n}: field 'score' expected a number in [0, 1], "
+                                 f"got {row['score']!r}")
+            if name not in CATEGORIES or score < min_score:
                 continue
             if not np.isfinite(box).all() or box[2] <= box[0] or box[3] <= box[1]:
                 raise ValueError(f"{p}:{n}: field 'x1,y1,x2,y2' expected a box with x2 > x1 "

@@ -200,7 +200,7 @@ def prepare_session(
         grid: also cut clips every ``config.video.stride`` frames.
         max_seconds: read at most this many seconds of the session [s] (None: all).
         detections: a csv of detections made elsewhere (``read_detections_csv``), used instead
-            of ``front.detector``.
+            of ``front.detector``; rows below ``config.detector.score_threshold`` are skipped.
         intrinsics: K [3, 3] at the output size; default from ``intrinsics_file``, else from
             ``config.video.hfov_deg``.
         intrinsics_file: K of the camera images (``raist.perception.video.load_intrinsics``).
@@ -240,7 +240,9 @@ def prepare_session(
     detector = front.detector
     if detections is not None:
         scale = (vc.width / size[1], vc.height / size[0])
-        detector = GivenDetector(read_detections_csv(detections, session.frame_numbers, scale))
+        detector = GivenDetector(read_detections_csv(
+            detections, session.frame_numbers, scale,
+            min_score=config.detector.score_threshold))
     perceived = perceive(video, config, detector, front.tracker, front.depth, K)
     result = SessionResult([], unused=unused)
     go = STIMULI.index("go")
