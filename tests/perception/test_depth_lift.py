@@ -97,3 +97,21 @@ def test_missing_depth_weights(tmp_path: Path) -> None:
     (tmp_path / "broken" / "config.json").write_text('{"model_type": "dpt"}')
     with pytest.raises(WeightsNotFoundError, match="cannot load depth model"):
         TransformersDepth.from_pretrained(tmp_path / "broken")
+
+
+@pytest.mark.parametrize("text", ["{not json", "[0.5, 0.5]", '{"image_mean": [0.5]}',
+                                  '{"image_mean": "abc"}', '{"image_std": [0.5, 0, 0.5]}'])
+def test_bad_preprocessor_config_names_the_file(tmp_path: Path, text: str) -> None:
+    tiny_dpt().save_pretrained(tmp_path / "dpt")
+    (tmp_path / "dpt" / "preprocessor_config.json").write_text(text)
+    with pytest.raises(WeightsNotFoundError, match=r"preprocessor_config\.json"):
+        TransformersDepth.from_pretrained(tmp_path / "dpt", progress=False)
+
+
+def test_preprocessor_config_with_one_mean_for_every_channel(tmp_path: Path) -> None:
+    tiny_dpt().save_pretrained(tmp_path / "dpt")
+    (tmp_path / "dpt" / "preprocessor_config.json").write_text(
+        '{"image_mean": 0.25, "image_std": [0.2, 0.3, 0.4]}')
+    est = TransformersDepth.from_pretrained(tmp_path / "dpt", progress=False)
+    assert est.mean.flatten().tolist() == [0.25] * 3
+    np.testing.assert_allclose(est.std.flatten().numpy(), [0.2, 0.3, 0.4])

@@ -116,7 +116,8 @@ class TransformersDepth:
         """Load a saved model folder (``config.json`` + weights) without network access.
 
         Raises:
-            WeightsNotFoundError: when the folder is missing or not a depth model.
+            WeightsNotFoundError: when the folder is missing or not a depth model, or its
+                ``preprocessor_config.json`` is damaged.
         """
         p = Path(path)
         hint = ("expected a folder saved by transformers (config.json + model.safetensors), "
@@ -135,9 +136,7 @@ class TransformersDepth:
         mean, std = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
         proc = p / "preprocessor_config.json"
         if proc.is_file():
-            obj = json.loads(proc.read_text())
-            mean = tuple(obj.get("image_mean", mean))
-            std = tuple(obj.get("image_std", std))
+            mean, std = _normalisation(proc, mean, std)
         return cls(model, config, image_mean=mean, image_std=std, progress=progress)
 
     @torch.inference_mode()
@@ -171,6 +170,40 @@ class TransformersDepth:
         if self.config.output == "inverse":
             return relative_from_inverse(raw, self.config.max_relative_depth)
         return np.clip(raw, 1e-3, None).astype(np.float32)
+
+
+def _normalisation(path: Path, mean: tuple[float, float, float],
+                   std: tuple[float, float, float]
+                   ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``image_mean`` and ``image_std`` of a ``preprocessor_config.json`` (defaults where absent).
+
+    Each is one number for every channel or three (R, G, B); a std must be > 0.
+
+    Raises:
+        WeightsNotFoundError: naming the file when it is not such JSON.
+    """
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise WeightsNotFoundError(f"depth preprocessor file {path} cannot be read ({err}); "
+                                   "copy it again with the model folder") from None
+    if not isinstance(obj, dict):
+        raise WeightsNotFoundError(f"depth preprocessor file {path}: expected a JSON object, "
+                                   f"got {type(obj).__name__}")
+    out = []
+    for key, default in (("image_mean", mean), ("image_std", std)):
+        value = obj.get(key, default)
+        values = [value] * 3 if isinstance(value, int | float) else value
+        ok = (isinstance(values, list | tuple) and len(values) == 3
+              and all(isinstance(v, int | float) and not isinstance(v, bool)
+                      and np.isfinite(v) for v in values)
+              and (key == "image_mean" or all(v > 0 for v in values)))
+        if not ok:
+            raise WeightsNotFoundError(
+                f"depth preprocessor file {path}: field {key!r} expected one number or three "
+                f"(R, G, B){', each > 0' if key == 'image_std' else ''}, got {value!r}")
+        out.append((float(values[0]), float(values[1]), float(values[2])))
+    return out[0], out[1]
 
 
 def tiny_dpt(seed: int = 0) -> nn.Module:
