@@ -80,6 +80,20 @@ def add_front_end_flags(p: argparse.ArgumentParser | argparse._ArgumentGroup, *,
                      help="horizontal field of view for the default K [deg] (default: 90)")
 
 
+def _check_device(device: str) -> None:
+    """Raise ``CommandError`` unless ``device`` names a torch device this machine has."""
+    import torch
+
+    try:
+        kind = torch.device(device).type
+    except (RuntimeError, ValueError):
+        raise CommandError(f"--device {device!r} is not a torch device; use e.g. cpu, cuda or "
+                           "cuda:1") from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise CommandError(f"--device {device!r}: no CUDA GPU is available here; use --device "
+                           "cpu") from None
+
+
 def front_end_config(args: argparse.Namespace) -> ExtractConfig:
     """The ``ExtractConfig`` of the flags added by ``add_front_end_flags``."""
     import dataclasses
@@ -93,13 +107,18 @@ def front_end_config(args: argparse.Namespace) -> ExtractConfig:
                             max_seconds=args.max_seconds)
     except ValueError as err:
         raise CommandError(str(err)) from None
-    cfg = replace_nested(
-        base,
-        detector={"arch": args.detector, "score_threshold": args.score_threshold,
-                  "min_size": args.min_size, "device": args.device},
-        tracker={"embedder": args.embedder, "embedder_weights": args.embedder_weights,
-                 "embedder_size": args.embedder_size},
-        depth={"output": args.depth_output, "device": args.device})
+    if args.device is not None:
+        _check_device(args.device)
+    try:
+        cfg = replace_nested(
+            base,
+            detector={"arch": args.detector, "score_threshold": args.score_threshold,
+                      "min_size": args.min_size, "device": args.device},
+            tracker={"embedder": args.embedder, "embedder_weights": args.embedder_weights,
+                     "embedder_size": args.embedder_size},
+            depth={"output": args.depth_output, "device": args.device})
+    except ValueError as err:
+        raise CommandError(str(err)) from None
     return dataclasses.replace(cfg, video=video, include_frames=getattr(args, "frames", True),
                                include_depth=getattr(args, "store_depth", False))
 

@@ -12,6 +12,22 @@ import math
 from dataclasses import dataclass, field
 
 
+def _check_range(owner: str, name: str, value: float | None, flag: str | None, *,
+                 low: float, high: float = math.inf, low_open: bool = False,
+                 optional: bool = False) -> None:
+    """Raise ``ValueError`` naming ``owner.name`` (and its flag) unless ``value`` is in range."""
+    if value is None and optional:
+        return
+    ok = (isinstance(value, int | float) and not isinstance(value, bool) and not math.isnan(value)
+          and (value > low if low_open else value >= low) and value <= high)
+    if not ok:
+        where = f"{owner}.{name}" + (f" ({flag})" if flag else "")
+        bound = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}"
+                                                          if high != math.inf else "")
+        raise ValueError(f"{where} must be a number {bound}"
+                         + (" or None" if optional else "") + f", got {value!r}")
+
+
 @dataclass(frozen=True)
 class VideoConfig:
     """Decoding, resampling and clip cutting."""
@@ -53,6 +69,15 @@ class DetectorConfig:
     batch_size: int = 4  # frames per forward pass
     device: str = "cpu"  # torch device of the detector
 
+    def __post_init__(self) -> None:
+        c = "DetectorConfig"
+        _check_range(c, "score_threshold", self.score_threshold, "--score-threshold", low=0,
+                     high=1)
+        _check_range(c, "nms_iou", self.nms_iou, None, low=0, high=1)
+        _check_range(c, "max_detections", self.max_detections, None, low=1)
+        _check_range(c, "min_size", self.min_size, "--min-size", low=1, optional=True)
+        _check_range(c, "batch_size", self.batch_size, None, low=1)
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -70,6 +95,23 @@ class TrackerConfig:
     velocity_noise_scale: float = 10.0  # x Deep SORT's Kalman velocity noise (3 fps: larger)
     min_iou: float = 0.1  # IoU tracker: least IoU to continue a track [0, 1]
 
+    def __post_init__(self) -> None:
+        c = "TrackerConfig"
+        _check_range(c, "max_age", self.max_age, None, low=0)
+        _check_range(c, "n_init", self.n_init, None, low=1)
+        _check_range(c, "max_iou_distance", self.max_iou_distance, None, low=0, high=1)
+        _check_range(c, "max_cosine_distance", self.max_cosine_distance, None, low=0, high=2)
+        _check_range(c, "nn_budget", self.nn_budget, None, low=1, optional=True)
+        _check_range(c, "embedder_size", self.embedder_size, "--embedder-size", low=1)
+        _check_range(c, "position_noise_scale", self.position_noise_scale, None, low=0,
+                     low_open=True)
+        _check_range(c, "velocity_noise_scale", self.velocity_noise_scale, None, low=0,
+                     low_open=True)
+        _check_range(c, "min_iou", self.min_iou, None, low=0, high=1)
+        if self.embedder not in ("auto", "mobilenet", "histogram"):
+            raise ValueError(f"TrackerConfig.embedder (--embedder) must be 'auto', 'mobilenet' "
+                             f"or 'histogram', got {self.embedder!r}")
+
 
 @dataclass(frozen=True)
 class DepthConfig:
@@ -82,6 +124,18 @@ class DepthConfig:
     window: float = 0.5  # central fraction of the box (each side) for the median depth
     batch_size: int = 2  # frames per forward pass
     device: str = "cpu"  # torch device of the depth network
+
+    def __post_init__(self) -> None:
+        c = "DepthConfig"
+        _check_range(c, "input_height", self.input_height, None, low=1)
+        _check_range(c, "input_width", self.input_width, None, low=1)
+        _check_range(c, "max_relative_depth", self.max_relative_depth, None, low=1,
+                     low_open=True)
+        _check_range(c, "window", self.window, None, low=0, high=1, low_open=True)
+        _check_range(c, "batch_size", self.batch_size, None, low=1)
+        if self.output not in ("inverse", "metric"):
+            raise ValueError(f"DepthConfig.output (--depth-output) must be 'inverse' or "
+                             f"'metric', got {self.output!r}")
 
 
 @dataclass(frozen=True)
