@@ -123,3 +123,25 @@ def test_cli_show(tmp_path, capsys):
     assert main(["show", str(tmp_path / "ds"), "--clip", "c-0001", "--out",
                  str(tmp_path / "x.gif")]) == 2
     assert ".png" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("units", "label"), [(None, "[m]"), ("m", "[m]"),
+                                              ("relative", "[relative depth]")])
+def test_birds_eye_axes_name_the_clip_depth_units(units, label):
+    import matplotlib.pyplot as plt
+
+    from raist.viz.show import _draw
+
+    clip = rendered_clip()
+    if units is not None:
+        clip.meta["depth_units"] = units
+    clip.tracks.position[0] *= 100.0 / clip.tracks.position[0, :, 2:3]  # z = 100 (the cap)
+    fig = plt.figure()
+    try:
+        _draw(fig, clip, [0, 4], None)
+        bev = next(ax for ax in fig.axes if ax.get_xlabel().startswith("x right"))
+        assert bev.get_xlabel() == f"x right {label}"
+        assert bev.get_ylabel() == f"z forward {label}"
+        assert (bev.get_ylim()[1] > 100.0) == (units == "relative")  # metres: 90 m at most
+    finally:
+        plt.close(fig)

@@ -3,8 +3,10 @@
 Top row: evenly spaced frames of the clip (and its key frame) with every present track's box,
 coloured by class (or by a risk score) and labelled with its track id; the risk object(s) of the
 labels are drawn thick in red (members of risk groups dashed). Bottom: a bird's-eye view of the
-camera frame (x right, z forward [m]) with each track's trail over the clip, its position at the
-key frame, the ego at the origin, the camera's field of view, and the clip's labels as text.
+camera frame (x right, z forward; in metres, or in relative depth for clips whose
+``meta["depth_units"]`` is ``"relative"``) with each track's trail over the clip, its position
+at the key frame, the ego at the origin, the camera's field of view, and the clip's labels as
+text.
 Frames are optional: without them the boxes are drawn on a grey canvas of the camera's size.
 """
 
@@ -198,8 +200,12 @@ def _draw_bev(ax: plt.Axes, clip: Clip, risk: set[int], group: set[int],
             ax.annotate(str(tid), (x, z), fontsize=6, xytext=(3, 3), textcoords="offset points")
             xs.append(x)
             zs.append(z)
-    zmax = float(np.clip(max(zs) + 5.0, 25.0, 90.0))
-    xmax = float(np.clip(max(abs(v) for v in xs) + 5.0, 15.0, 60.0))
+    relative = clip.meta.get("depth_units") == "relative"
+    unit = "[relative depth]" if relative else "[m]"
+    # metres: far agents are left out of view; relative depth is capped, so all are shown
+    zmax = float(np.clip(max(zs) + 5.0, 25.0, max(zs) + 5.0 if relative else 90.0))
+    xmax = float(np.clip(max(abs(v) for v in xs) + 5.0, 15.0,
+                         max(abs(v) for v in xs) + 5.0 if relative else 60.0))
     zmax = max(zmax, 2.0 * xmax / aspect - 10.0)
     xmax = (zmax + 10.0) * aspect / 2.0  # equal scales that fill the panel
     ax.plot([0, -half * zmax], [0, zmax], "k--", linewidth=0.6, alpha=0.5)
@@ -209,8 +215,8 @@ def _draw_bev(ax: plt.Axes, clip: Clip, risk: set[int], group: set[int],
     ax.set_xlim(-xmax, xmax)
     ax.set_ylim(-10.0, zmax)
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x right [m]", fontsize=7)
-    ax.set_ylabel("z forward [m]", fontsize=7)
+    ax.set_xlabel(f"x right {unit}", fontsize=7)
+    ax.set_ylabel(f"z forward {unit}", fontsize=7)
     ax.tick_params(labelsize=6)
     ax.grid(True, linewidth=0.3, alpha=0.5)
     ax.set_title(f"bird's-eye view at the key frame t={key} (trails over the clip)", fontsize=8)
