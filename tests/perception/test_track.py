@@ -125,7 +125,16 @@ def test_mobilenet_embedder_missing_weights(tmp_path: Path) -> None:
     with pytest.raises(WeightsNotFoundError, match="not a MobileNetV2"):
         MobileNetEmbedder(tmp_path / "bad.pt")
     cfg = TrackerConfig(embedder="auto", embedder_weights=str(tmp_path / "none.pt"))
-    assert isinstance(make_embedder(cfg), HistogramEmbedder)
+    with pytest.raises(WeightsNotFoundError, match=r"none\.pt"):
+        make_embedder(cfg)  # a file that was named must be there
+
+
+def test_auto_embedder_is_the_histogram_without_the_package_weights(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import raist.perception.track as track
+
+    monkeypatch.setattr(track, "_package_embedder_weights", lambda: tmp_path / "none.pt")
+    assert isinstance(make_embedder(TrackerConfig(embedder="auto")), HistogramEmbedder)
 
 
 def test_mobilenet_embedder_with_saved_weights(tmp_path: Path) -> None:
