@@ -96,9 +96,9 @@ def _options(flags: list[str]) -> list[str]:
 
 def _epochs_done(folder: Path) -> int:
     """Epochs whose validation the run has logged, over all its sessions."""
-    from raist.viz.plots import read_epoch_metrics
+    from raist.viz.plots import fit_logs, read_epoch_metrics
 
-    logs = sorted((folder / "logs").glob("fit-*/metrics.csv"))
+    logs = fit_logs(folder)
     if not logs:
         return 0
     try:

@@ -400,10 +400,10 @@ def fit(
             record.update(averaged)
         record.update(_choose_delta(weights, model_config, val_clips))
         save_model(result.best_model, weights, model_config, record)
-        logs = sorted((out / "logs").glob("fit-*/metrics.csv"))
-        if logs:
-            from raist.viz.plots import plot_loss_curves
+        from raist.viz.plots import fit_logs, plot_loss_curves
 
+        logs = fit_logs(out)
+        if logs:
             plot_loss_curves(logs, out / "loss_curves.png")
         write_json(out / "train.json", {
             **{k: str(v) if isinstance(v, Path) else v

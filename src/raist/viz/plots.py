@@ -51,6 +51,20 @@ def read_epoch_metrics(metrics_csv: MetricsFiles) -> dict[str, dict[int, float]]
     return dict(out)
 
 
+def fit_logs(run: str | os.PathLike[str]) -> list[Path]:
+    """The ``metrics.csv`` of every fit of a run folder (``logs/fit-K``), in the order of K.
+
+    A resumed run logs each session as the next ``fit-K``, and ``read_epoch_metrics`` lets the
+    later files win; sorted as text, ``fit-10`` would come before ``fit-2``.
+    """
+    found = []
+    for path in Path(run, "logs").glob("fit-*/metrics.csv"):
+        number = path.parent.name.removeprefix("fit-")
+        if number.isdigit():
+            found.append((int(number), path))
+    return [path for _, path in sorted(found)]
+
+
 def _save(fig: plt.Figure, path: str | os.PathLike[str]) -> None:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
