@@ -154,3 +154,16 @@ def test_shards_split_the_clips_without_overlap(tmp_path: Path) -> None:
 
 def test_parse_mix() -> None:
     assert parse_mix("go=2, sign=0.5") == {"go": 2.0, "sign": 0.5}
+
+
+def test_a_whole_run_after_a_shard_makes_only_the_missing_clips(tmp_path: Path) -> None:
+    shard = _cfg(tmp_path, 4)
+    shard.shard = (0, 2)
+    generate_dataset(shard, progress=False)
+    summary = generate_dataset(_cfg(tmp_path, 4), progress=False)  # finishes the dataset
+    made = [json.loads(line)["index"] for line in (tmp_path / "manifest.jsonl").open()]
+    assert made == [1, 3]  # the shard's clips 0 and 2 are not made again
+    assert summary["clips"] == 4
+    split = json.loads((tmp_path / "splits.json").read_text())
+    ids = split["train"] + split["val"] + split["test"]
+    assert sorted(ids) == ClipStore(tmp_path).ids() == [f"s3-{i:06d}" for i in range(4)]

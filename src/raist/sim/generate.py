@@ -1,10 +1,11 @@
 """``generate_dataset``: make a simulated dataset with worker processes, resumable and shardable.
 
 Clip ``i`` is a pure function of ``(seed, i)``, so a run that was killed resumes by skipping the
-clips already in the manifest. A clip's row is appended as soon as its file is written (workers
-finish clips out of index order: they work network by network), and the manifest is rewritten in
-index order when the run ends, so an interrupted and resumed run gives the same bytes as an
-uninterrupted one and a kill loses only the clips in flight.
+clips already in a manifest of the folder (its own or another shard's). A clip's row is
+appended as soon as its file is written (workers finish clips out of index order: they work
+network by network), and the manifest is rewritten in index order when the run ends, so an
+interrupted and resumed run gives the same bytes as an uninterrupted one and a kill loses only
+the clips in flight.
 """
 
 from __future__ import annotations
@@ -93,7 +94,9 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
     out = _check_folder(cfg)
     manifest = out / manifest_name(cfg.shard)
     _repair(manifest)
-    done = {int(r["index"]) for r in read_manifest(manifest)}
+    # clips in any manifest of the folder are done: a run with other shards (or none) that
+    # finishes a dataset makes only the clips no shard made
+    done = {int(r["index"]) for r in _all_rows(out)}
     i, n = cfg.shard
     todo = [k for k in range(cfg.clips) if k % n == i and k not in done]
     workers = max(1, min(cfg.workers, len(todo)))
@@ -141,10 +144,10 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    rows = _sort_manifest(manifest)
+    _sort_manifest(manifest)
     all_rows = _all_rows(out)
     write_json(out / "splits.json", dataset_splits(cfg, all_rows))
-    return summarize(rows)
+    return summarize(all_rows)
 
 
 def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list[str]]:
@@ -154,11 +157,19 @@ def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list
     """
     from raist.sim.plan import network_roles
 
-    rows = sorted(rows, key=lambda r: (int(r["index"]), r["clip_id"]))
+    rows = sorted(unique_rows(rows), key=lambda r: (int(r["index"]), r["clip_id"]))
     if cfg.networks_per_family < 3:
         return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
                            seed=cfg.seed)
     return make_splits(rows, roles=network_roles(cfg))
+
+
+def unique_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The first row of each clip id, in order (a clip listed by two manifests counts once)."""
+    seen: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        seen.setdefault(r["clip_id"], r)
+    return list(seen.values())
 
 
 def _line(row: dict[str, Any]) -> str:
@@ -193,13 +204,15 @@ def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]
 
 
 def _all_rows(out: Path) -> list[dict[str, Any]]:
+    """The rows of every manifest of the folder, each clip once."""
     from raist.data.store import all_manifests
 
-    return [r for path in all_manifests(out) for r in read_manifest(path)]
+    return unique_rows([r for path in all_manifests(out) for r in read_manifest(path)])
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts per cause, per template, per agent class, and labelled risk objects."""
+    rows = unique_rows(rows)
     classes: Counter[str] = Counter()
     for r in rows:
         classes.update(r.get("classes", {}))
