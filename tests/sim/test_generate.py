@@ -167,3 +167,14 @@ def test_a_whole_run_after_a_shard_makes_only_the_missing_clips(tmp_path: Path) 
     split = json.loads((tmp_path / "splits.json").read_text())
     ids = split["train"] + split["val"] + split["test"]
     assert sorted(ids) == ClipStore(tmp_path).ids() == [f"s3-{i:06d}" for i in range(4)]
+
+
+@pytest.mark.parametrize("text", ['{"config": {"seed"', '{"format": "raist-sim"}', "[1, 2]",
+                                  '{"config": [1]}'])
+def test_a_damaged_dataset_json_is_a_clear_error(tmp_path: Path, text: str,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "dataset.json").write_text(text)
+    assert main(["simulate", "--out", str(tmp_path), "--clips", "1", "--no-render"]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "dataset.json") in err and "another --out" in err
+    assert len(err.strip().splitlines()) == 1

@@ -37,6 +37,27 @@ class SimulationError(RuntimeError):
     """A run cannot start or a worker failed; the message says why and how to fix it."""
 
 
+_NOT_A_DATASET = ("it is not the record of a `raist simulate` dataset: use another --out (or "
+                  "delete the file if the folder holds no clips)")
+
+
+def read_dataset_record(info: Path) -> dict[str, Any]:
+    """The JSON object of a dataset folder's ``dataset.json``, with its ``config`` object.
+
+    Raises:
+        SimulationError: the file cannot be read, is not JSON or holds no ``config`` object.
+    """
+    try:
+        record = json.loads(info.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        problem = f"cannot be read as JSON ({type(err).__name__})"
+    else:
+        if isinstance(record, dict) and isinstance(record.get("config"), dict):
+            return record
+        problem = 'holds no settings (a JSON object with a "config" object)'
+    raise SimulationError(f"{info} {problem}; {_NOT_A_DATASET}")
+
+
 def _check_folder(cfg: SimConfig) -> Path:
     out = Path(cfg.out)
     try:
@@ -50,7 +71,12 @@ def _check_folder(cfg: SimConfig) -> Path:
     mine = cfg.to_dict()
     if info.is_file():
         # a setting a dataset predates reads as its default
-        old = SimConfig.from_dict(json.loads(info.read_text())["config"]).to_dict()
+        recorded = read_dataset_record(info)["config"]
+        try:
+            old = SimConfig.from_dict(recorded).to_dict()
+        except (TypeError, ValueError) as err:
+            raise SimulationError(f"{info}: its settings cannot be read ({err}); "
+                                  f"{_NOT_A_DATASET}") from None
         diff = [k for k in _FIXED if old.get(k) != mine.get(k)]
         if diff:
             raise SimulationError(

@@ -10,7 +10,6 @@ file system, may still miss shards that are running).
 from __future__ import annotations
 
 import filecmp
-import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 from raist.data.store import READABLE_FORMAT_VERSIONS, all_manifests, read_manifest
 from raist.io import atomic_write, write_json
 from raist.sim.config import SimConfig
-from raist.sim.generate import SimulationError, dataset_splits, summarize
+from raist.sim.generate import SimulationError, dataset_splits, read_dataset_record, summarize
 
 #: Settings that differ between the shards of one dataset (per machine).
 _PER_SHARD = ("workers", "shard", "out")
@@ -30,7 +29,7 @@ def _config(folder: Path) -> dict[str, Any]:
     if not info.is_file():
         raise SimulationError(f"{folder} has no dataset.json; is it a folder written by "
                               "`raist simulate --out`?")
-    record = json.loads(info.read_text(encoding="utf-8"))
+    record = read_dataset_record(info)
     if record.get("format_version") not in READABLE_FORMAT_VERSIONS:
         raise SimulationError(f"{info}: dataset format version {record.get('format_version')} "
                               "is not supported")
