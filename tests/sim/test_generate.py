@@ -178,3 +178,15 @@ def test_a_damaged_dataset_json_is_a_clear_error(tmp_path: Path, text: str,
     err = capsys.readouterr().err
     assert str(tmp_path / "dataset.json") in err and "another --out" in err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("name", "value"), [("cf_range", 20.0), ("stop_speed", 1.0),
+                                             ("background_vehicles", 5), ("track_range", 30.0)])
+def test_rerun_with_other_label_settings_is_refused(tmp_path: Path, name: str,
+                                                    value: object) -> None:
+    generate_dataset(_cfg(tmp_path, 1), progress=False)
+    other = _cfg(tmp_path, 2)
+    setattr(other, name, value)
+    with pytest.raises(SimulationError, match=name):
+        generate_dataset(other, progress=False)
+    assert json.loads((tmp_path / "dataset.json").read_text())["config"][name] != value

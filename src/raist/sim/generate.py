@@ -10,6 +10,7 @@ the clips in flight.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import selectors
@@ -26,11 +27,12 @@ from raist.data.store import DATASET_FORMAT_VERSION, manifest_name, read_manifes
 from raist.io import write_json, write_text
 from raist.sim.config import SimConfig
 
-#: Settings that must match when a run resumes into an existing dataset folder.
-_FIXED = ("seed", "mix", "families", "test_families", "networks_per_family",
-          "test_networks_per_family", "val_fraction", "render",
-          "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg",
-          "queued_lead")
+#: Settings a run may change when it resumes into an existing dataset folder: how it runs and
+#: how many clips the dataset will hold (clip ``i`` does not depend on it).
+_FREE = ("workers", "shard", "out", "clips")
+#: Settings that must match when a run resumes into an existing dataset folder: every other
+#: one changes what a clip holds or how the dataset splits.
+_FIXED = tuple(f.name for f in dataclasses.fields(SimConfig) if f.name not in _FREE)
 
 
 class SimulationError(RuntimeError):
