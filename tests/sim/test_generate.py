@@ -154,3 +154,39 @@ def test_shards_split_the_clips_without_overlap(tmp_path: Path) -> None:
 
 def test_parse_mix() -> None:
     assert parse_mix("go=2, sign=0.5") == {"go": 2.0, "sign": 0.5}
+
+
+def test_a_whole_run_after_a_shard_makes_only_the_missing_clips(tmp_path: Path) -> None:
+    shard = _cfg(tmp_path, 4)
+    shard.shard = (0, 2)
+    generate_dataset(shard, progress=False)
+    summary = generate_dataset(_cfg(tmp_path, 4), progress=False)  # finishes the dataset
+    made = [json.loads(line)["index"] for line in (tmp_path / "manifest.jsonl").open()]
+    assert made == [1, 3]  # the shard's clips 0 and 2 are not made again
+    assert summary["clips"] == 4
+    split = json.loads((tmp_path / "splits.json").read_text())
+    ids = split["train"] + split["val"] + split["test"]
+    assert sorted(ids) == ClipStore(tmp_path).ids() == [f"s3-{i:06d}" for i in range(4)]
+
+
+@pytest.mark.parametrize("text", ['{"config": {"seed"', '{"format": "raist-sim"}', "[1, 2]",
+                                  '{"config": [1]}'])
+def test_a_damaged_dataset_json_is_a_clear_error(tmp_path: Path, text: str,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "dataset.json").write_text(text)
+    assert main(["simulate", "--out", str(tmp_path), "--clips", "1", "--no-render"]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "dataset.json") in err and "another --out" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("name", "value"), [("cf_range", 20.0), ("stop_speed", 1.0),
+                                             ("background_vehicles", 5), ("track_range", 30.0)])
+def test_rerun_with_other_label_settings_is_refused(tmp_path: Path, name: str,
+                                                    value: object) -> None:
+    generate_dataset(_cfg(tmp_path, 1), progress=False)
+    other = _cfg(tmp_path, 2)
+    setattr(other, name, value)
+    with pytest.raises(SimulationError, match=name):
+        generate_dataset(other, progress=False)
+    assert json.loads((tmp_path / "dataset.json").read_text())["config"][name] != value

@@ -1,14 +1,16 @@
 """``generate_dataset``: make a simulated dataset with worker processes, resumable and shardable.
 
 Clip ``i`` is a pure function of ``(seed, i)``, so a run that was killed resumes by skipping the
-clips already in the manifest. A clip's row is appended as soon as its file is written (workers
-finish clips out of index order: they work network by network), and the manifest is rewritten in
-index order when the run ends, so an interrupted and resumed run gives the same bytes as an
-uninterrupted one and a kill loses only the clips in flight.
+clips already in a manifest of the folder (its own or another shard's). A clip's row is
+appended as soon as its file is written (workers finish clips out of index order: they work
+network by network), and the manifest is rewritten in index order when the run ends, so an
+interrupted and resumed run gives the same bytes as an uninterrupted one and a kill loses only
+the clips in flight.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import selectors
@@ -25,15 +27,37 @@ from raist.data.store import DATASET_FORMAT_VERSION, manifest_name, read_manifes
 from raist.io import write_json, write_text
 from raist.sim.config import SimConfig
 
-#: Settings that must match when a run resumes into an existing dataset folder.
-_FIXED = ("seed", "mix", "families", "test_families", "networks_per_family",
-          "test_networks_per_family", "val_fraction", "render",
-          "num_frames", "frame_rate", "steps_per_frame", "width", "height", "hfov_deg",
-          "queued_lead")
+#: Settings a run may change when it resumes into an existing dataset folder: how it runs and
+#: how many clips the dataset will hold (clip ``i`` does not depend on it).
+_FREE = ("workers", "shard", "out", "clips")
+#: Settings that must match when a run resumes into an existing dataset folder: every other
+#: one changes what a clip holds or how the dataset splits.
+_FIXED = tuple(f.name for f in dataclasses.fields(SimConfig) if f.name not in _FREE)
 
 
 class SimulationError(RuntimeError):
     """A run cannot start or a worker failed; the message says why and how to fix it."""
+
+
+_NOT_A_DATASET = ("it is not the record of a `raist simulate` dataset: use another --out (or "
+                  "delete the file if the folder holds no clips)")
+
+
+def read_dataset_record(info: Path) -> dict[str, Any]:
+    """The JSON object of a dataset folder's ``dataset.json``, with its ``config`` object.
+
+    Raises:
+        SimulationError: the file cannot be read, is not JSON or holds no ``config`` object.
+    """
+    try:
+        record = json.loads(info.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        problem = f"cannot be read as JSON ({type(err).__name__})"
+    else:
+        if isinstance(record, dict) and isinstance(record.get("config"), dict):
+            return record
+        problem = 'holds no settings (a JSON object with a "config" object)'
+    raise SimulationError(f"{info} {problem}; {_NOT_A_DATASET}")
 
 
 def _check_folder(cfg: SimConfig) -> Path:
@@ -49,7 +73,12 @@ def _check_folder(cfg: SimConfig) -> Path:
     mine = cfg.to_dict()
     if info.is_file():
         # a setting a dataset predates reads as its default
-        old = SimConfig.from_dict(json.loads(info.read_text())["config"]).to_dict()
+        recorded = read_dataset_record(info)["config"]
+        try:
+            old = SimConfig.from_dict(recorded).to_dict()
+        except (TypeError, ValueError) as err:
+            raise SimulationError(f"{info}: its settings cannot be read ({err}); "
+                                  f"{_NOT_A_DATASET}") from None
         diff = [k for k in _FIXED if old.get(k) != mine.get(k)]
         if diff:
             raise SimulationError(
@@ -93,7 +122,9 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
     out = _check_folder(cfg)
     manifest = out / manifest_name(cfg.shard)
     _repair(manifest)
-    done = {int(r["index"]) for r in read_manifest(manifest)}
+    # clips in any manifest of the folder are done: a run with other shards (or none) that
+    # finishes a dataset makes only the clips no shard made
+    done = {int(r["index"]) for r in _all_rows(out)}
     i, n = cfg.shard
     todo = [k for k in range(cfg.clips) if k % n == i and k not in done]
     workers = max(1, min(cfg.workers, len(todo)))
@@ -141,10 +172,10 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    rows = _sort_manifest(manifest)
+    _sort_manifest(manifest)
     all_rows = _all_rows(out)
     write_json(out / "splits.json", dataset_splits(cfg, all_rows))
-    return summarize(rows)
+    return summarize(all_rows)
 
 
 def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list[str]]:
@@ -154,11 +185,19 @@ def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list
     """
     from raist.sim.plan import network_roles
 
-    rows = sorted(rows, key=lambda r: (int(r["index"]), r["clip_id"]))
+    rows = sorted(unique_rows(rows), key=lambda r: (int(r["index"]), r["clip_id"]))
     if cfg.networks_per_family < 3:
         return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
                            seed=cfg.seed)
     return make_splits(rows, roles=network_roles(cfg))
+
+
+def unique_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The first row of each clip id, in order (a clip listed by two manifests counts once)."""
+    seen: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        seen.setdefault(r["clip_id"], r)
+    return list(seen.values())
 
 
 def _line(row: dict[str, Any]) -> str:
@@ -193,13 +232,15 @@ def _partition(cfg: SimConfig, todo: list[int], workers: int) -> list[list[int]]
 
 
 def _all_rows(out: Path) -> list[dict[str, Any]]:
+    """The rows of every manifest of the folder, each clip once."""
     from raist.data.store import all_manifests
 
-    return [r for path in all_manifests(out) for r in read_manifest(path)]
+    return unique_rows([r for path in all_manifests(out) for r in read_manifest(path)])
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts per cause, per template, per agent class, and labelled risk objects."""
+    rows = unique_rows(rows)
     classes: Counter[str] = Counter()
     for r in rows:
         classes.update(r.get("classes", {}))
