@@ -129,6 +129,11 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "the table already has a row 'raist-ens'" in capsys.readouterr().err
     assert main([*compared, "--ensemble", "raist,range"]) == 2
     assert "--ensemble: expected NAME=ROW,ROW" in capsys.readouterr().err
+    assert main([*compared, "--compare", "raist", "nope"]) == 2
+    assert capsys.readouterr().err.rstrip().endswith("its rows: range raist raist-paper")
+    assert main([*compared, "--no-paper-row", "--compare", "raist", "raist-paper"]) == 2
+    assert capsys.readouterr().err.rstrip().endswith(
+        "no row 'raist-paper' in this table; its rows: range raist")
 
 
 def test_an_addition_is_raists_recipe_with_its_flags_after_it():

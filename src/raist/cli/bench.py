@@ -65,6 +65,10 @@ examples:
     g.add_argument("--add", action="append", default=[], metavar="NAME=FLAGS",
                    help="another RAIST row: its name and the raist train flags added after "
                         "RAIST's recipe, e.g. --add 'raist-mirror=--mirror 0.5' (repeatable)")
+    g.add_argument("--paper-row", action=argparse.BooleanOptionalAction, default=None,
+                   help="also train the paper-faithful row raist-paper (the paper's network "
+                        "and training, none of RAIST's recipe), with as many seeds as the "
+                        "others (default: on; --quick: off)")
     g.add_argument("--ensembles", action=argparse.BooleanOptionalAction, default=d.ensembles,
                    help="also report, after each network row, the ensemble of its seeds' "
                         "networks (row <name>-ens: their mean P(Stop) and removal scores; "
@@ -177,6 +181,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     import shlex
 
     from raist.bench import QUICK, BenchmarkConfig, BenchmarkError, run_benchmark
+    from raist.bench.config import PAPER_VARIANT
 
     fields = {"out": args.out, "data": args.data, "preset": args.preset,
               "sim_workers": args.workers, "dropout": args.dropout,
@@ -200,6 +205,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         overrides["methods"] = tuple(args.methods)
     if args.ablations is not None:
         overrides["ablations"] = tuple(args.ablations)
+    if args.paper_row is not None:
+        overrides["variants"] = (PAPER_VARIANT,) if args.paper_row else ()
     if args.add:
         overrides["additions"] = tuple(_addition(text) for text in args.add)
     if args.ensemble:
