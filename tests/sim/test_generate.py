@@ -190,3 +190,26 @@ def test_rerun_with_other_label_settings_is_refused(tmp_path: Path, name: str,
     with pytest.raises(SimulationError, match=name):
         generate_dataset(other, progress=False)
     assert json.loads((tmp_path / "dataset.json").read_text())["config"][name] != value
+
+
+def test_a_worker_whose_run_stopped_exits_without_a_traceback(tmp_path: Path) -> None:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    cfg = _cfg(tmp_path / "d", 3)
+    (tmp_path / "d" / "clips").mkdir(parents=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": SRC}
+    worker = subprocess.Popen([sys.executable, "-m", "raist.sim.worker"], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert worker.stdin is not None and worker.stdout is not None
+    worker.stdin.write(json.dumps({"config": cfg.to_dict(), "indices": [0, 1, 2]}).encode())
+    worker.stdin.close()
+    first = json.loads(worker.stdout.readline())
+    assert first["ok"]
+    worker.stdout.close()  # the run stops reading, as a killed raist simulate does
+    assert worker.stderr is not None
+    err = worker.stderr.read()  # to its end: the worker and its renderer have exited
+    assert worker.wait(timeout=120) != 0
+    assert b"Traceback" not in err, err.decode()[-2000:]

@@ -70,8 +70,11 @@ class RenderServer:
             except BaseException:  # noqa: BLE001 - the parent sees the exit status
                 code = 1
             finally:
-                sys.stdout.flush()
-                os._exit(code)
+                try:
+                    sys.stdout.flush()
+                except OSError:  # the run stopped and nobody reads the rows
+                    code = 1
+                os._exit(code)  # never past here: the fork must not run on as a worker
         os.close(read_fd)
 
     def submit(self, job: tuple[str, NetworkSpec, Any, dict[str, Any]]) -> None:
@@ -250,5 +253,19 @@ def main() -> int:
     return status
 
 
+def run() -> int:
+    """``main``, quiet when the run that started the worker has stopped.
+
+    A stopped ``raist simulate`` closes the pipe its workers print to: their clips in flight
+    are made again by the next run, so there is nothing to report.
+    """
+    try:
+        return main()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush must not fail
+        return 1
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())
