@@ -54,6 +54,16 @@ def test_nan_position_where_absent_is_allowed(clip):
                                                          present=present))
 
 
+def test_reversed_box_where_present_is_rejected_and_allowed_where_absent(clip):
+    boxes, present = clip.tracks.boxes.copy(), clip.tracks.present.copy()
+    boxes[1, 2] = boxes[1, 2, [2, 1, 0, 3]]  # x1 and x2 swapped: ROIAlign would read nothing
+    with pytest.raises(ClipValidationError, match=r"x1 <= x2 .*track id 11 at frame 2"):
+        dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, boxes=boxes))
+    present[1, 2] = False
+    dataclasses.replace(clip, tracks=dataclasses.replace(clip.tracks, boxes=boxes,
+                                                         present=present))
+
+
 def test_track_never_present_is_rejected(clip):
     present = clip.tracks.present.copy()
     present[2] = False

@@ -293,6 +293,17 @@ class Clip:
                     f"({int(bad.sum())} entries in all)",
                     "mark those frames as not present or fix the values",
                 )
+        finite = np.isfinite(boxes).all(axis=-1) & present
+        with np.errstate(invalid="ignore"):
+            reversed_ = finite & ((boxes[..., 2] < boxes[..., 0]) | (boxes[..., 3] < boxes[..., 1]))
+        if reversed_.any():
+            n, t = np.argwhere(reversed_)[0]
+            _fail(cid, "tracks.boxes", "x1 <= x2 and y1 <= y2 (corners x1, y1, x2, y2 [px]) "
+                  "wherever the track is present",
+                  f"{boxes[n, t].tolist()} for track id {int(ids[n])} at frame {int(t)} "
+                  f"({int(reversed_.sum())} entries in all)",
+                  "write the top-left corner first (boxes given as x, y, w, h or y1, x1, y2, x2 "
+                  "need converting)")
         if tr.visibility is not None:
             vis = _check_array(cid, "tracks.visibility", tr.visibility, (N, T), "f")
             if np.any((vis < 0) | (vis > 1) | ~np.isfinite(vis)):
