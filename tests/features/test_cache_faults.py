@@ -11,7 +11,7 @@ from tests.features.helpers import random_clip
 from tests.features.test_cache import Counter, _extractor
 
 
-@pytest.mark.parametrize("damage", ["nan", "inf", "shape", "truncate"])
+@pytest.mark.parametrize("damage", ["nan", "inf", "shape", "truncate", "method", "encrypted"])
 def test_a_damaged_cache_entry_is_recomputed_and_overwritten(tmp_path: Path,
                                                              damage: str) -> None:
     ex = _extractor(tmp_path)
@@ -21,8 +21,16 @@ def test_a_damaged_cache_entry_is_recomputed_and_overwritten(tmp_path: Path,
     assert path is not None and path.is_file()
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
+    raw = bytearray(path.read_bytes())
     if damage == "truncate":
-        path.write_bytes(path.read_bytes()[:100])
+        path.write_bytes(raw[:100])
+    elif damage in ("method", "encrypted"):  # flipped bits in the zip's central directory
+        at = raw.rfind(b"PK\x01\x02")  # the last member's entry
+        if damage == "method":
+            raw[at + 10] = 99  # compression method: zipfile raises NotImplementedError
+        else:
+            raw[at + 8] |= 1  # the encryption flag: zipfile raises RuntimeError
+        path.write_bytes(raw)
     else:
         if damage == "shape":
             arrays["agent"] = arrays["agent"][:, :2]
@@ -31,7 +39,7 @@ def test_a_damaged_cache_entry_is_recomputed_and_overwritten(tmp_path: Path,
             arrays["agent"][0, 1, 2] = np.nan if damage == "nan" else np.inf
         np.savez(path, **arrays)
     calls = Counter(ex.backbone)
-    if damage == "truncate":
+    if damage in ("truncate", "method", "encrypted"):
         again = ex.features(clip)
     else:
         with pytest.warns(UserWarning, match=r"cached field 'agent' .*recomputed"):

@@ -19,8 +19,6 @@ import hashlib
 import os
 import re
 import warnings
-import zipfile
-import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -200,7 +198,9 @@ class FeatureExtractor:
                     return None
                 context = data["context"] if "context" in data.files else None
                 feats = Features(data["agent"], data["ego"], context)
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
+        # zipfile, zlib and numpy raise many types for a damaged file (BadZipFile, zlib.error,
+        # NotImplementedError for a bad method, RuntimeError for a set encryption flag, ...)
+        except Exception:  # noqa: BLE001
             return None  # unreadable entry: recompute and overwrite
         if (context is None) != (self.context_encoder is None):
             return None
