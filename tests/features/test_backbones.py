@@ -3,6 +3,7 @@ import urllib.error
 import numpy as np
 import pytest
 import torch
+import torchvision
 from torchvision.models.video import s3d
 from torchvision.models.video.s3d import SepInceptionBlock3D
 
@@ -223,3 +224,17 @@ def test_the_cache_keeps_folded_and_plain_features_apart():
     folded = FeatureExtractor(SmallVideoCNN(seed=0).freeze())
     plain = FeatureExtractor(SmallVideoCNN(seed=0, fold_batch_norm=False).freeze())
     assert folded.backbone_key != plain.backbone_key
+
+
+@pytest.mark.parametrize("name", ["small", "s3d"])
+def test_weights_of_another_network_name_the_file(tmp_path, name):
+    # another network's file (keys outside the layout) and a file of the right layout with
+    # other widths are both refused with the path and the expected layout, never a traceback
+    other = tmp_path / "resnet18.pth"
+    torch.save(torchvision.models.resnet18().state_dict(), other)
+    wide = tmp_path / "wide.pth"
+    torch.save((SmallVideoCNN(channels=(8, 16, 32)).state_dict() if name == "small"
+                else {k: torch.zeros(1) for k in s3d().state_dict()}), wide)
+    for path in (other, wide):
+        with pytest.raises(WeightsUnavailableError, match=rf"weights file {path}\b.*expected"):
+            get_backbone(name, weights=path)

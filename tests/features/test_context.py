@@ -150,3 +150,10 @@ def test_context_at_half_scale():
     assert enc.inpaint_id != ContextEncoder(out_dim=16).inpaint_id
     with pytest.raises(ValueError, match="context scale"):
         ContextEncoder(scale=0.0)
+
+
+def test_context_weights_of_another_network_name_the_file(tmp_path):
+    path = tmp_path / "small.pth"
+    torch.save({"trunk.0.0.weight": torch.zeros(16, 3, 3, 3, 3)}, path)
+    with pytest.raises(WeightsUnavailableError, match=rf"weights file {path}\b.*expected"):
+        ContextEncoder(weights=path)

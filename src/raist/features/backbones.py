@@ -40,6 +40,7 @@ from raist.features.weights import (
     file_digest,
     load_state_dict_file,
     load_torchvision_weights,
+    load_weights_into,
     strip_prefix,
 )
 
@@ -293,7 +294,9 @@ class SmallVideoCNN(VideoBackbone):
         self.weights_id = f"random-seed{seed}-c{'-'.join(map(str, channels))}"
         if weights is not None:
             state = load_state_dict_file(weights, what="SmallVideoCNN", flag="--backbone-weights")
-            self.trunk.load_state_dict(strip_prefix(state, "trunk."))
+            load_weights_into(self.trunk, strip_prefix(state, "trunk."), what="SmallVideoCNN",
+                              source=str(weights),
+                              expected=f"a SmallVideoCNN(channels={tuple(channels)}) state dict")
             self.weights_id = f"file-{file_digest(Path(weights))}"
 
     @property
@@ -376,24 +379,23 @@ class S3DBackbone(VideoBackbone):
         state = strip_prefix(state, "trunk.")
         if not any(k.startswith("features.") for k in state):
             state = {f"features.{k}": v for k, v in state.items()}
-        wanted = {
-            k: v
-            for k, v in state.items()
-            if k.startswith("features.") and int(k.split(".")[1]) < S3D_MIXED_3C_END
-        }
-        own = {
-            k
-            for k in full.state_dict()
-            if k.startswith("features.") and int(k.split(".")[1]) < S3D_MIXED_3C_END
-        }
+
+        def in_cut(key: str) -> bool:  # features.<block>.*, block < S3D_MIXED_3C_END
+            parts = key.split(".")
+            return (len(parts) > 2 and parts[0] == "features" and parts[1].isdigit()
+                    and int(parts[1]) < S3D_MIXED_3C_END)
+
+        wanted = {k: v for k, v in state.items() if in_cut(k)}
+        own = {k for k in full.state_dict() if in_cut(k)}
+        expected = "a state dict of torchvision.models.video.s3d() or of this cut"
         missing = sorted(own - set(wanted))
         if missing:
             raise WeightsUnavailableError(
-                f"S3D backbone: weights {source} lack {len(missing)} entries of the layers up to "
-                f"Mixed_3c (e.g. {missing[:3]}); expected a state dict of "
-                "torchvision.models.video.s3d()"
+                f"S3D backbone: weights file {source} lacks {len(missing)} entries of the layers "
+                f"up to Mixed_3c (e.g. {missing[:3]}); expected {expected}"
             )
-        full.load_state_dict(wanted, strict=False)
+        load_weights_into(full, wanted, what="S3D backbone", source=source, expected=expected,
+                          strict=False)
 
 
 def get_backbone(

@@ -44,6 +44,7 @@ from raist.features.weights import (
     file_digest,
     load_state_dict_file,
     load_torchvision_weights,
+    load_weights_into,
 )
 
 if TYPE_CHECKING:
@@ -170,7 +171,8 @@ def _resnet18(weights: str | os.PathLike[str] | None, seed: int) -> tuple[nn.Mod
             state = load_state_dict_file(weights, what="context ResNet-18",
                                          flag="--context-weights")
             weights_id = f"file-{file_digest(Path(weights))}"
-        net.load_state_dict(state)
+        load_weights_into(net, state, what="context ResNet-18", source=str(weights),
+                          expected="a state dict of torchvision.models.resnet18()")
     net.fc = nn.Identity()
     return net, weights_id
 

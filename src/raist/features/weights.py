@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from torchvision.models import WeightsEnum
 
 #: Colour statistics of torchvision's ImageNet recipe (RGB, in [0, 1]).
@@ -92,3 +92,31 @@ def strip_prefix(state: dict[str, Tensor], prefix: str) -> dict[str, Tensor]:
     if all(k.startswith(prefix) for k in state):
         return {k[len(prefix):]: v for k, v in state.items()}
     return state
+
+
+def load_weights_into(
+    module: nn.Module, state: dict[str, Tensor], *, what: str, source: str, expected: str,
+    strict: bool = True,
+) -> None:
+    """``module.load_state_dict(state)``, a mismatch of keys or shapes as a clear error.
+
+    Args:
+        module: the network to fill.
+        state: the state dict read from the weights file.
+        what: what the weights are for, used in the error message.
+        source: the weights file (or name), used in the error message.
+        expected: the layout the file should have, used in the error message.
+        strict: refuse missing and unexpected keys (as ``load_state_dict``).
+
+    Raises:
+        WeightsUnavailableError: naming the file, the first mismatches and the expected layout.
+    """
+    try:
+        module.load_state_dict(state, strict=strict)
+    except RuntimeError as err:
+        lines = [line.strip() for line in str(err).strip().splitlines()[1:] if line.strip()]
+        detail = " ".join(lines) or type(err).__name__
+        detail = detail if len(detail) <= 200 else detail[:200] + " ..."
+        raise WeightsUnavailableError(
+            f"{what}: weights file {source} does not fit the network ({detail}); expected "
+            f"{expected}") from None
