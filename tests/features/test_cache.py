@@ -122,6 +122,12 @@ def test_changed_backbone_or_context_invalidates(tmp_path):
         p.data.mul_(1.5)
     with_ctx.with_features([clip])
     assert with_ctx.backbone_key != key and with_ctx.computed == 1
+    # and in features(), the one-clip call
+    for p in with_ctx.backbone.parameters():
+        p.data.mul_(1.5)
+    again = with_ctx.features(clip)
+    assert with_ctx.computed == 2
+    np.testing.assert_array_equal(again.agent, with_ctx.backbone.appearance(clip)[0])
 
 
 def test_batched_extraction_equals_one_clip_at_a_time(tmp_path):

@@ -263,7 +263,12 @@ class FeatureExtractor:
         return out
 
     def features(self, clip: Clip) -> Features:
-        """Features of one clip, from the cache when its entry matches, else computed and stored."""
+        """Features of one clip, from the cache when its entry matches, else computed and stored.
+
+        As in ``with_features``, a trainable backbone's cache key is recomputed first.
+        """
+        if not self.backbone.frozen:
+            self._key = None
         return self._features_many([clip])[0]
 
     def _features_many(self, clips: Sequence[Clip], bar: tqdm | None = None) -> list[Features]:
