@@ -100,9 +100,14 @@ def test_unknown_odometry_is_interpolated_and_bad_meta_is_named():
     clip.meta = {"ego_xy": [[0, 0, 0]] * 3}
     with pytest.raises(ClipValidationError, match=r"meta\.ego_xy.*\[4, 3\]"):
         clip_ego_pose(clip)
-    clip.meta = {"frame_interval_s": 0}
-    with pytest.raises(ClipValidationError, match="frame_interval_s"):
-        clip_ego_pose(clip)
+    for bad in (0, None, "1/3", float("inf"), float("nan")):
+        clip.meta = {"frame_interval_s": bad}
+        with pytest.raises(ClipValidationError, match="frame_interval_s"):
+            clip_ego_pose(clip)
+    for bad in (None, "2.0", float("nan")):  # NaN would make every pose NaN
+        clip.meta = {"camera_forward_m": bad}
+        with pytest.raises(ClipValidationError, match="camera_forward_m"):
+            clip_ego_pose(clip)
 
 
 def test_the_batch_carries_each_clips_pose():

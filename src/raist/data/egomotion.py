@@ -33,6 +33,7 @@ Pure numpy: the simulation workers and the data path use it without torch.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -148,6 +149,18 @@ def _per_frame(clip: Clip, key: str, columns: int | None) -> np.ndarray:
     return array
 
 
+def _number(clip: Clip, key: str, default: float, what: str) -> float:
+    """``clip.meta[key]`` (``default`` when absent) as a finite float, or a helpful error."""
+    raw: Any = clip.meta.get(key, default)
+    value = (float(raw) if isinstance(raw, numbers.Real) and not isinstance(raw, bool | np.bool_)
+             else math.nan)
+    if not math.isfinite(value):
+        raise ClipValidationError(
+            f"clip {clip.clip_id!r}: field 'meta.{key}' expected {what} as a finite number, "
+            f"got {raw!r:.40}; fix or drop it (raist.data.egomotion)")
+    return value
+
+
 def pose_source(clip: Clip) -> str:
     """Which of ``SOURCES`` ``clip_ego_pose`` uses for ``clip``."""
     if "ego_xy" in clip.meta:
@@ -178,13 +191,14 @@ def clip_ego_pose(clip: Clip) -> np.ndarray:
                 f"clip {clip.clip_id!r}: field 'meta.ego_xy' expected finite x, y, heading at "
                 "every frame, got NaN/null; drop it to fall back on the ego speed")
         return poses_from_world(world, key).astype(np.float32)
-    interval = float(clip.meta.get("frame_interval_s", DEFAULT_FRAME_INTERVAL_S))
+    interval = _number(clip, "frame_interval_s", DEFAULT_FRAME_INTERVAL_S,
+                       "a positive interval [s]")
     if not interval > 0:
         raise ClipValidationError(f"clip {clip.clip_id!r}: field 'meta.frame_interval_s' "
                                   f"expected a positive interval [s], got {interval}")
     speed = _filled(np.asarray(clip.ego_speed, dtype=np.float64))
     yaw_rate = (_filled(_per_frame(clip, "yaw_rate", None)) if source == "odometry"
                 else np.zeros_like(speed))
-    forward = float(clip.meta.get("camera_forward_m", 0.0))
+    forward = _number(clip, "camera_forward_m", 0.0, "a distance [m]")
     return integrate_odometry(speed, yaw_rate, interval, key,
                               camera_forward=forward).astype(np.float32)
