@@ -190,3 +190,14 @@ def test_load_session_reads_the_yaw_rate_at_the_ticks(tmp_path: Path) -> None:
     assert s.yaw_rate is not None  # 20 deg/s per s, to 3 s
     np.testing.assert_allclose(s.yaw_rate[:10], np.radians(20.0 * s.times[:10]), atol=1e-6)
     assert np.isnan(s.yaw_rate[10])
+
+
+def test_a_can_record_that_misses_every_frame_is_an_error(tmp_path: Path) -> None:
+    _write_session(tmp_path)
+    can = tmp_path / "can" / f"{SESSION}.csv"
+    rows = can.read_text().splitlines()
+    t0 = 1488219420.0  # the same record in milliseconds: no tick would get a speed
+    can.write_text("\n".join([rows[0]] + [f"{(t0 + k * 0.5) * 1000:.0f}, {18.0 * k:.2f}, 0"
+                                          for k in range(7)]) + "\n")
+    with pytest.raises(HDDFormatError, match=r"\.csv: .*timestamp.* unix seconds"):
+        load_session(tmp_path, SESSION)

@@ -409,7 +409,14 @@ def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
     if missing:
         raise HDDFormatError(f"session {session_id}: {len(missing)} frame images missing, e.g. "
                              f"{missing[0]}")
-    can = read_can_signals(base / layout.can_dir / f"{session_id}.csv", layout)
+    can_path = base / layout.can_dir / f"{session_id}.csv"
+    can = read_can_signals(can_path, layout)
+    if can.time[-1] < stamps[0] or can.time[0] > stamps[0] + ticks[-1]:
+        raise HDDFormatError(
+            f"{can_path}: column {layout.time_column!r} spans unix times [{can.time[0]:.3f}, "
+            f"{can.time[-1]:.3f}] s, outside the session's frames [{stamps[0]:.3f}, "
+            f"{stamps[-1]:.3f}] s, so no frame would get a speed; the column must hold unix "
+            "seconds (not milliseconds), and the file must be this session's")
     speed = np.interp(stamps[0] + ticks, can.time, can.speed, left=np.nan, right=np.nan)
     yaw = None if can.yaw_rate is None else np.interp(
         stamps[0] + ticks, can.time, can.yaw_rate, left=np.nan, right=np.nan).astype(np.float32)
