@@ -64,6 +64,13 @@ def test_reversed_box_where_present_is_rejected_and_allowed_where_absent(clip):
                                                          present=present))
 
 
+def test_intrinsics_must_be_a_camera_matrix(clip):
+    K = clip.intrinsics
+    with pytest.raises(ClipValidationError, match=r"'intrinsics' .*last row \[0, 0, 1\]"):
+        dataclasses.replace(clip, intrinsics=np.ascontiguousarray(K.T))  # cx, cy in the last row
+    dataclasses.replace(clip, intrinsics=K * np.float32(1.0))
+
+
 def test_track_never_present_is_rejected(clip):
     present = clip.tracks.present.copy()
     present[2] = False

@@ -239,8 +239,11 @@ class Clip:
         if not isinstance(self.meta, dict):
             _fail(cid, "meta", "a dict", type(self.meta).__name__)
         K = _check_array(cid, "intrinsics", self.intrinsics, (3, 3), "f")
-        if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-            _fail(cid, "intrinsics", "a finite K with fx, fy > 0", f"{K.tolist()}")
+        if (not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0
+                or K[1, 0] != 0 or K[2].tolist() != [0, 0, 1]):
+            _fail(cid, "intrinsics", "a finite K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with "
+                  "fx, fy > 0 (last row [0, 0, 1])", f"{K.tolist()}",
+                  "a K with cx, cy in its last row is transposed: pass K.T")
         self._validate_tracks(T)
         if self.labels is not None:
             if not isinstance(self.labels, Labels):
