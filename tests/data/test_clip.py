@@ -139,6 +139,16 @@ def test_save_load_round_trip(tmp_path, clip):
     assert json.loads(bytes(raw["meta"]))["clip_id"] == "c0"
 
 
+def test_images_may_name_one_field(tmp_path, clip):
+    clip = dataclasses.replace(clip, frames=np.zeros((5, 4, 6, 3), np.uint8),
+                               depth=np.ones((5, 4, 6), np.float32))
+    save_clip(clip, tmp_path / "c.npz")
+    back = load_clip(tmp_path / "c.npz", images="frames")
+    assert back.frames is not None and back.depth is None
+    with pytest.raises(ValueError, match=r"unknown fields \['rgb'\]"):
+        load_clip(tmp_path / "c.npz", images="rgb")
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
         load_clip(tmp_path / "nope.npz")

@@ -299,7 +299,8 @@ def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = 
     """Read a clip written by ``save_clip``.
 
     ``images``: True reads every image field (``IMAGE_FIELDS``), False none, or a collection of
-    the names to read (e.g. ``("frames",)``: the other image members are not decompressed).
+    the names to read (e.g. ``("frames",)`` or ``"frames"``: the other image members are not
+    decompressed).
 
     Raises:
         FileNotFoundError: when ``path`` does not exist.
@@ -311,6 +312,8 @@ def load_clip(path: str | os.PathLike[str], *, images: bool | Collection[str] = 
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"clip file {p} does not exist")
+    if isinstance(images, str):  # one field's name, not its letters
+        images = (images,)
     wanted = frozenset(IMAGE_FIELDS if images is True else () if images is False else images)
     unknown = wanted - set(IMAGE_FIELDS)
     if unknown:
