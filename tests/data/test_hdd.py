@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -201,3 +202,16 @@ def test_a_can_record_that_misses_every_frame_is_an_error(tmp_path: Path) -> Non
                                           for k in range(7)]) + "\n")
     with pytest.raises(HDDFormatError, match=r"\.csv: .*timestamp.* unix seconds"):
         load_session(tmp_path, SESSION)
+
+
+def test_a_label_map_onto_unknown_names_is_refused(tmp_path: Path) -> None:
+    from raist.data.hdd_settings import load_settings
+
+    for obj, needle in (({"cause": {"congestion": "traffic_jam"}}, r"cause: .*traffic_jam"),
+                        ({"goal": {"left turn": "turn_left"}}, r"goal: .*turn_left")):
+        path = tmp_path / "settings.json"
+        path.write_text(json.dumps(obj))
+        with pytest.raises(HDDFormatError, match=rf"settings file .*HDDLabelMap\.{needle}"):
+            load_settings(path)
+    with pytest.raises(HDDFormatError, match="cause_ignore"):
+        HDDLabelMap(cause={"congestion": "jam"})

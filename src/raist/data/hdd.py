@@ -93,6 +93,15 @@ class HDDLabelMap:
         "park", "on road motorcyclist", "vehicle cut in", "road work", "turning vehicle",
         "vehicle passing with lane departure"})  # causes outside CAUSES, read as None
 
+    def __post_init__(self) -> None:
+        for name, known in (("goal", GOALS), ("cause", CAUSES)):
+            bad = {k: v for k, v in getattr(self, name).items() if v not in known}
+            if bad:
+                raise HDDFormatError(
+                    f"HDDLabelMap.{name}: maps HDD labels onto names outside raist's "
+                    f"{'GOALS' if name == 'goal' else 'CAUSES'} ({bad}); map each onto one of "
+                    f"{known}, or list the label in {name}_ignore")
+
     def goal_of(self, label: str, where: str) -> str:
         """GOALS name of an HDD goal label."""
         n = _norm(label)

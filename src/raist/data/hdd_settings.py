@@ -77,8 +77,11 @@ def load_settings(path: str | Path) -> tuple[HDDLayout, HDDLabelMap]:
             known = sorted(layout_fields) + sorted(label_fields)
             raise HDDFormatError(f"HDD settings file {p}: unknown key {key!r}; known keys: "
                                  f"{', '.join(known)}")
-    return dataclasses.replace(DEFAULT_LAYOUT, **layout), dataclasses.replace(DEFAULT_LABELS,
-                                                                               **labels)
+    try:
+        label_map = dataclasses.replace(DEFAULT_LABELS, **labels)
+    except HDDFormatError as err:
+        raise HDDFormatError(f"HDD settings file {p}: {err}") from None
+    return dataclasses.replace(DEFAULT_LAYOUT, **layout), label_map
 
 
 def settings_record(layout: HDDLayout, labels: HDDLabelMap) -> dict[str, Any]:
