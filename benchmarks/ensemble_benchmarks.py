@@ -82,10 +82,10 @@ def ensemble(clips: dict[str, list[Clip]], stems: Sequence[Path], name: str,
         members = [predictions_in_order(Path(f"{stem}.{split}.jsonl"), of_split) for stem in stems]
         mean = average_predictions(of_split, members, delta=0.0)
         out[split] = [dataclasses.replace(p, method=name) for p in mean]
-    if not has_head_parts(out["val"]):
+    pooled = [p for s in choose_on for p in out[s]]
+    if not has_head_parts(pooled):
         return out, None, None
-    weight, val_macc = choose_head_weight([c for s in choose_on for c in clips[s]],
-                                          [p for s in choose_on for p in out[s]], grid)
+    weight, val_macc = choose_head_weight([c for s in choose_on for c in clips[s]], pooled, grid)
     for split, of_split in clips.items():
         out[split] = reblend(of_split, out[split], weight)
     return out, weight, val_macc

@@ -152,3 +152,27 @@ def test_a_missing_member_file_and_a_lone_member_are_refused(
     assert main([*args, "--member", str(a), "raist", "--seeds", "1"]) == 2
     assert "two or more member runs" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_blend_is_chosen_where_only_a_pooled_split_has_the_head_parts(
+        tmp_path: Path) -> None:
+    clips = crossing_vehicle_clips(6)
+    splits = {"val": clips[:1], "test": clips[1:2], "val_family": clips[2:]}
+    write_dataset(tmp_path / "data", splits)
+    # val's clip came without the parts of a blend (as a clip without agents does); the
+    # head names the label on val_family, masking does not
+    wrong, right = {10: 0.0, 11: 1.0, 12: 0.0}, {10: 0.6, 11: 0.4, 12: 0.0}
+    benches = []
+    for name in ("a", "b"):
+        (tmp_path / name / "predictions").mkdir(parents=True)
+        for split, of_split in splits.items():
+            extra = {} if split == "val" else {"masked": wrong, "frees": right}
+            write_predictions(tmp_path / name / "predictions" / f"raist-s1.{split}.jsonl", [
+                RiskPrediction(c.clip_id, "raist/s1", True, p_stop=1.0, scores=dict(wrong),
+                               risk_id=11, extra=dict(extra))
+                for c in of_split])
+        benches += ["--member", str(tmp_path / name), "raist"]
+    assert main(["--data", str(tmp_path / "data"), *benches, "--seeds", "1", "--name", "p",
+                 "--out", str(tmp_path / "p"), "--choose-on", "val", "val_family"]) == 0
+    assert json.loads((tmp_path / "p" / "p.json").read_text())["head_weight"] == 1.0
+    assert all(p.risk_id == 10 for p in read_predictions(tmp_path / "p" / "p.val_family.jsonl"))
