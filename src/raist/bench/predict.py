@@ -4,7 +4,8 @@ Each run identifies at delta = 0, so that every clip with agents fires and names
 Table I rule); the thresholds are chosen afterwards on the validation predictions and applied
 to the test ones (``raist.risk.threshold``), without running a network again. The files are
 ``OUT/predictions/<run>.<split>.jsonl``, with ``method`` = the run's name (``raist/s1``); a run
-whose files exist, newer than its model, is not identified again.
+whose files exist, newer than its model and made on the clips the dataset holds now (its
+record in ``timings.json`` keeps a digest of each split's clip ids), is not identified again.
 
 How each method runs, from its registry entry (``raist.methods.METHODS``):
 
@@ -146,12 +147,20 @@ def _one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def is_predicted(out: Path, run: Run, timings: Timings, groups: bool) -> bool:
-    """Whether ``run``'s predictions are complete, made with ``groups``, newer than its model."""
+def is_predicted(out: Path, run: Run, timings: Timings, groups: bool,
+                 clips: dict[str, str] | None = None) -> bool:
+    """Whether ``run``'s predictions are complete, made with ``groups``, newer than its model.
+
+    With ``clips`` (``raist.bench.train.split_digests``), also made on those clips: a method
+    fitted here read the training split, every method predicted val and test.
+    """
     paths = [prediction_path(out, run, s) for s in SPLITS]
     if not timings.identified(run.name) or not all(p.is_file() for p in paths):
         return False
-    if timings.data["identify"][run.name].get("groups", groups) != groups:
+    record = timings.data["identify"][run.name]
+    if record.get("groups", groups) != groups:
+        return False
+    if clips is not None and record.get("clips", clips) != clips:
         return False
     model = run_dir(out, run) / "best.pt"
     return not model.is_file() or model.stat().st_mtime <= min(p.stat().st_mtime for p in paths)
@@ -165,16 +174,18 @@ def predict_runs(
     splits: dict[str, list[Clip]],
     timings: Timings,
     log: Callable[[str], None],
+    clips: dict[str, str] | None = None,
 ) -> None:
     """Write the validation and test predictions of every run (see the module docstring).
 
     ``splits`` holds the train, val and test clips with the benchmark's features; they are
-    this process's clips for the networks trained on those features.
+    this process's clips for the networks trained on those features. ``clips``: their
+    ``split_digests``, kept in each run's identification record (None: not kept).
     """
     from raist.bench.config import feature_config
     from raist.methods import get_method
 
-    todo = [run for run in runs if not is_predicted(out, run, timings, cfg.groups)]
+    todo = [run for run in runs if not is_predicted(out, run, timings, cfg.groups, clips)]
     if len(todo) < len(runs):
         log(f"   {len(runs) - len(todo)} of {len(runs)} runs already identified, not again")
     if not todo:
@@ -186,27 +197,32 @@ def predict_runs(
     per_run = sum(len(splits[s]) for s in SPLITS)
     networks = [run for run in todo if get_method(run.row.method).network is not None]
     try:
-        _predict(cfg, data, out, todo, networks, splits, timings, per_run)
+        _predict(cfg, data, out, todo, networks, splits, timings, per_run,
+                 {} if clips is None else {"clips": clips})
     finally:
         _CLIPS.clear()
 
 
 def _predict(cfg: BenchmarkConfig, data: Path, out: Path, todo: Sequence[Run],
              networks: Sequence[Run], splits: dict[str, list[Clip]], timings: Timings,
-             per_run: int) -> None:
-    """``predict_runs``' work: the runs without a network here, then the networks."""
+             per_run: int, record: dict[str, Any]) -> None:
+    """``predict_runs``' work: the runs without a network here, then the networks.
+
+    ``record`` is added to each run's identification record.
+    """
     with tqdm(total=per_run * len(todo), desc="identify", unit="clip",
               dynamic_ncols=True) as bar, _one_thread():
         for run in todo:
             if run not in networks:
-                timings.add_identification(run.name, _run_here(run, out, splits, timings))
+                timings.add_identification(run.name, {**_run_here(run, out, splits, timings),
+                                                      **record})
                 bar.update(per_run)
         jobs = [_NetworkJob(run.name, str(run_dir(out, run) / "best.pt"),
                             tuple((s, str(prediction_path(out, run, s))) for s in SPLITS),
                             str(data), cfg.identify_device, cfg.groups) for run in networks]
         processes = cfg.parallel if per_run >= MIN_CLIPS_FOR_PROCESSES else 1
         for job, timing in _identify_all(jobs, processes):
-            timings.add_identification(job.name, {**timing, "groups": job.groups})
+            timings.add_identification(job.name, {**timing, "groups": job.groups, **record})
             bar.update(per_run)
 
 

@@ -25,7 +25,7 @@ from raist.bench.config import (
 from raist.bench.predict import SPLITS, is_predicted, predict_runs, prediction_path
 from raist.bench.report import machine, plot_causes, results_markdown
 from raist.bench.timings import Timings
-from raist.bench.train import BenchmarkError, plural, run_dir, train_runs
+from raist.bench.train import BenchmarkError, plural, run_dir, split_digests, train_runs
 from raist.data.clip import Clip
 from raist.io import write_json, write_text
 
@@ -185,17 +185,18 @@ def run_benchmark(cfg: BenchmarkConfig, *,
         runs = [r for r in runs if r not in untrained]
         networks = [r for r in networks if r not in untrained]
     to_train = [r for r in networks if not (run_dir(out, r) / "best.pt").is_file()]
-    to_predict = [r for r in runs if not is_predicted(out, r, timings, cfg.groups)]
+    clips = split_digests(data)
+    to_predict = [r for r in runs if not is_predicted(out, r, timings, cfg.groups, clips)]
     log(f"== features ({cfg.backbone}{' + context' if cfg.context else ''}), once for all"
         if to_train or to_predict else "== clips (every run trained and identified)")
     splits, sizes = load_splits(cfg, data, timings, features=bool(to_train or to_predict))
     log("   clips: " + ", ".join(f"{k} {n}" for k, n in sizes.items()))
 
     log(f"== train {plural(len(networks), 'network')} ({plural(cfg.epochs, 'epoch')} each)")
-    train_runs(cfg, data, out, networks, timings, log)
+    train_runs(cfg, data, out, networks, timings, log, clips)
 
     log(f"== identify val and test with {plural(len(runs), 'run')}")
-    predict_runs(cfg, data, out, runs, splits, timings, log)
+    predict_runs(cfg, data, out, runs, splits, timings, log, clips)
 
     log("== thresholds on val, evaluate test")
     predictions = {s: {r.name: read_predictions(prediction_path(out, r, s)) for r in runs}

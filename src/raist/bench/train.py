@@ -7,9 +7,10 @@ one after the other with two threads each (docs/benchmarks.md). A run is its fol
 ``OUT/<run>`` (``OUT/raist-s1``, ``OUT/li2020-s2``):
 
 - with ``best.pt`` it is finished and not trained again; ``bench.json`` there holds the flags
-  it was trained with, and a rerun that would train it with other flags (placement aside:
-  ``--accelerator``, ``--devices``, ``--strategy``) stops and says so, rather than mixing
-  budgets in one table;
+  it was trained with and a digest of the ids of the training and validation clips, and a
+  rerun that would train it with other flags (placement aside: ``--accelerator``,
+  ``--devices``, ``--strategy``) or on other clips (a dataset grown by a larger ``--clips``,
+  another ``--data``) stops and says so, rather than mixing budgets or datasets in one table;
 - without it, ``raist train`` resumes from ``checkpoints/last.ckpt`` where an interrupted
   session left one.
 
@@ -19,6 +20,7 @@ process is added to ``timings.json`` (``train_s``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -54,6 +56,15 @@ def run_dir(out: Path, run: Run) -> Path:
     return out / run.stem
 
 
+def split_digests(data: Path) -> dict[str, str]:
+    """A digest of the set of clip ids of each split of dataset ``data`` (train, val, test)."""
+    from raist.data.store import ClipStore
+
+    store = ClipStore(data)
+    return {split: hashlib.sha256("\n".join(sorted(store.ids(split))).encode()).hexdigest()[:16]
+            for split in ("train", "val", "test")}
+
+
 def train_command(cfg: BenchmarkConfig, data: Path, out: Path, run: Run) -> list[str]:
     """The command line that trains ``run`` (``python -m raist train ...``)."""
     return [sys.executable, "-m", "raist", "train", "--data", str(data), "--out",
@@ -68,12 +79,26 @@ def _environment() -> dict[str, str]:
             "PYTHONPATH": src + (os.pathsep + path if path else "")}
 
 
-def _check_finished(folder: Path, flags: list[str]) -> None:
-    """Refuse a finished run trained with other flags than ``flags`` (placement aside)."""
+def _check_finished(folder: Path, flags: list[str], clips: dict[str, str] | None = None) -> None:
+    """Refuse a finished run trained with other flags or on other clips.
+
+    Other flags than ``flags`` (placement aside), other training or validation clips than
+    ``clips`` (``split_digests``; None: unchecked).
+    """
     record = folder / "bench.json"
     if not record.is_file():
         return  # trained by hand: taken as it is
-    made = json.loads(record.read_text()).get("flags", [])
+    written = json.loads(record.read_text())
+    made = written.get("flags", [])
+    before = written.get("clips")  # a record from before the digests: unchecked
+    if clips is not None and before is not None:
+        changed = [s for s in ("train", "val") if before.get(s) != clips[s]]
+        if changed:
+            raise BenchmarkError(
+                f"{folder} was trained on other {' and '.join(changed)} clips than the dataset "
+                "holds now (it grew or was replaced since); use another --out to train on "
+                "these clips, delete the folder to train it again, or give the --data and "
+                "--clips it was made with")
     old, new = _options(what_it_trains(made)), _options(what_it_trains(flags))
     if old != new:
         diff = [f for f in new if f not in old] + [f"(was {f})" for f in old if f not in new]
@@ -123,18 +148,22 @@ def train_runs(
     runs: Sequence[Run],
     timings: Timings,
     log: Callable[[str], None],
+    clips: dict[str, str] | None = None,
 ) -> None:
     """Train every unfinished run, ``cfg.parallel`` at a time, with one progress bar of epochs.
 
+    ``clips``: the dataset's ``split_digests``, recorded in each run's ``bench.json`` and
+    compared with a finished run's (None: neither).
+
     Raises:
-        BenchmarkError: a finished run was trained with other flags, or a training failed (the
-            others still running finish first; the message names each log).
+        BenchmarkError: a finished run was trained with other flags or clips, or a training
+            failed (the others still running finish first; the message names each log).
     """
     todo = []
     for run in runs:
         folder = run_dir(out, run)
         if (folder / "best.pt").is_file():
-            _check_finished(folder, train_flags(cfg, run))
+            _check_finished(folder, train_flags(cfg, run), clips)
         else:
             todo.append(run)
     if len(todo) < len(runs):
@@ -159,8 +188,11 @@ def train_runs(
                 folder = run_dir(out, run)
                 folder.mkdir(parents=True, exist_ok=True)
                 command = train_command(cfg, data, out, run)
-                write_json(folder / "bench.json", {"flags": train_flags(cfg, run),
-                                                   "command": command})
+                record: dict[str, object] = {"flags": train_flags(cfg, run),
+                                             "command": command}
+                if clips is not None:
+                    record["clips"] = {s: clips[s] for s in ("train", "val")}
+                write_json(folder / "bench.json", record)
                 handle = (folder / "train.log").open("ab")
                 running.append(_Training(run, subprocess.Popen(
                     command, env=env, stdout=handle, stderr=subprocess.STDOUT), handle,

@@ -1,0 +1,55 @@
+"""A resumed benchmark on a dataset whose splits changed since its runs were made."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from raist.cli import main
+from tests.train.test_train_cli import _dataset
+
+
+def _move_a_training_clip_to_test(data: Path) -> None:
+    splits = json.loads((data / "splits.json").read_text())
+    splits["test"].append(splits["train"].pop())
+    (data / "splits.json").write_text(json.dumps(splits))
+
+
+def test_runs_are_identified_again_when_the_splits_changed(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, out = tmp_path / "data", tmp_path / "bench"
+    _dataset(data)
+    args = ["benchmark", "--quick", "--data", str(data), "--out", str(out),
+            "--accelerator", "cpu", "--methods", "range", "random", "--ablations",
+            "--resamples", "20"]
+    assert main(args) == 0
+    assert main(args) == 0
+    assert "3 of 3 runs already identified" in capsys.readouterr().out
+    _move_a_training_clip_to_test(data)
+    assert main(args) == 0
+    assert "already identified" not in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["n_clips"] == 4
+    assert {name: m["n_missing"] for name, m in results["methods"].items()} == {
+        "range": 0, "random/s1": 0, "random/s2": 0}
+
+
+def test_a_finished_network_trained_on_other_clips_is_refused(tmp_path: Path) -> None:
+    from raist.bench.train import BenchmarkError, _check_finished, split_digests
+
+    data, folder = tmp_path / "data", tmp_path / "raist-s1"
+    _dataset(data)
+    folder.mkdir()
+    before = split_digests(data)
+    (folder / "bench.json").write_text(json.dumps(
+        {"flags": ["--epochs", "1"], "clips": {s: before[s] for s in ("train", "val")}}))
+    _check_finished(folder, ["--epochs", "1"], before)  # the same clips: taken
+    _move_a_training_clip_to_test(data)
+    now = split_digests(data)
+    assert now["train"] != before["train"] and now["val"] == before["val"]
+    with pytest.raises(BenchmarkError, match="trained on other train clips"):
+        _check_finished(folder, ["--epochs", "1"], now)
+    (folder / "bench.json").write_text(json.dumps({"flags": ["--epochs", "1"]}))
+    _check_finished(folder, ["--epochs", "1"], now)  # a record without digests: unchecked
