@@ -117,6 +117,11 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "--average-from: expected an epoch in [0, 3)" in capsys.readouterr().err
     assert main(["benchmark", "--out", out, "--seeds", "0"]) == 2
     assert "--seeds: expected a number >= 1" in capsys.readouterr().err
+    for flag, value, least in (("--resamples", "-1", 0), ("--train-clips", "0", 1),
+                               ("--hidden-dim", "0", 1), ("--size-pool", "-2", 0),
+                               ("--clips", "0", 1), ("--workers", "0", 1)):
+        assert main(["benchmark", "--out", out, "--data", out, flag, value]) == 2
+        assert f"{flag}: expected a number >= {least}, got {value}" in capsys.readouterr().err
     compared = ["benchmark", "--out", out, "--methods", "range", "raist", "--ablations"]
     assert main([*compared, "--compare", "raist", "raist-ens"]) == 2
     err = capsys.readouterr().err

@@ -209,10 +209,13 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     if args.average_from is not False:
         overrides["average_from"] = args.average_from
     cfg = dataclasses.replace(cfg, **overrides)
-    for name in ("seeds", "epochs", "parallel", "batch_size"):
-        if getattr(cfg, name) < 1:
-            raise CommandError(f"--{name.replace('_', '-')}: expected a number >= 1, got "
-                               f"{getattr(cfg, name)}")
+    at_least = {"seeds": 1, "epochs": 1, "parallel": 1, "batch_size": 1, "hidden_dim": 1,
+                "sim_workers": 1, "clips": 1, "train_clips": 1, "size_pool": 0, "resamples": 0}
+    for name, least in at_least.items():
+        value = getattr(cfg, name)
+        if value is not None and value < least:
+            flag = "workers" if name == "sim_workers" else name.replace("_", "-")
+            raise CommandError(f"--{flag}: expected a number >= {least}, got {value}")
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
         raise CommandError(f"--average-from: expected an epoch in [0, {cfg.epochs}) (the "
                            f"epochs), or 'none', got {cfg.average_from}")
