@@ -122,6 +122,12 @@ def test_command_errors_are_one_line(tmp_path, capsys):
                                ("--clips", "0", 1), ("--workers", "0", 1)):
         assert main(["benchmark", "--out", out, "--data", out, flag, value]) == 2
         assert f"{flag}: expected a number >= {least}, got {value}" in capsys.readouterr().err
+    (tmp_path / "sim" / "data").mkdir(parents=True)  # a dataset of other settings there
+    (tmp_path / "sim" / "data" / "dataset.json").write_text(
+        '{"format": "raist-sim", "format_version": 1, "config": {"seed": 999}}')
+    assert main(["benchmark", "--out", str(tmp_path / "sim"), "--preset", "demo", "--clips",
+                 "2", "--methods", "range", "--ablations"]) == 2
+    assert "holds a dataset made with other settings (seed" in capsys.readouterr().err
     compared = ["benchmark", "--out", out, "--methods", "range", "raist", "--ablations"]
     assert main([*compared, "--compare", "raist", "raist-ens"]) == 2
     err = capsys.readouterr().err

@@ -177,6 +177,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     import shlex
 
     from raist.bench import QUICK, BenchmarkConfig, BenchmarkError, run_benchmark
+    from raist.features.weights import WeightsUnavailableError
+    from raist.sim.generate import SimulationError
 
     fields = {"out": args.out, "data": args.data, "preset": args.preset,
               "sim_workers": args.workers, "dropout": args.dropout,
@@ -223,7 +225,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         _check_compared(cfg)
     try:
         run_benchmark(cfg)
-    except (BenchmarkError, ValueError, OSError, KeyError) as err:
+    except (BenchmarkError, SimulationError, WeightsUnavailableError, ValueError, OSError,
+            KeyError) as err:
         raise CommandError(error_message(err)) from None
     return 0
 
