@@ -45,6 +45,11 @@ def test_rows_follow_the_registry_and_the_ablations_and_runs_follow_the_seeds():
         plan_rows(BenchmarkConfig(ablations=("no-gate",)))
     with pytest.raises(ValueError, match="--seeds"):
         plan_runs(rows, 0)
+    clash = BenchmarkConfig(methods=("raist",), ablations=(), variants=(),
+                            additions=(("raist-ens", ("--mirror", "0.5")),))
+    assert [r.name for r in plan_rows(clash)[0]] == ["raist", "raist-ens"]
+    with pytest.raises(ValueError, match="row raist-ens: with --ensembles it is also the name"):
+        plan_rows(dataclasses.replace(clash, ensembles=True))
 
 
 def test_an_ablation_is_raists_recipe_with_its_switch_last():

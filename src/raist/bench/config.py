@@ -224,6 +224,10 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
             else:
                 rows.append(Row(name, "raist", title, tuple(flags)))
                 notes.append(f"`{name}`: RAIST's recipe and `{' '.join(flags)}`.")
+    names = [row.name for row in rows]
+    for name in [n for n in names if cfg.ensembles and f"{n}-ens" in names]:
+        raise ValueError(f"row {name}-ens: with --ensembles it is also the name of the ensemble "
+                         f"of the row {name}'s seeds; give the variant or addition another name")
     if cfg.train_clips is not None:
         notes.append(f"Every network trains on {cfg.train_clips} clips of the training split "
                      "(`raist train --train-clips`); a method fitted here uses all of them.")
