@@ -45,6 +45,8 @@ def test_rows_follow_the_registry_and_the_ablations_and_runs_follow_the_seeds():
         plan_rows(BenchmarkConfig(ablations=("no-gate",)))
     with pytest.raises(ValueError, match="--seeds"):
         plan_runs(rows, 0)
+    with pytest.raises(ValueError, match="leave the table without a row"):
+        plan_rows(BenchmarkConfig(methods=(), ablations=(), variants=()))
     clash = BenchmarkConfig(methods=("raist",), ablations=(), variants=(),
                             additions=(("raist-ens", ("--mirror", "0.5")),))
     assert [r.name for r in plan_rows(clash)[0]] == ["raist", "raist-ens"]

@@ -184,7 +184,8 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
     """The rows of ``cfg`` in table order, and notes for the table (what was left out, why).
 
     Raises:
-        ValueError: an unknown method or ablation, naming the known ones.
+        ValueError: an unknown method or ablation, naming the known ones; no row at all; a
+            variant or addition named as another row.
     """
     from raist.methods import METHODS
     from raist.metrics.evaluate import METHOD_TITLES
@@ -224,6 +225,9 @@ def plan_rows(cfg: BenchmarkConfig) -> tuple[list[Row], list[str]]:
             else:
                 rows.append(Row(name, "raist", title, tuple(flags)))
                 notes.append(f"`{name}`: RAIST's recipe and `{' '.join(flags)}`.")
+    if not rows:
+        raise ValueError("--methods and --ablations leave the table without a row; name some "
+                         "methods (e.g. --methods range raist) or leave --methods out for all")
     names = [row.name for row in rows]
     for name in [n for n in names if cfg.ensembles and f"{n}-ens" in names]:
         raise ValueError(f"row {name}-ens: with --ensembles it is also the name of the ensemble "
