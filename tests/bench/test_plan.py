@@ -45,6 +45,13 @@ def test_rows_follow_the_registry_and_the_ablations_and_runs_follow_the_seeds():
         plan_rows(BenchmarkConfig(ablations=("no-gate",)))
     with pytest.raises(ValueError, match="--seeds"):
         plan_runs(rows, 0)
+    with pytest.raises(ValueError, match="leave the table without a row"):
+        plan_rows(BenchmarkConfig(methods=(), ablations=(), variants=()))
+    clash = BenchmarkConfig(methods=("raist",), ablations=(), variants=(),
+                            additions=(("raist-ens", ("--mirror", "0.5")),))
+    assert [r.name for r in plan_rows(clash)[0]] == ["raist", "raist-ens"]
+    with pytest.raises(ValueError, match="row raist-ens: with --ensembles it is also the name"):
+        plan_rows(dataclasses.replace(clash, ensembles=True))
 
 
 def test_an_ablation_is_raists_recipe_with_its_switch_last():
@@ -117,6 +124,17 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "--average-from: expected an epoch in [0, 3)" in capsys.readouterr().err
     assert main(["benchmark", "--out", out, "--seeds", "0"]) == 2
     assert "--seeds: expected a number >= 1" in capsys.readouterr().err
+    for flag, value, least in (("--resamples", "-1", 0), ("--train-clips", "0", 1),
+                               ("--hidden-dim", "0", 1), ("--size-pool", "-2", 0),
+                               ("--clips", "0", 1), ("--workers", "0", 1)):
+        assert main(["benchmark", "--out", out, "--data", out, flag, value]) == 2
+        assert f"{flag}: expected a number >= {least}, got {value}" in capsys.readouterr().err
+    (tmp_path / "sim" / "data").mkdir(parents=True)  # a dataset of other settings there
+    (tmp_path / "sim" / "data" / "dataset.json").write_text(
+        '{"format": "raist-sim", "format_version": 1, "config": {"seed": 999}}')
+    assert main(["benchmark", "--out", str(tmp_path / "sim"), "--preset", "demo", "--clips",
+                 "2", "--methods", "range", "--ablations"]) == 2
+    assert "holds a dataset made with other settings (seed" in capsys.readouterr().err
     compared = ["benchmark", "--out", out, "--methods", "range", "raist", "--ablations"]
     assert main([*compared, "--compare", "raist", "raist-ens"]) == 2
     err = capsys.readouterr().err
