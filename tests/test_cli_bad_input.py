@@ -92,6 +92,24 @@ def test_evaluate_into_a_folder_fails_before_the_work(
                    "file to write"
 
 
+def test_a_trained_baseline_never_learns_or_chooses_on_what_it_is_scored_on(
+        trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, _ = trained
+    base = ["baseline", "--data", str(data), "--method", "supervised-tracks",
+            "--out", str(tmp_path / "p.jsonl")]
+    line = _error(capsys, [*base, "--split", "val", "--train-split", "val"])
+    assert line.startswith("raist baseline: error: --train-split val is the split predicted")
+    line = _error(capsys, [*base, "--split", "val", "--train-split", "test"])
+    assert "--train-split test: the test split is read once" in line
+    line = _error(capsys, [*base, "--val-split", "test"])
+    assert "--val-split test: iterations and thresholds are chosen on validation" in line
+    model = tmp_path / "m.npz"
+    model.write_bytes(b"")  # never read: the splits are refused first
+    line = _error(capsys, [*base, "--load", str(model), "--val-split", "test", "--delta", "0.5"])
+    assert "--val-split test" in line
+    assert not (tmp_path / "p.jsonl").exists()
+
+
 def test_an_error_under_a_progress_bar_starts_a_line(
         trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data, _ = trained

@@ -182,6 +182,25 @@ def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.set_defaults(func=_run_baseline)
 
 
+def _check_baseline_splits(args: argparse.Namespace) -> None:
+    """A trained baseline learns on --train-split and chooses on --val-split, never on test,
+    and is not scored on the clips it trained on."""
+    if args.method != "supervised-tracks":
+        return
+    if args.load is None:
+        if args.train_split == args.split:
+            raise CommandError(f"--train-split {args.train_split} is the split predicted: the "
+                               "classifier would be scored on the clips it learnt; train on "
+                               "another split (default: train)")
+        if args.train_split == "test":
+            raise CommandError("--train-split test: the test split is read once, for the "
+                               "scores; train on train")
+    if args.val_split == "test" and (args.load is None or args.delta is None
+                                     or args.epsilon is None):
+        raise CommandError("--val-split test: iterations and thresholds are chosen on "
+                           "validation, never on the test split; choose on val")
+
+
 def _run_baseline(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -190,6 +209,7 @@ def _run_baseline(args: argparse.Namespace) -> int:
     from raist.risk.supervised import SupervisedTracksConfig
 
     check_outputs(out=args.out, save=args.save)
+    _check_baseline_splits(args)
     clips = _load_clips(args.data, args.split)
     ctx = BaselineContext(
         seed=args.seed, train=lambda: _load_clips(args.data, args.train_split),
