@@ -46,8 +46,8 @@ class Batch:
             tactical-behaviour label, else unknown). The network reads it with
             ``ModelConfig.ego_intent``.
         risk: (B, V) bool or None; the node is one of the clip's risk objects
-            (``labels.risk_ids``), or a member of one of its risk groups when it has no
-            single risk object (the boxes the evaluator matches); None without labels.
+            (``labels.risk_ids``) or a member of one of its risk groups (the boxes the
+            evaluator matches, ``raist.metrics.evaluate.gt_risk_ids``); None without labels.
     """
 
     appearance: Tensor
