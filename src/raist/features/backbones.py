@@ -81,6 +81,12 @@ def pool_features(
     ``output_size`` x ``output_size`` ROIAlign grid is averaged to one vector. Entries where
     ``present`` is False are exactly zero. Differentiable with respect to ``fmap``.
 
+    The trunks pad their odd kernels k by k // 2, so map cell j is centred on input pixel
+    s j, while ROIAlign puts it at (j + 0.5) s: a box pools the cells (s - 1) / 2 px up and
+    left of it (3.5 px at stride 8, 7.5 px at 16). Shifting the boxes to centre them was
+    measured and not kept (``docs/results.md``, "ROIAlign over the map cells centred in each
+    box"); every trained network reads the features as they are.
+
     **Shape:**
         - fmap: (B, C, T', H', W')
         - boxes: (B, N, T, 4) x1, y1, x2, y2 [input px]
