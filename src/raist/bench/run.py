@@ -86,6 +86,12 @@ def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings, *,
     if empty:
         raise BenchmarkError(f"--data {data}: split(s) {empty} hold no clips; the benchmark "
                              "trains on train, chooses on val and reports test")
+    leaks = store.split_leaks()
+    if leaks:
+        raise BenchmarkError(f"--data {data}: the splits are not apart: {'; '.join(leaks)}. "
+                             "Test must hold clips and road networks that training and "
+                             "validation never see: remake the splits (raist simulate, "
+                             "benchmarks/add_training_clips.py) or give another dataset")
     sizes = {name: len(v) for name, v in ids.items()}
     if not features:
         wanted = {name: ids[name] for name in SPLITS}

@@ -192,3 +192,30 @@ class ClipStore:
 
     def __len__(self) -> int:
         return len(self._rows)
+
+    def split_leaks(self, train: str = "train", val: str = "val",
+                    test: str = "test") -> list[str]:
+        """What the held-out splits share with the others that they must not, in words.
+
+        A clip is in one split only, and the test split's road networks (the manifest's
+        ``network``, where the rows have one) are in neither training nor validation: the test
+        split reads how a method does on roads it has never seen. Empty when the splits are
+        apart.
+        """
+        members = {name: set(self.splits.get(name, ())) for name in (train, val, test)}
+        found = []
+        for a, b in ((train, val), (train, test), (val, test)):
+            shared = sorted(members[a] & members[b])
+            if shared:
+                found.append(f"{len(shared)} clip(s) are in both {a} and {b} (e.g. "
+                             f"{', '.join(shared[:3])})")
+
+        def networks(name: str) -> set[str]:
+            return {str(self._by_id[c]["network"]) for c in members[name]
+                    if c in self._by_id and self._by_id[c].get("network") is not None}
+
+        seen = networks(test) & (networks(train) | networks(val))
+        if seen:
+            found.append(f"{len(seen)} road network(s) of {test} are in {train} or {val} too "
+                         f"(e.g. {', '.join(sorted(seen)[:3])})")
+        return found
