@@ -132,19 +132,19 @@ def test_a_stopped_simulation_or_a_shard_says_how_to_finish_it(tmp_path: Path) -
 def test_split_leaks_name_shared_clips_and_test_networks_seen_in_training(
         tmp_path: Path) -> None:
     _dataset(tmp_path, n=4)
-    assert ClipStore(tmp_path).split_leaks() == []  # test: net0, which no other split holds
+    assert ClipStore(tmp_path).split_leaks() == ([], [])  # test: net0, no other split's
     write_json(tmp_path / "splits.json", {"train": ["s0-000001", "s0-000002"],
                                           "val": ["s0-000002"], "test": ["s0-000000"]})
-    assert ClipStore(tmp_path).split_leaks() == [
-        "1 clip(s) are in both train and val (e.g. s0-000002)"]
+    assert ClipStore(tmp_path).split_leaks() == (
+        ["1 clip(s) are in both train and val (e.g. s0-000002)"], [])
     rows = [json.loads(line) for line in (tmp_path / "manifest.jsonl").read_text().splitlines()]
     rows[3]["network"] = "net0"  # a validation clip on the test clip's road network
     (tmp_path / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     write_json(tmp_path / "splits.json", {"train": ["s0-000001"], "val": ["s0-000003"],
                                           "test": ["s0-000000", "s0-000001"]})
-    assert ClipStore(tmp_path).split_leaks() == [
-        "1 clip(s) are in both train and test (e.g. s0-000001)",
-        "2 road network(s) of test are in train or val too (e.g. net0, net1)"]
+    assert ClipStore(tmp_path).split_leaks() == (
+        ["1 clip(s) are in both train and test (e.g. s0-000001)"],
+        ["2 road network(s) of test are in train or val too (e.g. net0, net1)"])
 
 
 def test_a_benchmark_refuses_splits_that_are_not_apart(tmp_path: Path,
@@ -159,4 +159,3 @@ def test_a_benchmark_refuses_splits_that_are_not_apart(tmp_path: Path,
                  "--methods", "range", "--ablations", "--no-paper-row"]) == 2
     err = capsys.readouterr().err
     assert "the splits are not apart: 1 clip(s) are in both val and test (e.g. s0-000002)" in err
-    assert "road network(s) of test are in train or val too (e.g. net2)" in err

@@ -86,12 +86,14 @@ def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings, *,
     if empty:
         raise BenchmarkError(f"--data {data}: split(s) {empty} hold no clips; the benchmark "
                              "trains on train, chooses on val and reports test")
-    leaks = store.split_leaks()
-    if leaks:
-        raise BenchmarkError(f"--data {data}: the splits are not apart: {'; '.join(leaks)}. "
-                             "Test must hold clips and road networks that training and "
-                             "validation never see: remake the splits (raist simulate, "
+    shared_clips, shared_roads = store.split_leaks()
+    if shared_clips:
+        raise BenchmarkError(f"--data {data}: the splits are not apart: "
+                             f"{'; '.join(shared_clips)}; a clip belongs to one split: "
+                             "remake the splits (raist simulate, "
                              "benchmarks/add_training_clips.py) or give another dataset")
+    if shared_roads:
+        _say(f"   note: {shared_roads[0]}; its test scores are not those of roads never seen")
     sizes = {name: len(v) for name, v in ids.items()}
     if not features:
         wanted = {name: ids[name] for name in SPLITS}

@@ -183,8 +183,10 @@ def add_baseline(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
 
 
 def _check_baseline_splits(args: argparse.Namespace) -> None:
-    """A trained baseline learns on --train-split and chooses on --val-split, never on test,
-    and is not scored on the clips it trained on."""
+    """Refuse a trained baseline that learns or chooses on test, or scores its training clips.
+
+    It learns on --train-split and chooses on --val-split.
+    """
     if args.method != "supervised-tracks":
         return
     if args.load is None:

@@ -194,28 +194,31 @@ class ClipStore:
         return len(self._rows)
 
     def split_leaks(self, train: str = "train", val: str = "val",
-                    test: str = "test") -> list[str]:
-        """What the held-out splits share with the others that they must not, in words.
+                    test: str = "test") -> tuple[list[str], list[str]]:
+        """What the splits share, in words.
 
-        A clip is in one split only, and the test split's road networks (the manifest's
-        ``network``, where the rows have one) are in neither training nor validation: the test
-        split reads how a method does on roads it has never seen. Empty when the splits are
-        apart.
+        The clips in two splits, and the test split's road networks that training or
+        validation holds too (the manifest's ``network``, where the rows have one). A clip in
+        two splits is a leak. A shared network is one where the split is by clip (a dataset of
+        fewer than 3 networks per family, ``docs/dataset.md``): its test scores are not those
+        of roads never seen.
+
+        Returns:
+            ``(shared clips, shared networks)``, each empty when the splits are apart.
         """
         members = {name: set(self.splits.get(name, ())) for name in (train, val, test)}
-        found = []
+        clips = []
         for a, b in ((train, val), (train, test), (val, test)):
             shared = sorted(members[a] & members[b])
             if shared:
-                found.append(f"{len(shared)} clip(s) are in both {a} and {b} (e.g. "
+                clips.append(f"{len(shared)} clip(s) are in both {a} and {b} (e.g. "
                              f"{', '.join(shared[:3])})")
 
         def networks(name: str) -> set[str]:
             return {str(self._by_id[c]["network"]) for c in members[name]
                     if c in self._by_id and self._by_id[c].get("network") is not None}
 
-        seen = networks(test) & (networks(train) | networks(val))
-        if seen:
-            found.append(f"{len(seen)} road network(s) of {test} are in {train} or {val} too "
-                         f"(e.g. {', '.join(sorted(seen)[:3])})")
-        return found
+        seen = sorted(networks(test) & (networks(train) | networks(val)))
+        roads = ([f"{len(seen)} road network(s) of {test} are in {train} or {val} too (e.g. "
+                  f"{', '.join(seen[:3])})"] if seen else [])
+        return clips, roads
