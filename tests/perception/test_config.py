@@ -43,3 +43,18 @@ def test_bad_front_end_flags_are_one_line_errors(tmp_path: Path, flag: str, valu
                  str(tmp_path / "out"), flag, value]) == 2
     err = capsys.readouterr().err
     assert flag in err and value in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_gpu_index_the_machine_lacks_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from raist.cli.errors import CommandError
+    from raist.cli.video import _check_device
+
+    # a machine with two GPUs (the count is the machine's, not what is under test)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    _check_device("cuda:1")
+    _check_device("cuda")
+    with pytest.raises(CommandError, match=r"has 2 CUDA GPU\(s\), cuda:0 to cuda:1"):
+        _check_device("cuda:2")

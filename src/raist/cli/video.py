@@ -85,13 +85,18 @@ def _check_device(device: str) -> None:
     import torch
 
     try:
-        kind = torch.device(device).type
+        named = torch.device(device)
     except (RuntimeError, ValueError):
         raise CommandError(f"--device {device!r} is not a torch device; use e.g. cpu, cuda or "
                            "cuda:1") from None
-    if kind == "cuda" and not torch.cuda.is_available():
+    if named.type == "cuda" and not torch.cuda.is_available():
         raise CommandError(f"--device {device!r}: no CUDA GPU is available here; use --device "
                            "cpu") from None
+    if named.type == "cuda" and named.index is not None:
+        count = torch.cuda.device_count()
+        if named.index >= count:
+            raise CommandError(f"--device {device!r}: this machine has {count} CUDA GPU(s), "
+                               f"cuda:0 to cuda:{count - 1}") from None
 
 
 def front_end_config(args: argparse.Namespace) -> ExtractConfig:
