@@ -72,11 +72,15 @@ class MaskedBatchNorm(nn.Module):
         Shape:
             x (B, T, V, C), mask (B, T, V) -> (B, T, V, C).
         """
-        weight = mask[..., None].to(x.dtype)  # (B, T, V, 1)
+        # statistics in the running buffers' precision: under autocast x is float16 or
+        # bfloat16, whose sums over a batch lose digits (or overflow) and whose mean and
+        # variance the float32 running statistics cannot take in place
+        weight = mask[..., None].to(self.running_mean.dtype)  # (B, T, V, 1)
+        xs = x.to(self.running_mean.dtype)  # (B, T, V, C); x itself in float32
         if self.training:
             count = weight.sum().clamp(min=1.0)
-            mean = (x * weight).sum(dim=(0, 1, 2)) / count  # (C,)
-            centred = (x - mean) * weight  # (B, T, V, C)
+            mean = (xs * weight).sum(dim=(0, 1, 2)) / count  # (C,)
+            centred = (xs - mean) * weight  # (B, T, V, C)
             var = (centred * centred).sum(dim=(0, 1, 2)) / count  # (C,)
             with torch.no_grad():
                 unbiased = var * count / (count - 1.0).clamp(min=1.0)
@@ -88,7 +92,7 @@ class MaskedBatchNorm(nn.Module):
             mean, var = self.running_mean, self.running_var
         scale = self.weight / torch.sqrt(var + self.eps)  # (C,)
         shift = self.bias - mean * scale  # (C,)
-        return torch.addcmul(shift, x, scale).mul_(weight)  # (B, T, V, C)
+        return torch.addcmul(shift, xs, scale).mul_(weight)  # (B, T, V, C)
 
 
 class EdgeFunction(nn.Module):
@@ -313,7 +317,7 @@ def _convolve_frames(x: Tensor, conv: nn.Conv1d) -> Tensor:
     taps = F.linear(x, weight)  # (n, T, ..., tau C_out)
     out = taps[..., mid * channels : (mid + 1) * channels]  # (n, T, ..., C)
     if conv.bias is not None:
-        out = out + conv.bias
+        out = out + conv.bias.to(out.dtype)  # float16 under autocast, as the Conv1d gives
     T = x.shape[1]
     for j in range(kernel):
         shift = j - mid  # tap j reads frame t + shift
