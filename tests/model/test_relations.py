@@ -270,3 +270,18 @@ def test_interactions_give_finite_input_gradients_on_the_diagonal_and_padding():
     agents = torch.tensor([[False, True, True, False]])  # the last is padding
     AgentInteractions(4)(cues, agents).sum().backward()
     assert cues.grad is not None and torch.isfinite(cues.grad).all()
+
+
+@pytest.mark.parametrize("cues", [{"relational_cues": True}, {"head_track_cues": True},
+                                  {"agent_interactions": True}])
+def test_what_absent_entries_hold_does_not_reach_the_head(cues):
+    model = _model(1, **cues)
+    batch = collate([_cued("a", 5, 2), _cued("b", 3, 4)])
+    dirty = batch.appearance.clone()
+    dirty[~batch.mask[:, None].expand_as(dirty)] = float("nan")
+    with torch.no_grad():
+        clean = model(batch).removal_logits
+        garbage = model.forward_tensors(dirty, batch.position, batch.mask, batch.vulnerable,
+                                        ego_pose=batch.ego_pose).removal_logits
+    assert clean is not None and garbage is not None
+    torch.testing.assert_close(garbage, clean, rtol=0.0, atol=0.0)

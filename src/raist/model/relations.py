@@ -55,7 +55,9 @@ def node_cues(appearance: Tensor, mask: Tensor) -> Tensor:
         appearance (B, D_in, T, V), mask (B, T, V) -> (B, V, CUE_DIM); zeros where absent.
     """
     weight = mask[:, None].to(appearance.dtype)  # (B, 1, T, V)
-    total = (appearance[:, -CUE_DIM:] * weight).sum(dim=2)  # (B, C, V)
+    # where, not a product with the mask: what absent entries hold (NaN too) must not count
+    cues = torch.where(mask[:, None], appearance[:, -CUE_DIM:], 0.0)  # (B, C, T, V)
+    total = cues.sum(dim=2)  # (B, C, V)
     return (total / weight.sum(dim=2).clamp(min=1.0)).transpose(1, 2)  # (B, V, C)
 
 
