@@ -72,3 +72,16 @@ def test_every_shown_command_parses(doc: Path) -> None:
             if done.code:
                 failed.append(f"{command[:120]}: {err.getvalue().strip().splitlines()[-1]}")
     assert not failed, "\n".join(failed)
+
+
+def test_readme_python_example_names_the_demo_run_folders() -> None:
+    """The README's Python example loads the two networks that ``raist demo`` trains."""
+    from raist.config import DemoConfig
+    from raist.demo import member_configs
+
+    text = (ROOT / "README.md").read_text()
+    run = re.search(r'^run = "runs/demo/([^"]+)"$', text, re.MULTILINE)
+    assert run is not None, "the README's Python example no longer sets run"
+    loaded = re.findall(r'load_model\(f"\{run\}([^"]*)/best\.pt"\)', text)
+    shown = [f"{run.group(1)}{suffix}" for suffix in loaded]
+    assert shown == [f"run-{m.variant}" for m in member_configs(DemoConfig())]
