@@ -61,6 +61,8 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
     cfg = ExtractConfig(video=VideoConfig(clip_len=6, stride=6))
     summary = identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, delta=0.0)
     assert "2 clips" in summary
+    assert summary.endswith(f"-> {tmp_path / 'out.mp4'}, {tmp_path / 'out.json'}, "
+                            f"{tmp_path / 'out.predictions.jsonl'}")
     preds = read_predictions(tmp_path / "out.predictions.jsonl")
     assert len(preds) == 2 and all(p.fired and len(p.scores) == 3 for p in preds)
     with av.open(str(tmp_path / "out.mp4")) as container:

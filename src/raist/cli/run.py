@@ -447,7 +447,9 @@ def add_identify(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     src.add_argument("--data", help="dataset folder")
     src.add_argument("--video", help="a dashcam video: writes an annotated video to --out")
     p.add_argument("--split", default="test", help="split of --data (default: test)")
-    p.add_argument("--out", required=True, help="PRED.jsonl (with --data) or OUT.mp4 (--video)")
+    p.add_argument("--out", required=True,
+                   help="PRED.jsonl (with --data) or OUT.mp4 (--video; OUT.json and "
+                        "OUT.predictions.jsonl are written beside it)")
     p.add_argument("--delta", type=float, default=None,
                    help="Stop threshold (default: the one chosen on validation by raist train, "
                         f"else {r.delta})")

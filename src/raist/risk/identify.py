@@ -335,13 +335,13 @@ def identify_video(
     preds = _identify(method, models, extractor.with_features(clips), delta=delta,
                       groups=groups, intent=intent, queue_release=queue_release,
                       queue_gate=queue_gate)
-    stem = Path(out).with_suffix("")
-    write_predictions(f"{stem}.predictions.jsonl", preds)
+    pred_path = f"{Path(out).with_suffix('')}.predictions.jsonl"
+    write_predictions(pred_path, preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta, fps=config.video.fps,
                                      meta={"video": str(video), "checkpoint": _names(ckpt)})
     fired = [p for p in preds if p.fired]
     return (f"{len(clips)} clips of {video}, {len(fired)} Stop (P(stop) >= {delta}) -> {out}, "
-            f"{json_path}")
+            f"{json_path}, {pred_path}")
 
 
 def _names(ckpts: PathLike | Sequence[PathLike]) -> str | list[str]:
