@@ -100,3 +100,17 @@ def test_cli_extract_missing_video(tmp_path: Path, capsys: pytest.CaptureFixture
     rc = main(["extract", "--video", str(tmp_path / "none.mp4"), "--out", str(tmp_path / "o"),
                "--random-weights"])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_cli_extract_names_depth_maps_of_the_wrong_length(scene_video, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:  # type: ignore[no-untyped-def]
+    _, path, _, depth = scene_video
+    short = tmp_path / "short.npy"
+    np.save(short, depth[:5])
+    rc = main(["extract", "--video", str(path), "--out", str(tmp_path / "o"), "--clip-len", "6",
+               "--stride", "6", "--detector", "mobilenet", "--random-weights", "--min-size", "96",
+               "--depth-maps", str(short), "--embedder", "histogram"])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"--depth-maps {short} holds maps of shape (5, 200, 356)" in err
+    assert "the video gives 12 frames of 200 x 356" in err and "F >= 12" in err

@@ -54,10 +54,12 @@ class GivenDepth:
     Attributes:
         depth: float32 [F, H, W] depth along the optical axis.
         units: ``"m"`` (default) or ``"relative"``.
+        source: where the maps came from, as an error names them (e.g. ``--depth-maps d.npy``).
     """
 
     depth: np.ndarray
     units: str = "m"
+    source: str = "GivenDepth"
 
     def estimate(self, frames: np.ndarray) -> np.ndarray:
         """The stored maps of frames ``0 .. F-1``.
@@ -67,8 +69,9 @@ class GivenDepth:
         """
         F_, H, W = frames.shape[:3]
         if self.depth.ndim != 3 or self.depth.shape[0] < F_ or self.depth.shape[1:] != (H, W):
-            raise ValueError(f"GivenDepth holds maps of shape {self.depth.shape}; frames are "
-                             f"[{F_}, {H}, {W}]: give one H x W map per frame")
+            raise ValueError(f"{self.source} holds maps of shape {self.depth.shape}; the video "
+                             f"gives {F_} frames of {H} x {W} (--fps, --height, --width): give "
+                             f"a float array [F, {H}, {W}], F >= {F_}: one H x W map per frame")
         return self.depth[:F_].astype(np.float32)
 
 

@@ -272,7 +272,8 @@ def build_front_end(
             except (OSError, ValueError) as err:
                 raise ValueError(f"depth maps {depth_maps}: {err}; expected a .npy float "
                                  "array [F, H, W]") from err
-        depth = GivenDepth(np.asarray(maps, np.float32))
+        source = "--depth-maps" + ("" if isinstance(depth_maps, np.ndarray) else f" {depth_maps}")
+        depth = GivenDepth(np.asarray(maps, np.float32), source=source)
     elif depth_weights is not None:
         depth = TransformersDepth.from_pretrained(depth_weights, config.depth, progress=progress)
     elif random_weights:
