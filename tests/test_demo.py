@@ -164,3 +164,11 @@ def test_demo_backbones_read_their_offline_weights() -> None:
     assert pretrained.backbone_key == shipped.backbone_key != random.backbone_key
     small = feature_config(DemoConfig())  # the default: the small CNN at its seeded init
     assert (small.backbone, small.weights) == ("small", None)
+
+
+def test_the_chosen_thresholds_say_when_validation_has_no_clip_to_alarm_on() -> None:
+    from raist.demo import _alarms_phrase
+
+    assert _alarms_phrase(13.5) == "13.5 % validation false alarms"
+    assert "nan" not in _alarms_phrase(float("nan"))
+    assert _alarms_phrase(float("nan")).startswith("no validation clip without an agent cause")

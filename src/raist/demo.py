@@ -8,6 +8,7 @@ the same evaluator, and write the Table I layout with plots into the output fold
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -171,7 +172,7 @@ def run_demo(
     cap = _cap(cfg.max_false_alarm)
     log(f"   delta = 0 (Table I row){head}; delta = {chosen.delta:.2f}, epsilon = "
         f"{chosen.epsilon:.2f}, tau = {chosen.tau:.2f} (best validation F1{cap}; "
-        f"{chosen.false_alarm:.1f} % validation false alarms)")
+        f"{_alarms_phrase(chosen.false_alarm)})")
     raist_preds = scored  # identified at delta = 0: every clip with agents fires
     f1_preds = [dataclasses.replace(p, method=F1_METHOD)
                 for p in with_threshold(scored, chosen.delta, chosen.epsilon, chosen.tau)]
@@ -381,6 +382,16 @@ def _cap(max_false_alarm: float | None) -> str:
     """How the "delta for F1" thresholds are capped, for a sentence."""
     return ("" if max_false_alarm is None
             else f" with at most {max_false_alarm:g} % validation false alarms")
+
+
+def _alarms_phrase(false_alarm: float) -> str:
+    """The validation false alarms [%] of the chosen thresholds, for a sentence.
+
+    NaN is a validation split without a clip whose label blames no agent (tiny datasets).
+    """
+    if math.isnan(false_alarm):
+        return "no validation clip without an agent cause, so no false alarm to count"
+    return f"{false_alarm:.1f} % validation false alarms"
 
 
 def _seeds(cfg: DemoConfig) -> str:
