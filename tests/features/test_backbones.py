@@ -165,7 +165,8 @@ def test_missing_weights_file_names_the_path(tmp_path):
     missing = tmp_path / "nowhere" / "s3d.pth"
     with pytest.raises(WeightsUnavailableError, match=str(missing)) as err:
         get_backbone("s3d", weights=missing)
-    assert "--backbone-weights" in str(err.value)
+    assert "--backbone-weights none for random initialisation" in str(err.value)
+    assert "weights=None" not in str(err.value)  # the flag's value, as the command takes it
     bad = tmp_path / "bad.pth"
     bad.write_text("not a checkpoint")
     with pytest.raises(WeightsUnavailableError, match="cannot read weights file"):
@@ -182,7 +183,7 @@ def test_kinetics_offline_says_where_to_put_the_file(monkeypatch, tmp_path):
         get_backbone("s3d", weights="kinetics")
     msg = str(err.value)
     assert "s3d-d76dad2f.pth" in msg and str(tmp_path / "checkpoints") in msg
-    assert "--backbone-weights" in msg
+    assert "--backbone-weights PATH" in msg and "or --backbone-weights none for random" in msg
 
 
 def test_bad_inputs_give_clear_errors():

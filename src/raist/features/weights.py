@@ -36,7 +36,7 @@ def load_state_dict_file(
     Args:
         path: the file.
         what: what the weights are for, used in the error message.
-        flag: the CLI flag that passes the path, used in the error message.
+        flag: the CLI flag that passes the path (and ``none``), used in the error message.
 
     Raises:
         WeightsUnavailableError: naming the path when it is missing or not a state dict.
@@ -45,7 +45,7 @@ def load_state_dict_file(
     if not p.is_file():
         raise WeightsUnavailableError(
             f"{what}: weights file {p} does not exist; pass the path of a .pth state dict "
-            f"({flag} PATH) or use weights=None for random initialisation"
+            f"({flag} PATH) or {flag} none for random initialisation"
         )
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
@@ -83,7 +83,7 @@ def load_torchvision_weights(
             f"{what}: pretrained weights {weights_enum} are not in the torch hub cache "
             f"({cached}) and cannot be downloaded ({type(err).__name__}: {err}). Download {url} "
             f"on a machine with internet and copy it to {cached}, or pass its path ({flag} PATH), "
-            "or use weights=None for random initialisation"
+            f"or {flag} none for random initialisation"
         ) from err
 
 
