@@ -214,9 +214,12 @@ def train_runs(
                                   f"{run_dir(out, job.run) / 'train.log'})")
             done = sum(cfg.epochs if r.stem in finished else
                        min(cfg.epochs, _epochs_done(run_dir(out, r))) for r in todo)
-            if done != bar.n or time.perf_counter() - shown > REFRESH_S:
+            counted = f"{len(finished)}/{len(todo)} networks"
+            # a run logs its last epoch before its process exits: redraw for either
+            if (done != bar.n or counted != bar.postfix
+                    or time.perf_counter() - shown > REFRESH_S):
                 bar.n = done
-                bar.set_postfix_str(f"{len(finished)}/{len(todo)} networks", refresh=False)
+                bar.set_postfix_str(counted, refresh=False)
                 bar.refresh()
                 shown = time.perf_counter()
     finally:
