@@ -176,3 +176,19 @@ def test_train_with_the_mobilenet_backbone(tmp_path: Path) -> None:
     assert main(["identify", "--ckpt", str(run / "best.pt"), "--data", str(data),
                  "--out", str(tmp_path / "p.jsonl")]) == 0
     assert len(read_predictions(tmp_path / "p.jsonl")) == 3
+
+
+def test_train_with_averaging_says_best_pt_is_the_average(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data, run = tmp_path / "data", tmp_path / "run"
+    _dataset(data)
+    assert main(["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+                 "--backbone-weights", "none", "--no-context", "--hidden-dim", "8",
+                 "--layers", "1", "--epochs", "3", "--batch-size", "4", "--average-from", "1",
+                 "--accelerator", "cpu", "--devices", "1"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()[-1]
+    record = json.loads((run / "train.json").read_text())["record"]
+    average = record["val_with_recomputed_batch_norm"]["val/loss"]
+    assert printed.startswith(f"raist train: model {run / 'best.pt'}, the mean of the weights "
+                              f"of 2 epochs from --average-from 1: val/loss {average:.4f}; ")
+    assert f"the best single epoch had val/loss {record['best_monitor']:.4f}" in printed

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from raist.cli.errors import CommandError, check_outputs
@@ -11,6 +13,7 @@ from raist.io import error_message
 
 if TYPE_CHECKING:
     from raist.risk.intervention import QueueRelease
+    from raist.train.run import TrainResult
 
 
 def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -408,9 +411,29 @@ def _run_train(args: argparse.Namespace) -> int:
                          verbose=args.verbose)
     except (WeightsUnavailableError, ValueError, KeyError, FileNotFoundError) as err:
         raise CommandError(error_message(err)) from None
-    print(f"raist train: best {result.monitor} {result.best_monitor:.4f}; "
-          f"model {result.best_model}; {result.clips_per_second:.1f} training clips/s")
+    print(train_summary(result, Path(args.out)))
     return 0
+
+
+def train_summary(result: TrainResult, out: Path) -> str:
+    """The line ``raist train`` ends with: what ``best.pt`` is and how it scored on validation.
+
+    With ``--average-from``, ``best.pt`` is the average and not the best epoch's checkpoint:
+    the line gives the average's score (from the run's ``train.json``) beside the best epoch's.
+    """
+    rate = f"{result.clips_per_second:.1f} training clips/s"
+    best = f"{result.monitor} {result.best_monitor:.4f}"
+    summary = out / "train.json"
+    record = json.loads(summary.read_text()).get("record", {}) if summary.is_file() else {}
+    if record.get("weights") != "average":
+        return f"raist train: best {best}; model {result.best_model}; {rate}"
+    scores = record.get(f"val_with_{record.get('batch_norm', 'recomputed')}_batch_norm", {})
+    score = scores.get(result.monitor)
+    scored = "" if score is None else f": {result.monitor} {score:.4f}"
+    return (f"raist train: model {result.best_model}, the mean of the weights of "
+            f"{record.get('averaged_epochs')} epochs from --average-from "
+            f"{record.get('average_from')}{scored}; the best single epoch had {best} "
+            f"({result.best_checkpoint.name}); {rate}")
 
 
 def training_subset(ids: list[str], count: int | None) -> list[str]:
