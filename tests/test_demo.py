@@ -172,3 +172,12 @@ def test_the_chosen_thresholds_say_when_validation_has_no_clip_to_alarm_on() -> 
     assert _alarms_phrase(13.5) == "13.5 % validation false alarms"
     assert "nan" not in _alarms_phrase(float("nan"))
     assert _alarms_phrase(float("nan")).startswith("no validation clip without an agent cause")
+
+
+def test_demo_refuses_an_averaging_epoch_past_its_epochs_before_simulating(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo"
+    assert main(["demo", "--clips", "40", "--epochs", "2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "got 3: with --epochs 2, give --average-from 0 to 1, or none" in err
+    assert not out.exists()  # nothing simulated

@@ -43,7 +43,7 @@ from raist.sim.config import SimConfig
 from raist.sim.generate import generate_dataset
 from raist.train.checkpoint import load_model
 from raist.train.progress import FitEvent, TrainingBar
-from raist.train.run import fit
+from raist.train.run import check_train_config, fit
 from raist.viz.report import draw_examples, draw_pictures
 
 __all__ = ["QUICK", "draw_examples", "fit_in_processes", "member_configs", "model_config",
@@ -105,6 +105,8 @@ def run_demo(
     """
     log = log or _say
     risk = risk or RiskConfig()
+    for member in member_configs(cfg):  # before the simulation: a bad flag fails at once
+        check_train_config(train_config(member))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}

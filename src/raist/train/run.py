@@ -181,7 +181,9 @@ def check_train_config(cfg: TrainConfig) -> None:
                          f"got {cfg.epochs}")
     if cfg.average_from is not None and not 0 <= cfg.average_from < cfg.epochs:
         raise ValueError(f"TrainConfig.average_from (--average-from) is an epoch in "
-                         f"[0, {cfg.epochs}), got {cfg.average_from}")
+                         f"[0, {cfg.epochs}), got {cfg.average_from}: with --epochs "
+                         f"{cfg.epochs}, give --average-from 0 to {cfg.epochs - 1}, or none "
+                         "for the best checkpoint")
     if cfg.monitor not in MONITORS:
         raise ValueError(f"TrainConfig.monitor (--monitor) must be one of {MONITORS}, "
                          f"got {cfg.monitor!r}")
