@@ -73,6 +73,9 @@ def test_identify_video_writes_annotated_mp4_and_predictions(scene, tmp_path: Pa
         identify_video(ckpt, video, tmp_path / "out.avi", cfg, front)
     with pytest.raises(IdentifyError, match="--ego-intent: expected one of"):
         identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, ego_intent="north")
+    with pytest.raises(IdentifyError, match=r"--ego-intent left: .*m\.pt does not read the "
+                                            "ego's intent"):
+        identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, ego_intent="left")
     with pytest.raises(IdentifyError, match="--intent: expected one of"):
         identify_video(ckpt, video, tmp_path / "out.mp4", cfg, front, intent="oracle")
 

@@ -323,6 +323,12 @@ def identify_video(
         raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     check_delta(delta)
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
+    if ego_intent is not None and not any(getattr(getattr(m, "config", None), "ego_intent",
+                                                  False) for m in models):
+        raise IdentifyError(
+            f"--ego-intent {ego_intent}: {_names(ckpt)} does not read the ego's intent (it was "
+            "trained without raist train --ego-intent), so the turn would change nothing; "
+            "leave --ego-intent out, or pass a network trained with --ego-intent")
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))
     try:
