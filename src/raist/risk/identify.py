@@ -323,6 +323,12 @@ def identify_video(
         raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     check_delta(delta)
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
+    if ego_intent is not None and not any(getattr(getattr(m, "config", None), "ego_intent",
+                                                  False) for m in models):
+        raise IdentifyError(
+            f"--ego-intent {ego_intent}: {_names(ckpt)} does not read the ego's intent (it was "
+            "trained without raist train --ego-intent), so the turn would change nothing; "
+            "leave --ego-intent out, or pass a network trained with --ego-intent")
     extractor = feature_extractor_for(record, None, feature_weights=feature_weights)
     delta = ensemble_delta(record, delta, delta_for, len(models))
     try:
@@ -335,13 +341,13 @@ def identify_video(
     preds = _identify(method, models, extractor.with_features(clips), delta=delta,
                       groups=groups, intent=intent, queue_release=queue_release,
                       queue_gate=queue_gate)
-    stem = Path(out).with_suffix("")
-    write_predictions(f"{stem}.predictions.jsonl", preds)
+    pred_path = f"{Path(out).with_suffix('')}.predictions.jsonl"
+    write_predictions(pred_path, preds)
     json_path = annotate_video_clips(clips, preds, out, delta=delta, fps=config.video.fps,
                                      meta={"video": str(video), "checkpoint": _names(ckpt)})
     fired = [p for p in preds if p.fired]
     return (f"{len(clips)} clips of {video}, {len(fired)} Stop (P(stop) >= {delta}) -> {out}, "
-            f"{json_path}")
+            f"{json_path}, {pred_path}")
 
 
 def _names(ckpts: PathLike | Sequence[PathLike]) -> str | list[str]:
