@@ -21,7 +21,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("demo", help="simulate, train, identify and evaluate on a small benchmark")
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     p.add_argument("--quick", action=argparse.BooleanOptionalAction, default=False,
-                   help="tiny version (about a minute), as the tests run it")
+                   help="tiny version (under a minute), as the tests run it")
     p.add_argument("--clips", type=int, default=None, help="simulated clips (default: 1000)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: 8)")
     p.add_argument("--seed", type=int, default=None, help="master seed (default: 1)")
