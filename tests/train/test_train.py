@@ -114,6 +114,9 @@ def test_fit_writes_run_and_resumes(tmp_path):
     more = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4),
                report=events.append, name="net")
     assert more.epochs_run == 4
+    assert more.clips_per_second == pytest.approx(8 * 2 / more.seconds)  # its own 2 epochs
+    done = fit(clips[:8], clips[8:], run, TINY, dataclasses.replace(FAST, epochs=4))
+    assert done.epochs_run == 4 and done.clips_per_second == 0.0  # nothing was left to train
     from raist.train.progress import EpochEnd, FitStart
     from raist.viz.plots import read_epoch_metrics
 

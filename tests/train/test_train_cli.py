@@ -192,3 +192,10 @@ def test_train_with_averaging_says_best_pt_is_the_average(
     assert printed.startswith(f"raist train: model {run / 'best.pt'}, the mean of the weights "
                               f"of 2 epochs from --average-from 1: val/loss {average:.4f}; ")
     assert f"the best single epoch had val/loss {record['best_monitor']:.4f}" in printed
+    assert printed.endswith(" training clips/s")
+    args = ["train", "--data", str(data), "--out", str(run), "--backbone", "small",
+            "--backbone-weights", "none", "--no-context", "--hidden-dim", "8", "--layers", "1",
+            "--epochs", "3", "--batch-size", "4", "--average-from", "1", "--accelerator", "cpu",
+            "--devices", "1"]
+    assert main(args) == 0  # the same command again: the run had finished
+    assert capsys.readouterr().out.strip().endswith("; no epoch was left to train")

@@ -421,7 +421,8 @@ def train_summary(result: TrainResult, out: Path) -> str:
     With ``--average-from``, ``best.pt`` is the average and not the best epoch's checkpoint:
     the line gives the average's score (from the run's ``train.json``) beside the best epoch's.
     """
-    rate = f"{result.clips_per_second:.1f} training clips/s"
+    rate = (f"{result.clips_per_second:.1f} training clips/s" if result.clips_per_second > 0
+            else "no epoch was left to train")
     best = f"{result.monitor} {result.best_monitor:.4f}"
     summary = out / "train.json"
     record = json.loads(summary.read_text()).get("record", {}) if summary.is_file() else {}

@@ -412,7 +412,18 @@ class HiddenFramesDataset(Dataset[Clip]):
 
 
 class TrainingEpochs(L.Callback):
-    """Tells an epoch-dependent training set (any with a ``set_epoch``) which epoch starts."""
+    """Tells an epoch-dependent training set which epoch starts, and counts the epochs trained.
+
+    The training set is told through its ``set_epoch``, where it has one. ``trained`` counts
+    the epochs of this fit only: a resumed fit does not count those before it.
+    """
+
+    def __init__(self) -> None:
+        self.trained = 0
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Count the epoch."""
+        self.trained += 1
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Set the epoch of the data module's training set."""

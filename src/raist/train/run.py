@@ -50,7 +50,8 @@ class TrainResult:
     best_monitor: float  # its value there (a loss, or a mAcc in percent)
     epochs_run: int
     seconds: float
-    clips_per_second: float  # training throughput (train clips x epochs / fit time)
+    clips_per_second: float  # training throughput (train clips x epochs this fit trained /
+    # fit time; 0 for a resumed run that had no epoch left)
 
     @property
     def best_val_loss(self) -> float:
@@ -341,7 +342,8 @@ def fit(
                                                            version=version))
     except ImportError:
         pass
-    callbacks: list[L.Callback] = [best_cb, last_cb, TrainingEpochs(), FiniteWeights()]
+    epochs = TrainingEpochs()
+    callbacks: list[L.Callback] = [best_cb, last_cb, epochs, FiniteWeights()]
     if report is not None:
         callbacks.append(EpochReporter(name, report))
     if train_config.monitor == "val/macc":  # identification costs about a validation epoch
@@ -387,7 +389,7 @@ def fit(
         best_monitor=best_score,
         epochs_run=int(trainer.current_epoch),
         seconds=seconds,
-        clips_per_second=len(labelled) * max(1, trainer.current_epoch) / max(seconds, 1e-9),
+        clips_per_second=len(labelled) * epochs.trained / max(seconds, 1e-9),
     )
     if trainer.is_global_zero:
         state = torch.load(best_path, map_location="cpu", weights_only=True)
