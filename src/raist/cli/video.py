@@ -91,12 +91,12 @@ def _check_device(device: str) -> None:
                            "cuda:1") from None
     if named.type == "cuda" and not torch.cuda.is_available():
         raise CommandError(f"--device {device!r}: no CUDA GPU is available here; use --device "
-                           "cpu") from None
+                           "cpu")
     if named.type == "cuda" and named.index is not None:
         count = torch.cuda.device_count()
         if named.index >= count:
             raise CommandError(f"--device {device!r}: this machine has {count} CUDA GPU(s), "
-                               f"cuda:0 to cuda:{count - 1}") from None
+                               f"cuda:0 to cuda:{count - 1}")
 
 
 def front_end_config(args: argparse.Namespace) -> ExtractConfig:

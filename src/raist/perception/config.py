@@ -15,16 +15,20 @@ from dataclasses import dataclass, field
 def _check_range(owner: str, name: str, value: float | None, flag: str | None, *,
                  low: float, high: float = math.inf, low_open: bool = False,
                  optional: bool = False) -> None:
-    """Raise ``ValueError`` naming ``owner.name`` (and its flag) unless ``value`` is in range."""
+    """Raise ``ValueError`` naming ``owner.name`` (and its flag) unless ``value`` is in range.
+
+    In range: a finite number, above ``low`` (or equal, unless ``low_open``), at most ``high``.
+    """
     if value is None and optional:
         return
-    ok = (isinstance(value, int | float) and not isinstance(value, bool) and not math.isnan(value)
-          and (value > low if low_open else value >= low) and value <= high)
+    ok = (isinstance(value, int | float) and not isinstance(value, bool)
+          and math.isfinite(value) and (value > low if low_open else value >= low)
+          and value <= high)
     if not ok:
         where = f"{owner}.{name}" + (f" ({flag})" if flag else "")
         bound = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}"
                                                           if high != math.inf else "")
-        raise ValueError(f"{where} must be a number {bound}"
+        raise ValueError(f"{where} must be a finite number {bound}"
                          + (" or None" if optional else "") + f", got {value!r}")
 
 
@@ -41,19 +45,13 @@ class VideoConfig:
     max_seconds: float | None = None  # decode at most this many seconds of video [s]; None = all
 
     def __post_init__(self) -> None:
-        def positive(name: str, value: float, flag: str) -> None:
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"VideoConfig.{name} ({flag}) must be a finite number > 0, "
-                                 f"got {value}")
-
-        positive("fps", self.fps, "--fps")
-        for name in ("height", "width", "clip_len", "stride"):
-            positive(name, getattr(self, name), f"--{name.replace('_', '-')}")
+        for name in ("fps", "height", "width", "clip_len", "stride", "max_seconds"):
+            _check_range("VideoConfig", name, getattr(self, name),
+                         f"--{name.replace('_', '-')}", low=0, low_open=True,
+                         optional=name == "max_seconds")
         if not 0 < self.hfov_deg < 180:
             raise ValueError(f"VideoConfig.hfov_deg (--hfov) is a field of view in (0, 180) "
                              f"degrees, got {self.hfov_deg}")
-        if self.max_seconds is not None:
-            positive("max_seconds", self.max_seconds, "--max-seconds")
 
 
 @dataclass(frozen=True)
