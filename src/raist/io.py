@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -107,3 +108,14 @@ def error_message(err: BaseException) -> str:
     if isinstance(err, KeyError) and err.args and isinstance(err.args[0], str):
         return err.args[0]
     return str(err) or type(err).__name__
+
+
+def digest_ids(*groups: Iterable[str]) -> str:
+    """A short digest of groups of ids (clip ids), each in its order, for a record to compare.
+
+    Two records of the same groups of ids, in the same order, have the same digest.
+    """
+    digest = hashlib.sha256()
+    for ids in groups:
+        digest.update("\n".join(ids).encode() + b"\0")
+    return digest.hexdigest()[:16]

@@ -20,7 +20,6 @@ process is added to ``timings.json`` (``train_s``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import subprocess
@@ -36,7 +35,7 @@ from tqdm import tqdm
 import raist
 from raist.bench.config import BenchmarkConfig, Run, train_flags, what_it_trains
 from raist.bench.timings import Timings
-from raist.io import write_json
+from raist.io import digest_ids, write_json
 
 #: Seconds between redraws of the training bar when no epoch ended (its elapsed time).
 REFRESH_S = 10.0
@@ -61,8 +60,7 @@ def split_digests(data: Path) -> dict[str, str]:
     from raist.data.store import ClipStore
 
     store = ClipStore(data)
-    return {split: hashlib.sha256("\n".join(sorted(store.ids(split))).encode()).hexdigest()[:16]
-            for split in ("train", "val", "test")}
+    return {split: digest_ids(sorted(store.ids(split))) for split in ("train", "val", "test")}
 
 
 def train_command(cfg: BenchmarkConfig, data: Path, out: Path, run: Run) -> list[str]:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -19,7 +18,7 @@ from torch.utils.data import Dataset
 
 from raist.config import TrainConfig
 from raist.data.clip import Clip
-from raist.io import write_json
+from raist.io import digest_ids, write_json
 from raist.methods import method_of_config
 from raist.train.averaging import WeightAveraging, averaged_network
 from raist.train.checkpoint import atomic_checkpoint_io, save_model
@@ -132,11 +131,10 @@ def run_settings(model_config: Any, train_config: TrainConfig, record: dict[str,
     """
     train = {k: v for k, v in dataclasses.asdict(train_config).items()
              if k not in RESUMABLE_CHANGES}
-    digest = hashlib.sha256()
-    for split in (train_clips, val_clips):
-        digest.update("\n".join(c.clip_id for c in split).encode() + b"\0")
     data = {"features": record.get("features"), "n_train": len(train_clips),
-            "n_val": len(val_clips), "clip_ids": digest.hexdigest()[:16]}
+            "n_val": len(val_clips),
+            "clip_ids": digest_ids([c.clip_id for c in train_clips],
+                                   [c.clip_id for c in val_clips])}
     return json.loads(json.dumps({"model_config": dataclasses.asdict(model_config),
                                   "train_config": train, **data}, default=str))
 
