@@ -70,6 +70,19 @@ def test_roi_align_on_hand_built_map():
     torch.testing.assert_close(ego[0, :, 1], torch.tensor([10.0, 10, 11, 11]))
 
 
+def test_a_box_with_a_side_of_zero_length_reads_the_map_along_its_line():
+    # the left half of the map holds 1, the right half 3 (stride 8); a vertical line box at
+    # x = 20 px lies in the left half, a point box at (90, 30) in the right half
+    fmap = torch.zeros(1, 1, 1, 8, 14)
+    fmap[..., :7] = 1.0
+    fmap[..., 7:] = 3.0
+    boxes = torch.tensor([[[[20.0, 8.0, 20.0, 40.0]], [[90.0, 30.0, 90.0, 30.0]],
+                           [[8.0, 8.0, 40.0, 56.0]]]])  # (1, 3, 1, 4)
+    present = torch.ones(1, 3, 1, dtype=torch.bool)
+    agent, _ = pool_features(fmap, boxes, present, spatial_stride=8)
+    torch.testing.assert_close(agent[0, :, 0, 0], torch.tensor([1.0, 3.0, 1.0]))
+
+
 def test_absent_entries_are_exactly_zero():
     fmap = torch.rand(2, 3, 4, 8, 14) + 1.0
     boxes = torch.tensor([0.0, 0.0, 50.0, 50.0]).expand(2, 3, 4, 4).clone()

@@ -66,6 +66,30 @@ def time_index(num_frames: int, map_frames: int, device: torch.device | None = N
     return torch.div(t * map_frames, num_frames, rounding_mode="floor")
 
 
+#: half the side [input px] given to a box side of zero length before ROIAlign
+DEGENERATE_HALF_SIDE = 0.01
+
+
+def _widen_degenerate(boxes: Tensor) -> Tensor:
+    """Boxes whose width or height is zero, widened to a sliver of ``2 * DEGENERATE_HALF_SIDE``.
+
+    ROIAlign samples ``ceil(side / bins)`` points per bin, none for a side of zero length, and
+    returns zeros; the sliver is read at its centre line instead. Boxes with both sides positive
+    are returned unchanged.
+
+    **Shape:** boxes (K, 4) x1, y1, x2, y2 -> (K, 4)
+    """
+    x1, y1, x2, y2 = boxes.unbind(dim=1)  # (K,) each
+    flat_x = x2 <= x1
+    flat_y = y2 <= y1
+    if not bool(flat_x.any() or flat_y.any()):
+        return boxes
+    h = DEGENERATE_HALF_SIDE
+    x1, x2 = torch.where(flat_x, x1 - h, x1), torch.where(flat_x, x2 + h, x2)
+    y1, y2 = torch.where(flat_y, y1 - h, y1), torch.where(flat_y, y2 + h, y2)
+    return torch.stack([x1, y1, x2, y2], dim=1)  # (K, 4)
+
+
 def pool_features(
     fmap: Tensor,
     boxes: Tensor,
@@ -85,7 +109,8 @@ def pool_features(
     s j, while ROIAlign puts it at (j + 0.5) s: a box pools the cells (s - 1) / 2 px up and
     left of it (3.5 px at stride 8, 7.5 px at 16). Shifting the boxes to centre them was
     measured and not kept (``docs/results.md``, "ROIAlign over the map cells centred in each
-    box"); every trained network reads the features as they are.
+    box"); every trained network reads the features as they are. A box side of zero length is
+    read along its line (``_widen_degenerate``), not as zeros.
 
     **Shape:**
         - fmap: (B, C, T', H', W')
@@ -109,7 +134,7 @@ def pool_features(
         return agent, ego
     planes = fmap.permute(0, 2, 1, 3, 4).reshape(B * Tp, C, Hp, Wp)  # (B*T', C, H', W')
     plane = (b * Tp + tidx[t]).to(fmap.dtype)[:, None]  # (K, 1)
-    rois = torch.cat([plane, boxes.to(fmap)[b, n, t]], dim=1)  # (K, 5)
+    rois = torch.cat([plane, _widen_degenerate(boxes.to(fmap)[b, n, t])], dim=1)  # (K, 5)
     pooled = roi_align(
         planes, rois, output_size=output_size, spatial_scale=1.0 / spatial_stride, aligned=True
     )  # (K, C, s, s)
