@@ -16,8 +16,20 @@ from typing import TypeVar
 R = TypeVar("R")
 
 
+#: exceptions that mean the code is wrong, not that the simulated scene failed
+CODE_ERRORS = (NameError, TypeError, AttributeError, ImportError, SyntaxError)
+
+
 class ForkError(RuntimeError):
-    """The forked child failed; the message carries its traceback."""
+    """The forked child failed; the message carries its traceback.
+
+    Attributes:
+        code_error: the child raised one of ``CODE_ERRORS`` (a bug, which a retry repeats).
+    """
+
+    def __init__(self, message: str, *, code_error: bool = False) -> None:
+        super().__init__(message)
+        self.code_error = code_error
 
 
 def fork_call(fn: Callable[[], R]) -> R:
@@ -27,7 +39,8 @@ def fork_call(fn: Callable[[], R]) -> R:
     ``os._exit``, so no atexit handler, buffered output or simulation teardown runs twice.
 
     Raises:
-        ForkError: when the child raised or died.
+        ForkError: when the child raised or died; ``code_error`` says whether it raised one
+            of ``CODE_ERRORS``.
     """
     read_fd, write_fd = os.pipe()
     pid = os.fork()
@@ -36,8 +49,10 @@ def fork_call(fn: Callable[[], R]) -> R:
         code = 0
         try:
             payload = pickle.dumps((True, fn()), protocol=pickle.HIGHEST_PROTOCOL)
-        except BaseException:  # noqa: BLE001 - everything goes back to the parent
-            payload = pickle.dumps((False, traceback.format_exc()))
+        except BaseException as err:  # noqa: BLE001 - everything goes back to the parent
+            code_error = isinstance(err, CODE_ERRORS) or getattr(err, "code_error", False)
+            failure = (traceback.format_exc(), code_error)
+            payload = pickle.dumps((False, failure))
             code = 1
         try:
             view = memoryview(payload)
@@ -60,5 +75,6 @@ def fork_call(fn: Callable[[], R]) -> R:
         raise ForkError(f"forked child {pid} died without a result (wait status {status})")
     ok, value = pickle.loads(data)
     if not ok:
-        raise ForkError(f"forked child failed:\n{value}")
+        text, code_error = value
+        raise ForkError(f"forked child failed:\n{text}", code_error=code_error)
     return value

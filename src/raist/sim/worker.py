@@ -182,7 +182,8 @@ class Worker:
     def simulate(self, index: int) -> tuple[str, NetworkSpec, Any, dict[str, Any]]:
         """Simulate clip ``index``: (clip id, network, episode, meta) ready to render.
 
-        The template is tried ``max_attempts`` times (new seeds), then a Go clip.
+        The template is tried ``max_attempts`` times (new seeds), then a Go clip. A failed scene
+        is retried; a code error in the scenario (``forking.CODE_ERRORS``) is raised at once.
         """
         from raist.sim.labels import UnresolvedError, causal_agents, cause_and_risk
 
@@ -216,7 +217,13 @@ class Worker:
             try:
                 ep = fork_call(body)
             except ForkError as err:
-                failures.append(f"{name}: {str(err).strip().splitlines()[-1][:200]}")
+                last = str(err).strip().splitlines()[-1][:200]
+                if err.code_error:  # a bug in the scenario code: every retry would repeat it
+                    raise RuntimeError(
+                        f"clip {cid}: scenario {name!r} raised a code error, not a failed scene: "
+                        f"{last}. Fix the scenario code (raist.sim.scenarios); the traceback "
+                        f"of the attempt follows:\n{err}") from None
+                failures.append(f"{name}: {last}")
                 continue
             if isinstance(ep, str):
                 failures.append(f"{name}: {ep}")
