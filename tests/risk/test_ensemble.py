@@ -117,3 +117,12 @@ def test_members_read_back_from_files_average_like_members_in_memory(tmp_path):
     assert b.extra["masked"] == pytest.approx({t1: 0.3, t2: 0.6, t3: 0.2})
     assert b.extra["frees"] == pytest.approx({t1: 0.2, t2: 0.15, t3: 0.8})
     assert a.risk_id == t3  # the head's f names t3 where masking alone would name t2
+
+
+def test_a_member_without_a_track_score_is_named():
+    clip = make_clip("a", num_agents=3, seed=0)
+    t1, t2, t3 = clip.tracks.track_ids.tolist()
+    full = _pred("a", 0.8, {t1: 0.9, t2: 0.6, t3: 0.1})
+    short = _pred("a", 0.8, {t1: 0.9, t2: 0.6})
+    with pytest.raises(ValueError, match=rf"member 1 has no removal score for tracks \[{t3}\]"):
+        average_predictions([clip], [[full], [short]])

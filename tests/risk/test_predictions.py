@@ -68,3 +68,15 @@ def test_invalid_json_and_duplicates(tmp_path):
         read_predictions(path)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         read_predictions(tmp_path / "none.jsonl")
+
+
+@pytest.mark.parametrize(
+    ("value", "field"),
+    [('"scores": false', "scores"), ('"scores": []', "scores"), ('"scores": 0', "scores"),
+     ('"groups": 0', "groups"), ('"groups": {}', "groups"), ('"groups": false', "groups")],
+)
+def test_a_field_of_the_wrong_type_is_refused_even_when_empty(tmp_path, value, field):
+    path = tmp_path / "bad.jsonl"
+    path.write_text('{"clip_id": "a", "method": "m", "fired": true, ' + value + "}\n")
+    with pytest.raises(PredictionFormatError, match=rf"bad\.jsonl:1: field '{field}' expected"):
+        read_predictions(path)

@@ -240,3 +240,15 @@ def test_the_intent_tells_which_crossing_car_blocks_and_is_saved_with_the_model(
     told.save(tmp_path / "told.npz")
     back = load_model(tmp_path / "told.npz")
     assert back.ego_intent is True and hits(back) == told_hits
+
+
+def test_no_clips_to_predict_give_no_predictions(fitted):
+    assert fitted.score([]) == [] and fitted.predict([]) == []
+
+
+def test_training_clips_without_tracks_are_an_error_with_the_fix():
+    empty = [Clip(f"e{i}", K, Tracks.empty(T), np.zeros(T, np.float32),
+                  Labels(np.zeros(T, np.int64)), meta={"frame_interval_s": DT})
+             for i in range(3)]
+    with pytest.raises(ValueError, match="supervised-tracks: there are no training rows"):
+        fit_supervised_tracks(empty, dataset(9, 1, "va"), FAST)

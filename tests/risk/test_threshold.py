@@ -213,3 +213,28 @@ def test_a_given_epsilon_is_the_rule_delta_is_chosen_with():
     chosen = choose_thresholds(clips, preds, epsilons=epsilons, taus=taus)
     assert chosen.delta == pytest.approx(0.05) and chosen.epsilon == pytest.approx(0.1)
     assert chosen.value == pytest.approx(100.0) and chosen.false_alarm == 0.0
+
+
+def test_ties_follow_the_rule_whatever_the_order_of_the_grid():
+    from raist.metrics.evaluate import gt_box
+
+    stop = make_clip("stop", num_agents=2, seed=0)  # Stop, risk object 10 (congestion)
+    go = make_clip("go", num_agents=2, seed=1)
+    go.labels = Labels(np.zeros(go.num_frames, np.int64))
+    box = tuple(float(v) for v in gt_box(stop, 10))
+    preds = [dataclasses.replace(_pred("stop", 0.6, 10), risk_box=box), _pred("go", 0.4, 11)]
+    # mAcc is 100 for every delta <= 0.60: the largest, 0.6, whatever the grid's order
+    assert choose_delta([stop, go], preds, grid=(0.6, 0.3, 0.05), objective="macc")[0] == 0.6
+    assert choose_delta([stop, go], preds, grid=(0.05, 0.3, 0.6), objective="macc")[0] == 0.6
+    # F1 is 100 for 0.40 < delta <= 0.60: the smallest, 0.45, whatever the grid's order
+    assert choose_delta([stop, go], preds, grid=(0.5, 0.45), objective="f1")[0] == 0.45
+    assert choose_delta([stop, go], preds, grid=(0.45, 0.5), objective="f1")[0] == 0.45
+
+
+def test_thresholds_need_clips_and_one_method():
+    stop = make_clip("stop", num_agents=2, seed=0)
+    with pytest.raises(ValueError, match="no labelled clips"):
+        choose_thresholds([], [])
+    other = dataclasses.replace(_pred("stop", 0.2, 11), method="other")
+    with pytest.raises(ValueError, match="several methods"):
+        choose_thresholds([stop], [_pred("stop", 0.6, 10), other])

@@ -62,6 +62,11 @@ def average_predictions(
                                  f"{clip.clip_id!r} was expected; keep the clips in one order")
             if p.p_stop is None:
                 raise ValueError(f"ensemble member {k} has no P(stop) for clip {p.clip_id!r}")
+            missing = [t for t in clip.tracks.track_ids.tolist() if t not in p.scores]
+            if missing:
+                raise ValueError(f"ensemble member {k} has no removal score for tracks "
+                                 f"{missing[:5]} of clip {p.clip_id!r}; identify every "
+                                 "member's clips with identify_risk (a score for every track)")
         p_stop = sum(float(p.p_stop) for p in row if p.p_stop is not None) / len(row)
         ids = clip.tracks.track_ids.tolist()
         scores = {tid: sum(p.scores[tid] for p in row) / len(row) for tid in ids}

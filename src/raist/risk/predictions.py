@@ -118,7 +118,8 @@ class RiskPrediction:
         p_stop = obj.get("p_stop")
         if p_stop is not None and (not _is_finite(p_stop) or not 0.0 <= p_stop <= 1.0):
             raise fail("p_stop", "null or a number in [0, 1]", p_stop)
-        scores_obj = obj.get("scores") or {}
+        scores_obj = obj.get("scores")
+        scores_obj = {} if scores_obj is None else scores_obj
         if not isinstance(scores_obj, dict):
             raise fail("scores", "an object {track_id: score}", scores_obj)
         scores: dict[int, float] = {}
@@ -138,7 +139,8 @@ class RiskPrediction:
                     or box[2] < box[0] or box[3] < box[1]):
                 raise fail("risk_box", "null or [x1, y1, x2, y2] with x2 >= x1, y2 >= y1", box)
             risk_box = (float(box[0]), float(box[1]), float(box[2]), float(box[3]))
-        groups_obj = obj.get("groups") or []
+        groups_obj = obj.get("groups")
+        groups_obj = [] if groups_obj is None else groups_obj
         if not isinstance(groups_obj, list):
             raise fail("groups", "a list of {track_ids, score}", groups_obj)
         groups = []

@@ -181,8 +181,9 @@ class SupervisedTracksModel:
         """P(Stop) and per-track P(risk object) of each clip."""
         feats = [track_features(c, world_frame=self.world_frame) for c in
                  tqdm(clips, desc="track features", unit="clip", disable=not progress)]
-        X_clip = np.stack([clip_features(c, f) for c, f in zip(clips, feats, strict=True)])
-        p_stop = self.stop.predict_proba(X_clip) if clips else np.zeros(0)
+        p_stop = (self.stop.predict_proba(np.stack(
+            [clip_features(c, f) for c, f in zip(clips, feats, strict=True)]))
+            if clips else np.zeros(0))
         rows = [design(c, f, self.ego_intent) for c, f in zip(clips, feats, strict=True)]
         p_all = self.tracks.predict_proba(np.concatenate(rows)) if rows else np.zeros(0)
         ends = np.cumsum([len(r) for r in rows])

@@ -198,10 +198,19 @@ def choose_thresholds(
                     fewest = here
                 if max_false_alarm is not None and alarms > max_false_alarm:
                     continue  # NaN (no clip that blames no agent) passes: nothing to alarm on
-                if value > best.value or (objective == "macc" and value == best.value
-                                          and epsilon == best.epsilon and tau == best.tau):
+                tie = value == best.value and _tie_key(here, objective) < _tie_key(best, objective)
+                if value > best.value or tie:
                     best = here
     return best if best.value >= 0 else fewest
+
+
+def _tie_key(chosen: Thresholds, objective: str) -> tuple[float, float, float]:
+    """The lower key wins a tie of the objective, whatever the order of the grids.
+
+    The smallest tau, then epsilon, then delta ("macc": the largest delta).
+    """
+    delta = -chosen.delta if objective == "macc" else chosen.delta
+    return (chosen.tau, chosen.epsilon, delta)
 
 
 class _NamingTable:
@@ -218,8 +227,15 @@ class _NamingTable:
     def __init__(self, clips: Sequence[Clip], predictions: Sequence[RiskPrediction]) -> None:
         from raist.metrics.evaluate import group_by_method, score_method
 
+        if not clips:
+            raise ValueError("no labelled clips to choose thresholds on; give the validation "
+                             "clips the predictions were made on")
         base = with_threshold(predictions, 0.0)  # checks them; every clip fires
-        by_clip = next(iter(group_by_method(base).values()), {})
+        methods = group_by_method(base)
+        if len(methods) > 1:
+            raise ValueError(f"predictions of several methods {list(methods)}; choose the "
+                             "thresholds of one method at a time")
+        by_clip = next(iter(methods.values()), {})
         _, scores = score_method(clips, by_clip)
         self.stratum, self.accuracy = scores.stratum, scores.accuracy
         self.tp, self.npred = scores.true_positives, scores.predicted
@@ -232,7 +248,7 @@ class _NamingTable:
         self.gain = np.array([nan if g is None else g for g in gains])
         self.p_agent = np.array([nan if p is None or p.p_agent_cause is None
                                  else p.p_agent_cause for p in preds])
-        self.names = np.array([p is not None and p.risk_id is not None for p in preds])
+        self.names = np.array([p is not None and p.risk_id is not None for p in preds], bool)
         self.causes = [np.flatnonzero(self.stratum == k) for k in range(len(AGENT_CAUSES))]
         self.no_agent = np.flatnonzero(self.stratum == NO_AGENT)
 

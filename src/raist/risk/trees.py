@@ -212,6 +212,8 @@ def fit_boosted(X: np.ndarray, y: np.ndarray, settings: BoostingSettings) -> Tre
     """
     from sklearn.ensemble import HistGradientBoostingClassifier
 
+    if np.asarray(y).size == 0:
+        raise ValueError("there are no training rows (no track in the training clips)")
     if len(np.unique(y)) < 2:
         raise ValueError(f"the training rows hold one class only ({int(np.asarray(y)[0])})")
     model = HistGradientBoostingClassifier(
