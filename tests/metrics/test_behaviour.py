@@ -68,3 +68,16 @@ def test_binary_stats_stop_go():
     assert b.count == 4
     assert b.accuracy() == pytest.approx(0.5)
     assert b.average_precision() == pytest.approx(0.5 + 0.5 * 2 / 3)
+
+
+def test_bfloat16_tensors_are_read():
+    probs = torch.from_numpy(PROBS).to(torch.bfloat16)  # as a bf16-mixed training step gives them
+    acc = MulticlassAccuracy()
+    acc.update(probs, torch.from_numpy(TARGET))
+    assert acc.compute() == pytest.approx(3 / 4)
+    m = MeanAveragePrecision(3)
+    m.update(probs, torch.from_numpy(TARGET))
+    assert m.per_class() == pytest.approx([0.75, 1.0, 1.0])
+    b = BinaryStats(0.5)
+    b.update(torch.tensor([0.9, 0.4], dtype=torch.bfloat16), torch.tensor([True, True]))
+    assert b.accuracy() == pytest.approx(0.5)

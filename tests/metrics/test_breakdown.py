@@ -102,3 +102,27 @@ def test_breakdown_results_bins_both_properties():
     assert out["risk_distance"]["methods"]["m"] == [50.0, 50.0]
     assert out["agents_in_view"]["edges"] == [1.0, 3.0, 5.0]  # counts: [1, 3), [3, 5)
     assert out["agents_in_view"]["n"] == [2, 2]
+
+
+def test_clips_with_unmatched_annotated_boxes_are_samples_as_in_table_one():
+    from raist.metrics.evaluate import evaluate_predictions
+
+    found = scene("found", [5.0, 9.0])
+    # an annotated box that no track matched: an mAcc sample of Table I, always wrong here
+    missed = scene("missed", [6.0, 7.0], risk=())
+    missed.meta.update(risk_boxes=[[100, 100, 150, 150]], risk_box_track_ids=[None])
+    clips = [found, missed]
+    preds = [hit(found), hit(missed)]
+    table = evaluate_predictions(clips, preds, resamples=0)
+    assert table["n_samples"]["congestion"] == 2
+    assert table["methods"]["m"]["mAcc"]["congestion"] == 50.0
+    out = macc_by_bins(clips, preds, agents_in_view, [0.0, 10.0])
+    assert out["n"] == [2] and out["methods"]["m"] == [50.0]  # the pooled Table I samples
+
+
+def test_macc_by_bins_refuses_repeated_clips_and_predictions():
+    clips = [scene("a", [5.0, 9.0]), scene("b", [6.0, 9.0])]
+    with pytest.raises(ValueError, match="two predictions for clip 'a'"):
+        macc_by_bins(clips, [hit(clips[0]), miss(clips[0])], risk_distance, [0.0, 10.0])
+    with pytest.raises(ValueError, match=r"repeated: \['a'\]"):
+        macc_by_bins([*clips, clips[0]], [hit(clips[0])], risk_distance, [0.0, 10.0])

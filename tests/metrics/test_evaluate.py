@@ -206,3 +206,15 @@ def test_malformed_annotated_boxes_name_the_field():
     c.meta["risk_boxes"] = [[0, 0, 10]]
     with pytest.raises(ValueError, match="meta.risk_boxes"):
         gt_boxes(c)
+
+
+def test_a_non_finite_p_stop_names_the_method_and_the_clip(clips):
+    preds = [pred("cv", "m", True, 1, (0, 0, 100, 100), p_stop=0.9),
+             pred("go", "m", False, p_stop=float("nan"))]  # e.g. a diverged driving model
+    with pytest.raises(ValueError, match="method 'm', clip 'go': field 'p_stop'"):
+        evaluate_predictions(clips, preds, resamples=0)
+
+
+def test_a_negative_seed_is_named(clips):
+    with pytest.raises(ValueError, match="seed: expected a bootstrap seed >= 0, got -1"):
+        evaluate_predictions(clips, [pred("cv", "m", False)], seed=-1)

@@ -20,7 +20,11 @@ import numpy as np
 def _to_numpy(x: Any, name: str) -> np.ndarray:
     """A numpy copy of an array-like or a torch tensor (detached, on the CPU)."""
     if hasattr(x, "detach"):
-        x = x.detach().cpu().numpy()
+        x = x.detach().cpu()
+        try:
+            x = x.numpy()
+        except TypeError:  # a dtype numpy lacks (bfloat16, as under bf16-mixed precision)
+            x = x.float().numpy()
     arr = np.asarray(x)
     if arr.dtype == object:
         raise TypeError(f"{name}: expected a numeric array or tensor, got {type(x).__name__}")

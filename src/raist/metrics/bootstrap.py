@@ -141,6 +141,8 @@ class Bootstrap:
         if resamples < 1:
             raise ValueError(f"resamples: expected a number of bootstrap resamples >= 1, got "
                              f"{resamples}; use 1000 (the default) for 95 % intervals")
+        if int(seed) < 0:
+            raise ValueError(f"seed: expected a bootstrap seed >= 0, got {seed}")
         self.strata = np.asarray(strata, dtype=np.int64)
         self.resamples = int(resamples)
         self.seed = int(seed)

@@ -1,11 +1,11 @@
 """mAcc of the pooled agent causes in bins of a clip property, per method.
 
 The samples are those of Table I's mAcc columns (``raist.metrics.evaluate``): clips of one of
-``AGENT_CAUSES`` with a risk object, scored with ``MeanAccuracy`` (a clip where the method did
-not fire is wrong). They are grouped by a value of the clip, such as the risk object's
-distance to the ego (``risk_distance``) or the number of agents in view
-(``agents_in_view``), into bins ``[edges[k], edges[k + 1])`` (the last bin includes its upper
-edge); each bin's mAcc pools its causes.
+``AGENT_CAUSES`` with a risk object or annotated risk boxes (``clip_stratum``), scored with
+``MeanAccuracy`` (a clip where the method did not fire is wrong). They are grouped by a value
+of the clip, such as the risk object's distance to the ego (``risk_distance``) or the number
+of agents in view (``agents_in_view``), into bins ``[edges[k], edges[k + 1])`` (the last bin
+includes its upper edge); each bin's mAcc pools its causes.
 """
 
 from __future__ import annotations
@@ -17,8 +17,13 @@ from typing import Any
 import numpy as np
 
 from raist.data.clip import Clip
-from raist.data.vocab import AGENT_CAUSES
-from raist.metrics.evaluate import gt_boxes, gt_risk_ids
+from raist.metrics.evaluate import (
+    check_unique_ids,
+    clip_stratum,
+    group_by_method,
+    gt_boxes,
+    gt_risk_ids,
+)
 from raist.metrics.risk import IOU_THRESHOLDS, MeanAccuracy
 from raist.risk.predictions import RiskPrediction
 
@@ -52,8 +57,9 @@ def agents_in_view(clip: Clip) -> int:
 
 
 def _samples(clips: Iterable[Clip]) -> list[Clip]:
+    # Table I's mAcc samples: a clip with annotated boxes is one even where no track matched them
     return [c for c in clips
-            if c.labels is not None and c.labels.cause in AGENT_CAUSES and gt_risk_ids(c)]
+            if c.labels is not None and clip_stratum(c) >= 0]
 
 
 def quantile_edges(values: Sequence[float], bins: int, *, integer: bool = False) -> list[float]:
@@ -100,21 +106,22 @@ def macc_by_bins(
         (None where a bin has no sample); methods in their order of first appearance.
 
     Raises:
-        ValueError: fewer than two edges, or edges not increasing.
+        ValueError: fewer than two edges, or edges not increasing; two clips share an id, or a
+            method predicts a clip twice (as ``evaluate_predictions``).
     """
     edges = [float(e) for e in edges]
     if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
         raise ValueError(f"edges must be at least two increasing values, got {edges}")
     bins: list[list[Clip]] = [[] for _ in range(len(edges) - 1)]
-    for clip in _samples(clips):
+    samples = _samples(clips)
+    check_unique_ids(samples)
+    for clip in samples:
         v = value(clip)
         if v is None or not edges[0] <= v <= edges[-1]:
             continue
         k = min(int(np.searchsorted(edges, v, side="right")) - 1, len(bins) - 1)
         bins[k].append(clip)
-    by_method: dict[str, dict[str, RiskPrediction]] = {}
-    for p in predictions:
-        by_method.setdefault(p.method, {})[p.clip_id] = p
+    by_method = group_by_method(predictions)
     methods: dict[str, list[float | None]] = {}
     for name, by_clip in by_method.items():
         row: list[float | None] = []

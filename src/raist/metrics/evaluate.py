@@ -233,6 +233,9 @@ def score_method(
         lab = _labels(clip)
         pred = by_clip.get(clip.clip_id)
         if pred is not None and pred.p_stop is not None:
+            if not np.isfinite(pred.p_stop):
+                raise ValueError(f"method {pred.method!r}, clip {clip.clip_id!r}: field 'p_stop' "
+                                 f"expected None or a probability in [0, 1], got {pred.p_stop}")
             stop.update([pred.p_stop], [lab.is_stop])
         stratum[j] = kind = clip_stratum(clip)
         if kind == UNSCORABLE:
@@ -317,8 +320,8 @@ def evaluate_predictions(
 
     Raises:
         ValueError: when a clip has no labels, two clips share an id, a method predicts a clip
-            twice, no prediction of some method matches a clip (predictions of another split), or
-            ``resamples`` is negative.
+            twice, no prediction of some method matches a clip (predictions of another split), a
+            ``p_stop`` is not finite, or ``resamples`` or ``seed`` is negative.
     """
     clip_list = list(clips)
     ids = [c.clip_id for c in clip_list]
