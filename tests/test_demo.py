@@ -181,3 +181,69 @@ def test_demo_refuses_an_averaging_epoch_past_its_epochs_before_simulating(
     err = capsys.readouterr().err
     assert "got 3: with --epochs 2, give --average-from 0 to 1, or none" in err
     assert not out.exists()  # nothing simulated
+
+
+def _no_simulation(*args: object, **kwargs: object) -> None:
+    raise AssertionError("the demo simulated before it checked its settings")
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("distance_threshold", -40.0),  # the gate squares it: it would act as 40
+    ("distance_threshold", float("nan")),
+    ("position_scale", 0.0),
+    ("hidden_dim", 0),
+    ("batch_size", 0),
+    ("dropout", 1.0),
+    ("weight_decay", -1e-4),
+    ("others_near", float("nan")),
+    ("removal_ranking", float("nan")),
+    ("examples", -1),
+    ("max_false_alarm", 150.0),
+    ("backbone", "resnet"),
+    ("readout", "sum"),
+])
+def test_demo_refuses_settings_out_of_range_before_simulating(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, field: str, value: object) -> None:
+    from raist import demo
+
+    monkeypatch.setattr(demo, "generate_dataset", _no_simulation)
+    cfg = dataclasses.replace(demo.QUICK, **{field: value})
+    with pytest.raises(ValueError, match=rf"DemoConfig\.{field}\b.*got"):
+        demo.run_demo(cfg, tmp_path / "demo")
+    assert not (tmp_path / "demo").exists()
+
+
+def test_demo_cli_names_the_flag_of_a_bad_distance_threshold(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from raist import demo
+
+    monkeypatch.setattr(demo, "generate_dataset", _no_simulation)
+    out = tmp_path / "demo"
+    assert main(["demo", "--quick", "--distance-threshold", "-40", "--out", str(out)]) == 2
+    assert "(--distance-threshold) is a distance > 0 [m], got -40.0" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_demo_refuses_a_dataset_with_more_clips_than_asked(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from raist import demo
+    from raist.data.store import DATASET_FORMAT_VERSION
+
+    def earlier_run(sim: object, progress: bool = True) -> None:
+        # what an earlier `raist demo --clips 3` left: simulating 2 clips adds nothing
+        data = tmp_path / "demo" / "data"
+        (data / "clips").mkdir(parents=True)
+        (data / "dataset.json").write_text(json.dumps(
+            {"format": "raist-sim", "format_version": DATASET_FORMAT_VERSION,
+             "config": {"clips": 3}}))
+        (data / "manifest.jsonl").write_text("".join(
+            json.dumps({"clip_id": f"c{k}", "path": f"clips/c{k}.npz", "index": k}) + "\n"
+            for k in range(3)))
+        (data / "splits.json").write_text(json.dumps(
+            {"train": ["c0"], "val": ["c1"], "test": ["c2"]}))
+
+    monkeypatch.setattr(demo, "generate_dataset", earlier_run)
+    with pytest.raises(ValueError, match=r"holds 3 simulated clips, 1 more than "
+                                         r"DemoConfig\.clips \(--clips\) 2.*--clips 3"):
+        demo.run_demo(dataclasses.replace(demo.QUICK, clips=2), tmp_path / "demo")

@@ -46,8 +46,8 @@ from raist.train.progress import FitEvent, TrainingBar
 from raist.train.run import check_train_config, fit
 from raist.viz.report import draw_examples, draw_pictures
 
-__all__ = ["QUICK", "draw_examples", "fit_in_processes", "member_configs", "model_config",
-           "run_demo", "summarize_beats", "train_config"]
+__all__ = ["QUICK", "check_demo_config", "draw_examples", "fit_in_processes", "member_configs",
+           "model_config", "run_demo", "summarize_beats", "train_config"]
 
 #: Method name of RAIST's predictions at the threshold chosen for validation F1.
 F1_METHOD = "raist@f1"
@@ -105,6 +105,7 @@ def run_demo(
     """
     log = log or _say
     risk = risk or RiskConfig()
+    check_demo_config(cfg)
     for member in member_configs(cfg):  # before the simulation: a bad flag fails at once
         check_train_config(train_config(member))
     out = Path(out_dir)
@@ -117,6 +118,14 @@ def run_demo(
     generate_dataset(sim, progress=True)
     timings["simulate"] = done()
     store = ClipStore(out / "data")
+    # a dataset keeps the clips of an earlier run with more of them (clip i does not depend
+    # on the count), and the splits would hold them all
+    extra = [r for r in store.entries() if int(r.get("index", 0)) >= cfg.clips]
+    if extra:
+        raise ValueError(f"{out / 'data'} holds {len(store.entries())} simulated clips, "
+                         f"{len(extra)} more than DemoConfig.clips (--clips) {cfg.clips}, and "
+                         f"the demo would train and test on them all; give --clips "
+                         f"{len(store.entries())} or another --out")
 
     done = _stage(f"features ({cfg.backbone}{' + context' if cfg.context else ''})", log)
     extractor = build_extractor(feature_config(cfg), out / "data" / "features", progress=False)
@@ -278,6 +287,45 @@ def fit_in_processes(
         paths = [f.result() for f in futures]
     drain(0.0)  # the workers have exited and flushed their last events
     return paths
+
+
+def check_demo_config(cfg: DemoConfig) -> None:
+    """Reject demo settings out of range before anything runs (``run_demo`` calls it).
+
+    The training settings are checked by ``raist.train.run.check_train_config`` after this.
+
+    Raises:
+        ValueError: naming the field (and its flag), the range expected and the value given.
+    """
+    from raist.model.raist import MOTION_FRAMES, READOUTS
+
+    flags = {"clips", "workers", "distance_threshold", "others_near", "removal_ranking",
+             "backbone", "readout", "motion_frame"}
+
+    def check(name: str, ok: bool, expected: str) -> None:
+        if not ok:
+            flag = f" (--{name.replace('_', '-')})" if name in flags else ""
+            raise ValueError(f"DemoConfig.{name}{flag} is {expected}, got "
+                             f"{getattr(cfg, name)!r}")
+
+    for name in ("clips", "workers", "batch_size", "hidden_dim"):
+        check(name, getattr(cfg, name) >= 1, "a count >= 1")
+    check("examples", cfg.examples >= 0, "a count >= 0 (0: no example pictures)")
+    # the gate compares squared distances, so a negative mu would act as its absolute value
+    check("distance_threshold", cfg.distance_threshold > 0, "a distance > 0 [m]")
+    check("position_scale", math.isfinite(cfg.position_scale) and cfg.position_scale > 0,
+          "a finite scale > 0 [1 / m]")
+    check("dropout", 0.0 <= cfg.dropout < 1.0, "a probability in [0, 1)")
+    check("weight_decay", math.isfinite(cfg.weight_decay) and cfg.weight_decay >= 0,
+          "a finite L2 penalty >= 0")
+    check("others_near", cfg.others_near >= 0, "a distance scale >= 0 (0: uniform draws)")
+    check("removal_ranking", math.isfinite(cfg.removal_ranking) and cfg.removal_ranking >= 0,
+          "a finite loss weight >= 0")
+    check("max_false_alarm", cfg.max_false_alarm is None or 0 <= cfg.max_false_alarm <= 100,
+          "None (no cap) or a percentage in [0, 100]")
+    check("backbone", cfg.backbone in DEFAULT_WEIGHTS, f"one of {tuple(DEFAULT_WEIGHTS)}")
+    check("readout", cfg.readout in READOUTS, f"one of {READOUTS}")
+    check("motion_frame", cfg.motion_frame in MOTION_FRAMES, f"one of {MOTION_FRAMES}")
 
 
 def member_configs(cfg: DemoConfig) -> list[DemoConfig]:

@@ -80,3 +80,22 @@ def test_frames_without_agents_train_with_finite_gradients():
     out.stop_logits.sum().backward()
     for name, p in model.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
+
+
+def test_a_clip_without_agents_gets_an_attention_of_one_node_per_frame():
+    torch.manual_seed(2)
+    model = AttentionSelector(AttentionSelectorConfig(input_dim=8, hidden_dim=8)).eval()
+    clip = make_clip("e", num_agents=0, seed=2)
+    with torch.no_grad():
+        out = model(collate([clip]))
+    assert out.attention is not None
+    assert tuple(out.attention.shape) == (1, clip.num_frames, 1)  # (B, T, V): the ego only
+    assert float(out.attention.abs().max()) == 0.0
+    (pred,) = identify(model, [clip], config=RiskConfig(delta=0.0))
+    assert pred.risk_id is None and pred.scores == {}
+
+
+def test_identification_names_a_batch_size_below_one():
+    model, clip = _hand_set(), _clip()
+    with pytest.raises(ValueError, match=r"RiskConfig\.batch_size .* >= 1, got 0"):
+        identify(model, [clip], config=RiskConfig(batch_size=0))

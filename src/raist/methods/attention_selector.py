@@ -107,7 +107,8 @@ class AttentionSelector(nn.Module):
         fused = torch.cat([glob[:, :, 0], pooled], dim=2)  # (B, T, 2H)
         states, _ = self.lstm(fused)  # (B, T, H)
         logits = self.classifier(self.dropout(states[:, -1]))  # (B, 2)
-        attention = torch.cat([torch.zeros_like(alpha[..., :1]), alpha], dim=2)  # (B, T, V)
+        ego = alpha.new_zeros(*alpha.shape[:2], 1)  # (B, T, 1), also when N = 0
+        attention = torch.cat([ego, alpha], dim=2)  # (B, T, V)
         return StopGoOutput(stop_logits=logits, attention=attention)
 
     def attention(self, glob: Tensor, objects: Tensor, present: Tensor) -> Tensor:
@@ -134,6 +135,9 @@ def identify(model: AttentionSelector, clips: Sequence[Clip], *, config: RiskCon
     """
     from raist.risk.intervention import decide
 
+    if config.batch_size < 1:
+        raise ValueError(f"RiskConfig.batch_size is a number of clips per forward >= 1, got "
+                         f"{config.batch_size}")
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()

@@ -30,7 +30,7 @@ def strongest_edges(adjacency: np.ndarray, k: int) -> list[tuple[int, int, float
     """
     g = np.array(adjacency, dtype=np.float64, copy=True)
     np.fill_diagonal(g, 0.0)
-    order = np.argsort(g, axis=None)[::-1][:k]
+    order = np.argsort(g, axis=None)[::-1][:max(k, 0)]  # k < 0 would slice from the end
     rows, cols = np.unravel_index(order, g.shape)
     return [(int(i), int(j), float(g[i, j])) for i, j in zip(rows, cols, strict=True)
             if g[i, j] > 0]

@@ -18,7 +18,6 @@ flat. ``raist evaluate --iou-plot`` draws it for detected boxes.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ from raist.data.batch import collate
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
+from raist.io import atomic_write
 from raist.metrics.evaluate import METHOD_TITLES, gt_risk_ids
 from raist.risk.predictions import RiskPrediction
 from raist.viz.interactions import draw_interactions
@@ -51,6 +51,8 @@ def choose_examples(
     Clips whose risk object is an agent (the causes of Table I) come first: their removal
     scores say which agent frees the ego; other clips fill the rest.
     """
+    if count <= 0:  # otherwise the first clip would already pass the count
+        return []
     by_id = {p.clip_id: p for p in predictions}
     chosen: list[Clip] = []
     causes: set[str | None] = set()
@@ -148,7 +150,8 @@ def draw_pictures(
             written.append(out / "macc_per_cause.png")
             bar.update()
         if (run_dir / "loss_curves.png").is_file():
-            shutil.copyfile(run_dir / "loss_curves.png", out / "loss_curves.png")
+            with atomic_write(out / "loss_curves.png") as handle:  # never half-copied
+                handle.write((run_dir / "loss_curves.png").read_bytes())
             written.append(out / "loss_curves.png")
         bar.update()
         for name in plots:
