@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -39,6 +40,16 @@ def check_output_file(path: str | os.PathLike[str]) -> Path:
     return target
 
 
+def _file_mode(target: Path) -> int:
+    """The permission bits ``open(target, "w")`` would leave: the file's own, or 0666 less umask."""
+    try:
+        return stat.S_IMODE(target.stat().st_mode)
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path`` and rename it onto ``path`` on success.
@@ -50,12 +61,16 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
         path: final location of the file.
         mode: ``"wb"`` or ``"w"``.
 
+    The file gets the permissions ``open`` would give it: those of the file it replaces, or
+    0666 less the umask (not ``mkstemp``'s 0600).
+
     Yields:
         The open temporary file.
     """
     target = check_output_file(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
+        os.fchmod(fd, _file_mode(target))  # mkstemp's 0600, as open() would have made it
         with os.fdopen(fd, mode) as handle:
             yield handle
             handle.flush()

@@ -1,0 +1,44 @@
+"""Atomic writes: the target is replaced whole, with the permissions open() would give it."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from raist.io import atomic_write, write_json
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_a_new_file_gets_0666_less_the_umask(tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        write_json(tmp_path / "a.json", {"x": 1})
+        os.umask(0o077)
+        write_json(tmp_path / "b.json", {"x": 1})
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "a.json") == 0o644
+    assert _mode(tmp_path / "b.json") == 0o600
+
+
+def test_a_replaced_file_keeps_its_permissions(tmp_path: Path) -> None:
+    target = tmp_path / "shared.json"
+    target.write_text("{}")
+    target.chmod(0o664)
+    write_json(target, {"x": 2})
+    assert _mode(target) == 0o664 and target.read_text().startswith("{")
+
+
+def test_a_failed_write_leaves_the_target_and_no_temporary(tmp_path: Path) -> None:
+    target = tmp_path / "kept.txt"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_write(target, "w") as handle:
+        handle.write("new")
+        raise RuntimeError("stopped")
+    assert target.read_text() == "old" and sorted(os.listdir(tmp_path)) == ["kept.txt"]
