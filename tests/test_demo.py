@@ -247,3 +247,18 @@ def test_demo_refuses_a_dataset_with_more_clips_than_asked(
     with pytest.raises(ValueError, match=r"holds 3 simulated clips, 1 more than "
                                          r"DemoConfig\.clips \(--clips\) 2.*--clips 3"):
         demo.run_demo(dataclasses.replace(demo.QUICK, clips=2), tmp_path / "demo")
+
+
+def test_demo_cli_reports_a_simulation_error_in_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from raist import demo
+    from raist.sim.generate import SimulationError
+
+    def clashing_run(sim: object, progress: bool = True) -> None:
+        raise SimulationError("dataset made with seed 1; this run asks for seed 2")
+
+    monkeypatch.setattr(demo, "generate_dataset", clashing_run)
+    assert main(["demo", "--quick", "--seed", "2", "--out", str(tmp_path / "demo")]) == 2
+    err = capsys.readouterr().err
+    assert "seed 1; this run asks for seed 2" in err and "Traceback" not in err

@@ -71,7 +71,7 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="probability that a training track is hidden before a random frame")
     p.add_argument("--ensemble", type=int, default=None,
                    help="train this many networks (training seeds base, base + 1, ...) and "
-                        "identify with their mean (default: 1)")
+                        "identify with their mean (default: 2)")
     p.add_argument("--removal-ranking", type=float, default=None,
                    help="weight of the removal-ranking loss")
     p.add_argument("--size-pool", type=int, default=None,
@@ -121,9 +121,11 @@ def _run_demo(args: argparse.Namespace) -> int:
     command = "raist demo" + (" --quick" if args.quick else "") + "".join(
         f" {f}" for f in flags) + (
         f" --out {args.out}" if args.out != "runs/demo" else "")
+    from raist.sim.generate import SimulationError
+
     try:
         results = run_demo(cfg, args.out, command=command, verbose=args.verbose)
-    except (ValueError, OSError, KeyError) as err:
+    except (ValueError, OSError, KeyError, SimulationError) as err:
         raise CommandError(str(err)) from None
     beats = summarize_beats(results)
     if beats:
