@@ -194,3 +194,46 @@ def test_default_config_is_the_papers():
     assert layer.temporal.convs[0].kernel_size == (3,)
     assert model.input_proj is None and model.stop_head.in_features == 256
     assert np.isclose(float(layer.edge.fourier.std()), 10.0, rtol=0.2)
+
+
+@pytest.mark.parametrize(("field", "value", "expected"), [
+    ("distance_threshold", float("nan"), r"ModelConfig.distance_threshold \(--distance-threshold\) "
+                                         r"is a distance > 0 .*, got nan"),
+    ("distance_threshold", -3.0, r"\(--distance-threshold\) is a distance > 0 .*, got -3.0"),
+    ("distance_threshold", 0.0, r"\(--distance-threshold\) is a distance > 0 .*, got 0.0"),
+    ("distance_threshold", float("inf"), r"\(--distance-threshold\) .*--no-distance-gate.*got inf"),
+    ("position_scale", float("nan"), r"ModelConfig.position_scale \(--position-scale\) is a "
+                                     r"finite scale > 0, got nan"),
+    ("position_scale", -0.05, r"\(--position-scale\) is a finite scale > 0, got -0.05"),
+    ("position_scale", 0.0, r"\(--position-scale\) is a finite scale > 0, got 0.0"),
+    ("position_scale", float("inf"), r"\(--position-scale\) is a finite scale > 0, got inf"),
+    ("fourier_sigma", float("nan"), r"ModelConfig.fourier_sigma is a finite standard deviation "
+                                    r"> 0, got nan"),
+    ("fourier_sigma", 0.0, r"ModelConfig.fourier_sigma .* > 0, got 0.0"),
+    ("dropout", 1.0, r"ModelConfig.dropout \(--dropout\) is a probability in \[0, 1\), got 1.0"),
+    ("dropout", -0.1, r"ModelConfig.dropout \(--dropout\) .*, got -0.1"),
+    ("dropout", float("nan"), r"ModelConfig.dropout \(--dropout\) .*, got nan"),
+    ("input_dim", 0, r"ModelConfig.input_dim is a size >= 1, got 0"),
+    ("hidden_dim", 0, r"ModelConfig.hidden_dim \(--hidden-dim\) is a size >= 1, got 0"),
+    ("pos_embed_dim", 0, r"ModelConfig.pos_embed_dim is a size >= 1, got 0"),
+    ("fourier_features", 0, r"ModelConfig.fourier_features is a size >= 1, got 0"),
+    ("num_layers", 0, r"ModelConfig.num_layers \(--layers\) is a number of layers >= 1, got 0"),
+    ("num_goals", 0, r"ModelConfig.num_goals is a number of classes >= 1, got 0"),
+    ("num_causes", -1, r"ModelConfig.num_causes is a number of classes >= 1, got -1"),
+    ("interaction_rounds", 0, r"ModelConfig.interaction_rounds \(--interaction-rounds\) is a "
+                              r"number of rounds >= 1, got 0"),
+    ("temporal_kernel", 2, r"ModelConfig.temporal_kernel \(--temporal-kernel\) is a positive "
+                           r"odd number of frames, got 2"),
+])
+def test_out_of_range_settings_name_the_field_flag_and_range(field, value, expected):
+    from tests.model.helpers import tiny_config
+
+    with pytest.raises(ValueError, match=expected):
+        RAIST(tiny_config(**{field: value}))
+
+
+def test_settings_at_the_ends_of_their_ranges_still_build():
+    for overrides in ({"dropout": 0.0}, {"dropout": 0.99}, {"distance_threshold": 1e6},
+                      {"position_scale": 1e-3}, {"temporal_kernel": 1},
+                      {"temporal_kernel": 2, "temporal_conv": False}, {"num_layers": 1}):
+        tiny_model(**overrides)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 
 import pytest
 import torch
@@ -56,3 +57,31 @@ def test_best_monitor_reads_new_and_old_records():
     assert best_monitor(old) == ("val/macc", 61.5)  # the old field held a mAcc
     assert best_monitor({"best_val_loss": 0.7}) == ("val/loss", 0.7)
     assert best_monitor({"trained_on": "x"}) is None
+
+
+def test_resuming_with_fewer_epochs_than_trained_is_refused_before_training(tmp_path):
+    clips = _clips(6)
+    run = tmp_path / "run"
+    fit(clips[:4], clips[4:], run, TINY, dataclasses.replace(FAST, epochs=3))
+    files = {p: p.read_bytes() for p in (run / "checkpoints" / "last.ckpt", run / "best.pt")}
+    # 1 crashed in Lightning ("You restored a checkpoint with current_epoch=2 ..."); 2 went
+    # through silently, keeping 3 epochs' weights under a record that said 2
+    for asked in (1, 2):
+        with pytest.raises(ValueError, match=rf"^{re.escape(str(run))} .*trained 3 epochs, "
+                                             rf"more than --epochs {asked}; give --epochs 3 "
+                                             r"or more .*another --out"):
+            fit(clips[:4], clips[4:], run, TINY, dataclasses.replace(FAST, epochs=asked))
+    assert all(p.read_bytes() == data for p, data in files.items())  # nothing was rewritten
+    assert not (run / "logs" / "fit-1").exists()
+    assert fit(clips[:4], clips[4:], run, TINY, dataclasses.replace(FAST, epochs=3)
+               ).clips_per_second == 0.0  # as many epochs as trained: the finished run is reused
+
+
+@pytest.mark.parametrize("mu", [float("nan"), -3.0])
+def test_fit_refuses_a_distance_threshold_out_of_range(tmp_path, mu):
+    # NaN removed every edge, and -3 acted as 3 (the gate compares d^2 <= mu^2)
+    with pytest.raises(ValueError, match=r"ModelConfig.distance_threshold "
+                                         rf"\(--distance-threshold\) is a distance > 0 .*got {mu}"):
+        fit(_clips(4), _clips(2, seed=9), tmp_path,
+            dataclasses.replace(TINY, distance_threshold=mu), FAST)
+    assert not (tmp_path / "checkpoints").exists()

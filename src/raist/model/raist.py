@@ -14,6 +14,7 @@ ego node sits at its own pose instead of the origin.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -117,6 +118,47 @@ def _masked_mean(features: Tensor, mask: Tensor) -> Tensor:
     return (features * weight).sum(dim=(2, 3)) / weight.sum(dim=(2, 3))
 
 
+def check_model_config(config: ModelConfig) -> None:
+    """Reject sizes and numbers out of their range, NaN and infinities included.
+
+    Raises:
+        ValueError: naming the field, its ``raist train`` flag, the range and the value.
+    """
+    sizes = {"input_dim": "", "hidden_dim": " (--hidden-dim)", "pos_embed_dim": "",
+             "fourier_features": ""}
+    for name, flag in sizes.items():
+        if not getattr(config, name) >= 1:
+            raise ValueError(f"ModelConfig.{name}{flag} is a size >= 1, got "
+                             f"{getattr(config, name)}")
+    if not config.num_layers >= 1:
+        raise ValueError(f"ModelConfig.num_layers (--layers) is a number of layers >= 1, got "
+                         f"{config.num_layers}")
+    for name in ("num_goals", "num_causes"):
+        if not getattr(config, name) >= 1:
+            raise ValueError(f"ModelConfig.{name} is a number of classes >= 1, got "
+                             f"{getattr(config, name)}")
+    if not config.interaction_rounds >= 1:
+        raise ValueError(f"ModelConfig.interaction_rounds (--interaction-rounds) is a number "
+                         f"of rounds >= 1, got {config.interaction_rounds}")
+    if config.temporal_conv and not (config.temporal_kernel >= 1
+                                     and config.temporal_kernel % 2 == 1):
+        raise ValueError(f"ModelConfig.temporal_kernel (--temporal-kernel) is a positive odd "
+                         f"number of frames, got {config.temporal_kernel}")
+    if not (math.isfinite(config.distance_threshold) and config.distance_threshold > 0):
+        raise ValueError(f"ModelConfig.distance_threshold (--distance-threshold) is a distance "
+                         f"> 0 in position units, finite (for no gate: --no-distance-gate), "
+                         f"got {config.distance_threshold}")
+    if not (math.isfinite(config.position_scale) and config.position_scale > 0):
+        raise ValueError(f"ModelConfig.position_scale (--position-scale) is a finite scale > 0, "
+                         f"got {config.position_scale}")
+    if not (math.isfinite(config.fourier_sigma) and config.fourier_sigma > 0):
+        raise ValueError(f"ModelConfig.fourier_sigma is a finite standard deviation > 0, got "
+                         f"{config.fourier_sigma}")
+    if not 0.0 <= config.dropout < 1.0:
+        raise ValueError(f"ModelConfig.dropout (--dropout) is a probability in [0, 1), got "
+                         f"{config.dropout}")
+
+
 class RAIST(nn.Module):
     """The risk-aware spatio-temporal graph network.
 
@@ -126,6 +168,7 @@ class RAIST(nn.Module):
 
     def __init__(self, config: ModelConfig = ModelConfig()) -> None:  # noqa: B008
         super().__init__()
+        check_model_config(config)
         self.config = config
         dim = config.hidden_dim
         if config.readout not in READOUTS:

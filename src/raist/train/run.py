@@ -139,19 +139,26 @@ def run_settings(model_config: Any, train_config: TrainConfig, record: dict[str,
                                   "train_config": train, **data}, default=str))
 
 
-def check_resume(out: Path, settings: dict[str, Any]) -> None:
+def check_resume(out: Path, settings: dict[str, Any], epochs: int | None = None) -> None:
     """Raise ValueError when ``out``'s checkpoints were trained with other ``settings``.
 
-    Also when ``out/checkpoints/last.ckpt`` cannot be read. A run folder from before
-    ``SETTINGS_FILE`` existed is resumed unchecked.
+    Also when ``out/checkpoints/last.ckpt`` cannot be read, or has trained more epochs than
+    ``epochs`` (a run that trained exactly ``epochs`` is finished, and is reused). A run
+    folder from before ``SETTINGS_FILE`` existed is resumed unchecked.
     """
     last = out / "checkpoints" / "last.ckpt"
     try:
-        torch.load(last, map_location="cpu", weights_only=True, mmap=True)
+        ckpt = torch.load(last, map_location="cpu", weights_only=True, mmap=True)
     except Exception as err:  # noqa: BLE001 - any failure to read it means the same to the user
         raise ValueError(f"{last} is damaged ({type(err).__name__}: {err}); delete it, or train "
                          "again with --no-resume: the run then starts from its first epoch"
                          ) from None
+    trained = _epochs_trained(ckpt)
+    if epochs is not None and trained is not None and trained > epochs:
+        raise ValueError(f"{out} holds a run that trained {trained} epochs, more than "
+                         f"--epochs {epochs}; give --epochs {trained} or more to reuse or "
+                         "continue it, or train into another --out (or with --no-resume to "
+                         "start this one again)")
     path = out / SETTINGS_FILE
     if not path.exists():
         return
@@ -171,6 +178,15 @@ def check_resume(out: Path, settings: dict[str, Any]) -> None:
         raise ValueError(f"{out} holds a run trained with other settings ({'; '.join(changed[:4])}"
                          f"{'; ...' if len(changed) > 4 else ''}); train into another --out, or "
                          "with --no-resume to start this one again")
+
+
+def _epochs_trained(ckpt: Any) -> int | None:
+    """Epochs a Lightning checkpoint has finished: what its fit loop counts as processed."""
+    try:
+        return int(ckpt["loops"]["fit_loop"]["epoch_progress"]["current"]["processed"])
+    except (KeyError, TypeError, ValueError):
+        epoch = ckpt.get("epoch") if isinstance(ckpt, dict) else None
+        return int(epoch) + 1 if isinstance(epoch, int) else None
 
 
 def check_train_config(cfg: TrainConfig) -> None:
@@ -259,7 +275,8 @@ def fit(
 
     Raises:
         ValueError: when a split is empty, clips lack features or labels or have features
-            of different sizes, or a training setting is out of range.
+            of different sizes, a training setting is out of range, or the run to resume
+            trained more epochs than ``train_config.epochs`` (``check_resume``).
         NonFiniteLossError: (a ValueError) when the training loss or the weights stop being
             finite.
     """
@@ -370,7 +387,7 @@ def fit(
     settings = run_settings(model_config, train_config, record, train_clips, val_clips)
     resuming = resume and last.exists()
     if resuming:
-        check_resume(out, settings)
+        check_resume(out, settings, train_config.epochs)
     write_json(out / SETTINGS_FILE, settings)
     start = time.perf_counter()
     with lightning_info_off(verbose), leafspec_deprecation_off(verbose), (
