@@ -43,6 +43,6 @@ def test_the_demo_help_states_the_demo_config_defaults() -> None:
         value = defaults[action.dest]
         expected = ("on" if value else "off") if isinstance(value, bool) else f"{value:g}" \
             if isinstance(value, float) else str(value)
-        assert said.group(1).split(",")[0].strip() == expected, (action.dest, said.group(1))
+        assert re.split("[,;]", said.group(1))[0].strip() == expected, (action.dest, said.group(1))
         checked += 1
     assert checked >= 10

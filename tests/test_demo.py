@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from raist.cli import main
+from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
 from raist.risk.predictions import read_predictions
 
@@ -65,6 +66,11 @@ def test_demo_quick_writes_every_report(tmp_path: Path) -> None:
     # the "delta for F1" row's operating point is raist benchmark's: a cap on validation alarms
     assert "best validation F1 with at most 15 % validation false alarms" in printed
     assert "with at most 15 % validation false alarms" in (out / "results.md").read_text()
+    # ... chosen on validation pooled with clips of a family that neither training nor test draw
+    assert "pooled with 4 clips of the `town` family" in (out / "results.md").read_text()
+    assert "4 of the town family for the choices" in printed
+    towns = {r["family"] for r in ClipStore(out / "val_family").entries()}
+    assert towns == {"town"} and len(ClipStore(out / "val_family").entries()) == 4
     assert set(results["comparisons"]) == {"range", "random"}
     assert "RAIST (ours)" in printed and "paired 95 % bootstrap intervals" in printed
     assert "paired 95 % bootstrap intervals" in (out / "results.md").read_text()
@@ -201,6 +207,10 @@ def _no_simulation(*args: object, **kwargs: object) -> None:
     ("max_false_alarm", 150.0),
     ("backbone", "resnet"),
     ("readout", "sum"),
+    ("val_family_clips", -1),
+    ("val_family", "suburb"),  # the test family
+    ("val_family", "arterial"),  # a training family
+    ("val_family", "atlantis"),
 ])
 def test_demo_refuses_settings_out_of_range_before_simulating(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, field: str, value: object) -> None:
@@ -246,7 +256,8 @@ def test_demo_refuses_a_dataset_with_more_clips_than_asked(
     monkeypatch.setattr(demo, "generate_dataset", earlier_run)
     with pytest.raises(ValueError, match=r"holds 3 simulated clips, 1 more than "
                                          r"DemoConfig\.clips \(--clips\) 2.*--clips 3"):
-        demo.run_demo(dataclasses.replace(demo.QUICK, clips=2), tmp_path / "demo")
+        demo.run_demo(dataclasses.replace(demo.QUICK, clips=2, val_family_clips=0),
+                      tmp_path / "demo")
 
 
 def test_demo_cli_reports_a_simulation_error_in_one_line(

@@ -163,6 +163,10 @@ class DemoConfig:
     # (None: ``seed``), to measure seed variation on one dataset
     ensemble: int = 2  # networks trained with training seeds base, base + 1, ...; averaged
     test_family: str = "suburb"  # network family held out as the test split
+    val_family: str = "town"  # a family that neither training nor test draws: its clips join
+    # the validation split where the head's blend and the "delta for F1" thresholds are chosen,
+    # so that the false alarms chosen there carry over to the unseen test family
+    val_family_clips: int = 240  # clips of val_family (0: choose on the validation split alone)
     workers: int = 2  # simulation processes, and networks of the ensemble trained at once
     epochs: int = 8  # training epochs: the validation loss is lowest by epoch 4-6 (docs/results.md)
     batch_size: int = 16  # clips per optimisation step

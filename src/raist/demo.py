@@ -49,12 +49,15 @@ from raist.viz.report import draw_examples, draw_pictures
 __all__ = ["QUICK", "check_demo_config", "draw_examples", "fit_in_processes", "member_configs",
            "model_config", "run_demo", "summarize_beats", "train_config"]
 
+#: The validation family's dataset is simulated with the master seed plus this (its own ids).
+VAL_FAMILY_SEED_OFFSET = 1000
+
 #: Method name of RAIST's predictions at the threshold chosen for validation F1.
 F1_METHOD = "raist@f1"
 
 #: Settings of ``raist demo --quick`` (seconds; what the tests run).
 QUICK = DemoConfig(clips=16, epochs=1, batch_size=8, hidden_dim=16, examples=1, ensemble=1,
-                   average_from=0)
+                   average_from=0, val_family_clips=4)
 
 
 def feature_config(cfg: DemoConfig) -> FeatureConfig:
@@ -112,29 +115,40 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
 
-    done = _stage(f"simulate {cfg.clips} clips (test family: {cfg.test_family})", log)
+    extra = (f" + {cfg.val_family_clips} of {cfg.val_family} for the validation choices"
+             if cfg.val_family_clips > 0 else "")
+    done = _stage(f"simulate {cfg.clips} clips (test family: {cfg.test_family}){extra}", log)
     sim = SimConfig(out=str(out / "data"), clips=cfg.clips, seed=cfg.seed,
                     test_families=(cfg.test_family,), workers=cfg.workers)
     generate_dataset(sim, progress=True)
+    val_store = None
+    if cfg.val_family_clips > 0:
+        # its own dataset, with another master seed (distinct clip ids), every clip a choice clip
+        generate_dataset(SimConfig(out=str(out / "val_family"), clips=cfg.val_family_clips,
+                                   seed=cfg.seed + VAL_FAMILY_SEED_OFFSET,
+                                   families=(cfg.val_family,), workers=cfg.workers),
+                         progress=True)
+        val_store = ClipStore(out / "val_family")
+        _check_clip_count(val_store, cfg.val_family_clips, "val_family_clips")
     timings["simulate"] = done()
     store = ClipStore(out / "data")
-    # a dataset keeps the clips of an earlier run with more of them (clip i does not depend
-    # on the count), and the splits would hold them all
-    extra = [r for r in store.entries() if int(r.get("index", 0)) >= cfg.clips]
-    if extra:
-        raise ValueError(f"{out / 'data'} holds {len(store.entries())} simulated clips, "
-                         f"{len(extra)} more than DemoConfig.clips (--clips) {cfg.clips}, and "
-                         f"the demo would train and test on them all; give --clips "
-                         f"{len(store.entries())} or another --out")
+    _check_clip_count(store, cfg.clips, "clips")
 
     done = _stage(f"features ({cfg.backbone}{' + context' if cfg.context else ''})", log)
     extractor = build_extractor(feature_config(cfg), out / "data" / "features", progress=False)
     ids = {name: store.ids(name) for name in ("train", "val", "test")}
-    with _bar(sum(len(v) for v in ids.values()), "features", "clip") as bar:
+    val_ids = [] if val_store is None else val_store.ids()
+    with _bar(sum(len(v) for v in ids.values()) + len(val_ids), "features", "clip") as bar:
         splits = {name: load_with_features(store, split_ids, extractor, bar=bar)
                   for name, split_ids in ids.items()}
+        if val_store is not None:
+            val_extractor = build_extractor(feature_config(cfg), out / "val_family" / "features",
+                                            progress=False)
+            splits["val_family"] = load_with_features(val_store, val_ids, val_extractor, bar=bar)
     timings["features"] = done()
-    log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items()))
+    log("   clips: " + ", ".join(f"{k} {len(v)}" for k, v in splits.items() if k != "val_family")
+        + ("" if val_store is None else
+           f"; {len(splits['val_family'])} of the {cfg.val_family} family for the choices"))
 
     members = member_configs(cfg)
     done = _stage(f"train RAIST ({cfg.epochs} epochs"
@@ -162,18 +176,20 @@ def run_demo(
 
     done = _stage("identify risk objects on the test split", log)
     test = splits["test"]
-    with _bar(len(models) * (len(splits["val"]) + len(test)), "identify", "clip") as bar:
+    choice = splits["val"] + splits.get("val_family", [])  # where w and the thresholds are chosen
+    with _bar(len(models) * (len(choice) + len(test)), "identify", "clip") as bar:
         # The Table I row fires on every clip, as random and range do: mAcc never penalises
         # firing (it can only fall as delta grows), so that row compares which object each
         # method names. The second row (RiskBench's view) uses the delta, epsilon and tau with
         # the best validation F1 among those within cfg.max_false_alarm validation false alarms.
         # A network with a removal head blends it with masking at the w of the best
         # validation mAcc (raist.risk.threshold.choose_head_weight); without one, w is 0.
-        val_scored = identify_risk_ensemble(models, splits["val"], delta=0.0, groups=False,
+        # Both are chosen on the validation split pooled with the clips of cfg.val_family.
+        val_scored = identify_risk_ensemble(models, choice, delta=0.0, groups=False,
                                             progress=bar.update)
-        weight, _ = choose_head_weight(splits["val"], val_scored)
-        val_scored = reblend(splits["val"], val_scored, weight)
-        chosen = choose_thresholds(splits["val"], val_scored, objective="f1",
+        weight, _ = choose_head_weight(choice, val_scored)
+        val_scored = reblend(choice, val_scored, weight)
+        chosen = choose_thresholds(choice, val_scored, objective="f1",
                                    max_false_alarm=cfg.max_false_alarm)
         scored = reblend(test, identify_risk_ensemble(
             models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
@@ -300,7 +316,7 @@ def check_demo_config(cfg: DemoConfig) -> None:
     from raist.model.raist import MOTION_FRAMES, READOUTS
 
     flags = {"clips", "workers", "distance_threshold", "others_near", "removal_ranking",
-             "backbone", "readout", "motion_frame"}
+             "backbone", "readout", "motion_frame", "val_family", "val_family_clips"}
 
     def check(name: str, ok: bool, expected: str) -> None:
         if not ok:
@@ -311,6 +327,16 @@ def check_demo_config(cfg: DemoConfig) -> None:
     for name in ("clips", "workers", "batch_size", "hidden_dim"):
         check(name, getattr(cfg, name) >= 1, "a count >= 1")
     check("examples", cfg.examples >= 0, "a count >= 0 (0: no example pictures)")
+    check("val_family_clips", cfg.val_family_clips >= 0,
+          "a count >= 0 (0: choose on the validation split alone)")
+    if cfg.val_family_clips > 0:
+        from raist.sim.network import DEFAULT_FAMILIES, FAMILIES
+
+        check("val_family", cfg.val_family in FAMILIES, f"one of {tuple(FAMILIES)}")
+        check("val_family", cfg.val_family != cfg.test_family
+              and cfg.val_family not in DEFAULT_FAMILIES,
+              f"a family that neither training {DEFAULT_FAMILIES} nor test "
+              f"({cfg.test_family!r}) draws, e.g. 'town'")
     # the gate compares squared distances, so a negative mu would act as its absolute value
     check("distance_threshold", cfg.distance_threshold > 0, "a distance > 0 [m]")
     check("position_scale", math.isfinite(cfg.position_scale) and cfg.position_scale > 0,
@@ -401,7 +427,7 @@ def _results_markdown(
         f"fire counts as wrong). RAIST (ours) fires on every clip (delta = 0), as random and "
         f"range do, so the mAcc columns compare which object each method names; the row "
         f"\"delta for F1\" names an agent at the thresholds chosen for the best validation F1"
-        f"{_cap(cfg.max_false_alarm)}.\n\n"
+        f"{_cap(cfg.max_false_alarm)}{_choice_clips(cfg)}.\n\n"
         f"{table}\n{readings}\nMade by `{command}` "
         f"({cfg.clips} clips, seed {cfg.seed}; network `{cfg.variant}`: {cfg.epochs} epochs, "
         f"{_seeds(cfg)}, "
@@ -419,6 +445,28 @@ def _results_markdown(
         f"{_batches(cfg)}; backbone "
         f"{cfg.backbone}{' + context' if cfg.context else ''}).\n"
     )
+
+
+def _check_clip_count(store: ClipStore, clips: int, field: str) -> None:
+    """Refuse a dataset that holds more clips than ``DemoConfig.<field>`` asks for.
+
+    A dataset keeps the clips of an earlier run with more of them (clip i does not depend on
+    the count), and its splits would hold them all.
+    """
+    extra = [r for r in store.entries() if int(r.get("index", 0)) >= clips]
+    if extra:
+        flag = f"--{field.replace('_', '-')}"
+        raise ValueError(f"{store.root} holds {len(store.entries())} simulated clips, "
+                         f"{len(extra)} more than DemoConfig.{field} ({flag}) {clips}, and "
+                         f"the demo would use them all; give {flag} "
+                         f"{len(store.entries())} or another --out")
+
+
+def _choice_clips(cfg: DemoConfig) -> str:
+    if cfg.val_family_clips <= 0:
+        return ""
+    return (f", on the validation split pooled with {cfg.val_family_clips} clips of the "
+            f"`{cfg.val_family}` family, which neither training nor test draws")
 
 
 def _batches(cfg: DemoConfig) -> str:

@@ -69,6 +69,11 @@ def add_demo(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="seed of the network's initialisation and shuffling (default: --seed)")
     p.add_argument("--late-entry", type=float, default=None,
                    help="probability that a training track is hidden before a random frame")
+    p.add_argument("--val-family", default=None,
+                   help="network family whose clips join validation where the thresholds are "
+                        "chosen; neither training nor test draws it (default: town)")
+    p.add_argument("--val-family-clips", type=int, default=None,
+                   help="clips of --val-family (default: 240; 0: choose on validation alone)")
     p.add_argument("--ensemble", type=int, default=None,
                    help="train this many networks (training seeds base, base + 1, ...) and "
                         "identify with their mean (default: 2)")
@@ -111,7 +116,8 @@ def _run_demo(args: argparse.Namespace) -> int:
              "category_features", "track_cues", "removal_head", "relational_cues",
              "agent_interactions", "motion_frame", "readout",
              "counterfactual_others", "late_entry", "removal_ranking", "train_seed",
-             "ensemble", "others_near", "monitor", "size_pool", "backbone")
+             "ensemble", "others_near", "monitor", "size_pool", "backbone", "val_family",
+             "val_family_clips")
     overrides = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
     if args.average_from is not False:  # None is a value here: no averaging
         overrides["average_from"] = args.average_from
