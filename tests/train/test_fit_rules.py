@@ -85,3 +85,17 @@ def test_fit_refuses_a_distance_threshold_out_of_range(tmp_path, mu):
         fit(_clips(4), _clips(2, seed=9), tmp_path,
             dataclasses.replace(TINY, distance_threshold=mu), FAST)
     assert not (tmp_path / "checkpoints").exists()
+
+
+def test_rerunning_a_finished_averaged_run_keeps_its_model_file(tmp_path):
+    # the averaged weights' batch norm is recomputed over augmented training batches with
+    # dropout on; a rerun that trains nothing must not redraw them
+    clips = _clips(8)
+    run = tmp_path / "run"
+    cfg = dataclasses.replace(FAST, epochs=2, average_from=0)
+    model = dataclasses.replace(TINY, dropout=0.5)
+    fit(clips[:6], clips[6:], run, model, cfg)
+    files = {p: p.read_bytes() for p in (run / "best.pt", run / "train.json")}
+    torch.manual_seed(12345)  # another random state than the first run ended with
+    fit(clips[:6], clips[6:], run, model, cfg)
+    assert all(p.read_bytes() == data for p, data in files.items())

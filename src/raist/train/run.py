@@ -406,6 +406,11 @@ def fit(
         seconds=seconds,
         clips_per_second=len(labelled) * epochs.trained / max(seconds, 1e-9),
     )
+    if epochs.trained == 0 and result.best_model.is_file():
+        # A finished run trained nothing: its model file stands. Remaking it would redraw the
+        # batch-norm pass over the averaged weights (augmented batches, dropout on) from
+        # another random state, and change the network of a run that did not change.
+        return result
     if trainer.is_global_zero:
         state = torch.load(best_path, map_location="cpu", weights_only=True)
         weights = {k.removeprefix("model."): v for k, v in state["state_dict"].items()
