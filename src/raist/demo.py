@@ -1,8 +1,10 @@
 """``raist demo``: the paper's pipeline end to end on the simulated benchmark.
 
-Simulate a benchmark whose test split is a network family never trained on, extract features,
-train RAIST, identify risk objects on the test split, run the random and range baselines with
-the same evaluator, and write the Table I layout with plots into the output folder.
+Simulate a benchmark whose test split is a network family never trained on, and the clips of a
+second unseen family that join validation for the choices of the operating point; extract
+features, train RAIST, identify risk objects on the test split, run the random and range
+baselines with the same evaluator, and write the Table I layout with plots into the output
+folder.
 """
 
 from __future__ import annotations
