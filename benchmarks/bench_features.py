@@ -11,9 +11,12 @@ Paper-size clips (T=20 frames of 200 x 356, N=20 tracks). Stages, timed interlea
 - ``mobilenetv2``: per-frame ImageNet MobileNetV2 cut at stride 16 (D=96, batch norms folded)
   + ROIAlign + causal mean over 3 frames (``raist.features.mobilenet``), eval, no_grad;
 - ``mobilenetv2-plain``: the same with the batch norms run as modules (``fold_batch_norm=False``);
+- ``mobilenetv2-whole``: ``mobilenetv2`` with all T frames in one trunk forward
+  (``MobileNetV2Trunk.chunk_bytes=None``; the default takes 3 frames per forward);
 - ``inpaint``: cv2.inpaint (Telea) of the agents in all T frames;
 - ``resnet18``: the context ResNet-18 on the T inpainted frames;
 - ``mnv2-context``: the context MobileNetV2 (19 blocks, 1280-d) on the T inpainted frames;
+- ``mnv2-context-whole``: the same with all T frames in one forward;
 - ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``), D=480;
 - ``context-0.5``: the same on frames resized by 0.5 (``FeatureConfig.context_scale``).
 
@@ -47,6 +50,7 @@ from raist.features import (
     get_backbone,
     opencv_inpainter,
 )
+from raist.features.mobilenet import MobileNetV2Trunk
 
 
 def make_clip(T: int, H: int, W: int, N: int, seed: int = 0) -> Clip:
@@ -103,6 +107,13 @@ def main() -> None:
     mobilenet_plain = MobileNetV2Backbone(weights="imagenet", fold_batch_norm=False)
     mnv2_context = ContextEncoder(out_dim=s3d.out_channels, weights="imagenet",
                                   network="mobilenetv2")
+    mobilenet_whole = MobileNetV2Backbone(weights="imagenet")
+    mnv2_context_whole = ContextEncoder(out_dim=s3d.out_channels, weights="imagenet",
+                                        network="mobilenetv2")
+    for net in (mobilenet_whole, mnv2_context_whole):
+        for trunk in net.modules():
+            if isinstance(trunk, MobileNetV2Trunk):
+                trunk.chunk_bytes = None  # the reference path: every frame in one forward
     context = ContextEncoder(out_dim=s3d.out_channels, weights=None)
     context_half = ContextEncoder(out_dim=s3d.out_channels, weights=None, scale=0.5)
     inpainter = opencv_inpainter("telea")
@@ -137,9 +148,12 @@ def main() -> None:
         "small-train": train_stage,
         "mobilenetv2": backbone_stage(mobilenet),
         "mobilenetv2-plain": backbone_stage(mobilenet_plain),
+        "mobilenetv2-whole": backbone_stage(mobilenet_whole),
         "inpaint": inpaint_stage,
         "resnet18": lambda: [context.encode_frames(scenes) for _ in range(B)],
         "mnv2-context": lambda: [mnv2_context.encode_frames(scenes) for _ in range(B)],
+        "mnv2-context-whole": lambda: [mnv2_context_whole.encode_frames(scenes)
+                                       for _ in range(B)],
         "context": lambda: [context.encode(clip) for _ in range(B)],
         "context-0.5": lambda: [context_half.encode(clip) for _ in range(B)],
     }

@@ -13,6 +13,7 @@ from raist.features import (
 )
 from raist.features.cache import FeatureExtractor
 from raist.features.mobilenet import (
+    CHUNK_BYTES,
     MobileNetV2Trunk,
     mobilenet_v2_features,
     shipped_weights_path,
@@ -136,6 +137,38 @@ def test_folded_batch_norms_equal_the_plain_modules(pretrained):
             pretrained.trunk.fold_batch_norm = True
     assert plain.abs().max() > 0.5
     torch.testing.assert_close(folded, plain, rtol=1e-4, atol=1e-4)
+
+
+def test_a_few_images_per_forward_equal_the_whole_batch(pretrained):
+    trunk = pretrained.trunk
+    x = torch.randn(7, 3, 40, 72)
+    peak = 96 * 20 * 36 * 4  # 96 channels at half the size, float32
+    sizes: list[int] = []
+    one_forward = trunk._forward
+    trunk._forward = lambda images: (sizes.append(images.shape[0]), one_forward(images))[1]
+    try:
+        with torch.no_grad():
+            trunk.chunk_bytes = 3 * peak
+            chunked = trunk(x)
+            assert sizes == [3, 3, 1]
+            trunk.chunk_bytes = None
+            whole = trunk(x)
+            assert sizes[3:] == [7]
+            trunk.chunk_bytes = peak // 2  # under one image: one at a time
+            assert trunk.images_per_forward(x) == 1
+    finally:
+        del trunk._forward
+        trunk.chunk_bytes = CHUNK_BYTES
+    torch.testing.assert_close(chunked, whole, rtol=1e-5, atol=1e-5)
+    # the default budget keeps a paper-size frame's batch at 3 images per forward
+    assert trunk.images_per_forward(torch.zeros(20, 3, 200, 356)) == 3
+    trunk.train()
+    try:  # in train mode the images share batch statistics: never split
+        assert trunk.images_per_forward(torch.zeros(20, 3, 200, 356)) == 20
+    finally:
+        trunk.eval()
+    with pytest.raises(ValueError, match="chunk_bytes"):
+        MobileNetV2Trunk(mobilenet_v2().features, 4, chunk_bytes=0)
 
 
 def test_causal_mean_by_hand():

@@ -198,29 +198,61 @@ def _run_folded(leaves: list[nn.Module], x: Tensor) -> Tensor:
     return x
 
 
+#: activation bytes per forward of the trunk in eval mode (``MobileNetV2Trunk.chunk_bytes``)
+CHUNK_BYTES = 24 * 2**20
+
+
 class MobileNetV2Trunk(nn.Module):
     """The first ``blocks`` blocks of MobileNetV2's features, batch norms folded in eval mode.
+
+    In eval mode the images go through a few at a time, so that the largest activation of a
+    forward (96 channels at half the image's size, in the third block) stays under
+    ``chunk_bytes``. glibc maps every block above its mmap threshold (at most 32 MiB) afresh
+    and the kernel zeroes its pages on each forward: for 20 frames of 200 x 356 at once, that
+    took more system time than the convolutions (``docs/benchmarks.md``). The images are
+    independent in eval mode, so the result is the whole batch's to float rounding (tested).
 
     Args:
         features: ``mobilenet_v2().features`` (``mobilenet_v2_features``).
         blocks: how many blocks to keep (``STRIDE_CUTS``, or 19 for all).
         fold_batch_norm: fold the batch norms into the convolutions in eval mode (module
             docstring); the plain modules run in train mode or when False.
+        chunk_bytes: the activation budget of one eval-mode forward [bytes]; None: the whole
+            batch at once (the reference path).
 
     **Shape:** (M, 3, H, W) -> (M, CUT_CHANNELS[blocks], H', W'), H' = ceil(H / s) with
     s = 2^(number of stride-2 blocks kept).
     """
 
-    def __init__(self, features: nn.Sequential, blocks: int, *, fold_batch_norm: bool = True
-                 ) -> None:
+    def __init__(self, features: nn.Sequential, blocks: int, *, fold_batch_norm: bool = True,
+                 chunk_bytes: int | None = CHUNK_BYTES) -> None:
         super().__init__()
         if not 1 <= blocks <= len(features):
             raise ValueError(f"blocks: expected 1 to {len(features)}, got {blocks}")
+        if chunk_bytes is not None and chunk_bytes < 1:
+            raise ValueError(f"chunk_bytes: expected None or a budget >= 1 byte, got {chunk_bytes}")
         self.layers = features[:blocks]
         self.fold_batch_norm = fold_batch_norm
+        self.chunk_bytes = chunk_bytes
+
+    def images_per_forward(self, x: Tensor) -> int:
+        """How many of ``x``'s images one eval-mode forward takes (``chunk_bytes``).
+
+        **Shape:** x (M, 3, H, W).
+        """
+        if self.chunk_bytes is None or self.training:
+            return int(x.shape[0])
+        peak = 96 * -(-x.shape[2] // 2) * -(-x.shape[3] // 2) * x.element_size()  # per image
+        return max(1, min(int(x.shape[0]), self.chunk_bytes // peak))
 
     def forward(self, x: Tensor) -> Tensor:
         """The blocks on a batch of normalised images (see the class docstring)."""
+        n = self.images_per_forward(x)
+        if n < x.shape[0]:
+            return torch.cat([self._forward(x[i:i + n]) for i in range(0, x.shape[0], n)])
+        return self._forward(x)
+
+    def _forward(self, x: Tensor) -> Tensor:
         if not self.fold_batch_norm or self.training:
             return self.layers(x)
         for block in self.layers:
