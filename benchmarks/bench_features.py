@@ -12,9 +12,11 @@ Paper-size clips (T=20 frames of 200 x 356, N=20 tracks). Stages, timed interlea
   + ROIAlign + causal mean over 3 frames (``raist.features.mobilenet``), eval, no_grad;
 - ``mobilenetv2-plain``: the same with the batch norms run as modules (``fold_batch_norm=False``);
 - ``mobilenetv2-whole``: ``mobilenetv2`` with all T frames in one trunk forward
-  (``MobileNetV2Trunk.chunk_bytes=None``; the default takes 3 frames per forward);
+  (``MobileNetV2Trunk.chunk_bytes`` None; the default takes 3 frames per forward);
 - ``inpaint``: cv2.inpaint (Telea) of the agents in all T frames;
 - ``resnet18``: the context ResNet-18 on the T inpainted frames;
+- ``resnet18-whole``: the same with all T frames in one forward (``ContextEncoder.chunk_bytes``
+  None; the default takes 5 frames per forward);
 - ``mnv2-context``: the context MobileNetV2 (19 blocks, 1280-d) on the T inpainted frames;
 - ``mnv2-context-whole``: the same with all T frames in one forward;
 - ``context``: inpaint + ResNet-18 (``ContextEncoder.encode``), D=480;
@@ -110,6 +112,8 @@ def main() -> None:
     mobilenet_whole = MobileNetV2Backbone(weights="imagenet")
     mnv2_context_whole = ContextEncoder(out_dim=s3d.out_channels, weights="imagenet",
                                         network="mobilenetv2")
+    context_whole = ContextEncoder(out_dim=s3d.out_channels, weights=None)
+    context_whole.chunk_bytes = None
     for net in (mobilenet_whole, mnv2_context_whole):
         for trunk in net.modules():
             if isinstance(trunk, MobileNetV2Trunk):
@@ -151,6 +155,7 @@ def main() -> None:
         "mobilenetv2-whole": backbone_stage(mobilenet_whole),
         "inpaint": inpaint_stage,
         "resnet18": lambda: [context.encode_frames(scenes) for _ in range(B)],
+        "resnet18-whole": lambda: [context_whole.encode_frames(scenes) for _ in range(B)],
         "mnv2-context": lambda: [mnv2_context.encode_frames(scenes) for _ in range(B)],
         "mnv2-context-whole": lambda: [mnv2_context_whole.encode_frames(scenes)
                                        for _ in range(B)],
@@ -164,7 +169,7 @@ def main() -> None:
             parser.error(f"--stages: unknown {unknown}; choose from {sorted(stages)}")
         stages = {k: v for k, v in stages.items() if k in chosen}
     counted = ("s3d", "small", "small-128", "mobilenetv2", "mobilenetv2-plain", "resnet18",
-               "mnv2-context")
+               "mnv2-context", "mobilenetv2-whole", "resnet18-whole", "mnv2-context-whole")
     flops = {k: count_flops(stages[k]) / B for k in counted if k in stages}
     for fn in stages.values():  # warm-up
         fn()

@@ -157,3 +157,22 @@ def test_context_weights_of_another_network_name_the_file(tmp_path):
     torch.save({"trunk.0.0.weight": torch.zeros(16, 3, 3, 3, 3)}, path)
     with pytest.raises(WeightsUnavailableError, match=rf"weights file {path}\b.*expected"):
         ContextEncoder(weights=path)
+
+
+def test_the_resnet_context_a_few_images_per_forward_equals_the_whole_batch():
+    from raist.features.backbones import CHUNK_BYTES, forward_in_chunks, images_per_forward
+
+    enc = ContextEncoder(out_dim=16, weights=None, inpaint=False)
+    frames = np.random.default_rng(0).integers(0, 255, (7, 40, 72, 3), dtype=np.uint8)
+    x = torch.zeros(7, 3, 40, 72)
+    assert images_per_forward(x, 64, 3 * 64 * 20 * 36 * 4) == 3
+    assert images_per_forward(x, 64, None) == 7 and images_per_forward(x, 64, 1) == 1
+    calls: list[int] = []
+    assert forward_in_chunks(lambda b: (calls.append(len(b)), b)[1], x, 3).shape == x.shape
+    assert calls == [3, 3, 1]
+    enc.chunk_bytes = 2 * 64 * 20 * 36 * 4
+    chunked = enc.encode_frames(frames)
+    enc.chunk_bytes = None
+    whole = enc.encode_frames(frames)
+    np.testing.assert_allclose(chunked, whole, rtol=1e-5, atol=1e-5)
+    assert ContextEncoder(weights=None).chunk_bytes == CHUNK_BYTES

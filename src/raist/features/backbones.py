@@ -26,6 +26,7 @@ Kinetics recipe, so that every box stays in the map; only the colour normalisati
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -64,6 +65,41 @@ def time_index(num_frames: int, map_frames: int, device: torch.device | None = N
     """
     t = torch.arange(num_frames, device=device)
     return torch.div(t * map_frames, num_frames, rounding_mode="floor")
+
+
+#: activation bytes of one eval-mode forward of a per-image network (``images_per_forward``):
+#: glibc maps every block above its mmap threshold (at most 32 MiB) afresh, and the kernel
+#: zeroes its pages on each forward, which cost more time than the convolutions of 20 frames
+#: of 200 x 356 at once (``docs/benchmarks.md``)
+CHUNK_BYTES = 24 * 2**20
+
+
+def images_per_forward(x: Tensor, channels_at_half_size: int, chunk_bytes: int | None) -> int:
+    """How many of ``x``'s images one forward may take to stay within ``chunk_bytes``.
+
+    The largest activation of the per-image networks here is ``channels_at_half_size``
+    channels at half the image's height and width (MobileNetV2: 96; ResNet-18: 64).
+
+    Args:
+        x: the images, (M, C, H, W).
+        channels_at_half_size: channels of the largest activation, at stride 2.
+        chunk_bytes: the budget [bytes]; None: every image at once.
+    """
+    if chunk_bytes is None:
+        return int(x.shape[0])
+    peak = channels_at_half_size * -(-x.shape[2] // 2) * -(-x.shape[3] // 2) * x.element_size()
+    return max(1, min(int(x.shape[0]), chunk_bytes // peak))
+
+
+def forward_in_chunks(fn: Callable[[Tensor], Tensor], x: Tensor, n: int) -> Tensor:
+    """``fn`` over ``x``'s images ``n`` at a time, concatenated (``fn(x)`` when n covers x).
+
+    Equal to ``fn(x)`` to float rounding for a network whose images are independent (eval
+    mode).
+    """
+    if n >= x.shape[0]:
+        return fn(x)
+    return torch.cat([fn(x[i:i + n]) for i in range(0, x.shape[0], n)])
 
 
 #: half the side [input px] given to a box side of zero length before ROIAlign

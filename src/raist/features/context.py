@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from raist.features.backbones import CHUNK_BYTES, forward_in_chunks, images_per_forward
 from raist.features.mobilenet import FULL_BLOCKS, MobileNetV2Trunk, mobilenet_v2_features
 from raist.features.weights import (
     IMAGENET_MEAN,
@@ -246,6 +247,9 @@ class ContextEncoder(nn.Module):
             (inpainter or opencv_inpainter("telea")) if inpaint else None
         )
         self.mask_dilation = mask_dilation
+        #: activation budget of one forward [bytes] (``backbones.CHUNK_BYTES``); None: every
+        #: image at once (the reference path)
+        self.chunk_bytes: int | None = CHUNK_BYTES
         #: identity of the inpainting step (part of the cache key)
         self.inpaint_id = (
             "none" if self.inpainter is None
@@ -268,7 +272,11 @@ class ContextEncoder(nn.Module):
             raise ValueError(
                 f"images: expected normalised float (M, 3, H, W), got shape {tuple(images.shape)}"
             )
-        r = self.encoder(images)  # (M, E)
+        # ResNet-18 a few images at a time (its conv1: 64 channels at half size; the
+        # MobileNetV2 trunk splits its batch itself)
+        n = images_per_forward(images, 64, self.chunk_bytes if self.network == "resnet18"
+                               else None)
+        r = forward_in_chunks(self.encoder, images, n)  # (M, E)
         c = r @ self.projection.T  # (M, D)
         norm = c.norm(dim=1, keepdim=True).clamp_min(1e-12)
         return c / norm * self.out_dim**0.5

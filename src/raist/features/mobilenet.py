@@ -45,7 +45,13 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from raist.features.backbones import VideoBackbone, pool_features
+from raist.features.backbones import (
+    CHUNK_BYTES,
+    VideoBackbone,
+    forward_in_chunks,
+    images_per_forward,
+    pool_features,
+)
 from raist.features.weights import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -198,10 +204,6 @@ def _run_folded(leaves: list[nn.Module], x: Tensor) -> Tensor:
     return x
 
 
-#: activation bytes per forward of the trunk in eval mode (``MobileNetV2Trunk.chunk_bytes``)
-CHUNK_BYTES = 24 * 2**20
-
-
 class MobileNetV2Trunk(nn.Module):
     """The first ``blocks`` blocks of MobileNetV2's features, batch norms folded in eval mode.
 
@@ -240,17 +242,13 @@ class MobileNetV2Trunk(nn.Module):
 
         **Shape:** x (M, 3, H, W).
         """
-        if self.chunk_bytes is None or self.training:
+        if self.training:
             return int(x.shape[0])
-        peak = 96 * -(-x.shape[2] // 2) * -(-x.shape[3] // 2) * x.element_size()  # per image
-        return max(1, min(int(x.shape[0]), self.chunk_bytes // peak))
+        return images_per_forward(x, 96, self.chunk_bytes)
 
     def forward(self, x: Tensor) -> Tensor:
         """The blocks on a batch of normalised images (see the class docstring)."""
-        n = self.images_per_forward(x)
-        if n < x.shape[0]:
-            return torch.cat([self._forward(x[i:i + n]) for i in range(0, x.shape[0], n)])
-        return self._forward(x)
+        return forward_in_chunks(self._forward, x, self.images_per_forward(x))
 
     def _forward(self, x: Tensor) -> Tensor:
         if not self.fold_batch_norm or self.training:
