@@ -124,39 +124,34 @@ def check_model_config(config: ModelConfig) -> None:
     Raises:
         ValueError: naming the field, its ``raist train`` flag, the range and the value.
     """
-    sizes = {"input_dim": "", "hidden_dim": " (--hidden-dim)", "pos_embed_dim": "",
-             "fourier_features": ""}
-    for name, flag in sizes.items():
-        if not getattr(config, name) >= 1:
-            raise ValueError(f"ModelConfig.{name}{flag} is a size >= 1, got "
+    flags = {"hidden_dim": "--hidden-dim", "num_layers": "--layers",
+             "interaction_rounds": "--interaction-rounds", "temporal_kernel": "--temporal-kernel",
+             "distance_threshold": "--distance-threshold", "position_scale": "--position-scale",
+             "dropout": "--dropout"}
+
+    def check(name: str, ok: bool, expected: str) -> None:
+        if not ok:
+            flag = f" ({flags[name]})" if name in flags else ""
+            raise ValueError(f"ModelConfig.{name}{flag} is {expected}, got "
                              f"{getattr(config, name)}")
-    if not config.num_layers >= 1:
-        raise ValueError(f"ModelConfig.num_layers (--layers) is a number of layers >= 1, got "
-                         f"{config.num_layers}")
+
+    for name in ("input_dim", "hidden_dim", "pos_embed_dim", "fourier_features"):
+        check(name, getattr(config, name) >= 1, "a size >= 1")
+    check("num_layers", config.num_layers >= 1, "a number of layers >= 1")
     for name in ("num_goals", "num_causes"):
-        if not getattr(config, name) >= 1:
-            raise ValueError(f"ModelConfig.{name} is a number of classes >= 1, got "
-                             f"{getattr(config, name)}")
-    if not config.interaction_rounds >= 1:
-        raise ValueError(f"ModelConfig.interaction_rounds (--interaction-rounds) is a number "
-                         f"of rounds >= 1, got {config.interaction_rounds}")
-    if config.temporal_conv and not (config.temporal_kernel >= 1
-                                     and config.temporal_kernel % 2 == 1):
-        raise ValueError(f"ModelConfig.temporal_kernel (--temporal-kernel) is a positive odd "
-                         f"number of frames, got {config.temporal_kernel}")
-    if not (math.isfinite(config.distance_threshold) and config.distance_threshold > 0):
-        raise ValueError(f"ModelConfig.distance_threshold (--distance-threshold) is a distance "
-                         f"> 0 in position units, finite (for no gate: --no-distance-gate), "
-                         f"got {config.distance_threshold}")
-    if not (math.isfinite(config.position_scale) and config.position_scale > 0):
-        raise ValueError(f"ModelConfig.position_scale (--position-scale) is a finite scale > 0, "
-                         f"got {config.position_scale}")
-    if not (math.isfinite(config.fourier_sigma) and config.fourier_sigma > 0):
-        raise ValueError(f"ModelConfig.fourier_sigma is a finite standard deviation > 0, got "
-                         f"{config.fourier_sigma}")
-    if not 0.0 <= config.dropout < 1.0:
-        raise ValueError(f"ModelConfig.dropout (--dropout) is a probability in [0, 1), got "
-                         f"{config.dropout}")
+        check(name, getattr(config, name) >= 1, "a number of classes >= 1")
+    check("interaction_rounds", config.interaction_rounds >= 1, "a number of rounds >= 1")
+    if config.temporal_conv:
+        check("temporal_kernel", config.temporal_kernel >= 1 and config.temporal_kernel % 2 == 1,
+              "a positive odd number of frames")
+    check("distance_threshold",
+          math.isfinite(config.distance_threshold) and config.distance_threshold > 0,
+          "a distance > 0 in position units, finite (for no gate: --no-distance-gate)")
+    check("position_scale", math.isfinite(config.position_scale) and config.position_scale > 0,
+          "a finite scale > 0")
+    check("fourier_sigma", math.isfinite(config.fourier_sigma) and config.fourier_sigma > 0,
+          "a finite standard deviation > 0")
+    check("dropout", 0.0 <= config.dropout < 1.0, "a probability in [0, 1)")
 
 
 class RAIST(nn.Module):
