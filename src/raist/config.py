@@ -11,6 +11,18 @@ if TYPE_CHECKING:
     from raist.risk.release import ReleaseModel
 
 
+def check_setting(config: object, name: str, ok: bool, expected: str,
+                  flag: str | None = None) -> None:
+    """Unless ``ok``, raise a ValueError naming ``<Config>.<name>``, its flag, the range and value.
+
+    E.g. ``ModelConfig.dropout (--dropout) is a probability in [0, 1), got nan``.
+    """
+    if not ok:
+        where = f" ({flag})" if flag else ""
+        raise ValueError(f"{type(config).__name__}.{name}{where} is {expected}, got "
+                         f"{getattr(config, name)!r}")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """The RAIST network (paper Sec. III-C); each flag switches one contribution off."""

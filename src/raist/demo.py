@@ -19,7 +19,7 @@ from typing import Any
 import torch
 from tqdm import tqdm
 
-from raist.config import DemoConfig, ModelConfig, RiskConfig, TrainConfig
+from raist.config import DemoConfig, ModelConfig, RiskConfig, TrainConfig, check_setting
 from raist.data.clip import Clip
 from raist.data.store import ClipStore
 from raist.data.vocab import AGENT_CAUSES
@@ -321,10 +321,8 @@ def check_demo_config(cfg: DemoConfig) -> None:
              "backbone", "readout", "motion_frame", "val_family", "val_family_clips"}
 
     def check(name: str, ok: bool, expected: str) -> None:
-        if not ok:
-            flag = f" (--{name.replace('_', '-')})" if name in flags else ""
-            raise ValueError(f"DemoConfig.{name}{flag} is {expected}, got "
-                             f"{getattr(cfg, name)!r}")
+        check_setting(cfg, name, ok, expected,
+                      f"--{name.replace('_', '-')}" if name in flags else None)
 
     for name in ("clips", "workers", "batch_size", "hidden_dim"):
         check(name, getattr(cfg, name) >= 1, "a count >= 1")

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from raist.config import ModelConfig
+from raist.config import ModelConfig, check_setting
 from raist.data.batch import Batch
 from raist.data.intent import GOAL_COLUMNS, INTENT_DIM, intent_vector
 from raist.data.vocab import CATEGORIES, GOALS
@@ -130,10 +130,7 @@ def check_model_config(config: ModelConfig) -> None:
              "dropout": "--dropout"}
 
     def check(name: str, ok: bool, expected: str) -> None:
-        if not ok:
-            flag = f" ({flags[name]})" if name in flags else ""
-            raise ValueError(f"ModelConfig.{name}{flag} is {expected}, got "
-                             f"{getattr(config, name)}")
+        check_setting(config, name, ok, expected, flags.get(name))
 
     for name in ("input_dim", "hidden_dim", "pos_embed_dim", "fourier_features"):
         check(name, getattr(config, name) >= 1, "a size >= 1")
