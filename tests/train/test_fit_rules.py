@@ -99,3 +99,13 @@ def test_rerunning_a_finished_averaged_run_keeps_its_model_file(tmp_path):
     torch.manual_seed(12345)  # another random state than the first run ended with
     fit(clips[:6], clips[6:], run, model, cfg)
     assert all(p.read_bytes() == data for p, data in files.items())
+
+
+@pytest.mark.parametrize("field", ["removal_head_weight", "head_listwise", "removal_ranking",
+                                   "others_near"])
+def test_a_nan_loss_weight_or_scale_is_refused_before_training(tmp_path, field):
+    # `x < 0` let NaN through, to a NaN loss in the first step
+    with pytest.raises(ValueError, match=rf"TrainConfig\.{field} .*got nan"):
+        fit(_clips(4), _clips(2, seed=9), tmp_path, TINY,
+            dataclasses.replace(FAST, **{field: float("nan")}))
+    assert not (tmp_path / "checkpoints").exists()

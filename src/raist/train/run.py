@@ -211,25 +211,25 @@ def check_train_config(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.early_exit <= 1.0:
         raise ValueError(f"TrainConfig.early_exit (--early-exit) is a probability in [0, 1], "
                          f"got {cfg.early_exit}")
-    if cfg.removal_head_weight < 0:
+    if not cfg.removal_head_weight >= 0:  # NaN included
         raise ValueError(f"TrainConfig.removal_head_weight (--removal-head-weight) is a loss "
                          f"weight >= 0, got {cfg.removal_head_weight}")
     if not 0.0 <= cfg.intent_dropout <= 1.0:
         raise ValueError(f"TrainConfig.intent_dropout (--intent-dropout) is a probability in "
                          f"[0, 1], got {cfg.intent_dropout}")
-    if cfg.head_listwise < 0:
+    if not cfg.head_listwise >= 0:  # NaN included
         raise ValueError(f"TrainConfig.head_listwise (--head-listwise) is a loss weight >= 0, "
                          f"got {cfg.head_listwise}")
-    if cfg.removal_ranking < 0:
+    if not cfg.removal_ranking >= 0:  # NaN included
         raise ValueError(f"TrainConfig.removal_ranking (--removal-ranking) is a loss weight "
                          f">= 0, got {cfg.removal_ranking}")
     if cfg.removal_ranking > 0 and cfg.ranking_candidates < 2:
         raise ValueError(f"TrainConfig.ranking_candidates (--ranking-candidates) must be >= 2 "
                          f"to rank anything, got {cfg.ranking_candidates}")
-    if cfg.others_near < 0:
+    if not cfg.others_near >= 0:  # NaN included
         raise ValueError(f"TrainConfig.others_near (--others-near) is a distance scale >= 0 "
                          f"(0: uniform draws), got {cfg.others_near}")
-    if cfg.size_pool < 0:
+    if not cfg.size_pool >= 0:  # NaN included
         raise ValueError(f"TrainConfig.size_pool (--size-pool) is a number of batches >= 0 "
                          f"(0: shuffled batches), got {cfg.size_pool}")
     if cfg.size_pool > 0 and "ddp" in cfg.strategy:
