@@ -273,3 +273,17 @@ def test_demo_cli_reports_a_simulation_error_in_one_line(
     assert main(["demo", "--quick", "--seed", "2", "--out", str(tmp_path / "demo")]) == 2
     err = capsys.readouterr().err
     assert "seed 1; this run asks for seed 2" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("field", "value"), [("delta", 0.3), ("head_weight", 0.0)])
+def test_demo_refuses_the_risk_settings_it_chooses_itself(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, field: str, value: float) -> None:
+    from raist import demo
+    from raist.config import RiskConfig
+
+    monkeypatch.setattr(demo, "generate_dataset", _no_simulation)
+    with pytest.raises(ValueError, match=rf"risk\.{field} = {value} is not used: .* on "
+                                         "validation"):
+        demo.run_demo(demo.QUICK, tmp_path / "demo",
+                      risk=dataclasses.replace(RiskConfig(), **{field: value}))
+    assert not (tmp_path / "demo").exists()

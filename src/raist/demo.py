@@ -89,6 +89,29 @@ def _bar(total: int, desc: str, unit: str) -> tqdm:
     return tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
 
 
+def check_demo_risk(risk: RiskConfig) -> None:
+    """Refuse the ``RiskConfig`` fields that ``run_demo`` chooses itself, set to other values.
+
+    The demo's Table I row fires at delta = 0 and its F1 row takes the delta, epsilon and tau
+    of the best validation F1; a network's removal-head blend w is the one of the best
+    validation mAcc. The other fields (the groups, the batch, the intent, the queue release)
+    are used as given.
+
+    Raises:
+        ValueError: naming the field, what was given and what the demo does instead.
+    """
+    default = RiskConfig()
+    chosen = {"delta": "the Table I row fires at delta = 0 and the F1 row chooses delta on "
+                       "validation",
+              "head_weight": "the removal head's blend w is chosen on validation"}
+    for name, how in chosen.items():
+        value = getattr(risk, name)
+        if value != getattr(default, name):
+            raise ValueError(f"run_demo: risk.{name} = {value!r} is not used: {how}; leave it "
+                             f"at {getattr(default, name)!r}, or run raist identify with the "
+                             "demo's checkpoints to use your own")
+
+
 def run_demo(
     cfg: DemoConfig,
     out_dir: str | Path,
@@ -100,9 +123,11 @@ def run_demo(
 ) -> dict[str, Any]:
     """Run the whole demo into ``out_dir``; a rerun resumes simulation, features and training.
 
-    Every stage shows one progress bar (on stderr); ``log`` (default: print) gets the stage
-    headers and the table. ``verbose`` lets Lightning's banners and tips and torch's known
-    deprecation warnings through (``raist.train.quiet``).
+    ``risk`` gives the group search, the removal batch, the intent and the queue release of
+    the identification on the choice clips and on test (``check_demo_risk`` refuses the fields
+    the demo chooses). Every stage shows one progress bar (on stderr); ``log`` (default: print)
+    gets the stage headers and the table. ``verbose`` lets Lightning's banners and tips and
+    torch's known deprecation warnings through (``raist.train.quiet``).
 
     Returns:
         The evaluation results (the ``results.json`` schema) plus ``"timings"``: the wall time
@@ -110,6 +135,7 @@ def run_demo(
     """
     log = log or _say
     risk = risk or RiskConfig()
+    check_demo_risk(risk)
     check_demo_config(cfg)
     for member in member_configs(cfg):  # before the simulation: a bad flag fails at once
         check_train_config(train_config(member))
@@ -187,16 +213,17 @@ def run_demo(
         # A network with a removal head blends it with masking at the w of the best
         # validation mAcc (raist.risk.threshold.choose_head_weight); without one, w is 0.
         # Both are chosen on the validation split pooled with the clips of cfg.val_family.
+        removal = {"batch_size": risk.batch_size, "intent": risk.intent,
+                   "queue_release": risk.queue_release, "queue_gate": risk.queue_gate}
         val_scored = identify_risk_ensemble(models, choice, delta=0.0, groups=False,
-                                            progress=bar.update)
+                                            progress=bar.update, **removal)
         weight, _ = choose_head_weight(choice, val_scored)
         val_scored = reblend(choice, val_scored, weight)
         chosen = choose_thresholds(choice, val_scored, objective="f1",
                                    max_false_alarm=cfg.max_false_alarm)
         scored = reblend(test, identify_risk_ensemble(
             models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
-            group_candidates=risk.group_candidates, batch_size=risk.batch_size,
-            progress=bar.update), weight)
+            group_candidates=risk.group_candidates, progress=bar.update, **removal), weight)
     head = f"; removal-head blend w = {weight:.2f}" if has_head_parts(scored) else ""
     cap = _cap(cfg.max_false_alarm)
     log(f"   delta = 0 (Table I row){head}; delta = {chosen.delta:.2f}, epsilon = "

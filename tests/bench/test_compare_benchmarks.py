@@ -20,8 +20,9 @@ def _benches(tmp_path: Path) -> tuple[Path, Path, Path]:
     clips = crossing_vehicle_clips(12)
     benches = []
     for name, right in (("a", True), ("b", False)):
-        preds = [RiskPrediction(c.clip_id, "raist/s1", True, p_stop=0.9, scores={10: 0.9},
-                                risk_id=10 if right else 11,
+        named = 10 if right else 11
+        preds = [RiskPrediction(c.clip_id, "raist/s1", True, p_stop=0.9, scores={named: 0.9},
+                                risk_id=named,
                                 risk_box=tuple(map(float, gt_boxes(c)[0])) if right
                                 else (0.0, 0.0, 1.0, 1.0)) for c in clips]
         bench, data = write_test_split(tmp_path / name, clips, preds, {})

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -36,11 +38,11 @@ def test_range_picks_the_nearest_present_agent():
 
 def test_random_is_seeded_and_picks_only_present_agents():
     clip = three_agents()
-    picks = [random_baseline(clip, np.random.default_rng(s)).risk_id for s in range(200)]
+    picks = [random_baseline(clip, s).risk_id for s in range(200)]
     assert set(picks) == {10, 11}
     assert 60 < picks.count(10) < 140  # uniform between the two present agents
-    a = random_baseline(clip, np.random.default_rng(7))
-    b = random_baseline(clip, np.random.default_rng(7))
+    a = random_baseline(clip, 7)
+    b = random_baseline(clip, 7)
     assert a == b
     assert a.fired and set(a.scores) == {10, 11}
     row = clip.tracks.index_of(a.risk_id)
@@ -51,7 +53,7 @@ def test_no_present_agent_does_not_fire():
     clip = three_agents()
     clip.tracks.present[:, 2] = False
     assert not range_baseline(clip).fired
-    assert random_baseline(clip, np.random.default_rng(0)).risk_id is None
+    assert random_baseline(clip, 0).risk_id is None
 
 
 def test_run_baseline():
@@ -60,3 +62,25 @@ def test_run_baseline():
     assert run_baseline(clips, "random", seed=3) == run_baseline(clips, "random", seed=3)
     with pytest.raises(ValueError, match="expected one of"):
         run_baseline(clips, "nearest")
+
+
+def renamed(clip: Clip, clip_id: str) -> Clip:
+    return dataclasses.replace(clip, clip_id=clip_id)
+
+
+def test_random_picks_do_not_depend_on_the_other_clips():
+    clips = [renamed(three_agents(), f"c{k}") for k in range(40)]
+    full = {p.clip_id: p for p in run_baseline(clips, "random", seed=5)}
+    subset = run_baseline(clips[25:5:-3], "random", seed=5)  # fewer clips, in another order
+    assert all(p == full[p.clip_id] for p in subset)
+    # the clip id and the seed both matter: 40 clips are not all named alike
+    assert len({p.risk_id for p in full.values()}) == 2
+    other = {p.clip_id: p.risk_id for p in run_baseline(clips, "random", seed=6)}
+    assert any(other[c] != p.risk_id for c, p in full.items())
+    # a stream fixed by SHA-256 and numpy's PCG64, not by Python's per-process salted hash
+    assert full["c0"].scores == pytest.approx({10: 0.10721198869780835, 11: 0.6009630367248073})
+
+
+def test_random_refuses_a_negative_seed():
+    with pytest.raises(ValueError, match="seed -1 is negative"):
+        random_baseline(three_agents(), -1)

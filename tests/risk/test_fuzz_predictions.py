@@ -34,13 +34,15 @@ ids = st.integers(-5, 2**40)
 def records(draw: st.DrawFn) -> RiskPrediction:
     """A valid record."""
     x1, y1 = draw(finite), draw(finite)
+    scores = draw(st.dictionaries(ids, finite, max_size=3))
+    named = st.sampled_from(sorted(scores)) if scores else ids  # a scored track, if any
     return RiskPrediction(
         clip_id=draw(st.text(min_size=1, max_size=5)),
         method=draw(st.sampled_from(["raist", "random", "range"])),
         fired=draw(st.booleans()),
         p_stop=draw(st.none() | st.floats(0, 1)),
-        scores=draw(st.dictionaries(ids, finite, max_size=3)),
-        risk_id=draw(st.none() | ids),
+        scores=scores,
+        risk_id=draw(st.none() | named),
         risk_box=draw(st.none() | st.just((x1, y1, x1 + 5.0, y1 + 7.0))),
         groups=tuple(RiskGroup(tuple(g), s) for g, s in draw(
             st.lists(st.tuples(st.lists(ids, max_size=3), finite), max_size=2))),

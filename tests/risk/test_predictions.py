@@ -45,6 +45,8 @@ def test_missing_optional_fields_default(tmp_path):
         ('{"clip_id": "a", "method": "m", "fired": true, "risk_box": [5, 0, 1, 1]}', "risk_box"),
         ('{"clip_id": "a", "method": "m", "fired": true, "scores": {"x": 1}}', "scores"),
         ('{"clip_id": "a", "method": "m", "fired": true, "risk_id": "3"}', "risk_id"),
+        ('{"clip_id": "a", "method": "m", "fired": true, "risk_id": 3, "scores": {"4": 0.5}}',
+         "risk_id"),
         ('{"clip_id": "a", "method": "m", "fired": true, "groups": [{"score": 1}]}', "groups"),
         ('{"clip_id": "", "method": "m", "fired": true}', "clip_id"),
     ],
@@ -55,6 +57,13 @@ def test_bad_line_names_file_line_and_field(tmp_path, line, field):
     path.write_text(good + "\n" + line + "\n")
     with pytest.raises(PredictionFormatError, match=rf"bad\.jsonl:2: field '{field}' expected"):
         read_predictions(path)
+
+
+def test_a_named_track_without_scores_is_read():
+    line = {"clip_id": "a", "method": "m", "fired": True, "risk_id": 3}
+    assert RiskPrediction.from_dict(line).risk_id == 3
+    named = RiskPrediction.from_dict({**line, "scores": {"4": 0.2, "3": 0.1}})
+    assert named.risk_id == 3 and named.scores == {4: 0.2, 3: 0.1}
 
 
 def test_invalid_json_and_duplicates(tmp_path):

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-import numpy as np
 
 from raist.config import ModelConfig, RiskConfig
 from raist.data.clip import Clip
@@ -47,8 +46,7 @@ def _raist(model: RAIST, clips: Sequence[Clip], *, config: RiskConfig,
 
 def _random(model: None, clips: Sequence[Clip], *, config: RiskConfig,
             seed: int = 0) -> list[RiskPrediction]:
-    rng = np.random.default_rng(seed)  # one generator for the whole run
-    return [random_baseline(clip, rng) for clip in clips]
+    return [random_baseline(clip, seed) for clip in clips]  # one generator per clip
 
 
 def _range(model: None, clips: Sequence[Clip], *, config: RiskConfig,

@@ -7,6 +7,9 @@ frame gets ``fired = False``.
 
 - random selection (paper Table I, "Random Selection"): a uniformly random present agent; each
   present agent gets a score drawn from U(0, 1) and the highest wins, which is a uniform choice.
+  Each clip draws from its own generator, seeded by the run's seed and the clip's id
+  (``clip_generator``), so a clip's pick does not depend on which clips come before it: a
+  subset, or the same clips in another order, gets the same picks.
 - range: the nearest present agent in 3-D (norm of ``tracks.position`` at the key frame); its
   score is 1 / distance.
 
@@ -18,6 +21,7 @@ clips to predict and a ``BaselineContext``; adding a baseline adds one entry.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -51,15 +55,28 @@ def _pick(clip: Clip, method: str, scores: np.ndarray, rows: np.ndarray) -> Risk
     )
 
 
-def random_baseline(clip: Clip, rng: np.random.Generator) -> RiskPrediction:
+def clip_generator(seed: int, clip_id: str) -> np.random.Generator:
+    """The random baseline's generator for one clip: a function of the seed and the clip id only.
+
+    The id enters through the first 8 bytes of its SHA-256, so the stream is the same in every
+    process and Python version (``hash`` of a string is salted per process).
+    """
+    if seed < 0:
+        raise ValueError(f"random baseline: seed {seed} is negative; use a seed >= 0")
+    digest = hashlib.sha256(clip_id.encode("utf-8")).digest()
+    return np.random.default_rng((int(seed), int.from_bytes(digest[:8], "little")))
+
+
+def random_baseline(clip: Clip, seed: int = 0) -> RiskPrediction:
     """A uniformly random agent among those present at the key frame.
 
     Args:
         clip: the clip.
-        rng: the random generator (seeded by the caller).
+        seed: the run's seed; with the clip id it seeds the clip's own generator
+            (``clip_generator``), so the pick is the same whatever clips are run beside it.
     """
     rows = np.flatnonzero(clip.tracks.present[:, clip.key_frame])
-    return _pick(clip, "random", rng.random(rows.size), rows)
+    return _pick(clip, "random", clip_generator(seed, clip.clip_id).random(rows.size), rows)
 
 
 def range_baseline(clip: Clip) -> RiskPrediction:
@@ -74,7 +91,7 @@ def range_baseline(clip: Clip) -> RiskPrediction:
 class BaselineContext:
     """What a baseline may use besides the clips it predicts."""
 
-    seed: int = 0  # seed of the random baseline's generator (one for the whole run)
+    seed: int = 0  # seed of the random baseline (with each clip's id, ``clip_generator``)
     train: Callable[[], list[Clip]] | None = None  # labelled training clips, loaded on demand
     val: Callable[[], list[Clip]] | None = None  # labelled validation clips, loaded on demand
     delta: float | None = None  # Stop threshold of a method with P(Stop) (None: chosen on val)
@@ -87,9 +104,8 @@ class BaselineContext:
 
 
 def _random(clips: Sequence[Clip], ctx: BaselineContext) -> list[RiskPrediction]:
-    rng = np.random.default_rng(ctx.seed)
     bar = tqdm(clips, desc="baseline random", unit="clip", disable=not ctx.progress)
-    return [random_baseline(c, rng) for c in bar]
+    return [random_baseline(c, ctx.seed) for c in bar]
 
 
 def _range(clips: Sequence[Clip], ctx: BaselineContext) -> list[RiskPrediction]:
@@ -129,7 +145,8 @@ def run_baseline(
     Args:
         clips: the clips.
         method: a key of ``BASELINES``.
-        seed: seed of ``random`` (one generator for the whole run); ignored with ``context``.
+        seed: seed of ``random`` (each clip's pick depends on it and the clip id only);
+            ignored with ``context``.
         progress: show a progress bar; ignored with ``context``.
         context: training data, thresholds and files of a trained baseline.
 

@@ -15,6 +15,8 @@ the probability that the network's cause head gives to the causes that are agent
 vehicle or pedestrian, parked vehicle, congestion), against a sign, a red light or none:
 ``raist.risk.threshold`` can name nobody when it is low. ``clip_id``, ``method`` and ``fired``
 are required; the other fields default to null / empty; unknown fields are kept in ``extra``.
+Where ``scores`` is not empty, ``risk_id`` is one of its tracks (a method that scores nothing
+may still name one).
 """
 
 from __future__ import annotations
@@ -131,6 +133,9 @@ class RiskPrediction:
         risk_id = obj.get("risk_id")
         if risk_id is not None and not _is_int(risk_id):
             raise fail("risk_id", "null or an integer track id", risk_id)
+        if risk_id is not None and scores and int(risk_id) not in scores:
+            raise fail("risk_id", f"one of the tracks scored in 'scores' ({sorted(scores)}), "
+                       "or null", risk_id)
         box = obj.get("risk_box")
         risk_box: tuple[float, float, float, float] | None = None
         if box is not None:
