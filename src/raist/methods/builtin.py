@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-
 from raist.config import ModelConfig, RiskConfig
 from raist.data.clip import Clip
 from raist.methods.spec import MethodSpec, NetworkSpec
