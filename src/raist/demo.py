@@ -10,6 +10,7 @@ folder.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -213,17 +214,17 @@ def run_demo(
         # A network with a removal head blends it with masking at the w of the best
         # validation mAcc (raist.risk.threshold.choose_head_weight); without one, w is 0.
         # Both are chosen on the validation split pooled with the clips of cfg.val_family.
-        removal = {"batch_size": risk.batch_size, "intent": risk.intent,
-                   "queue_release": risk.queue_release, "queue_gate": risk.queue_gate}
-        val_scored = identify_risk_ensemble(models, choice, delta=0.0, groups=False,
-                                            progress=bar.update, **removal)
+        identify = functools.partial(
+            identify_risk_ensemble, models, delta=0.0, progress=bar.update,
+            batch_size=risk.batch_size, intent=risk.intent, queue_release=risk.queue_release,
+            queue_gate=risk.queue_gate)
+        val_scored = identify(choice, groups=False)
         weight, _ = choose_head_weight(choice, val_scored)
         val_scored = reblend(choice, val_scored, weight)
         chosen = choose_thresholds(choice, val_scored, objective="f1",
                                    max_false_alarm=cfg.max_false_alarm)
-        scored = reblend(test, identify_risk_ensemble(
-            models, test, delta=0.0, groups=risk.groups, group_sizes=risk.group_sizes,
-            group_candidates=risk.group_candidates, progress=bar.update, **removal), weight)
+        scored = reblend(test, identify(test, groups=risk.groups, group_sizes=risk.group_sizes,
+                                        group_candidates=risk.group_candidates), weight)
     head = f"; removal-head blend w = {weight:.2f}" if has_head_parts(scored) else ""
     cap = _cap(cfg.max_false_alarm)
     log(f"   delta = 0 (Table I row){head}; delta = {chosen.delta:.2f}, epsilon = "
