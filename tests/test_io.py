@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -42,3 +44,12 @@ def test_a_failed_write_leaves_the_target_and_no_temporary(tmp_path: Path) -> No
         handle.write("new")
         raise RuntimeError("stopped")
     assert target.read_text() == "old" and sorted(os.listdir(tmp_path)) == ["kept.txt"]
+
+
+def test_text_is_written_as_utf8_under_an_ascii_locale(tmp_path: Path) -> None:
+    target = tmp_path / "results.md"
+    code = ("import sys; from raist.io import write_text; "
+            "write_text(sys.argv[1], 'mAcc \\u2014 0.5 \\u00d7 2')")
+    env = {**os.environ, "LC_ALL": "C", "PYTHONUTF8": "0"}
+    subprocess.run([sys.executable, "-c", code, str(target)], env=env, check=True)
+    assert target.read_bytes().decode("utf-8") == "mAcc \u2014 0.5 \u00d7 2"

@@ -62,7 +62,8 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
         mode: ``"wb"`` or ``"w"``.
 
     The file gets the permissions ``open`` would give it: those of the file it replaces, or
-    0666 less the umask (not ``mkstemp``'s 0600).
+    0666 less the umask (not ``mkstemp``'s 0600). Text (``"w"``) is written as UTF-8, the
+    encoding raist's readers expect, whatever the locale.
 
     Yields:
         The open temporary file.
@@ -71,7 +72,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         os.fchmod(fd, _file_mode(target))  # mkstemp's 0600, as open() would have made it
-        with os.fdopen(fd, mode) as handle:
+        with os.fdopen(fd, mode, encoding=None if "b" in mode else "utf-8") as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
