@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import stat
 import subprocess
 import sys
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from raist.io import atomic_write, write_json
+from raist.io import atomic_write, link_or_copy, write_json
 
 
 def _mode(path: Path) -> int:
@@ -53,3 +55,27 @@ def test_text_is_written_as_utf8_under_an_ascii_locale(tmp_path: Path) -> None:
     env = {**os.environ, "LC_ALL": "C", "PYTHONUTF8": "0"}
     subprocess.run([sys.executable, "-c", code, str(target)], env=env, check=True)
     assert target.read_bytes().decode("utf-8") == "mAcc \u2014 0.5 \u00d7 2"
+
+
+def test_an_interrupted_copy_leaves_no_half_file_that_a_rerun_would_keep(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    src, dst = tmp_path / "a" / "clip.npz", tmp_path / "b" / "clip.npz"
+    src.parent.mkdir()
+    src.write_bytes(bytes(range(256)) * 64)
+
+    def other_file_system(a: object, b: object) -> None:
+        raise OSError(errno.EXDEV, "Invalid cross-device link")
+
+    def half_then_full_disk(a: str, b: str, **kwargs: object) -> str:
+        Path(b).write_bytes(Path(a).read_bytes()[:1000])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "link", other_file_system)
+    monkeypatch.setattr(shutil, "copyfile", half_then_full_disk)
+    with pytest.raises(OSError, match="No space"):
+        link_or_copy(src, dst)
+    assert os.listdir(dst.parent) == []
+    monkeypatch.undo()
+    monkeypatch.setattr(os, "link", other_file_system)
+    link_or_copy(src, dst)
+    assert dst.read_bytes() == src.read_bytes() and os.listdir(dst.parent) == ["clip.npz"]

@@ -100,7 +100,9 @@ def link_or_copy(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> No
     """``dst`` as a hard link to ``src`` (a copy across file systems); kept if it exists.
 
     For dataset folders built from others (their clips and feature caches are never rewritten
-    in place, so a link shares them safely).
+    in place, so a link shares them safely). A copy is made beside ``dst`` and renamed onto it,
+    so an interrupted copy leaves no ``dst`` (which a rerun would keep) but at most a
+    ``.<name>.*.tmp``.
     """
     src, dst = Path(src), Path(dst)
     if dst.exists():
@@ -109,7 +111,17 @@ def link_or_copy(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> No
     try:
         os.link(src, dst)
     except OSError:
-        shutil.copy2(src, dst)
+        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+        os.close(fd)
+        try:
+            shutil.copy2(src, tmp)
+            with open(tmp, "rb") as handle:
+                os.fsync(handle.fileno())
+            os.replace(tmp, dst)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
 
 
 def error_message(err: BaseException) -> str:
