@@ -215,3 +215,13 @@ def test_a_label_map_onto_unknown_names_is_refused(tmp_path: Path) -> None:
             load_settings(path)
     with pytest.raises(HDDFormatError, match="cause_ignore"):
         HDDLabelMap(cause={"congestion": "jam"})
+
+
+def test_a_session_listed_twice_in_a_split_is_an_error(tmp_path: Path) -> None:
+    (tmp_path / "splits").mkdir()
+    train = [f"s{i}" for i in range(99)] + ["s7"]  # 100 lines, 99 sessions
+    (tmp_path / "splits" / "train.txt").write_text("\n".join(train) + "\n")
+    (tmp_path / "splits" / "test.txt").write_text("\n".join(f"t{i}" for i in range(36)) + "\n")
+    with pytest.raises(HDDFormatError, match=r"train.txt: sessions listed more than once: "
+                       r"\['s7'\]"):
+        read_split(tmp_path)

@@ -441,8 +441,8 @@ def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
     """``{"train": [...], "test": [...]}`` session ids from the split files.
 
     Raises:
-        HDDFormatError: a missing file, a session in both splits, or (``strict``) counts other
-            than ``layout.num_train`` / ``layout.num_test``.
+        HDDFormatError: a missing file, a session listed twice or in both splits, or
+            (``strict``) counts other than ``layout.num_train`` / ``layout.num_test``.
     """
     out = {}
     for name, count in (("train", layout.num_train), ("test", layout.num_test)):
@@ -450,6 +450,10 @@ def read_split(root: str | Path, layout: HDDLayout = DEFAULT_LAYOUT, *,
         if not p.is_file():
             raise HDDFormatError(f"split file {p} does not exist; one session id per line")
         ids = [line.strip() for line in _text_lines(p, "split file") if line.strip()]
+        repeated = sorted({i for i in ids if ids.count(i) > 1})
+        if repeated:
+            raise HDDFormatError(f"{p}: sessions listed more than once: {repeated[:5]}; list "
+                                 "each session once")
         if strict and len(ids) != count:
             raise HDDFormatError(f"{p}: expected {count} sessions (the {layout.num_train}/"
                                  f"{layout.num_test} split), got {len(ids)}")
