@@ -225,3 +225,19 @@ def test_a_session_listed_twice_in_a_split_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(HDDFormatError, match=r"train.txt: sessions listed more than once: "
                        r"\['s7'\]"):
         read_split(tmp_path)
+
+
+def test_settings_refuse_nan_and_a_yaw_rate_sign_other_than_one(tmp_path: Path) -> None:
+    from raist.data.hdd_settings import load_settings
+
+    path = tmp_path / "settings.json"
+    for text, needle in (('{"camera_forward_m": NaN}', r"'camera_forward_m' expected a finite"),
+                         ('{"yaw_rate_sign": Infinity}', r"'yaw_rate_sign' expected a finite"),
+                         ('{"yaw_rate_sign": 0}', r"'yaw_rate_sign' expected 1 .* or -1"),
+                         ('{"yaw_rate_sign": NaN}', r"'yaw_rate_sign' expected a finite")):
+        path.write_text(text)  # json.loads reads NaN and Infinity
+        with pytest.raises(HDDFormatError, match=rf"settings file .*{needle}"):
+            load_settings(path)
+    path.write_text('{"yaw_rate_sign": -1, "camera_forward_m": 1.5}')
+    layout, _ = load_settings(path)
+    assert layout.yaw_rate_sign == -1.0 and layout.camera_forward_m == 1.5

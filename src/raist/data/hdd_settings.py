@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +38,8 @@ def load_settings(path: str | Path) -> tuple[HDDLayout, HDDLabelMap]:
     """``(layout, label map)`` from a JSON settings file (module docstring).
 
     Raises:
-        HDDFormatError: naming the file and the key of an unknown key or a value of the wrong
-            type.
+        HDDFormatError: naming the file and the key of an unknown key, a value of the wrong
+            type, a non-finite number or a ``yaw_rate_sign`` other than 1 or -1.
     """
     p = Path(path)
     try:
@@ -61,6 +62,13 @@ def load_settings(path: str | Path) -> tuple[HDDLayout, HDDLabelMap]:
             if not ok:
                 raise HDDFormatError(f"HDD settings file {p}: key {key!r} expected a "
                                      f"{kind.__name__} (default {default!r}), got {value!r:.60}")
+            if kind is float and not math.isfinite(value):  # json reads NaN and Infinity
+                raise HDDFormatError(f"HDD settings file {p}: key {key!r} expected a finite "
+                                     f"number (default {default!r}), got {value!r}")
+            if key == "yaw_rate_sign" and value not in (1.0, -1.0):
+                raise HDDFormatError(f"HDD settings file {p}: key 'yaw_rate_sign' expected 1 "
+                                     "(the yaw-rate column counts turns to the left positive) "
+                                     f"or -1 (to the right), got {value!r}")
             layout[key] = value
         elif key in ("goal", "cause"):
             if not isinstance(value, dict) or not all(
