@@ -241,3 +241,14 @@ def test_settings_refuse_nan_and_a_yaw_rate_sign_other_than_one(tmp_path: Path) 
     path.write_text('{"yaw_rate_sign": -1, "camera_forward_m": 1.5}')
     layout, _ = load_settings(path)
     assert layout.yaw_rate_sign == -1.0 and layout.camera_forward_m == 1.5
+
+
+def test_a_bad_can_cell_is_named_by_its_column_and_line(tmp_path: Path) -> None:
+    p = tmp_path / "can.csv"
+    p.write_text("timestamp,speed,yaw_rate\n1.0,10,0.5\n1.5,11,\n2.0,12,0.5\n")
+    with pytest.raises(HDDFormatError, match=r"can\.csv:3: column 'yaw_rate' expected a number, "
+                                             r"got ''"):
+        read_can_signals(p)
+    p.write_text("time,speed\n1.0,10\n")
+    with pytest.raises(HDDFormatError, match=r"the header lacks \['timestamp'\]"):
+        read_can_signals(p)

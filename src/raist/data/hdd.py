@@ -314,11 +314,12 @@ def read_can_signals(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT) -> Ca
     has_yaw = bool(rows) and layout.yaw_rate_column in rows[0]
     columns = [layout.time_column, layout.speed_column] + (
         [layout.yaw_rate_column] if has_yaw else [])
-    try:
-        values = [np.array([float(r[c]) for r in rows], np.float64) for c in columns]
-    except (KeyError, ValueError, TypeError, OverflowError) as err:
+    missing = [c for c in columns if rows and c not in rows[0]]
+    if missing:
         raise HDDFormatError(f"{p}: expected columns {layout.time_column!r} and "
-                             f"{layout.speed_column!r} with numbers ({err})") from err
+                             f"{layout.speed_column!r}, the header lacks {missing}; name this "
+                             "file's columns in HDDLayout.time_column and speed_column")
+    values = [_column(p, rows, c) for c in columns]
     if values[0].size == 0:
         raise HDDFormatError(f"{p}: expected at least one row of CAN data")
     for name, column in zip(columns, values, strict=True):
@@ -341,6 +342,20 @@ def read_can_signals(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT) -> Ca
         yaw = yaw * float(layout.yaw_rate_sign)
     order = np.argsort(t, kind="stable")
     return CanSignals(t[order], v[order], None if yaw is None else yaw[order])
+
+
+def _column(p: Path, rows: list[dict[str, Any]], name: str) -> np.ndarray:
+    """Column ``name`` of the csv rows of ``p`` as float64, or an error naming the bad line."""
+    try:
+        return np.array([float(r[name]) for r in rows], np.float64)
+    except (ValueError, TypeError, OverflowError):
+        for line, r in enumerate(rows, start=2):  # line 1 is the header
+            try:
+                float(r[name])
+            except (ValueError, TypeError, OverflowError):
+                raise HDDFormatError(f"{p}:{line}: column {name!r} expected a number, got "
+                                     f"{r[name]!r:.40}; fix or drop that row") from None
+        raise
 
 
 def read_can(path: str | Path, layout: HDDLayout = DEFAULT_LAYOUT
