@@ -92,6 +92,14 @@ def test_labels_and_features_are_checked(clip):
         dataclasses.replace(clip, features=Features(clip.features.agent, bad))
 
 
+def test_a_risk_id_given_twice_is_rejected(clip):
+    # a repeat would make two counterfactual removals of one track, both with one clip id
+    with pytest.raises(ClipValidationError, match=r"labels.risk_ids' expected each track id "
+                                                  r"once, got \[10, 11, 10\]; drop the repeats"):
+        dataclasses.replace(clip, labels=dataclasses.replace(clip.labels, risk_ids=(10, 11, 10)))
+    dataclasses.replace(clip, labels=dataclasses.replace(clip.labels, risk_ids=(10, 11)))
+
+
 def test_frames_must_be_uint8_rgb(clip):
     with pytest.raises(ClipValidationError, match="frames"):
         dataclasses.replace(clip, frames=np.zeros((5, 8, 8, 3), np.float32))

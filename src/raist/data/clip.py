@@ -331,6 +331,9 @@ class Clip:
             _fail(cid, "labels.key_frame", f"a frame index in [0, {T})", str(lab.key_frame))
         known = set(self.tracks.track_ids.tolist())
         lab.risk_ids = _int_tuple(cid, "labels.risk_ids", lab.risk_ids)
+        if len(set(lab.risk_ids)) != len(lab.risk_ids):
+            _fail(cid, "labels.risk_ids", "each track id once", f"{list(lab.risk_ids)}",
+                  "drop the repeats")
         if not isinstance(lab.risk_groups, list | tuple):
             _fail(cid, "labels.risk_groups", "a tuple of tuples of track ids",
                   type(lab.risk_groups).__name__)
