@@ -53,3 +53,28 @@ def test_a_finished_network_trained_on_other_clips_is_refused(tmp_path: Path) ->
         _check_finished(folder, ["--epochs", "1"], now)
     (folder / "bench.json").write_text(json.dumps({"flags": ["--epochs", "1"]}))
     _check_finished(folder, ["--epochs", "1"], now)  # a record without digests: unchecked
+
+
+def test_a_run_trained_again_from_scratch_counts_only_its_new_training(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from raist.bench import train as bench_train
+    from raist.bench.config import BenchmarkConfig, Row, Run
+    from raist.bench.timings import Timings
+
+    monkeypatch.setattr(bench_train, "train_command",
+                        lambda cfg, data, out, run: [sys.executable, "-c", "pass"])
+    out, run = tmp_path / "bench", Run(Row("raist", "raist", "RAIST"), 1)
+    timings = Timings(tmp_path / "timings.json")
+    timings.add_training(run.stem, 1000.0)  # its folder was deleted since, to train it again
+    bench_train.train_runs(BenchmarkConfig(epochs=1), tmp_path / "data", out, [run], timings,
+                           lambda _: None)
+    assert timings.training_seconds(run.stem, None) < 100.0
+    checkpoints = out / run.stem / "checkpoints"
+    checkpoints.mkdir()
+    (checkpoints / "last.ckpt").write_bytes(b"")  # interrupted: it resumes from here
+    timings.add_training(run.stem, 1000.0)
+    bench_train.train_runs(BenchmarkConfig(epochs=1), tmp_path / "data", out, [run], timings,
+                           lambda _: None)
+    assert timings.training_seconds(run.stem, None) > 1000.0

@@ -41,6 +41,11 @@ class Timings:
         self.data["train_s"][run] = self.data["train_s"].get(run, 0.0) + seconds
         self.save()
 
+    def forget_training(self, run: str) -> None:
+        """Drop ``run``'s training time, as it trains again from its first epoch, and save."""
+        if self.data["train_s"].pop(run, None) is not None:
+            self.save()
+
     def add_fit(self, run: str, seconds: float) -> None:
         """Record the fitting time of a method trained in this process, and save."""
         self.data["fit_s"][run] = seconds

@@ -185,6 +185,8 @@ def train_runs(
                 run = waiting.pop(0)
                 folder = run_dir(out, run)
                 folder.mkdir(parents=True, exist_ok=True)
+                if not (folder / "checkpoints" / "last.ckpt").is_file():
+                    timings.forget_training(run.stem)  # a deleted run, trained again
                 command = train_command(cfg, data, out, run)
                 record: dict[str, object] = {"flags": train_flags(cfg, run),
                                              "command": command}
