@@ -162,3 +162,18 @@ def test_hdd_prepare_names_a_missing_root(tmp_path: Path,
     line = _error(capsys, ["hdd", "prepare", "--root", str(tmp_path / "nothing"), "--out",
                            str(tmp_path / "out"), "--profile", "cpu"])
     assert f"--root {tmp_path / 'nothing'}: no such folder" in line
+
+
+def test_identify_refuses_the_flags_it_would_ignore(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    video = ["identify", "--ckpt", str(tmp_path / "never-read.pt"), "--video",
+             str(tmp_path / "v.mp4"), "--out", str(tmp_path / "o.mp4")]
+    line = _error(capsys, [*video, "--epsilon", "0.1", "--name", "mine", "--split", "val"])
+    assert line == ("raist identify: error: --split, --epsilon, --name: read with --data only, "
+                    "a --video would ignore them; leave them out or identify a dataset")
+    assert "--choose-delta-on" in _error(capsys, [*video, "--choose-delta-on", "val"])
+    assert "--head-weight" in _error(capsys, [*video, "--head-weight", "0"])
+    line = _error(capsys, ["identify", "--ckpt", str(tmp_path / "never-read.pt"), "--data",
+                           str(tmp_path), "--out", str(tmp_path / "p.jsonl"), "--delta", "0.5",
+                           "--choose-delta-on", "val"])
+    assert "--choose-delta-on val chooses the threshold that --delta 0.5 gives" in line

@@ -569,6 +569,19 @@ def _run_identify(args: argparse.Namespace) -> int:
     if args.ego_intent is not None and not args.video:
         raise CommandError("--ego-intent gives the manoeuvre of a --video's clips; a dataset's "
                            "clips carry theirs (meta 'ego_intent'), so leave it out with --data")
+    if args.video:
+        unread = [flag for flag, given in (
+            ("--split", args.split != "test"), ("--choose-delta-on", args.choose_delta_on),
+            ("--epsilon", args.epsilon), ("--name", args.name),
+            ("--head-weight", args.head_weight), ("--cache-dir", args.cache_dir))
+            if given is not None and given is not False]
+        if unread:
+            raise CommandError(f"{', '.join(unread)}: read with --data only, a --video would "
+                               "ignore them; leave them out or identify a dataset")
+    if args.choose_delta_on is not None and args.delta is not None:
+        raise CommandError(f"--choose-delta-on {args.choose_delta_on} chooses the threshold "
+                           f"that --delta {args.delta} gives (and would not run); give one "
+                           "of them")
     if args.ego_intent is not None and args.intent != "given":
         raise CommandError(f"--ego-intent {args.ego_intent} with --intent {args.intent}: the "
                            "given manoeuvre would not be read; use --intent given (the default)")
