@@ -177,3 +177,13 @@ def test_identify_refuses_the_flags_it_would_ignore(tmp_path: Path,
                            str(tmp_path), "--out", str(tmp_path / "p.jsonl"), "--delta", "0.5",
                            "--choose-delta-on", "val"])
     assert "--choose-delta-on val chooses the threshold that --delta 0.5 gives" in line
+
+
+def test_identify_never_chooses_its_thresholds_on_test(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["identify", "--ckpt", str(tmp_path / "never-read.pt"), "--data", str(tmp_path),
+            "--out", str(tmp_path / "p.jsonl"), "--choose-delta-on", "test"]
+    for split in ("test", "val"):
+        line = _error(capsys, [*base, "--split", split])
+        assert "--choose-delta-on test: the thresholds are chosen on validation" in line
+    assert not (tmp_path / "p.jsonl").exists()

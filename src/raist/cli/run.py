@@ -582,6 +582,10 @@ def _run_identify(args: argparse.Namespace) -> int:
         raise CommandError(f"--choose-delta-on {args.choose_delta_on} chooses the threshold "
                            f"that --delta {args.delta} gives (and would not run); give one "
                            "of them")
+    if args.choose_delta_on == "test":
+        raise CommandError("--choose-delta-on test: the thresholds are chosen on validation, "
+                           "never on the test split, which is read once for the scores; "
+                           "choose on val")
     if args.ego_intent is not None and args.intent != "given":
         raise CommandError(f"--ego-intent {args.ego_intent} with --intent {args.intent}: the "
                            "given manoeuvre would not be read; use --intent given (the default)")
