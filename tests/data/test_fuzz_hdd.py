@@ -169,6 +169,7 @@ def test_timestamp_files_are_read_exactly_or_refused_by_file(
     frames, times = got
     assert frames.size >= 1 and np.all(frames >= 0) and np.all(np.diff(times) > 0)
     assert np.isfinite(times).all()
+    assert np.unique(frames).size == frames.size
 
 
 @given(lines=st.lists(st.one_of(

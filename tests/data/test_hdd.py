@@ -121,6 +121,23 @@ def test_missing_files(tmp_path: Path) -> None:
         load_session(tmp_path, "nope")
 
 
+def test_repeated_frame_numbers_are_refused(tmp_path: Path) -> None:
+    _write_session(tmp_path)
+    stamps = tmp_path / "camera" / SESSION / "timestamps.csv"
+    lines = stamps.read_text().splitlines()
+    lines[3] = "1," + lines[3].split(",")[1]  # frame 2's row now names frame 1 again
+    stamps.write_text("\n".join(lines) + "\n")
+    with pytest.raises(HDDFormatError, match=r"repeats frame numbers \(1\)"):
+        load_session(tmp_path, SESSION)
+
+
+@pytest.mark.parametrize("fps", [0, -3.0, float("nan"), float("inf"), True])
+def test_load_session_refuses_a_rate_that_is_not_positive(tmp_path: Path, fps: float) -> None:
+    _write_session(tmp_path)
+    with pytest.raises(ValueError, match="fps must be a finite number"):
+        load_session(tmp_path, SESSION, fps=fps)
+
+
 def test_split(tmp_path: Path) -> None:
     (tmp_path / "splits").mkdir()
     (tmp_path / "splits" / "train.txt").write_text("\n".join(f"s{i}" for i in range(100)))

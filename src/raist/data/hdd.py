@@ -282,6 +282,11 @@ def read_timestamps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                              "column 'frame' frame numbers >= 0")
     if frames.size == 0 or not np.all(np.diff(times) > 0):
         raise HDDFormatError(f"{p}: expected at least one row and increasing timestamps")
+    values, counts = np.unique(frames, return_counts=True)
+    if np.any(counts > 1):
+        repeated = ", ".join(str(int(v)) for v in values[counts > 1][:5])
+        raise HDDFormatError(f"{p}: column 'frame' repeats frame numbers ({repeated}); each row "
+                             "must name its own image, so drop the repeated rows")
     return frames, times
 
 
@@ -420,6 +425,10 @@ def load_session(root: str | Path, session_id: str, *, fps: float = 3.0,
     Raises:
         HDDFormatError: naming the missing or malformed file.
     """
+    if not (isinstance(fps, (int, float)) and not isinstance(fps, bool)
+            and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"load_session: fps must be a finite number of frames per second > 0, "
+                         f"got {fps!r}")
     base = Path(root)
     cam = base / layout.camera_dir / session_id
     frames, stamps = read_timestamps(cam / layout.timestamps_name)
