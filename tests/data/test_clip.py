@@ -122,6 +122,26 @@ def test_without_tracks_drops_rows_features_and_risk_labels(clip):
     assert clip.labels.risk_ids == (10,)  # the original is untouched
 
 
+def test_instance_values_must_name_a_track_row(clip):
+    inst = np.zeros((5, 4, 6), np.int32)
+    inst[0, 0, 0] = 3  # the clip has 3 tracks: rows 1..3 and 0 for the background
+    dataclasses.replace(clip, instance=inst)
+    inst[0, 0, 0] = 4
+    with pytest.raises(ClipValidationError, match=r"'instance'.*in \[0, 3\].*values in \[0, 4\]"):
+        dataclasses.replace(clip, instance=inst)
+    inst[0, 0, 0] = -1
+    with pytest.raises(ClipValidationError, match="instance"):
+        dataclasses.replace(clip, instance=inst)
+
+
+def test_without_tracks_renumbers_the_instance_map(clip):
+    inst = np.array([[[0, 1, 2, 3]]] * 5, np.int32)  # one pixel per track row (ids 10, 11, 12)
+    c = dataclasses.replace(clip, instance=inst).without_tracks([11])
+    assert c.tracks.track_ids.tolist() == [10, 12]
+    assert c.instance[0, 0].tolist() == [0, 1, 0, 2]  # 11's pixel is background, 12 is row 2
+    assert inst[0, 0].tolist() == [0, 1, 2, 3]  # the original is untouched
+
+
 def test_save_load_round_trip(tmp_path, clip):
     frames = np.random.default_rng(0).integers(0, 255, (5, 6, 7, 3), dtype=np.uint8)
     clip = dataclasses.replace(clip, frames=frames, meta={"family": "grid", "evidence": [1.5]})

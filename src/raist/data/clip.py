@@ -379,6 +379,12 @@ class Clip:
             shape = (T, *hw) if hw is not None else (T, None, None)
             arr = _check_array(cid, name, arr, shape, kind)
             hw = hw or (arr.shape[1], arr.shape[2])
+            if name == "instance" and arr.size:
+                lo, hi, n = int(arr.min()), int(arr.max()), self.tracks.num_agents
+                if lo < 0 or hi > n:
+                    _fail(cid, "instance", f"track row + 1 per pixel in [0, {n}] (0 = background; "
+                          f"the clip has {n} tracks)", f"values in [{lo}, {hi}]",
+                          "write the instance map after the tracks are final, or drop it")
             if name == "depth" and not np.isfinite(arr).all():
                 t = int(np.argwhere(~np.isfinite(arr))[0][0])
                 _fail(cid, "depth", "finite depth values", f"NaN/inf in frame {t}",
@@ -402,8 +408,13 @@ class Clip:
                 risk_ids=tuple(i for i in labels.risk_ids if i not in drop),
                 risk_groups=tuple(g for g in labels.risk_groups if not set(g) & drop),
             )
+        instance = self.instance
+        if instance is not None:  # old row + 1 -> new row + 1; a removed track's pixels -> 0
+            new_index = np.zeros(self.tracks.num_agents + 1, instance.dtype)
+            new_index[np.asarray(keep, np.int64) + 1] = np.arange(1, len(keep) + 1)
+            instance = new_index.take(instance)
         return dataclasses.replace(self, tracks=self.tracks.select(keep), features=feats,
-                                   labels=labels)
+                                   labels=labels, instance=instance)
 
 
 # --------------------------------------------------------------------------- save / load
