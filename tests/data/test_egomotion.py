@@ -110,6 +110,22 @@ def test_unknown_odometry_is_interpolated_and_bad_meta_is_named():
             clip_ego_pose(clip)
 
 
+def test_odometry_that_is_no_number_or_infinite_is_named_not_filled():
+    clip = make_clip(num_frames=4)
+    for bad, needle in (([0.0, "0.1", 0.0, 0.0], "'0.1' \\(str\\)"),
+                        ([0.0, True, 0.0, 0.0], "True \\(bool\\)"),
+                        ([0.0, 0.0, float("inf"), 0.0], "inf at frame 2"),
+                        (np.array([0.0, 0.0, 0.0, -np.inf]), "inf at frame 3")):
+        clip.meta = {"yaw_rate": bad}
+        with pytest.raises(ClipValidationError, match=r"meta\.yaw_rate.*" + needle):
+            clip_ego_pose(clip)
+    clip.meta = {"ego_xy": [[0, 0, 0], [1, 0, 0], [2, "0", 0], [3, 0, 0]]}
+    with pytest.raises(ClipValidationError, match=r"meta\.ego_xy.*'0' \(str\)"):
+        clip_ego_pose(clip)
+    clip.meta = {"yaw_rate": np.zeros(4, np.float32)}  # numpy numbers are numbers
+    assert pose_source(clip) == "odometry" and np.isfinite(clip_ego_pose(clip)).all()
+
+
 def test_the_batch_carries_each_clips_pose():
     turning, straight = make_clip("a", num_frames=4), make_clip("b", num_agents=1, num_frames=4)
     turning.meta = {"yaw_rate": [0.3] * 4}

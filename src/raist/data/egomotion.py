@@ -136,16 +136,31 @@ def _per_frame(clip: Clip, key: str, columns: int | None) -> np.ndarray:
     """``clip.meta[key]`` as float64 [T] or [T, columns] (null -> NaN), or a helpful error."""
     raw: Any = clip.meta[key]
     T = clip.num_frames
+    shape = (T,) if columns is None else (T, columns)
+    where = f"clip {clip.clip_id!r}: field 'meta.{key}'"
+    cells: np.ndarray | None
+    array: np.ndarray | None
     try:
+        cells = np.array(raw, dtype=object)
         array = np.array(raw, dtype=np.float64)  # None -> NaN
     except (TypeError, ValueError):
-        array = None
-    shape = (T,) if columns is None else (T, columns)
-    if array is None or array.shape != shape:
+        cells = array = None
+    if array is None or cells is None or array.shape != shape:
         got = f"shape {array.shape}" if array is not None else type(raw).__name__
         raise ClipValidationError(
-            f"clip {clip.clip_id!r}: field 'meta.{key}' expected {list(shape)} numbers (one "
-            f"entry per frame), got {got}; fix or drop it (raist.data.egomotion)")
+            f"{where} expected {list(shape)} numbers (one entry per frame), got {got}; fix or "
+            "drop it (raist.data.egomotion)")
+    odd = [c for c in cells.reshape(-1) if c is not None and (
+        not isinstance(c, numbers.Real) or isinstance(c, bool | np.bool_))]
+    if odd:  # "1.5" and True convert to floats, but are no measurement
+        raise ClipValidationError(
+            f"{where} expected numbers or null (unknown), got {odd[0]!r:.40} "
+            f"({type(odd[0]).__name__}); fix or drop it (raist.data.egomotion)")
+    if np.isinf(array).any():
+        frame = int(np.argwhere(np.isinf(array))[0][0])
+        raise ClipValidationError(
+            f"{where} expected finite numbers or null (unknown), got inf at frame {frame}; write "
+            "null where the value is unknown (raist.data.egomotion)")
     return array
 
 
