@@ -79,3 +79,17 @@ def test_an_interrupted_copy_leaves_no_half_file_that_a_rerun_would_keep(
     monkeypatch.setattr(os, "link", other_file_system)
     link_or_copy(src, dst)
     assert dst.read_bytes() == src.read_bytes() and os.listdir(dst.parent) == ["clip.npz"]
+
+
+def test_a_write_syncs_the_file_and_then_its_folder(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    synced: list[str] = []
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append("folder" if stat.S_ISDIR(os.fstat(fd).st_mode) else "file")
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    write_json(tmp_path / "a.json", {"x": 1})
+    assert synced == ["file", "folder"]

@@ -56,6 +56,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
 
     If the body raises (or the process is killed) the target is left untouched and the
     temporary file is removed (or, after a kill, left as ``.<name>.*.tmp``, which readers ignore).
+    The file and then its folder are synced to disk, so that a finished write survives a crash.
 
     Args:
         path: final location of the file.
@@ -81,6 +82,25 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    _sync_folder(target.parent)
+
+
+def _sync_folder(folder: Path) -> None:
+    """Flush ``folder``'s entries to disk, so that a rename in it survives a power cut.
+
+    Best effort: where a folder cannot be opened or synced (some file systems, Windows), the
+    rename stands as the operating system keeps it.
+    """
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 2) -> None:
