@@ -110,6 +110,9 @@ def test_splits_by_network_without_test_families() -> None:
     assert not (nets["train"] & nets["val"]) and not (nets["train"] & nets["test"])
     with pytest.raises(ValueError, match="val_fraction"):
         make_splits(rows, val_fraction=1.0)
+    with pytest.raises(ValueError, match="below 0.5 without test families"):
+        make_splits(rows, val_fraction=0.5)  # val and test would take every network
+    assert make_splits(rows, test_families=["arterial"], val_fraction=0.5)["train"]
 
 
 def test_a_stopped_simulation_or_a_shard_says_how_to_finish_it(tmp_path: Path) -> None:
@@ -127,6 +130,11 @@ def test_a_stopped_simulation_or_a_shard_says_how_to_finish_it(tmp_path: Path) -
                                            "config": {"clips": 3}})
     with pytest.raises(KeyError, match=r"known: none \(no splits.json\)"):  # complete, no splits
         ClipStore(tmp_path).ids("test")
+    for config in (["clips", 5], {"clips": "5", "shard": ["1", 2]}, {"shard": [True, 2]}):
+        write_json(tmp_path / "dataset.json", {"format_version": DATASET_FORMAT_VERSION,
+                                               "config": config})  # edited by hand
+        with pytest.raises(KeyError, match=r"known: none \(no splits.json\)"):
+            ClipStore(tmp_path).ids("test")
 
 
 def test_split_leaks_name_shared_clips_and_test_networks_seen_in_training(

@@ -34,7 +34,8 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
     Args:
         entries: manifest rows with ``clip_id``, ``family`` and ``network``.
         test_families: families held out for test.
-        val_fraction: share of networks (or clips) for validation (and test) in [0, 1).
+        val_fraction: share of networks (or clips) for validation (and test) in [0, 1); below
+            0.5 without ``test_families``, where test takes the same share.
         seed: seed of the permutation.
         roles: the split of every network, decided beforehand.
 
@@ -58,6 +59,10 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
     held = set(test_families)
+    if not held and val_fraction >= 0.5:
+        raise ValueError(f"val_fraction must be below 0.5 without test families (val and test "
+                         f"each take that share, so {val_fraction} leaves no training clips); "
+                         "lower it or hold out test families")
     rest = [e for e in entries if e["family"] not in held]
     nets = sorted({e["network"] for e in rest})
     rng = np.random.default_rng(seed)

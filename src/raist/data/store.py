@@ -157,9 +157,12 @@ class ClipStore:
             return list(self._rows)
         if split not in self.splits:
             if not self.splits:
-                expected = (self.info.get("config") or {}).get("clips")
-                shard = (self.info.get("config") or {}).get("shard")
-                if isinstance(shard, list) and len(shard) == 2 and shard[1] > 1:
+                config = self.info.get("config")
+                config = config if isinstance(config, dict) else {}  # info.json is hand-editable
+                expected, shard = config.get("clips"), config.get("shard")
+                if (isinstance(shard, list) and len(shard) == 2
+                        and all(isinstance(v, int) and not isinstance(v, bool) for v in shard)
+                        and shard[1] > 1):
                     raise KeyError(f"{self.root} is shard {shard[0]}/{shard[1]} of a dataset, "
                                    "with no splits yet; join the shards with `raist "
                                    "merge-shards` and read the merged folder")
