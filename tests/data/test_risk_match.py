@@ -102,3 +102,11 @@ def test_annotate_clip_errors_name_the_field() -> None:
         annotate_clip(clip, np.array([SQUARE]), frame=99)
     with pytest.raises(ValueError, match="iou_threshold"):
         MatchConfig(iou_threshold=0.0)
+
+
+@pytest.mark.parametrize("box", [[0.0, np.nan, 10.0, 10.0], [0.0, 0.0, np.inf, 10.0],
+                                 [10.0, 0.0, 0.0, 10.0]])
+def test_a_box_that_is_no_box_is_named(box: list[float]) -> None:
+    with pytest.raises(ValueError, match=r"annotated box 1 expected finite x1, y1, x2, y2"):
+        match_boxes(np.array([SQUARE, box]), np.array([1]), np.array([SQUARE]),
+                    np.array([True]))

@@ -106,9 +106,18 @@ def match_boxes(
     Returns:
         One ``BoxMatch`` per annotated box, in the order of ``boxes``.
 
+    Raises:
+        ValueError: an annotated box that is not finite or has x2 < x1 or y2 < y1.
+
     **Shape**: ``boxes`` [K, 4], ``track_ids`` [N], ``track_boxes`` [N, 4], ``present`` [N].
     """
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    bad = (~np.isfinite(boxes).all(axis=1) | (boxes[:, 2] < boxes[:, 0])
+           | (boxes[:, 3] < boxes[:, 1]))
+    if bad.any():  # a NaN box would have no IoU and read as "taken"
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"annotated box {k} expected finite x1, y1, x2, y2 [px] with x1 <= x2 "
+                         f"and y1 <= y2, got {boxes[k].tolist()}; fix or drop it")
     ids = np.asarray(track_ids, np.int64).reshape(-1)
     rows = np.flatnonzero(np.asarray(present, bool).reshape(-1))
     K = boxes.shape[0]
