@@ -89,3 +89,34 @@ def test_a_field_of_the_wrong_type_is_refused_even_when_empty(tmp_path, value, f
     path.write_text('{"clip_id": "a", "method": "m", "fired": true, ' + value + "}\n")
     with pytest.raises(PredictionFormatError, match=rf"bad\.jsonl:1: field '{field}' expected"):
         read_predictions(path)
+
+
+@pytest.mark.parametrize(
+    ("record", "field"),
+    [
+        (RiskPrediction("c1", "m", True, p_stop=float("nan")), "p_stop"),  # a diverged model
+        (RiskPrediction("c1", "m", True, scores={3: float("nan")}, risk_id=3), "scores"),
+        (RiskPrediction("c1", "m", True, p_stop=1.5), "p_stop"),
+        (RiskPrediction("c1", "m", True, scores={3: 0.5}, risk_id=4), "risk_id"),
+        (RiskPrediction("c1", "m", True, risk_box=(10.0, 0.0, 5.0, 5.0)), "risk_box"),
+    ],
+)
+def test_a_record_that_cannot_be_read_back_is_not_written(tmp_path, record, field):
+    path = tmp_path / "pred.jsonl"
+    with pytest.raises(PredictionFormatError,
+                       match=rf"record 2 \(clip 'c1', method 'm'\): field '{field}' expected"):
+        write_predictions(path, [FULL, record])
+    assert not path.exists() and not list(tmp_path.iterdir())
+
+
+def test_a_clip_written_twice_and_a_non_json_extra_are_named(tmp_path):
+    path = tmp_path / "pred.jsonl"
+    again = RiskPrediction("c0", "raist", fired=False)
+    with pytest.raises(PredictionFormatError, match=r"record 2 \(clip 'c0', method 'raist'\): "
+                                                    r"already given as record 1"):
+        write_predictions(path, [FULL, again])
+    odd = RiskPrediction("c1", "raist", fired=False, extra={"delta": float("inf")})
+    with pytest.raises(PredictionFormatError, match=r"record 2 \(clip 'c1', .*not JSON"):
+        write_predictions(path, [FULL, odd])
+    assert not path.exists()
+    assert write_predictions(path, [FULL, RiskPrediction("c0", "range", fired=False)]) == 2

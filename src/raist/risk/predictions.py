@@ -88,12 +88,15 @@ class RiskPrediction:
         return out
 
     @staticmethod
-    def from_dict(obj: Any, where: str = "prediction") -> RiskPrediction:
+    def from_dict(obj: Any, where: str = "prediction", *,
+                  fix: str = "write predictions with raist.risk.predictions.write_predictions",
+                  ) -> RiskPrediction:
         """Parse and validate one JSON object.
 
         Args:
             obj: the decoded JSON value.
             where: location used in error messages (e.g. ``"pred.jsonl:3"``).
+            fix: the advice that ends an error message.
 
         Raises:
             PredictionFormatError: naming ``where``, the field, what was expected and what came.
@@ -101,8 +104,7 @@ class RiskPrediction:
 
         def fail(name: str, expected: str, got: Any) -> PredictionFormatError:
             return PredictionFormatError(
-                f"{where}: field {name!r} expected {expected}, got {got!r}; write predictions "
-                "with raist.risk.predictions.write_predictions"
+                f"{where}: field {name!r} expected {expected}, got {got!r}; {fix}"
             )
 
         if not isinstance(obj, dict):
@@ -210,14 +212,41 @@ def _no_constant(name: str) -> Any:
 def write_predictions(path: str | os.PathLike[str], records: Iterable[RiskPrediction]) -> int:
     """Write records as JSON lines to ``path`` atomically (the whole file or nothing).
 
+    Each record is checked as ``read_predictions`` checks a line, so that a written file can
+    be read back.
+
     Returns:
         The number of lines written.
+
+    Raises:
+        PredictionFormatError: naming the record (its position, clip and method) and the field
+            that ``read_predictions`` would refuse (e.g. a NaN score or ``p_stop``), an extra
+            field that is not JSON, or a (clip_id, method) pair written twice; nothing is
+            written then.
     """
     n = 0
+    seen: dict[tuple[str, str], int] = {}
     with atomic_write(path, "w") as handle:
         for record in records:
-            handle.write(json.dumps(record.to_dict(), allow_nan=False) + "\n")
             n += 1
+            obj = record.to_dict()
+            where = f"{path}: record {n} (clip {record.clip_id!r}, method {record.method!r})"
+            RiskPrediction.from_dict(obj, where, fix="fix the record before writing it")
+            key = (record.clip_id, record.method)
+            if key in seen:
+                raise PredictionFormatError(
+                    f"{where}: already given as record {seen[key]}; write one record per clip "
+                    "and method"
+                )
+            seen[key] = n
+            try:
+                line = json.dumps(obj, allow_nan=False)
+            except (TypeError, ValueError) as err:  # in ``extra``, which is not checked above
+                raise PredictionFormatError(
+                    f"{where}: not JSON ({err}); extra fields must hold finite numbers, "
+                    "strings, booleans, null, lists and objects"
+                ) from None
+            handle.write(line + "\n")
     return n
 
 
