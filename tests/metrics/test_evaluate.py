@@ -218,3 +218,20 @@ def test_a_non_finite_p_stop_names_the_method_and_the_clip(clips):
 def test_a_negative_seed_is_named(clips):
     with pytest.raises(ValueError, match="seed: expected a bootstrap seed >= 0, got -1"):
         evaluate_predictions(clips, [pred("cv", "m", False)], seed=-1)
+
+
+def test_a_reversed_annotated_box_is_named_not_scored_as_a_miss():
+    # x2 < x1: the box has no area, so every method would score 0 on the clip
+    c = hand_clip("cv", {1: [0, 0, 10, 10]}, "crossing_vehicle", (1,))
+    c.meta.update(risk_boxes=[[10, 0, 0, 10]], risk_box_track_ids=[1])
+    with pytest.raises(ValueError, match=r"clip 'cv': field 'meta.risk_boxes' .*x1 <= x2"):
+        evaluate_predictions([c], [pred("cv", "m", True, 1, (0, 0, 10, 10))], resamples=0)
+
+
+@pytest.mark.parametrize("track_ids", [None, [1, None], 3])
+def test_malformed_annotated_track_ids_name_the_field(track_ids):
+    c = hand_clip("cv", {1: [0, 0, 10, 10]}, "crossing_vehicle", (1,))
+    c.meta.update(risk_boxes=[[0, 0, 10, 10]], risk_box_track_ids=track_ids)
+    with pytest.raises(ValueError, match=r"clip 'cv': field 'meta.risk_box_track_ids' expected "
+                                         r"a list of 1 track ids"):
+        evaluate_predictions([c], [pred("cv", "m", True, 1, (0, 0, 10, 10))], resamples=0)

@@ -98,7 +98,8 @@ def annotated_boxes(clip: Clip) -> np.ndarray | None:
     **Shape**: -> [K, 4] (``x1, y1, x2, y2`` in pixels, float64), K >= 1.
 
     Raises:
-        ValueError: naming the clip when ``meta.risk_boxes`` is not a list of 4 numbers per box.
+        ValueError: naming the clip when ``meta.risk_boxes`` is not a list of 4 finite numbers
+            per box with x1 <= x2 and y1 <= y2.
     """
     raw = clip.meta.get("risk_boxes")
     if not raw:
@@ -107,9 +108,12 @@ def annotated_boxes(clip: Clip) -> np.ndarray | None:
         boxes = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
         boxes = np.zeros((0,))
-    if boxes.ndim != 2 or boxes.shape[1] != 4 or not np.isfinite(boxes).all():
+    if (boxes.ndim != 2 or boxes.shape[1] != 4 or not np.isfinite(boxes).all()
+            or (boxes[:, 2] < boxes[:, 0]).any() or (boxes[:, 3] < boxes[:, 1]).any()):
+        # a reversed box has no area: no method could ever overlap it
         raise ValueError(f"clip {clip.clip_id!r}: field 'meta.risk_boxes' expected a list of "
-                         f"[x1, y1, x2, y2] pixel boxes, got {raw!r:.80}; fix or drop it")
+                         f"[x1, y1, x2, y2] pixel boxes with x1 <= x2 and y1 <= y2, got "
+                         f"{raw!r:.80}; fix or drop it")
     return boxes
 
 
@@ -130,11 +134,22 @@ def gt_pair_ids(clip: Clip) -> tuple[int, ...]:
 
     They are the risk ids, and one id per annotated box without a track (negative, so that no
     named track equals it).
+
+    Raises:
+        ValueError: naming the clip when ``meta.risk_box_track_ids`` is not a list of one track
+            id or null per annotated box.
     """
     ids = gt_risk_ids(clip)
-    if annotated_boxes(clip) is None:
+    boxes = annotated_boxes(clip)
+    if boxes is None:
         return ids
-    unmatched = sum(1 for t in clip.meta.get("risk_box_track_ids", []) if t is None)
+    matched = clip.meta.get("risk_box_track_ids", [])
+    if not isinstance(matched, list | tuple) or (matched and len(matched) != len(boxes)):
+        raise ValueError(f"clip {clip.clip_id!r}: field 'meta.risk_box_track_ids' expected a "
+                         f"list of {len(boxes)} track ids or nulls (one per box of "
+                         f"'meta.risk_boxes'), got {matched!r:.80}; match the boxes again "
+                         "with raist.data.risk_match.annotate_clip")
+    unmatched = sum(1 for t in matched if t is None)
     return ids + tuple(-1 - k for k in range(unmatched))
 
 
