@@ -218,6 +218,8 @@ def test_a_non_finite_p_stop_names_the_method_and_the_clip(clips):
 def test_a_negative_seed_is_named(clips):
     with pytest.raises(ValueError, match="seed: expected a bootstrap seed >= 0, got -1"):
         evaluate_predictions(clips, [pred("cv", "m", False)], seed=-1)
+    with pytest.raises(ValueError, match="seed: expected a bootstrap seed >= 0, got -1"):
+        evaluate_predictions(clips, [pred("cv", "m", False)], seed=-1, resamples=0)
 
 
 def test_a_reversed_annotated_box_is_named_not_scored_as_a_miss():

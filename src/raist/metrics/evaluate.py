@@ -344,6 +344,8 @@ def evaluate_predictions(
     if resamples < 0:
         raise ValueError(f"resamples: expected a number of bootstrap resamples >= 0 (0: no "
                          f"intervals), got {resamples}")
+    if int(seed) < 0:  # checked with resamples=0 too: the results record the seed
+        raise ValueError(f"seed: expected a bootstrap seed >= 0, got {seed}")
     strata = np.array([clip_stratum(c) for c in clip_list], dtype=np.int64)
     boot = Bootstrap(strata, resamples, seed) if resamples else None
     grouped = group_by_method(predictions)
