@@ -208,9 +208,10 @@ def test_malformed_annotated_boxes_name_the_field():
         gt_boxes(c)
 
 
-def test_a_non_finite_p_stop_names_the_method_and_the_clip(clips):
+@pytest.mark.parametrize("p_stop", [float("nan"), 1.5, -0.1])
+def test_a_p_stop_that_is_no_probability_names_the_method_and_the_clip(clips, p_stop):
     preds = [pred("cv", "m", True, 1, (0, 0, 100, 100), p_stop=0.9),
-             pred("go", "m", False, p_stop=float("nan"))]  # e.g. a diverged driving model
+             pred("go", "m", False, p_stop=p_stop)]  # e.g. a diverged driving model, a logit
     with pytest.raises(ValueError, match="method 'm', clip 'go': field 'p_stop'"):
         evaluate_predictions(clips, preds, resamples=0)
 

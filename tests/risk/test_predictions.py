@@ -120,3 +120,10 @@ def test_a_clip_written_twice_and_a_non_json_extra_are_named(tmp_path):
         write_predictions(path, [FULL, odd])
     assert not path.exists()
     assert write_predictions(path, [FULL, RiskPrediction("c0", "range", fired=False)]) == 2
+
+
+def test_an_extra_field_may_not_overwrite_a_field_of_the_record(tmp_path):
+    odd = RiskPrediction("c1", "raist", fired=False, extra={"fired": True, "delta": 0.5})
+    with pytest.raises(ValueError, match=r"extra fields \['fired'\] would overwrite"):
+        write_predictions(tmp_path / "pred.jsonl", [odd])
+    assert not (tmp_path / "pred.jsonl").exists()

@@ -248,7 +248,7 @@ def score_method(
         lab = _labels(clip)
         pred = by_clip.get(clip.clip_id)
         if pred is not None and pred.p_stop is not None:
-            if not np.isfinite(pred.p_stop):
+            if not (np.isfinite(pred.p_stop) and 0.0 <= pred.p_stop <= 1.0):
                 raise ValueError(f"method {pred.method!r}, clip {clip.clip_id!r}: field 'p_stop' "
                                  f"expected None or a probability in [0, 1], got {pred.p_stop}")
             stop.update([pred.p_stop], [lab.is_stop])

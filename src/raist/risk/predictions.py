@@ -84,6 +84,11 @@ class RiskPrediction:
         }
         if self.p_agent_cause is not None:
             out["p_agent_cause"] = float(self.p_agent_cause)
+        shadowed = sorted(set(self.extra) & set(_FIELDS))
+        if shadowed:  # from_dict never puts these in extra; a hand-built record might
+            raise ValueError(f"clip {self.clip_id!r}, method {self.method!r}: extra fields "
+                             f"{shadowed} would overwrite the record's own; set the field itself "
+                             "or rename the extra one")
         out.update(self.extra)
         return out
 
