@@ -115,6 +115,42 @@ def test_container_without_frames(tmp_path: Path) -> None:
         read_video(p, progress=False)
 
 
+def _encode(out: av.container.OutputContainer, frames: np.ndarray, fps: int) -> None:
+    s = out.add_stream("libx264", rate=fps)
+    s.width, s.height, s.pix_fmt = frames.shape[2], frames.shape[1], "yuv420p"
+    for img in frames:
+        for packet in s.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+            out.mux(packet)
+    for packet in s.encode():
+        out.mux(packet)
+
+
+def test_a_raw_stream_without_timestamps_is_named_as_such(tmp_path: Path) -> None:
+    p = tmp_path / "raw.h264"  # an elementary stream: its frames decode without times
+    with av.open(str(p), "w", format="h264") as out:
+        _encode(out, np.zeros((6, 48, 64, 3), np.uint8), 10)
+    with pytest.raises(VideoError, match=r"raw\.h264: its 6 decoded frames carry no "
+                                         r"timestamps.*ffmpeg -framerate"):
+        read_video(p, progress=False)
+
+
+def test_times_that_go_back_are_refused_not_spliced(tmp_path: Path) -> None:
+    # two recordings joined end to end: the second starts again at 0 s; the resampler took
+    # the first one, then skipped the second one's first 3 s without a word
+    parts = []
+    for level, n in ((40, 30), (200, 60)):
+        part = tmp_path / f"{level}.ts"
+        with av.open(str(part), "w", format="mpegts") as out:
+            _encode(out, np.full((n, 48, 64, 3), level, np.uint8), 10)
+        parts.append(part.read_bytes())
+    p = tmp_path / "joined.ts"
+    p.write_bytes(b"".join(parts))
+    with pytest.raises(VideoError, match=r"joined\.ts: the presentation times go back from "
+                                         r"2\.900 s to 0\.000 s at decoded frame 30"):
+        read_video(p, VideoConfig(height=48, width=64), progress=False)
+    assert read_video(tmp_path / "200.ts", progress=False).num_frames == 18  # one part is read
+
+
 def test_clip_windows() -> None:
     assert clip_windows(12, 5, 5) == [(0, 5), (5, 10)]
     assert clip_windows(12, 5, 2) == [(0, 5), (2, 7), (4, 9), (6, 11)]

@@ -94,16 +94,31 @@ def _iter_source(
     stream = container.streams.video[0]
     stream.thread_type = "AUTO"
     t0: float | None = None
+    last = -math.inf
+    untimed = 0
     try:
-        for frame in container.decode(stream):
+        for n, frame in enumerate(container.decode(stream)):
             if frame.pts is None and frame.time is None:
+                untimed += 1
                 continue
             t = float(frame.time) if frame.time is not None else 0.0
             if t0 is None:
                 t0 = t
+            if t < last - 1e-3:  # the resampler would drop every frame until the time is passed
+                raise VideoError(
+                    f"video file {path}: the presentation times go back from {last - t0:.3f} s "
+                    f"to {t - t0:.3f} s at decoded frame {n} (recordings joined end to end?); "
+                    "cut it there, or give it new times, e.g. `ffmpeg -i IN -vf "
+                    "setpts=N/FRAME_RATE/TB OUT.mp4`")
+            last = t
             yield t - t0, frame
     except av.FFmpegError as err:
         raise VideoError(f"video file {path} is corrupt or truncated: {err}") from err
+    if t0 is None and untimed:
+        raise VideoError(
+            f"video file {path}: its {untimed} decoded frames carry no timestamps (a raw "
+            "H.264 / H.265 stream has none); put it in a container at its frame rate first, "
+            "e.g. `ffmpeg -framerate 30 -i IN -c copy OUT.mp4`")
 
 
 def iter_resampled(
