@@ -60,6 +60,17 @@ def test_relative_from_inverse() -> None:
     np.testing.assert_allclose(relative_from_inverse(np.zeros((1, 2, 2)), cap=10.0), 10.0)
 
 
+def test_a_non_finite_prediction_is_unknown_not_the_whole_map() -> None:
+    # one NaN pixel made every pixel of its map the cap (all agents far, silently); one +inf
+    # made the whole map NaN (no agent of the frame lifted)
+    for bad in (np.nan, np.inf):
+        q = np.array([[[4.0, 2.0], [1.0, bad]], [[4.0, 2.0], [1.0, 0.0]]])
+        out = relative_from_inverse(q, cap=10.0)
+        np.testing.assert_allclose(out[0], [[1, 2], [4, np.nan]])
+        np.testing.assert_allclose(out[1], [[1, 2], [4, 10]])
+    assert np.isnan(relative_from_inverse(np.full((1, 2, 2), np.nan))).all()
+
+
 def test_given_depth() -> None:
     d = GivenDepth(np.ones((3, 4, 5), np.float32))
     assert isinstance(d, DepthSource) and d.units == "m"

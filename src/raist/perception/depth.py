@@ -78,13 +78,15 @@ class GivenDepth:
 def relative_from_inverse(inverse: np.ndarray, cap: float = 100.0) -> np.ndarray:
     """Relative depth from a relative inverse-depth map (see the module docstring).
 
-    **Shape**: [..., H, W] -> [..., H, W]; the maximum is taken per map.
+    **Shape**: [..., H, W] -> [..., H, W]; the maximum is taken per map, over its finite
+    values. A NaN or +inf prediction is unknown: NaN there (which lifting skips).
     """
     q = np.clip(np.asarray(inverse, np.float64), 0.0, None)
-    top = q.max(axis=(-2, -1), keepdims=True)
+    finite = np.isfinite(q)
+    top = np.where(finite, q, 0.0).max(axis=(-2, -1), keepdims=True)
     safe = np.where(top > 0, top, 1.0)
     out = np.where(top > 0, safe / np.maximum(q, safe / cap), cap)
-    return out.astype(np.float32)
+    return np.where(finite, out, np.nan).astype(np.float32)
 
 
 class TransformersDepth:
