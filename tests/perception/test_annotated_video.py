@@ -78,3 +78,20 @@ def test_per_frame_scores_chosen_and_unknown_p_stop(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="chosen_risk_id: expected one id or 4"):
         write_annotated_video(frames, boxes, np.array([1, 2]), scores, [1], None,
                               tmp_path / "d.mp4", progress=False)
+
+
+def test_too_few_frames_leave_the_earlier_mp4_and_json(tmp_path: Path) -> None:
+    boxes = [np.array([[5, 5, 20, 30]])] * 3
+    ids = [np.array([7])] * 3
+    out = tmp_path / "a.mp4"
+    js = write_annotated_video(np.full((3, 40, 60, 3), 80, np.uint8), boxes, ids, {}, None,
+                               None, out, progress=False)
+    before = out.read_bytes(), js.read_bytes()
+    # an iterator that ends early: the error came after the short mp4 had replaced the old
+    # one, beside the old JSON of 3 frames
+    frames = (np.zeros((40, 60, 3), np.uint8) for _ in range(2))
+    with pytest.raises(ValueError, match="frames: expected 3 frames, got 2"):
+        write_annotated_video(frames, boxes, ids, {}, None, None, out, num_frames=3,
+                              progress=False)
+    assert (out.read_bytes(), js.read_bytes()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "a.mp4"]

@@ -215,10 +215,10 @@ def write_annotated_video(
             written += 1
         if stream is None:
             raise ValueError("frames: no frame to write")
+        if written != T:  # before the rename: the mp4 of an earlier run is kept, as its JSON
+            raise ValueError(f"frames: expected {T} frames, got {written}")
         for packet in stream.encode():
             container.mux(packet)
-    if written != T:
-        raise ValueError(f"frames: expected {T} frames, got {written}")
     constant = all(c == chosen_t[0] for c in chosen_t) and all(
         sc == scores_t[0] for sc in scores_t)
     summary = {
