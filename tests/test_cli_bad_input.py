@@ -187,3 +187,23 @@ def test_identify_never_chooses_its_thresholds_on_test(tmp_path: Path,
         line = _error(capsys, [*base, "--split", split])
         assert "--choose-delta-on test: the thresholds are chosen on validation" in line
     assert not (tmp_path / "p.jsonl").exists()
+
+
+def test_extract_checks_its_out_folder_before_the_work(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"not read: the output folder fails first")
+    run = ["extract", "--video", str(video), "--profile", "cpu", "--random-weights"]
+    (tmp_path / "file").write_text("x")
+    line = _error(capsys, [*run, "--out", str(tmp_path / "file")])
+    assert line == f"raist extract: error: --out: {tmp_path / 'file'} is a file; give the " \
+                   "dataset folder to write"
+    # a simulated dataset: its manifest and splits would have been replaced (its clips lost)
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    (sim / "dataset.json").write_text(json.dumps({"format": "raist-sim", "format_version": 1}))
+    (sim / "manifest.jsonl").write_text('{"clip_id": "a", "path": "clips/a.npz"}\n')
+    line = _error(capsys, [*run, "--out", str(sim)])
+    assert f"--out: {sim} holds another dataset" in line and "give a new folder" in line
+    assert (sim / "manifest.jsonl").read_text() == '{"clip_id": "a", "path": "clips/a.npz"}\n'

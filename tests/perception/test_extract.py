@@ -57,6 +57,41 @@ def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type:
                                   clips[0].tracks.position)
 
 
+def test_an_interrupted_rewrite_leaves_no_dataset_of_mixed_clips(
+        scene_video, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    import raist.perception.extract as extract
+
+    scene, path, idx, depth = scene_video
+    cfg = ExtractConfig(video=VideoConfig(clip_len=6, stride=6),
+                        tracker=TrackerConfig(embedder="histogram"))
+    clips = extract_clips(path, cfg, GivenDetector([scene.detections(i) for i in idx]),
+                          DeepSortTracker(cfg.tracker), GivenDepth(depth), progress=False)
+    ds = tmp_path / "ds"
+    write_dataset(clips, ds, {"source": "video", "fps": 3.0}, progress=False)
+    # a rerun with other settings writes clips of the same ids; killed after the first, it left
+    # the old dataset.json and manifest over one new clip and one old one
+    saved = extract.save_clip
+
+    def kill_after_one(clip, where):  # type: ignore[no-untyped-def]
+        if clip.clip_id != clips[0].clip_id:
+            raise KeyboardInterrupt
+        saved(clip, where)
+
+    monkeypatch.setattr(extract, "save_clip", kill_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(clips, ds, {"source": "video", "fps": 6.0}, progress=False)
+    with pytest.raises(ValueError, match="no dataset.json"):
+        ClipStore(ds)
+    monkeypatch.setattr(extract, "save_clip", saved)
+    write_dataset(clips, ds, {"source": "video", "fps": 6.0}, progress=False)  # the rerun
+    assert ClipStore(ds).info["fps"] == 6.0
+    # another kind of dataset is never written over
+    (ds / "dataset.json").write_text(json.dumps({"format": "raist-sim", "format_version": 1}))
+    with pytest.raises(ValueError, match="holds another dataset"):
+        write_dataset(clips, ds, {"source": "video"}, progress=False)
+    assert (ds / "dataset.json").is_file()
+
+
 def test_cli_extract_with_depth_maps_and_random_detector(scene_video, tmp_path: Path,
                                                          capsys: pytest.CaptureFixture[str]
                                                          ) -> None:  # type: ignore[no-untyped-def]

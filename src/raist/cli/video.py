@@ -129,9 +129,11 @@ def front_end_config(args: argparse.Namespace) -> ExtractConfig:
 
 
 def _run_extract(args: argparse.Namespace) -> int:
+    from raist.io import error_message
     from raist.perception.errors import PerceptionError
     from raist.perception.extract import (
         build_front_end,
+        check_dataset_folder,
         clips_from_video,
         resolve_intrinsics,
         write_dataset,
@@ -139,6 +141,12 @@ def _run_extract(args: argparse.Namespace) -> int:
     from raist.perception.video import read_video
 
     cfg = front_end_config(args)
+    try:
+        check_dataset_folder(args.out)  # before the work, which may take hours
+    except ValueError as err:
+        raise CommandError(f"--out: {err}") from None
+    except OSError as err:
+        raise CommandError(f"--out: {error_message(err)}") from None
     try:
         front = build_front_end(cfg, detector_weights=args.detector_weights,
                                 allow_download=args.download, random_weights=args.random_weights,

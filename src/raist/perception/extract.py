@@ -310,10 +310,48 @@ def manifest_entry(clip: Clip, rel_path: str, split: str = "test", index: int = 
     }
 
 
+def check_dataset_folder(out_dir: str | os.PathLike[str]) -> Path:
+    """``out_dir`` as a folder ``write_dataset`` may write: new, or holding a video's clips.
+
+    Commands call it before the work. It makes the folder and ``clips/`` in it.
+
+    Raises:
+        ValueError: when the folder holds another dataset (``raist simulate``, ``raist hdd
+            prepare``: its manifest would be replaced) or a ``dataset.json`` that is not one.
+        OSError: naming the path when it is a file or cannot be written.
+    """
+    from raist.io import check_output_file
+
+    out = Path(out_dir)
+    info = out / "dataset.json"
+    if info.is_file():
+        try:
+            source = json.loads(info.read_bytes().decode("utf-8")).get("source")
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, AttributeError):
+            source = None
+        if source != "video":
+            raise ValueError(f"{out} holds another dataset ({info} is not that of clips of a "
+                             "video), whose clips it lists would be lost; give a new folder")
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"{out} is a file; give the dataset folder to write")
+    check_output_file(info)  # makes the folder; checks that it can be written
+    (out / "clips").mkdir(exist_ok=True)
+    return out
+
+
 def write_dataset(clips: Sequence[Clip], out_dir: str | os.PathLike[str],
                   info: dict[str, Any], *, split: str = "test", progress: bool = True) -> Path:
-    """Write ``clips`` in the dataset layout (module docstring); returns the manifest path."""
-    out = Path(out_dir)
+    """Write ``clips`` in the dataset layout (module docstring); returns the manifest path.
+
+    ``dataset.json`` is written last, and an earlier one is removed first: a write that is
+    cut short leaves a folder that readers refuse (no ``dataset.json``) rather than the old
+    dataset's files with some of its clips replaced by new ones of the same id.
+
+    Raises:
+        ValueError: ``out_dir`` holds another dataset (``check_dataset_folder``).
+    """
+    out = check_dataset_folder(out_dir)
+    (out / "dataset.json").unlink(missing_ok=True)
     lines = []
     for index, clip in enumerate(tqdm(clips, desc="write", unit="clip", disable=not progress)):
         rel = f"clips/{clip.clip_id}.npz"
