@@ -113,3 +113,12 @@ def test_detections_csv_rows_scaled_filtered_and_checked(tmp_path: Path) -> None
         path.write_text(f"frame,x1,y1,x2,y2,score,category\n3,10,20,30,40,{score},car\n")
         with pytest.raises(ValueError, match=r"dets\.csv:2: field 'score'"):
             read_detections_csv(path, [3])
+
+
+def test_a_detections_csv_that_is_not_utf8_is_named(tmp_path: Path) -> None:
+    # a bare UnicodeDecodeError, which raist hdd prepare noted without the file's name
+    path = tmp_path / "dets.csv"
+    path.write_bytes(b"frame,x1,y1,x2,y2,score,category\n3,10,20,30,40,0.9,car\xff\n")
+    with pytest.raises(ValueError, match=r"dets\.csv: byte 54 is not UTF-8") as info:
+        read_detections_csv(path, [3])
+    assert not isinstance(info.value, UnicodeDecodeError)

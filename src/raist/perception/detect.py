@@ -276,13 +276,19 @@ def read_detections_csv(path: str | os.PathLike[str], frame_numbers: Sequence[in
         ValueError: naming the file, the line and the field of a malformed row.
     """
     import csv
+    import io
 
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"detections file {p} does not exist; expected a csv "
                                 "'frame,x1,y1,x2,y2,score,category' per session")
     rows: dict[int, list[tuple[list[float], float, int]]] = {}
-    with p.open(newline="", encoding="utf-8") as handle:
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{p}: byte {err.start} is not UTF-8 text; expected a csv "
+                         "'frame,x1,y1,x2,y2,score,category' (write it again)") from None
+    with io.StringIO(text, newline="") as handle:
         for n, row in enumerate(csv.DictReader(handle, skipinitialspace=True), start=2):
             try:
                 name = str(row["category"]).strip()
