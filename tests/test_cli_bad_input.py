@@ -207,3 +207,15 @@ def test_extract_checks_its_out_folder_before_the_work(tmp_path: Path,
     line = _error(capsys, [*run, "--out", str(sim)])
     assert f"--out: {sim} holds another dataset" in line and "give a new folder" in line
     assert (sim / "manifest.jsonl").read_text() == '{"clip_id": "a", "path": "clips/a.npz"}\n'
+
+
+def test_identify_video_checks_the_files_beside_its_mp4_first(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # OUT.json and OUT.predictions.jsonl were first written after all the work
+    video = ["identify", "--ckpt", str(tmp_path / "never-read.pt"), "--video",
+             str(tmp_path / "v.mp4"), "--out", str(tmp_path / "o.mp4")]
+    for name in ("o.json", "o.predictions.jsonl"):
+        (tmp_path / name).mkdir()
+        line = _error(capsys, video)
+        assert line.startswith(f"raist identify: error: --out: {tmp_path / name} is a folder")
+        (tmp_path / name).rmdir()

@@ -561,6 +561,10 @@ def _run_identify(args: argparse.Namespace) -> int:
     from raist.risk.identify import IdentifyError, identify_dataset, identify_video
 
     check_outputs(out=args.out)
+    if args.video:  # the JSON and the predictions written beside the mp4, after the work
+        stem = Path(args.out).with_suffix("")
+        for sibling in (f"{stem}.json", f"{stem}.predictions.jsonl"):
+            check_outputs(out=sibling)
     queue_release = _queue_release(args)
     if args.queue_gate is not None and not queue_release:
         raise CommandError(f"--queue-gate {args.queue_gate} gates the queue release: add "
