@@ -80,7 +80,7 @@ def test_an_interrupted_rewrite_leaves_no_dataset_of_mixed_clips(
     monkeypatch.setattr(extract, "save_clip", kill_after_one)
     with pytest.raises(KeyboardInterrupt):
         write_dataset(clips, ds, {"source": "video", "fps": 6.0}, progress=False)
-    with pytest.raises(ValueError, match="no dataset.json"):
+    with pytest.raises(ValueError, match="no dataset.json.*was stopped; rerun it"):
         ClipStore(ds)
     monkeypatch.setattr(extract, "save_clip", saved)
     write_dataset(clips, ds, {"source": "video", "fps": 6.0}, progress=False)  # the rerun

@@ -123,8 +123,13 @@ class ClipStore:
                 f"dataset folder {self.root} does not exist; make one with `raist simulate --out`")
         info = self.root / "dataset.json"
         if not info.is_file():
-            raise ValueError(f"{self.root} is not a raist dataset (no dataset.json); "
-                             "point to a folder written by `raist simulate`")
+            partial = any(self.root.glob("clips/*.npz")) or (self.root / "manifest.jsonl").exists()
+            hint = ("it holds clips but no dataset.json, which is written last: a `raist "
+                    "simulate`, `raist extract` or `raist hdd prepare` into it was stopped; "
+                    "rerun it with the same settings" if partial else
+                    "point to a folder written by `raist simulate`, `raist extract` or "
+                    "`raist hdd prepare`")
+            raise ValueError(f"{self.root} is not a raist dataset (no dataset.json); {hint}")
         self.info: dict[str, Any] = _read_json(
             info, "restore it or rerun `raist simulate` with the same settings")
         if not isinstance(self.info, dict):
