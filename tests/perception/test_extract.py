@@ -12,7 +12,7 @@ from raist.data.store import ClipStore
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
 from raist.perception.detect import GivenDetector
-from raist.perception.extract import extract_clips, write_dataset
+from raist.perception.extract import extract_clips, storable_depth, write_dataset
 from raist.perception.track import DeepSortTracker
 from tests.perception.synth import sampled_scene
 
@@ -55,6 +55,25 @@ def test_extract_clips_end_to_end(scene_video, tmp_path: Path) -> None:  # type:
     assert store.ids("train") == []
     np.testing.assert_array_equal(store.load("scene_000000").tracks.position,
                                   clips[0].tracks.position)
+
+
+def test_stored_depth_maps_put_their_holes_at_the_far_end(scene_video) -> None:  # type: ignore[no-untyped-def]
+    scene, path, idx, depth = scene_video
+    holed = depth.astype(np.float32).copy()
+    holed[:, 0, 0], holed[:, 0, 1] = np.nan, np.inf  # e.g. a stereo matcher's holes
+    cfg = ExtractConfig(video=VideoConfig(clip_len=5, stride=4), include_depth=True,
+                        tracker=TrackerConfig(embedder="histogram"))
+    clips = extract_clips(path, cfg, GivenDetector([scene.detections(i) for i in idx]),
+                          DeepSortTracker(cfg.tracker), GivenDepth(holed),
+                          intrinsics=scene.K.astype(np.float32), progress=False)
+    first = clips[0]
+    assert first.depth is not None and np.isfinite(first.depth).all()
+    far = np.nanmax(np.where(np.isinf(holed[0]), np.nan, holed[0]))
+    assert first.depth[0, 0, 0] == first.depth[0, 0, 1] == far
+    np.testing.assert_array_equal(first.depth[0, 1:], holed[0, 1:])
+    np.testing.assert_allclose(first.tracks.position, scene.centres[:, idx[:5]], atol=1e-3)
+    with pytest.raises(ValueError, match="depth map of frame 0 holds no finite value"):
+        storable_depth(np.full((1, 2, 2), np.nan))
 
 
 def test_an_interrupted_rewrite_leaves_no_dataset_of_mixed_clips(

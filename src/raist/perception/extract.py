@@ -79,7 +79,8 @@ class Perceived:
         present: bool [N, F] tracked and given a depth.
         position: float32 [N, F, 3] Eq. 1 in ``units``.
         no_depth: bool [N, F] tracked but without a valid depth (so not present).
-        depth: float32 [F, H, W] maps, only with ``ExtractConfig.include_depth``.
+        depth: float32 [F, H, W] maps, only with ``ExtractConfig.include_depth`` (unknown
+            pixels at their map's far end, ``storable_depth``).
         units: ``"relative"`` or ``"m"``.
         detector: class name of the detector; tracker: of the tracker.
     """
@@ -96,6 +97,27 @@ class Perceived:
     units: str
     detector: str
     tracker: str
+
+
+def storable_depth(maps: np.ndarray) -> np.ndarray:
+    """Depth maps as a clip stores them: every unknown (NaN / inf) pixel at its map's far end.
+
+    A clip's depth is finite (``raist.data.clip``), as the simulator's, which writes 1000 m for
+    the sky; lifting reads the maps before this, with their holes as unknown. A map that holds
+    no finite pixel is all unknown and is refused.
+
+    **Shape**: float [F, H, W] -> float32 [F, H, W].
+    """
+    out = np.asarray(maps, np.float32).copy()
+    for t, frame in enumerate(out):
+        known = np.isfinite(frame)
+        if known.all():
+            continue
+        if not known.any():
+            raise ValueError(f"the depth map of frame {t} holds no finite value, so it cannot be "
+                             "stored; check the depth source, or extract without --store-depth")
+        frame[~known] = frame[known].max()
+    return out
 
 
 def perceive(
@@ -126,7 +148,7 @@ def perceive(
         position[:, s:s + step], valid[:, s:s + step] = lift_tracks(
             boxes[:, s:s + step], tracks.present[:, s:s + step], maps, K, config.depth.window)
         if keep is not None:
-            keep.append(maps.astype(np.float32))
+            keep.append(storable_depth(maps))
     return Perceived(
         video=video, K=np.asarray(K, np.float32), track_ids=tracks.track_ids.astype(np.int64),
         category=tracks.category.astype(np.int64), boxes=boxes.astype(np.float32),
