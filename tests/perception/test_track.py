@@ -185,3 +185,17 @@ def test_noisy_detections(tracker: DeepSortTracker | IouTracker, seed: int) -> N
         # one track holds nearly all the frames the agent was detected in
         assert held.max() / detected[n].sum() >= 0.9, (n, held, detected[n].sum())
         assert np.mean(ious) > 0.8
+
+
+@pytest.mark.parametrize(("boxes", "scores", "category", "needle"), [
+    ([[0, 0, np.nan, 10]], [0.9], [0], "detection 0 expected a finite box"),
+    ([[0, 0, 10, 10], [10, 0, 0, 10]], [0.9, 0.9], [0, 0], "detection 1 expected"),
+    ([[0, 0, 10, 10]], [1.5], [0], "score in \\[0, 1\\]"),
+    ([[0, 0, 10, 10]], [np.nan], [0], "score in \\[0, 1\\]"),
+    ([[0, 0, 10, 10]], [0.9], [99], "category expected indices"),
+    ([[0, 0, 10, 10]], [0.9, 0.8], [0], "boxes \\[M, 4\\], scores \\[M\\]"),
+])
+def test_detections_that_no_tracker_can_use_are_named(boxes, scores, category, needle) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match=needle):
+        Detections(np.array(boxes, np.float32), np.array(scores, np.float32),
+                   np.array(category, np.int64))

@@ -62,6 +62,26 @@ class Detections:
     scores: np.ndarray
     category: np.ndarray
 
+    def __post_init__(self) -> None:
+        """Refuse what a tracker cannot use, as a detector of one's own might produce it."""
+        boxes, scores, cat = (np.asarray(a) for a in (self.boxes, self.scores, self.category))
+        if boxes.ndim != 2 or boxes.shape[1] != 4 or scores.shape != (boxes.shape[0],) or (
+                cat.shape != (boxes.shape[0],)):
+            raise ValueError(f"Detections: expected boxes [M, 4], scores [M] and category [M], "
+                             f"got {boxes.shape}, {scores.shape} and {cat.shape}")
+        bad = (~np.isfinite(boxes).all(axis=1) | (boxes[:, 2] < boxes[:, 0])
+               | (boxes[:, 3] < boxes[:, 1]) | ~(scores >= 0) | ~(scores <= 1))
+        if cat.size and (cat.dtype.kind not in "iu" or cat.min() < 0
+                         or cat.max() >= len(CATEGORIES)):
+            raise ValueError(f"Detections: category expected indices into CATEGORIES "
+                             f"(0 .. {len(CATEGORIES) - 1}), got {cat.tolist()[:8]}")
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"Detections: detection {j} expected a finite box x1, y1, x2, y2 "
+                             f"[px] with x2 >= x1 and y2 >= y1 and a score in [0, 1], got "
+                             f"{boxes[j].tolist()} with score {float(scores[j])}; drop it in "
+                             "the detector")
+
     def __len__(self) -> int:
         return int(self.boxes.shape[0])
 
