@@ -95,3 +95,16 @@ def test_too_few_frames_leave_the_earlier_mp4_and_json(tmp_path: Path) -> None:
                               progress=False)
     assert (out.read_bytes(), js.read_bytes()) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "a.mp4"]
+
+
+@pytest.mark.parametrize(("height", "width", "scale"), [(1, 1, 1), (7, 9, 1), (1, 1, 2)])
+def test_odd_and_one_pixel_frames_are_padded_to_even_sides(tmp_path: Path, height: int,
+                                                           width: int, scale: int) -> None:
+    frames = np.full((2, height, width, 3), 200, np.uint8)
+    out = tmp_path / "odd.mp4"
+    write_annotated_video(frames, np.zeros((0, 2, 4)), np.zeros(0, np.int64), {}, None, None,
+                          out, scale=scale, progress=False)
+    with av.open(str(out)) as c:
+        decoded = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    h, w = height * scale + STRIP_HEIGHT, width * scale
+    assert len(decoded) == 2 and decoded[0].shape == (h + h % 2, w + w % 2, 3)

@@ -201,7 +201,9 @@ def write_annotated_video(
             canvas = np.concatenate([
                 _draw_frame(np.asarray(img, np.uint8), ids, bx, scores_t[t], chosen_t[t], scale),
                 _draw_strip(img.shape[1] * scale, ps, t, threshold)], axis=0)
-            canvas = canvas[: canvas.shape[0] // 2 * 2, : canvas.shape[1] // 2 * 2]
+            # H.264 wants even sides: pad an odd one by a black row or column (a crop would
+            # leave nothing of a 1-pixel side)
+            canvas = np.pad(canvas, ((0, canvas.shape[0] % 2), (0, canvas.shape[1] % 2), (0, 0)))
             if stream is None:
                 # a rational rate, so that 2.5 or 29.97 fps play at their own speed
                 stream = container.add_stream("libx264",
