@@ -70,13 +70,24 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
         The open temporary file.
     """
     target = check_output_file(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
+    with _beside(target) as (fd, _):
         os.fchmod(fd, _file_mode(target))  # mkstemp's 0600, as open() would have made it
         with os.fdopen(fd, mode, encoding=None if "b" in mode else "utf-8") as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
+
+
+@contextlib.contextmanager
+def _beside(target: Path) -> Iterator[tuple[int, str]]:
+    """A new temporary file beside ``target`` (its descriptor and path), renamed onto it.
+
+    The body writes and closes the file. On success it replaces ``target`` and the folder is
+    synced; if the body raises, the temporary file is removed and ``target`` is untouched.
+    """
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        yield fd, tmp
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -131,17 +142,11 @@ def link_or_copy(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> No
     try:
         os.link(src, dst)
     except OSError:
-        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-        os.close(fd)
-        try:
+        with _beside(dst) as (fd, tmp):
+            os.close(fd)
             shutil.copy2(src, tmp)
             with open(tmp, "rb") as handle:
                 os.fsync(handle.fileno())
-            os.replace(tmp, dst)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
 
 
 def error_message(err: BaseException) -> str:
