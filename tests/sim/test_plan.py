@@ -96,7 +96,21 @@ def test_presets_and_overrides() -> None:
 @pytest.mark.parametrize(("field", "value", "words"), [
     ("networks_per_family", 0, "networks_per_family must be >= 1"),
     ("test_networks_per_family", 16, "networks left for training"),
+    ("steps_per_frame", 0, "steps_per_frame must be >= 1"),  # was a ZeroDivisionError
+    ("frame_rate", 0.0, "frame_rate must be a positive"),
+    ("max_attempts", 0, "max_attempts must be >= 1"),  # was 'every attempt failed: []'
+    ("val_fraction", float("nan"), r"val_fraction must be in \[0, 1\)"),  # failed after the run
+    ("val_fraction", 1.0, r"val_fraction must be in \[0, 1\)"),  # left no training network
+    ("val_fraction", -0.2, r"val_fraction must be in \[0, 1\)"),  # left no validation
 ])
 def test_bad_network_settings_are_refused(field: str, value: int, words: str) -> None:
     with pytest.raises(ValueError, match=words):
         _cfg(**{field: value}).validate()
+
+
+def test_half_for_validation_without_test_networks_is_refused() -> None:
+    cfg = _cfg(test_families=(), test_networks_per_family=0, val_fraction=0.5)
+    assert "test" not in network_roles(cfg).values()  # what it would have made
+    with pytest.raises(ValueError, match="below 0.5 without test families"):
+        cfg.validate()
+    _cfg(val_fraction=0.5).validate()  # with test families and networks it leaves training

@@ -104,6 +104,20 @@ class SimConfig:
                 "families need networks left for training")
         if self.num_frames < 2:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
+        if not (math.isfinite(self.frame_rate) and self.frame_rate > 0):
+            raise ValueError(f"frame_rate must be a positive number of Hz, got {self.frame_rate}")
+        if self.steps_per_frame < 1:
+            raise ValueError(f"steps_per_frame must be >= 1, got {self.steps_per_frame}")
+        if self.max_attempts < 1:
+            raise ValueError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        if not 0.0 <= self.val_fraction < 1.0:  # (NaN too)
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if not self.test_families and not self.test_networks_per_family \
+                and self.val_fraction >= 0.5:
+            raise ValueError(
+                f"val_fraction must be below 0.5 without test families or test networks (test "
+                f"takes as many networks as validation, so {self.val_fraction} leaves no test "
+                "or no training networks); lower it or hold out test families")
 
     @classmethod
     def from_dict(cls, record: dict[str, Any], **overrides: Any) -> SimConfig:
