@@ -15,7 +15,7 @@ import pytest
 from raist.cli import main
 from raist.data.store import ClipStore
 from raist.sim.config import SimConfig, parse_mix
-from raist.sim.generate import SimulationError, generate_dataset
+from raist.sim.generate import SimulationError, dataset_splits, generate_dataset
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
 
@@ -213,3 +213,14 @@ def test_a_worker_whose_run_stopped_exits_without_a_traceback(tmp_path: Path) ->
     err = worker.stderr.read()  # to its end: the worker and its renderer have exited
     assert worker.wait(timeout=120) != 0
     assert b"Traceback" not in err, err.decode()[-2000:]
+
+
+def test_a_negative_seed_splits_a_tiny_set() -> None:
+    # the split by clip (fewer than 3 networks) seeded numpy with the master seed: after every
+    # clip was made, a negative one failed with "expected non-negative integer"
+    rows = [{"clip_id": f"s-1-{i:06d}", "index": i, "family": "grid_small",
+             "network": "grid_small-5"} for i in range(8)]
+    cfg = SimConfig(seed=-1, networks_per_family=1)
+    split = dataset_splits(cfg, rows)
+    assert sorted(c for ids in split.values() for c in ids) == [r["clip_id"] for r in rows]
+    assert split["train"] and split == dataset_splits(cfg, rows)

@@ -181,14 +181,16 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
 def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list[str]]:
     """Splits of a dataset's manifest rows: by the roles of its networks (``network_roles``).
 
-    Settings with fewer than 3 networks per family (tiny test sets) split by clip instead.
+    Settings with fewer than 3 networks per family (tiny test sets) split by clip instead
+    (a negative master seed, which numpy's generators refuse, seeds that split by its hash).
     """
-    from raist.sim.plan import network_roles
+    from raist.sim.plan import network_roles, stable_hash
 
     rows = sorted(unique_rows(rows), key=lambda r: (int(r["index"]), r["clip_id"]))
     if cfg.networks_per_family < 3:
+        seed = cfg.seed if cfg.seed >= 0 else stable_hash("splits", cfg.seed)
         return make_splits(rows, test_families=cfg.test_families, val_fraction=cfg.val_fraction,
-                           seed=cfg.seed)
+                           seed=seed)
     return make_splits(rows, roles=network_roles(cfg))
 
 
