@@ -224,3 +224,24 @@ def test_a_negative_seed_splits_a_tiny_set() -> None:
     split = dataset_splits(cfg, rows)
     assert sorted(c for ids in split.values() for c in ids) == [r["clip_id"] for r in rows]
     assert split["train"] and split == dataset_splits(cfg, rows)
+
+
+def test_the_docs_list_the_meta_the_simulator_writes(tmp_path: Path) -> None:
+    # docs/dataset.md said "not written by the simulator" of meta.ego_intent, which every
+    # simulated clip has, and did not list meta.failures
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "dataset.md").read_text()
+    table = doc.split("### meta (inside the clip's JSON header)")[1].split("\n## ")[0]
+    documented, absent = set(), set()
+    for line in table.splitlines():
+        cells = line.split("|")
+        if len(cells) < 3 or "`" not in cells[1]:
+            continue
+        names = set(cells[1].replace("`", "").replace(" ", "").split(","))
+        documented |= names
+        if cells[2].strip().startswith("not written by the simulator"):
+            absent |= names
+    generate_dataset(_cfg(tmp_path, 1), progress=False)
+    store = ClipStore(tmp_path)
+    meta = store.load(store.ids()[0], images=False).meta
+    assert set(meta) - documented == set()
+    assert set(meta) & absent == set()
