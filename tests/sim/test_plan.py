@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 
 import pytest
@@ -114,3 +115,19 @@ def test_half_for_validation_without_test_networks_is_refused() -> None:
     with pytest.raises(ValueError, match="below 0.5 without test families"):
         cfg.validate()
     _cfg(val_fraction=0.5).validate()  # with test families and networks it leaves training
+
+
+def test_test_networks_among_fewer_than_three_are_refused() -> None:
+    from raist.sim.generate import dataset_splits
+
+    cfg = _cfg(families=("grid_small",), test_families=(), networks_per_family=2,
+               test_networks_per_family=0)
+    cfg.validate()  # split by clip, as documented for tiny sets
+    rows = [{"clip_id": f"c{i}", "index": i, "family": "grid_small",
+             "network": f"net{i % 2}"} for i in range(8)]
+    split = dataset_splits(cfg, rows)
+    test_nets = {f"net{int(c[1:]) % 2}" for c in split["test"]}
+    train_nets = {f"net{int(c[1:]) % 2}" for c in split["train"]}
+    assert test_nets & train_nets  # why a held-out network cannot be asked for here
+    with pytest.raises(ValueError, match="needs networks_per_family >= 3"):
+        dataclasses.replace(cfg, test_networks_per_family=1).validate()

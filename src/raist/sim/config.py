@@ -102,6 +102,12 @@ class SimConfig:
                 f"test_networks_per_family must be in [0, networks_per_family = "
                 f"{self.networks_per_family}), got {self.test_networks_per_family}: training "
                 "families need networks left for training")
+        if self.test_networks_per_family and self.networks_per_family < 3:
+            raise ValueError(
+                f"test_networks_per_family = {self.test_networks_per_family} needs "
+                f"networks_per_family >= 3, got {self.networks_per_family}: with fewer, the "
+                "splits are by clip, so the test networks' clips would also be in training; "
+                "draw more networks or hold out test families instead")
         if self.num_frames < 2:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
         if not (math.isfinite(self.frame_rate) and self.frame_rate > 0):
