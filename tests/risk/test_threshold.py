@@ -142,6 +142,10 @@ def test_the_threshold_search_scores_as_the_evaluator_does():
             _pred(clip.clip_id, float(rng.random()), named), risk_box=box,
             scores={named: float(rng.random()), 13: 0.0},
             p_agent_cause=None if k == 5 else float(rng.random())))
+    for k in (7, 9):  # a box-level method's records: a box, no track (7: the right box)
+        box = tuple(float(v) for v in gt_box(clips[k], 10)) if k == 7 else preds[k].risk_box
+        preds[k] = dataclasses.replace(preds[k], scores={}, risk_id=None, risk_box=box,
+                                       p_stop=0.9)
     table = _NamingTable(clips, preds)
     for delta in (0.0, 0.3, 0.6):
         for epsilon in (0.0, 0.2):

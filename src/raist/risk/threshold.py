@@ -248,13 +248,18 @@ class _NamingTable:
         self.gain = np.array([nan if g is None else g for g in gains])
         self.p_agent = np.array([nan if p is None or p.p_agent_cause is None
                                  else p.p_agent_cause for p in preds])
-        self.names = np.array([p is not None and p.risk_id is not None for p in preds], bool)
+        # a track named (F1 pairs, false alarms); a box alone (e.g. a box-level method) still
+        # scores mAcc where its clip names, as in the evaluator
+        self.names_track = np.array([p is not None and p.risk_id is not None for p in preds],
+                                    bool)
+        self.names_any = self.names_track | np.array(
+            [p is not None and p.risk_box is not None for p in preds], bool)
         self.causes = [np.flatnonzero(self.stratum == k) for k in range(len(AGENT_CAUSES))]
         self.no_agent = np.flatnonzero(self.stratum == NO_AGENT)
 
     def named(self, delta: float, epsilon: float, tau: float) -> np.ndarray:
         """Which clips name their object at these thresholds (``with_threshold``'s rule)."""
-        out = self.names & (self.p_stop >= delta)
+        out = self.names_any & (self.p_stop >= delta)
         if epsilon > 0.0:
             out &= self.gain >= epsilon  # NaN (no gain) compares False: nobody named
         if tau > 0.0:
@@ -267,7 +272,8 @@ class _NamingTable:
         NaN without a clip that blames no agent.
         """
         rows = self.no_agent
-        return 100.0 * float(np.mean(named[rows])) if rows.size else float("nan")
+        alarms = named & self.names_track  # an alarm names a track
+        return 100.0 * float(np.mean(alarms[rows])) if rows.size else float("nan")
 
     def value(self, named: np.ndarray, objective: str) -> float:
         """The objective (percent) when the clips ``named`` name their object."""
