@@ -238,3 +238,17 @@ def test_malformed_annotated_track_ids_name_the_field(track_ids):
     with pytest.raises(ValueError, match=r"clip 'cv': field 'meta.risk_box_track_ids' expected "
                                          r"a list of 1 track ids"):
         evaluate_predictions([c], [pred("cv", "m", True, 1, (0, 0, 10, 10))], resamples=0)
+
+
+def test_a_clip_that_blames_no_agent_has_no_pairs_whatever_it_carries(clips):
+    # a sign clip whose risk list boxed something: track 6 as a risk id, and a box of no track
+    sign = hand_clip("sign", {6: [0, 0, 10, 10]}, "sign", (6,))
+    sign.meta["risk_boxes"] = [[0, 0, 10, 10], [40, 40, 50, 50]]
+    sign.meta["risk_box_track_ids"] = [6, None]
+    assert gt_pair_ids(sign) == ()
+    both = [clips[0], sign]
+    preds = [pred("cv", "m", True, 1, (0, 0, 100, 100)), pred("sign", "m", True, 6, (0, 0, 10, 10))]
+    m = evaluate_predictions(both, preds, resamples=0)["methods"]["m"]
+    # one true pair (cv); naming track 6 on the sign clip is an alarm, not a found pair
+    assert m["precision"] == pytest.approx(50.0) and m["recall"] == pytest.approx(100.0)
+    assert m["false_alarm"] == pytest.approx(100.0)

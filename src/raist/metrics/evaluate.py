@@ -133,12 +133,16 @@ def gt_pair_ids(clip: Clip) -> tuple[int, ...]:
     """Ground-truth ids of the clip's (clip, agent) pairs.
 
     They are the risk ids, and one id per annotated box without a track (negative, so that no
-    named track equals it).
+    named track equals it). A clip whose cause blames no agent (Go, sign, red light) has none,
+    whatever boxes it carries (e.g. a risk list's box of the sign): naming an agent there is a
+    false alarm, never a found pair.
 
     Raises:
         ValueError: naming the clip when ``meta.risk_box_track_ids`` is not a list of one track
             id or null per annotated box.
     """
+    if _labels(clip).cause not in AGENT_CAUSES:
+        return ()
     ids = gt_risk_ids(clip)
     boxes = annotated_boxes(clip)
     if boxes is None:
