@@ -249,3 +249,23 @@ def test_an_ensemble_across_rows_averages_every_seed_of_each_row():
         ensemble_runs(rows, runs, clips, preds, joint=(("mixed", ("raist", "range")),))
     with pytest.raises(ValueError, match="no row 'nope'"):
         ensemble_runs(rows, runs, clips, preds, joint=(("x", ("raist", "nope")),))
+
+
+def test_the_feature_stage_takes_the_cores_of_the_parallel_trainings() -> None:
+    import torch
+
+    from raist.bench.run import feature_threads
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)  # as under OMP_NUM_THREADS=1
+        with feature_threads(2) as threads:
+            assert threads == 2 and torch.get_num_threads() == 2
+        assert torch.get_num_threads() == 1  # restored for what follows
+        with feature_threads(1) as threads:
+            assert threads == 1 and torch.get_num_threads() == 1
+        torch.set_num_threads(3)
+        with feature_threads(2) as threads:  # never fewer than it had
+            assert threads == 3
+    finally:
+        torch.set_num_threads(before)

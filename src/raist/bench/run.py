@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -104,12 +105,36 @@ def load_splits(cfg: BenchmarkConfig, data: Path, timings: Timings, *,
     extractor = build_extractor(feature_config(cfg), default_cache_dir(data), progress=False)
     start = time.perf_counter()
     with tqdm(total=sum(sizes.values()), desc="features", unit="clip",
-              dynamic_ncols=True) as bar:
+              dynamic_ncols=True) as bar, feature_threads(cfg.parallel):
         splits = {name: load_with_features(store, v, extractor, bar=bar)
                   for name, v in ids.items()}
     if extractor.computed:
         timings.stage("features_s", time.perf_counter() - start)
     return splits, sizes
+
+
+@contextmanager
+def feature_threads(parallel: int) -> Iterator[int]:
+    """Torch threads for the feature stage: at least ``parallel``, the cores the trainings get.
+
+    The features are extracted in this one process before any training starts, so it may use
+    the cores that ``--parallel`` trainings share later. Under ``OMP_NUM_THREADS=1`` (one
+    thread per process, for trainings side by side) it would otherwise use one of them: on 2
+    cores the MobileNetV2 features run 1.8x faster with 2 threads (``docs/benchmarks.md``).
+    The previous number of threads is restored after.
+
+    Yields:
+        The number of threads in use.
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    threads = max(before, int(parallel))
+    torch.set_num_threads(threads)
+    try:
+        yield threads
+    finally:
+        torch.set_num_threads(before)
 
 
 def bar_over(bar: Any, items: list[str]) -> Iterator[str]:
