@@ -61,6 +61,17 @@ def _fail(clip_id: str, name: str, expected: str, got: str, fix: str = "") -> No
     raise ClipValidationError(msg)
 
 
+def proper_boxes(boxes: np.ndarray) -> np.ndarray:
+    """Which boxes are finite with x1 <= x2 and y1 <= y2 (corners x1, y1, x2, y2 [px]).
+
+    **Shape**: [..., 4] -> bool [...].
+    """
+    boxes = np.asarray(boxes, np.float64)
+    with np.errstate(invalid="ignore"):
+        ordered = (boxes[..., 2] >= boxes[..., 0]) & (boxes[..., 3] >= boxes[..., 1])
+    return np.isfinite(boxes).all(axis=-1) & ordered
+
+
 def _shape_str(array: Any) -> str:
     if isinstance(array, np.ndarray):
         return f"shape {tuple(array.shape)} dtype {array.dtype}"
@@ -296,9 +307,7 @@ class Clip:
                     f"({int(bad.sum())} entries in all)",
                     "mark those frames as not present or fix the values",
                 )
-        finite = np.isfinite(boxes).all(axis=-1) & present
-        with np.errstate(invalid="ignore"):
-            reversed_ = finite & ((boxes[..., 2] < boxes[..., 0]) | (boxes[..., 3] < boxes[..., 1]))
+        reversed_ = np.isfinite(boxes).all(axis=-1) & present & ~proper_boxes(boxes)
         if reversed_.any():
             n, t = np.argwhere(reversed_)[0]
             _fail(cid, "tracks.boxes", "x1 <= x2 and y1 <= y2 (corners x1, y1, x2, y2 [px]) "

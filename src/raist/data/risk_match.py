@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raist.data.clip import Clip, ClipValidationError
+from raist.data.clip import Clip, ClipValidationError, proper_boxes
 
 #: Why a box has no track: nothing present at its frame, every present track overlaps it less
 #: than the threshold, or its candidates were matched to boxes that overlap them more.
@@ -112,8 +112,7 @@ def match_boxes(
     **Shape**: ``boxes`` [K, 4], ``track_ids`` [N], ``track_boxes`` [N, 4], ``present`` [N].
     """
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
-    bad = (~np.isfinite(boxes).all(axis=1) | (boxes[:, 2] < boxes[:, 0])
-           | (boxes[:, 3] < boxes[:, 1]))
+    bad = ~proper_boxes(boxes)
     if bad.any():  # a NaN box would have no IoU and read as "taken"
         k = int(np.flatnonzero(bad)[0])
         raise ValueError(f"annotated box {k} expected finite x1, y1, x2, y2 [px] with x1 <= x2 "

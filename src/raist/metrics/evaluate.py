@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from raist.data.clip import Clip
+from raist.data.clip import Clip, proper_boxes
 from raist.data.vocab import AGENT_CAUSES
 from raist.metrics.behaviour import BinaryStats
 from raist.metrics.bootstrap import (
@@ -108,8 +108,7 @@ def annotated_boxes(clip: Clip) -> np.ndarray | None:
         boxes = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
         boxes = np.zeros((0,))
-    if (boxes.ndim != 2 or boxes.shape[1] != 4 or not np.isfinite(boxes).all()
-            or (boxes[:, 2] < boxes[:, 0]).any() or (boxes[:, 3] < boxes[:, 1]).any()):
+    if boxes.ndim != 2 or boxes.shape[1] != 4 or not proper_boxes(boxes).all():
         # a reversed box has no area: no method could ever overlap it
         raise ValueError(f"clip {clip.clip_id!r}: field 'meta.risk_boxes' expected a list of "
                          f"[x1, y1, x2, y2] pixel boxes with x1 <= x2 and y1 <= y2, got "

@@ -27,6 +27,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from raist.data.clip import proper_boxes
 from raist.data.vocab import CATEGORIES
 from raist.perception.config import DetectorConfig
 from raist.perception.errors import WeightsNotFoundError
@@ -69,8 +70,7 @@ class Detections:
                 cat.shape != (boxes.shape[0],)):
             raise ValueError(f"Detections: expected boxes [M, 4], scores [M] and category [M], "
                              f"got {boxes.shape}, {scores.shape} and {cat.shape}")
-        bad = (~np.isfinite(boxes).all(axis=1) | (boxes[:, 2] < boxes[:, 0])
-               | (boxes[:, 3] < boxes[:, 1]) | ~(scores >= 0) | ~(scores <= 1))
+        bad = ~proper_boxes(boxes) | ~(scores >= 0) | ~(scores <= 1)
         if cat.size and (cat.dtype.kind not in "iu" or cat.min() < 0
                          or cat.max() >= len(CATEGORIES)):
             raise ValueError(f"Detections: category expected indices into CATEGORIES "
