@@ -103,6 +103,16 @@ def test_presets_and_overrides() -> None:
     ("val_fraction", float("nan"), r"val_fraction must be in \[0, 1\)"),  # failed after the run
     ("val_fraction", 1.0, r"val_fraction must be in \[0, 1\)"),  # left no training network
     ("val_fraction", -0.2, r"val_fraction must be in \[0, 1\)"),  # left no validation
+    ("track_range", -5.0, "track_range must be a finite number > 0"),  # tracked nobody
+    ("cf_range", float("nan"), "cf_range must be a finite number > 0"),
+    ("cf_horizon", 0.0, "cf_horizon must be a finite number > 0"),
+    ("cf_max_candidates", 0, "cf_max_candidates must be a finite number >= 1"),  # no risk labels
+    ("width", 0, "width must be a finite number >= 1"),
+    ("background_vehicles", -3, "background_vehicles must be a finite number >= 0"),
+    ("background_persons", True, "background_persons must be a finite number >= 0"),
+    ("go_gain", float("inf"), "go_gain must be a finite number >= 0"),
+    ("hfov_deg", 180.0, r"hfov_deg must be in \(0, 180\)"),
+    ("go_speed", 2.0, "must exceed stop_speed"),
 ])
 def test_bad_network_settings_are_refused(field: str, value: int, words: str) -> None:
     with pytest.raises(ValueError, match=words):

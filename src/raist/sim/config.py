@@ -30,6 +30,13 @@ DEFAULT_MIX: dict[str, float] = {
 }
 
 
+#: Numeric settings that ``validate`` bounds on their own, by how: a negative range tracks
+#: nobody, 0 removal candidates label no risk object, a 0-pixel image cannot be rendered.
+_POSITIVE = ("track_range", "cf_range", "cf_horizon")
+_AT_LEAST_ONE = ("width", "height", "cf_max_candidates")
+_NON_NEGATIVE = ("stop_speed", "go_gain", "background_vehicles", "background_persons")
+
+
 @dataclass
 class SimConfig:
     """Settings of a simulated-dataset run (defaults give the benchmark's standard clips)."""
@@ -116,6 +123,20 @@ class SimConfig:
             raise ValueError(f"steps_per_frame must be >= 1, got {self.steps_per_frame}")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        bounds = [(n, "> 0", lambda v: v > 0) for n in _POSITIVE]
+        bounds += [(n, ">= 1", lambda v: v >= 1) for n in _AT_LEAST_ONE]
+        bounds += [(n, ">= 0", lambda v: v >= 0) for n in _NON_NEGATIVE]
+        for name, words, holds in bounds:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or not holds(value):
+                raise ValueError(f"{name} must be a finite number {words}, got {value!r}")
+        if not 0.0 < self.hfov_deg < 180.0:
+            raise ValueError(f"hfov_deg must be in (0, 180) degrees, got {self.hfov_deg}")
+        if self.go_speed <= self.stop_speed:
+            raise ValueError(
+                f"go_speed ({self.go_speed} m/s) must exceed stop_speed ({self.stop_speed} m/s): "
+                "an ego at one speed would be stopped and going at once")
         if not 0.0 <= self.val_fraction < 1.0:  # (NaN too)
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if not self.test_families and not self.test_networks_per_family \
