@@ -59,3 +59,17 @@ def test_fit_trains_on_pooled_batches(tmp_path):
     cfg = dataclasses.replace(FAST, size_pool=2)
     result = fit(_clips(12), _clips(4, seed=40), tmp_path, TINY, cfg)
     assert result.epochs_run == 2 and np.isfinite(result.best_val_loss)
+
+
+def test_fit_draws_new_pooled_batches_every_epoch(tmp_path, monkeypatch):
+    served = []
+    batches = PooledBatchSampler.batches
+
+    def spy(self):
+        served.append(self.epoch)
+        return batches(self)
+
+    monkeypatch.setattr(PooledBatchSampler, "batches", spy)
+    cfg = dataclasses.replace(FAST, size_pool=2, epochs=3)
+    fit(_clips(12), _clips(4, seed=40), tmp_path, TINY, cfg)
+    assert served == [0, 1, 2]  # Lightning alone left every epoch at epoch 0's batches

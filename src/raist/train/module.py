@@ -414,8 +414,11 @@ class HiddenFramesDataset(Dataset[Clip]):
 class TrainingEpochs(L.Callback):
     """Tells an epoch-dependent training set which epoch starts, and counts the epochs trained.
 
-    The training set is told through its ``set_epoch``, where it has one. ``trained`` counts
-    the epochs of this fit only: a resumed fit does not count those before it.
+    The training set is told through its ``set_epoch``, where it has one, and so is the
+    training loader's batch sampler (``PooledBatchSampler``), which Lightning does not tell: it
+    only calls ``set_epoch`` on a loader's sampler and on its batch sampler's sampler.
+    ``trained`` counts the epochs of this fit only: a resumed fit does not count those before
+    it.
     """
 
     def __init__(self) -> None:
@@ -432,6 +435,10 @@ class TrainingEpochs(L.Callback):
         set_epoch = getattr(train_set, "set_epoch", None)
         if callable(set_epoch):
             set_epoch(trainer.current_epoch)
+        batches = getattr(trainer.train_dataloader, "batch_sampler", None)
+        set_batches = getattr(batches, "set_epoch", None)
+        if callable(set_batches):
+            set_batches(trainer.current_epoch)
 
 
 class ValidationRiskIdentification(L.Callback):

@@ -7,7 +7,8 @@ clips (1 to 16 agents, 6 on average) V is about 12 and 70 % of the entries are p
 ``pool`` batches, sorts each pool by clip size and cuts it into batches, then shuffles the
 batches: every item is seen once per epoch, the batches are still drawn at random from the
 whole set, but each holds clips of about one size (V about 8 on the demo's clips). The draws
-come from ``(seed, epoch)``; ``set_epoch`` (called by Lightning before each epoch) redraws them.
+come from ``(seed, epoch)``; ``set_epoch`` (called by ``raist.train.module.TrainingEpochs``
+before each epoch) redraws them.
 """
 
 from __future__ import annotations
