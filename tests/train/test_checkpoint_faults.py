@@ -113,3 +113,17 @@ def test_a_flipped_stride_of_an_empty_tensor_is_hashed_not_raised(tmp_path: Path
     torch.save(payload, tmp_path / "odd.pt")
     model, _ = load_model(tmp_path / "odd.pt")  # the same (empty) content: it loads
     assert model.state_dict()[empty].numel() == 0
+
+
+def test_weights_of_a_lower_precision_run_load_and_others_are_named(tmp_path: Path) -> None:
+    state = _model_file(tmp_path / "m.pt")
+    half = {k: v.to(torch.bfloat16) for k, v in state.items()}  # --precision bf16-true
+    save_model(tmp_path / "bf16.pt", half, TINY)
+    model, _ = load_model(tmp_path / "bf16.pt")
+    for key, value in half.items():
+        got = model.state_dict()[key]
+        assert got.dtype == torch.float32 and torch.equal(got, value.float()), key
+    key = next(iter(state))
+    save_model(tmp_path / "int.pt", state | {key: state[key].to(torch.int64)}, TINY)
+    with pytest.raises(CheckpointError, match=rf"{key} \S+ torch.int64 != \S+ torch.float32"):
+        load_model(tmp_path / "int.pt")

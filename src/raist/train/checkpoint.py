@@ -244,7 +244,9 @@ def load_method(path: str | os.PathLike[str]) -> tuple[str, nn.Module, dict[str,
     """Build the network from a checkpoint, in eval mode on the CPU, with its method's name.
 
     The network is first built on the meta device (no memory) to check that its settings build
-    and that every tensor of the file has the shape and dtype they imply.
+    and that every tensor of the file has the shape and dtype they imply. A floating-point
+    tensor of a lower precision (float16 or bfloat16: a run trained with ``--precision
+    bf16-true``) is taken, cast exactly to the network's dtype as ``load_state_dict`` casts it.
 
     Returns:
         The method (a key of ``raist.methods.METHODS``), its network and the record.
@@ -265,8 +267,10 @@ def load_method(path: str | os.PathLike[str]) -> tuple[str, nn.Module, dict[str,
                               f"({type(err).__name__}: {err})") from err
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
-    shapes = [f"{k} {tuple(state[k].shape)} != {tuple(v.shape)}" for k, v in expected.items()
-              if k in state and (state[k].shape != v.shape or state[k].dtype != v.dtype)]
+    shapes = [f"{k} {tuple(state[k].shape)} {state[k].dtype} != {tuple(v.shape)} {v.dtype}"
+              for k, v in expected.items()
+              if k in state and (state[k].shape != v.shape or (state[k].dtype != v.dtype
+                                                               and not _widens(state[k], v)))]
     if missing or unexpected or shapes:
         raise CheckpointError(
             f"checkpoint {path} does not match the network: missing {missing[:5]}, "
@@ -275,6 +279,12 @@ def load_method(path: str | os.PathLike[str]) -> tuple[str, nn.Module, dict[str,
     model.load_state_dict(state)
     model.eval()
     return method, model, ckpt["record"]
+
+
+def _widens(value: torch.Tensor, like: torch.Tensor) -> bool:
+    """``value`` is floating point of fewer bits than ``like``'s, so it casts to it exactly."""
+    return (value.is_floating_point() and like.is_floating_point()
+            and torch.finfo(value.dtype).bits < torch.finfo(like.dtype).bits)
 
 
 def best_monitor(record: dict[str, Any]) -> tuple[str, float] | None:
