@@ -174,6 +174,8 @@ def test_add_flag_parses_name_and_flags():
         "raist-mirror", ("--mirror", "0.5", "--late-entry", "0"))
     with pytest.raises(CommandError, match="NAME=FLAGS"):
         _addition("raist-mirror")
+    with pytest.raises(CommandError, match="No closing quotation"):
+        _addition("raist-mirror=--mirror '0.5")  # an unbalanced quote: one line, no traceback
 
 
 def test_an_ensemble_row_follows_its_row_and_averages_its_seeds():

@@ -284,7 +284,11 @@ def _addition(text: str) -> tuple[str, tuple[str, ...]]:
     if not sep or not name.strip() or not flags.strip():
         raise CommandError(f"--add {text!r}: expected NAME=FLAGS, e.g. "
                            "'raist-mirror=--mirror 0.5'")
-    return name.strip(), tuple(shlex.split(flags))
+    try:
+        return name.strip(), tuple(shlex.split(flags))
+    except ValueError as err:
+        raise CommandError(f"--add {text!r}: its flags cannot be read ({err}); quote them as "
+                           "a shell would, e.g. 'raist-mirror=--mirror 0.5'") from None
 
 
 def _percent_or_none(text: str) -> float | None:
