@@ -74,3 +74,26 @@ def test_raist_train_killed_at_random_moments_resumes_to_the_same_weights(
     assert report["kills_that_interrupted_a_run"] >= 1
     assert not report["best_pt_weights_different"] and not report["last_ckpt_weights_different"]
     assert report["best_pt_record_equal"] and report["best_pt_settings_equal"]
+
+
+def test_a_restart_interrupted_before_its_first_epoch_does_not_resume_the_old_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import lightning as L
+
+    from raist.train.checkpoint import read_checkpoint
+
+    clips = _clips(8)
+    fit(clips[:6], clips[6:], tmp_path, TINY, FAST)  # the old run, finished
+    new = dataclasses.replace(FAST, learning_rate=FAST.learning_rate / 10)
+
+    def killed(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(L.Trainer, "fit", killed)
+        with pytest.raises(KeyboardInterrupt):
+            fit(clips[:6], clips[6:], tmp_path, TINY, new, resume=False)  # killed in epoch 0
+    result = fit(clips[:6], clips[6:], tmp_path, TINY, new)  # resumes the new run
+    assert result.clips_per_second > 0  # it trained: the old run's epochs are not the new ones
+    record = read_checkpoint(result.best_model)["record"]
+    assert record["train_config"]["learning_rate"] == new.learning_rate

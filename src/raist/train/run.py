@@ -262,7 +262,8 @@ def fit(
     (one per call),
     ``best.pt`` (see ``raist.train.checkpoint``; its record holds the Stop threshold delta with
     the best validation F1 of risk identification), ``loss_curves.png``, ``train.json``.
-    A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true.
+    A run whose ``checkpoints/last.ckpt`` exists continues from it when ``resume`` is true;
+    otherwise that file is deleted before the run starts again.
 
     ``model_config.input_dim`` is taken from the clips' features (it is what the backbone
     made, which the CLI does not know), and a different value is replaced, with a log line.
@@ -388,6 +389,9 @@ def fit(
     resuming = resume and last.exists()
     if resuming:
         check_resume(out, settings, train_config.epochs)
+    elif last.exists():
+        # the run starts again: a later resume must not take the old run's epochs for its own
+        last.unlink()
     write_json(out / SETTINGS_FILE, settings)
     start = time.perf_counter()
     with lightning_info_off(verbose), leafspec_deprecation_off(verbose), (
