@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from raist.bench.config import BenchmarkConfig, Run
 from raist.bench.timings import Timings
-from raist.bench.train import run_dir
+from raist.bench.train import BenchmarkError, run_dir
 from raist.config import RiskConfig
 from raist.data.clip import Clip
 from raist.risk.predictions import RiskPrediction, write_predictions
@@ -100,6 +100,7 @@ def _timed(identify: Callable[[Sequence[Clip]], list[RiskPrediction]], clips: Se
 def _identify_network(job: _NetworkJob) -> dict[str, float]:
     """Identify every split of ``job`` (in this process); return its timing record."""
     from raist.methods import identify
+    from raist.risk.identify import IdentifyError
     from raist.train.checkpoint import load_method
 
     method, model, record = load_method(job.model)
@@ -107,7 +108,10 @@ def _identify_network(job: _NetworkJob) -> dict[str, float]:
     config = RiskConfig(delta=0.0, groups=job.groups)
     timing: dict[str, float] = {}
     for split, path in job.outputs:
-        clips = _clips(job.data, split, record)
+        try:
+            clips = _clips(job.data, split, record)
+        except IdentifyError as err:
+            raise BenchmarkError(f"run {job.name} ({job.model}): {err}") from None
         _timed(lambda c: identify(method, model, c, config), clips, job.name, path, split,
                timing)
     return timing
