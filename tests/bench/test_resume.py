@@ -78,3 +78,18 @@ def test_a_run_trained_again_from_scratch_counts_only_its_new_training(
     bench_train.train_runs(BenchmarkConfig(epochs=1), tmp_path / "data", out, [run], timings,
                            lambda _: None)
     assert timings.training_seconds(run.stem, None) > 1000.0
+
+
+@pytest.mark.parametrize("text", ["{", "[]"])
+def test_a_damaged_record_of_the_benchmark_names_its_file(tmp_path: Path, text: str) -> None:
+    from raist.bench.timings import Timings
+    from raist.bench.train import BenchmarkError, _check_finished
+
+    (tmp_path / "timings.json").write_text(text)
+    with pytest.raises(ValueError, match=r"timings\.json is damaged .*delete it"):
+        Timings(tmp_path / "timings.json")
+    folder = tmp_path / "raist-s1"
+    folder.mkdir()
+    (folder / "bench.json").write_text(text)
+    with pytest.raises(BenchmarkError, match=r"bench\.json is damaged .*delete it"):
+        _check_finished(folder, ["--epochs", "1"])

@@ -14,6 +14,21 @@ from typing import Any
 from raist.io import write_json
 
 
+def _read(path: Path) -> dict[str, Any]:
+    """The object of ``path``, or a ValueError naming the file and what to do."""
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as err:
+        data, why = None, str(err)
+    else:
+        why = f"a JSON {type(data).__name__}, not an object"
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is damaged ({why}); delete it to go on (every run is then "
+                         "identified again, and the trainings' times come from their "
+                         "train.json)")
+    return data
+
+
 class Timings:
     """The timings of one benchmark folder.
 
@@ -23,7 +38,7 @@ class Timings:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.data: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
+        self.data: dict[str, Any] = _read(path) if path.is_file() else {}
         for key in ("train_s", "fit_s", "identify"):
             self.data.setdefault(key, {})
 

@@ -86,7 +86,14 @@ def _check_finished(folder: Path, flags: list[str], clips: dict[str, str] | None
     record = folder / "bench.json"
     if not record.is_file():
         return  # trained by hand: taken as it is
-    written = json.loads(record.read_text())
+    try:
+        written = json.loads(record.read_text())
+        why = f"a JSON {type(written).__name__}, not an object"
+    except ValueError as err:
+        written, why = None, str(err)
+    if not isinstance(written, dict):
+        raise BenchmarkError(f"{record} is damaged ({why}); delete it to take the run as it "
+                             "is, unchecked, or delete the folder to train it again")
     made = written.get("flags", [])
     before = written.get("clips")  # a record from before the digests: unchecked
     if clips is not None and before is not None:
