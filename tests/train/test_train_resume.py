@@ -97,3 +97,24 @@ def test_a_restart_interrupted_before_its_first_epoch_does_not_resume_the_old_ru
     assert result.clips_per_second > 0  # it trained: the old run's epochs are not the new ones
     record = read_checkpoint(result.best_model)["record"]
     assert record["train_config"]["learning_rate"] == new.learning_rate
+
+
+def test_a_run_killed_before_its_model_file_writes_it_when_rerun(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from raist.train import run as run_module
+    from raist.train.checkpoint import read_checkpoint
+
+    clips = _clips(8)
+    fit(clips[:6], clips[6:], tmp_path, TINY, dataclasses.replace(FAST, epochs=1))
+    longer = dataclasses.replace(FAST, epochs=2)
+
+    def killed(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(run_module, "save_model", killed)
+        with pytest.raises(KeyboardInterrupt):  # epoch 2 trained, best.pt not yet written
+            fit(clips[:6], clips[6:], tmp_path, TINY, longer)
+    fit(clips[:6], clips[6:], tmp_path, TINY, longer)  # nothing left to train
+    record = read_checkpoint(tmp_path / "best.pt")["record"]
+    assert record["train_config"]["epochs"] == 2  # not the 1-epoch run's file

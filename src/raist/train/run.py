@@ -189,6 +189,23 @@ def _epochs_trained(ckpt: Any) -> int | None:
         return int(epoch) + 1 if isinstance(epoch, int) else None
 
 
+def _model_file_of(path: Path, epochs: int) -> bool:
+    """``path`` is a model file written by a fit of ``epochs`` epochs.
+
+    A run extended to more epochs and stopped after its last epoch, before its model file was
+    written again, still holds the shorter run's file: that one is not this run's.
+    """
+    if not path.is_file():
+        return False
+    from raist.train.checkpoint import CheckpointError, read_checkpoint
+
+    try:
+        record = read_checkpoint(path)["record"]
+    except CheckpointError:
+        return False
+    return (record.get("train_config") or {}).get("epochs") == epochs
+
+
 def check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
     if cfg.epochs < 1:
@@ -410,7 +427,7 @@ def fit(
         seconds=seconds,
         clips_per_second=len(labelled) * epochs.trained / max(seconds, 1e-9),
     )
-    if epochs.trained == 0 and result.best_model.is_file():
+    if epochs.trained == 0 and _model_file_of(result.best_model, train_config.epochs):
         # A finished run trained nothing: its model file stands. Remaking it would redraw the
         # batch-norm pass over the averaged weights (augmented batches, dropout on) from
         # another random state, and change the network of a run that did not change.
