@@ -199,3 +199,11 @@ def test_cli_identify_refuses_a_queue_gate_without_queue_release(
     assert main(["identify", "--ckpt", str(tmp_path / "m.pt"), "--data", str(tmp_path),
                  "--out", str(tmp_path / "p.jsonl"), "--queue-gate", "0.5"]) == 2
     assert "add --queue-release" in capsys.readouterr().err
+
+
+def test_identify_refuses_an_epsilon_of_nan(tmp_path: Path) -> None:
+    from raist.risk.identify import identify_dataset
+
+    ckpt = _checkpoint(tmp_path / "m.pt")
+    with pytest.raises(IdentifyError, match="--epsilon must be >= 0"):  # it named nobody
+        identify_dataset(ckpt, tmp_path, "test", tmp_path / "p.jsonl", epsilon=float("nan"))

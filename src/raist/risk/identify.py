@@ -223,7 +223,7 @@ def identify_dataset(
     if epsilon and not removals:
         raise IdentifyError(f"--epsilon: method {method!r} does not score removals, so no "
                             "least rise of P(Go) applies; leave --epsilon out")
-    if epsilon is not None and epsilon < 0:
+    if epsilon is not None and not epsilon >= 0:  # NaN too
         raise IdentifyError(f"--epsilon must be >= 0 (a rise of P(Go)), got {epsilon}")
     try:
         store = ClipStore(data)
