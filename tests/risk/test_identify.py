@@ -207,3 +207,13 @@ def test_identify_refuses_an_epsilon_of_nan(tmp_path: Path) -> None:
     ckpt = _checkpoint(tmp_path / "m.pt")
     with pytest.raises(IdentifyError, match="--epsilon must be >= 0"):  # it named nobody
         identify_dataset(ckpt, tmp_path, "test", tmp_path / "p.jsonl", epsilon=float("nan"))
+
+
+@pytest.mark.parametrize("gate", ["nan", "1.5"])
+def test_cli_identify_refuses_a_queue_gate_that_is_not_a_probability(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], gate: str) -> None:
+    # NaN released nobody (no f is below it), as if no queue release had been asked for
+    assert main(["identify", "--ckpt", str(tmp_path / "m.pt"), "--data", str(tmp_path),
+                 "--out", str(tmp_path / "p.jsonl"), "--queue-release", "--queue-gate",
+                 gate]) == 2
+    assert "--queue-gate is a threshold" in capsys.readouterr().err

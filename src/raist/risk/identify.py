@@ -141,6 +141,13 @@ def check_delta(delta: float | None) -> None:
         raise IdentifyError(f"--delta is a threshold on P(Stop) in [0, 1], got {delta}")
 
 
+def check_queue_gate(queue_gate: float | None) -> None:
+    """Raise IdentifyError unless ``queue_gate`` is None or a probability in [0, 1]."""
+    if queue_gate is not None and not 0.0 <= queue_gate <= 1.0:  # False for NaN too
+        raise IdentifyError(f"--queue-gate is a threshold on the removal head's P(removing an "
+                            f"agent lets the ego go) in [0, 1], got {queue_gate}")
+
+
 def tuning_grids(delta_for: str, epsilon: float | None,
                  removals: bool) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The epsilons and taus that ``--choose-delta-on`` searches with delta.
@@ -214,6 +221,7 @@ def identify_dataset(
     if head_weight is not None and not 0.0 <= head_weight <= 1.0:
         raise IdentifyError(f"--head-weight must be in [0, 1], got {head_weight}")
     check_delta(delta)
+    check_queue_gate(queue_gate)
     if name is not None and not name.strip():
         raise IdentifyError("--name: give the predictions a method name, e.g. raist-ens")
     if intent not in INTENT_SOURCES:
@@ -322,6 +330,7 @@ def identify_video(
     if intent not in INTENT_SOURCES:
         raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     check_delta(delta)
+    check_queue_gate(queue_gate)
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
     if ego_intent is not None and not any(getattr(getattr(m, "config", None), "ego_intent",
                                                   False) for m in models):
