@@ -145,6 +145,12 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     assert "the table already has a row 'raist'" in capsys.readouterr().err
     assert main([*compared, "--ensembles", "--ensemble", "raist-ens=raist"]) == 2
     assert "the table already has a row 'raist-ens'" in capsys.readouterr().err
+    assert main([*compared, "--ensemble", "both=raist,range"]) == 2  # was refused after training
+    assert "must be network rows of one method, got raist (raist), range (range)" in \
+        capsys.readouterr().err
+    assert main([*compared, "--seeds", "1", "--ensemble", "one=raist"]) == 2
+    assert "have 1 network(s) with --seeds 1; an ensemble needs two or more" in \
+        capsys.readouterr().err
     assert main([*compared, "--ensemble", "raist,range"]) == 2
     assert "--ensemble: expected NAME=ROW,ROW" in capsys.readouterr().err
     assert main([*compared, "--compare", "raist", "nope"]) == 2

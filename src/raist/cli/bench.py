@@ -244,6 +244,7 @@ def _check_compared(cfg: BenchmarkConfig) -> None:
     ``--compare`` may also name an ensemble: a row's (``--ensembles``) or ``--ensemble``'s.
     """
     from raist.bench.config import plan_rows
+    from raist.methods import get_method
 
     try:
         rows, _ = plan_rows(cfg)
@@ -258,6 +259,16 @@ def _check_compared(cfg: BenchmarkConfig) -> None:
         if name in names or (cfg.ensembles and name in [f"{n}-ens" for n in names]):
             raise CommandError(f"--ensemble {name}: the table already has a row {name!r}; "
                                "name the ensemble otherwise")
+        # what ensemble_runs refuses after every training, refused before the first one
+        of = [next(r for r in rows if r.name == source) for source in sources]
+        if len({r.method for r in of}) > 1 or get_method(of[0].method).network is None:
+            raise CommandError(f"--ensemble {name}: its rows must be network rows of one "
+                               f"method, got {', '.join(f'{r.name} ({r.method})' for r in of)}")
+        members = sum(cfg.seeds if r.seeded else 1 for r in of)
+        if members < 2:
+            raise CommandError(f"--ensemble {name}: the rows {', '.join(sources)} have "
+                               f"{members} network(s) with --seeds {cfg.seeds}; an ensemble "
+                               "needs two or more: give --seeds 2 or more, or more rows")
     known = (names + ([f"{n}-ens" for n in names] if cfg.ensembles else [])
              + [name for name, _ in cfg.joint_ensembles])
     unknown = [n for n in cfg.compare if n not in known]
