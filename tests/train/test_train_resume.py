@@ -118,3 +118,15 @@ def test_a_run_killed_before_its_model_file_writes_it_when_rerun(
     fit(clips[:6], clips[6:], tmp_path, TINY, longer)  # nothing left to train
     record = read_checkpoint(tmp_path / "best.pt")["record"]
     assert record["train_config"]["epochs"] == 2  # not the 1-epoch run's file
+
+
+def test_a_run_started_again_plots_only_its_own_epochs(tmp_path: Path) -> None:
+    from raist.viz.plots import fit_logs, read_epoch_metrics
+
+    clips = _clips(8)
+    fit(clips[:6], clips[6:], tmp_path, TINY, dataclasses.replace(FAST, epochs=2))
+    fit(clips[:6], clips[6:], tmp_path, TINY, dataclasses.replace(FAST, epochs=1), resume=False)
+    logs = fit_logs(tmp_path)
+    assert [p.parent.name for p in logs] == ["fit-0"]  # the old run's fit-0 was read too
+    assert len(read_epoch_metrics(logs)["val/loss"]) == 1  # not the old run's epoch 2
+    assert (tmp_path / "logs" / "earlier-0" / "fit-0" / "metrics.csv").is_file()  # kept

@@ -206,6 +206,24 @@ def _model_file_of(path: Path, epochs: int) -> bool:
     return (record.get("train_config") or {}).get("epochs") == epochs
 
 
+def _set_aside_logs(out: Path) -> None:
+    """Move the ``fit-K`` log folders of an earlier run of ``out`` into ``earlier-N/``.
+
+    ``loss_curves.png`` reads every ``logs/fit-K`` as one run's sessions; a run started again
+    from epoch 0 (``--no-resume``, or an old run stopped before its first epoch ended) would
+    show the old run's later epochs as its own. Nothing is deleted.
+    """
+    for name in ("logs", "tensorboard"):
+        folder = out / name
+        old = sorted(folder.glob("fit-*")) if folder.is_dir() else []
+        if not old:
+            continue
+        aside = folder / f"earlier-{len(list(folder.glob('earlier-*')))}"
+        aside.mkdir()
+        for path in old:
+            path.rename(aside / path.name)
+
+
 def check_train_config(cfg: TrainConfig) -> None:
     """Reject training settings that would silently do nothing or break."""
     if cfg.epochs < 1:
@@ -365,6 +383,10 @@ def fit(
     last_cb = L.pytorch.callbacks.ModelCheckpoint(
         dirpath=ckpt_dir, filename="last", save_top_k=1, enable_version_counter=False,
     )
+    last = ckpt_dir / "last.ckpt"
+    resuming = resume and last.exists()
+    if not resuming:  # the run starts from epoch 0: its curves must not read the old epochs
+        _set_aside_logs(out)
     # one log folder per fit call, so a resumed run keeps the earlier epochs' metrics
     version = f"fit-{len(list((out / 'logs').glob('fit-*')))}"
     loggers: list[Any] = [L.pytorch.loggers.CSVLogger(out, name="logs", version=version)]
@@ -401,9 +423,7 @@ def fit(
             num_sanity_val_steps=0,
             plugins=[atomic_checkpoint_io()],
         )
-    last = ckpt_dir / "last.ckpt"
     settings = run_settings(model_config, train_config, record, train_clips, val_clips)
-    resuming = resume and last.exists()
     if resuming:
         check_resume(out, settings, train_config.epochs)
     elif last.exists():
