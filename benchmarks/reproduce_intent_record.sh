@@ -18,6 +18,13 @@
 # after a stop. On 2 idle cores it should take about 4 hours (docs/benchmarks.md,
 # "Reproducing the record with the intent given").
 #
+# The record's networks were trained before commit 0ef8b9d, which gave size-pooled batches a
+# new draw every epoch (docs/results.md, first section); to train them as they were, run the
+# script with the code of an earlier commit on PYTHONPATH:
+#
+#     git worktree add ../raist-0d5c053 0d5c053
+#     PYTHONPATH=../raist-0d5c053/src bash ../raist-0d5c053/benchmarks/reproduce_intent_record.sh DIR
+#
 # Settings (environment): SCALE=0.005 makes every run that many times smaller, to see the
 # chain through in minutes (its figures mean nothing); RAIST and PYTHON name the commands
 # (default: raist and python on PATH); WORKERS the simulation processes; PARALLEL the
