@@ -93,3 +93,16 @@ def test_a_write_syncs_the_file_and_then_its_folder(tmp_path: Path,
     monkeypatch.setattr(os, "fsync", fsync)
     write_json(tmp_path / "a.json", {"x": 1})
     assert synced == ["file", "folder"]
+
+
+def test_read_json_object_names_a_damaged_file_and_the_fix(tmp_path) -> None:
+    from raist.io import read_json_object
+
+    good = tmp_path / "good.json"
+    good.write_text('{"a": 1}')
+    assert read_json_object(good, "fix it") == {"a": 1}
+    for name, text, why in (("torn.json", '{"a": ', "Expecting value"),
+                            ("list.json", "[1, 2]", "a JSON list, not an object")):
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ValueError, match=rf"{name} is damaged \({why}.*\); fix it$"):
+            read_json_object(tmp_path / name, "fix it")

@@ -121,6 +121,24 @@ def write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 2) -
         handle.write("\n")
 
 
+def read_json_object(path: str | os.PathLike[str], fix: str) -> dict[str, Any]:
+    """The JSON object stored in ``path``.
+
+    Raises:
+        ValueError: ``"<path> is damaged (<why>); <fix>"`` for a file that cannot be read, is
+            not JSON (a torn copy, a hand edit) or holds a JSON value that is not an object.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        data, why = None, str(err)
+    else:
+        why = f"a JSON {type(data).__name__}, not an object"
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is damaged ({why}); {fix}")
+    return data
+
+
 def write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_write(path, "w") as handle:

@@ -11,22 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from raist.io import write_json
-
-
-def _read(path: Path) -> dict[str, Any]:
-    """The object of ``path``, or a ValueError naming the file and what to do."""
-    try:
-        data = json.loads(path.read_text())
-    except ValueError as err:
-        data, why = None, str(err)
-    else:
-        why = f"a JSON {type(data).__name__}, not an object"
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} is damaged ({why}); delete it to go on (every run is then "
-                         "identified again, and the trainings' times come from their "
-                         "train.json)")
-    return data
+from raist.io import read_json_object, write_json
 
 
 class Timings:
@@ -38,7 +23,9 @@ class Timings:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.data: dict[str, Any] = _read(path) if path.is_file() else {}
+        self.data: dict[str, Any] = read_json_object(
+            path, "delete it to go on (every run is then identified again, and the trainings' "
+            "times come from their train.json)") if path.is_file() else {}
         for key in ("train_s", "fit_s", "identify"):
             self.data.setdefault(key, {})
 

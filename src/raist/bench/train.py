@@ -20,7 +20,6 @@ process is added to ``timings.json`` (``train_s``).
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -35,7 +34,7 @@ from tqdm import tqdm
 import raist
 from raist.bench.config import BenchmarkConfig, Run, train_flags, what_it_trains
 from raist.bench.timings import Timings
-from raist.io import digest_ids, write_json
+from raist.io import digest_ids, read_json_object, write_json
 
 #: Seconds between redraws of the training bar when no epoch ended (its elapsed time).
 REFRESH_S = 10.0
@@ -87,13 +86,10 @@ def _check_finished(folder: Path, flags: list[str], clips: dict[str, str] | None
     if not record.is_file():
         return  # trained by hand: taken as it is
     try:
-        written = json.loads(record.read_text())
-        why = f"a JSON {type(written).__name__}, not an object"
+        written = read_json_object(record, "delete it to take the run as it is, unchecked, or "
+                                   "delete the folder to train it again")
     except ValueError as err:
-        written, why = None, str(err)
-    if not isinstance(written, dict):
-        raise BenchmarkError(f"{record} is damaged ({why}); delete it to take the run as it "
-                             "is, unchecked, or delete the folder to train it again")
+        raise BenchmarkError(str(err)) from None
     made = written.get("flags", [])
     before = written.get("clips")  # a record from before the digests: unchecked
     if clips is not None and before is not None:

@@ -18,7 +18,7 @@ from torch.utils.data import Dataset
 
 from raist.config import TrainConfig
 from raist.data.clip import Clip
-from raist.io import digest_ids, write_json
+from raist.io import digest_ids, read_json_object, write_json
 from raist.methods import method_of_config
 from raist.train.averaging import WeightAveraging, averaged_network
 from raist.train.checkpoint import atomic_checkpoint_io, save_model
@@ -162,11 +162,8 @@ def check_resume(out: Path, settings: dict[str, Any], epochs: int | None = None)
     path = out / SETTINGS_FILE
     if not path.exists():
         return
-    try:
-        before = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise ValueError(f"{path} is damaged ({err}); delete it to resume unchecked, or train "
-                         "again with --no-resume") from None
+    before = read_json_object(path, "delete it to resume unchecked, or train again with "
+                              "--no-resume")
     changed = []
     for part in ("model_config", "train_config"):
         old, new = before.get(part, {}), settings[part]
