@@ -41,5 +41,14 @@ def test_train_and_identify_the_other_methods(tmp_path: Path,
     assert main(["identify", "--ckpt", attention, "--data", str(data), "--out",
                  str(tmp_path / "x.jsonl"), "--epsilon", "0.1"]) == 2
     assert "does not score removals" in capsys.readouterr().err
+    for flags, named in ((["--queue-release"], "--queue-release / --release-model"),
+                         (["--queue-release", "--queue-gate", "0.5"], "--queue-gate"),
+                         (["--head-weight", "0.5"], "--head-weight")):
+        for ckpt in (li, attention):
+            out = tmp_path / "refused.jsonl"
+            assert main(["identify", "--ckpt", ckpt, "--data", str(data), "--out", str(out),
+                         *flags]) == 2
+            err = capsys.readouterr().err
+            assert named in err and "does not read it" in err and not out.exists()
     assert main(["train", "--method", "range", "--out", str(tmp_path / "r"), *common]) == 2
     assert "expected a method with a network" in capsys.readouterr().err

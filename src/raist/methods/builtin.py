@@ -80,6 +80,8 @@ RAIST_SPEC = MethodSpec(
     identify=_raist,
     network=NetworkSpec(config=ModelConfig, build=RAIST, tasks=("stop", "goal", "cause")),
     removal_scores=True,
+    reads=frozenset({"groups", "group_sizes", "group_candidates", "head_weight", "intent",
+                     "queue_release", "queue_gate"}),
 )
 
 RANDOM_SPEC = MethodSpec(

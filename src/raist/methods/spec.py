@@ -90,6 +90,8 @@ class MethodSpec:
     # model ``identify`` takes, for a method trained without ``raist train``
     seeded: bool = True  # its predictions depend on the seed (a network's training seed, a
     # random draw); False: one run stands for every seed (``raist benchmark`` runs it once)
+    reads: frozenset[str] = frozenset()  # the fields of ``RiskConfig`` beyond delta and
+    # batch_size that its identification reads (``raist identify`` refuses the others' flags)
 
 
 def check_network_inputs(network: str, input_dim: int, appearance: Tensor, mask: Tensor) -> None:

@@ -141,6 +141,28 @@ def check_delta(delta: float | None) -> None:
         raise IdentifyError(f"--delta is a threshold on P(Stop) in [0, 1], got {delta}")
 
 
+def check_method_reads(method: str, *, head_weight: float | None = None,
+                       queue_release: QueueRelease = False,
+                       queue_gate: float | None = None) -> None:
+    """Raise IdentifyError where a flag is given that ``method``'s identification never reads.
+
+    The flags are RAIST's (``MethodSpec.reads``): ``--head-weight``, ``--queue-release`` or
+    ``--release-model``, and ``--queue-gate``; a method that does not read them would give the
+    predictions of its own rule under a command that asked for another.
+    """
+    from raist.methods import get_method
+
+    reads = get_method(method).reads
+    given = [(flag, field) for flag, field, value in (
+        ("--head-weight", "head_weight", head_weight is not None),
+        ("--queue-release / --release-model", "queue_release", bool(queue_release)),
+        ("--queue-gate", "queue_gate", queue_gate is not None)) if value]
+    unread = [flag for flag, field in given if field not in reads]
+    if unread:
+        raise IdentifyError(f"{', '.join(unread)}: the checkpoint's method {method!r} does not "
+                            "read it (RAIST's identification does); leave it out")
+
+
 def check_queue_gate(queue_gate: float | None) -> None:
     """Raise IdentifyError unless ``queue_gate`` is None or a probability in [0, 1]."""
     if queue_gate is not None and not 0.0 <= queue_gate <= 1.0:  # False for NaN too
@@ -227,6 +249,8 @@ def identify_dataset(
     if intent not in INTENT_SOURCES:
         raise IdentifyError(f"--intent: expected one of {INTENT_SOURCES}, got {intent!r}")
     method, models, record = load_members(ckpt)
+    check_method_reads(method, head_weight=head_weight, queue_release=queue_release,
+                       queue_gate=queue_gate)
     removals = get_method(method).removal_scores
     if epsilon and not removals:
         raise IdentifyError(f"--epsilon: method {method!r} does not score removals, so no "
@@ -332,6 +356,7 @@ def identify_video(
     check_delta(delta)
     check_queue_gate(queue_gate)
     method, models, record = load_members(ckpt)  # before decoding: a bad checkpoint fails at once
+    check_method_reads(method, queue_release=queue_release, queue_gate=queue_gate)
     if ego_intent is not None and not any(getattr(getattr(m, "config", None), "ego_intent",
                                                   False) for m in models):
         raise IdentifyError(
