@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import re
 
@@ -99,6 +100,25 @@ def test_rerunning_a_finished_averaged_run_keeps_its_model_file(tmp_path):
     torch.manual_seed(12345)  # another random state than the first run ended with
     fit(clips[:6], clips[6:], run, model, cfg)
     assert all(p.read_bytes() == data for p, data in files.items())
+
+
+def test_a_run_stopped_between_its_model_file_and_its_summary_writes_the_summary(tmp_path):
+    # the rerun of a finished run kept the model file and returned, so a train.json lost to a
+    # stop after best.pt was never written (raist benchmark reads its fit time there)
+    clips = _clips(8)
+    run = tmp_path / "run"
+    cfg = dataclasses.replace(FAST, epochs=1)
+    fit(clips[:6], clips[6:], run, TINY, cfg)
+    first = json.loads((run / "train.json").read_text())
+    model = (run / "best.pt").read_bytes()
+    (run / "train.json").unlink()
+    again = fit(clips[:6], clips[6:], run, TINY, cfg)
+    summary = json.loads((run / "train.json").read_text())
+    assert (run / "best.pt").read_bytes() == model
+    assert summary["seconds"] == first["seconds"] == again.seconds > 0
+    assert summary["record"] == first["record"]
+    assert summary["model_config"] == first["model_config"]
+    assert summary["epochs_run"] == first["epochs_run"]
 
 
 @pytest.mark.parametrize("field", ["removal_head_weight", "head_listwise", "removal_ranking",

@@ -447,7 +447,20 @@ def fit(
     if epochs.trained == 0 and _model_file_of(result.best_model, train_config.epochs):
         # A finished run trained nothing: its model file stands. Remaking it would redraw the
         # batch-norm pass over the averaged weights (augmented batches, dropout on) from
-        # another random state, and change the network of a run that did not change.
+        # another random state, and change the network of a run that did not change. A run
+        # stopped after the model file and before its summary gets the summary now.
+        summary = out / "train.json"
+        if trainer.is_global_zero and not (
+                summary.is_file()
+                and summary.stat().st_mtime_ns >= result.best_model.stat().st_mtime_ns):
+            from raist.train.checkpoint import read_checkpoint
+
+            saved = read_checkpoint(result.best_model)
+            fit_time = saved["record"].get("fit") or {}
+            result = dataclasses.replace(
+                result, seconds=fit_time.get("seconds", result.seconds),
+                clips_per_second=fit_time.get("clips_per_second", result.clips_per_second))
+            _write_summary(out, result, saved["model_config"], saved["record"])
         return result
     if trainer.is_global_zero:
         state = torch.load(best_path, map_location="cpu", weights_only=True)
@@ -461,16 +474,25 @@ def fit(
                                                  trainer.strategy.root_device)
             record.update(averaged)
         record.update(_choose_delta(weights, model_config, val_clips))
+        # the fit's time in the model file too, so that a summary lost to a stop is rebuilt
+        record["fit"] = {"seconds": result.seconds,
+                         "clips_per_second": result.clips_per_second}
         save_model(result.best_model, weights, model_config, record)
-        from raist.viz.plots import fit_logs, plot_loss_curves
-
-        logs = fit_logs(out)
-        if logs:
-            plot_loss_curves(logs, out / "loss_curves.png")
-        write_json(out / "train.json", {
-            **{k: str(v) if isinstance(v, Path) else v
-               for k, v in dataclasses.asdict(result).items()},
-            "model_config": dataclasses.asdict(model_config),
-            "record": record,
-        })
+        _write_summary(out, result, model_config, record)
     return result
+
+
+def _write_summary(out: Path, result: TrainResult, model_config: Any,
+                   record: dict[str, Any]) -> None:
+    """``loss_curves.png`` and ``train.json`` of a run whose model file is written."""
+    from raist.viz.plots import fit_logs, plot_loss_curves
+
+    logs = fit_logs(out)
+    if logs:
+        plot_loss_curves(logs, out / "loss_curves.png")
+    write_json(out / "train.json", {
+        **{k: str(v) if isinstance(v, Path) else v
+           for k, v in dataclasses.asdict(result).items()},
+        "model_config": dataclasses.asdict(model_config),
+        "record": record,
+    })
