@@ -10,13 +10,14 @@ file system, may still miss shards that are running).
 from __future__ import annotations
 
 import filecmp
+import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from raist.data.store import READABLE_FORMAT_VERSIONS, all_manifests, read_manifest
-from raist.io import atomic_write, write_json
+from raist.io import atomic_write, write_json, write_text
 from raist.sim.config import SimConfig
 from raist.sim.generate import SimulationError, dataset_splits, read_dataset_record, summarize
 
@@ -45,6 +46,28 @@ def _copy(src: Path, dst: Path) -> bool:
                               "different datasets (made with other code or settings)")
     with atomic_write(dst) as out, open(src, "rb") as handle:
         shutil.copyfileobj(handle, out)
+    return True
+
+
+def _join_manifest(src: Path, dst: Path) -> bool:
+    """Copy the manifest ``src`` to ``dst``, or add to ``dst`` the rows of ``src`` it lacks.
+
+    ``dst`` may hold an earlier copy of a shard that was stopped and then resumed in its own
+    folder: its rows are a part of those of ``src``. False when ``dst`` holds every row.
+    """
+    if not dst.is_file():
+        return _copy(src, dst)
+    mine = read_manifest(dst)
+    rows = {r["clip_id"]: r for r in mine}
+    for row in read_manifest(src):
+        if rows.setdefault(row["clip_id"], row) != row:
+            raise SimulationError(f"{dst} and {src} describe clip {row['clip_id']} differently; "
+                                  "the folders hold different datasets (made with other code "
+                                  "or settings)")
+    if len(rows) == len(mine):
+        return False
+    ordered = sorted(rows.values(), key=lambda r: (int(r.get("index", 0)), r["clip_id"]))
+    write_text(dst, "".join(json.dumps(r, sort_keys=True) + "\n" for r in ordered))
     return True
 
 
@@ -80,7 +103,7 @@ def merge_shards(out: str | Path, sources: Sequence[str | Path] = ()) -> dict[st
         for manifest in all_manifests(folder):
             for row in read_manifest(manifest):
                 copied += _copy(folder / row["path"], out / row["path"])
-            copied += _copy(manifest, out / manifest.name)
+            copied += _join_manifest(manifest, out / manifest.name)
     cfg = SimConfig.from_dict(mine, out=str(out))
     rows = [r for path in all_manifests(out) for r in read_manifest(path)]
     done = {int(r["index"]) for r in rows}
