@@ -17,6 +17,7 @@ from raist.data.hdd import (
     read_risk_list,
     read_risk_lists,
     read_split,
+    read_timestamps,
 )
 from raist.data.vocab import GOALS, STIMULI
 
@@ -269,3 +270,25 @@ def test_a_bad_can_cell_is_named_by_its_column_and_line(tmp_path: Path) -> None:
     p.write_text("time,speed\n1.0,10\n")
     with pytest.raises(HDDFormatError, match=r"the header lacks \['timestamp'\]"):
         read_can_signals(p)
+
+
+def test_files_saved_with_a_byte_order_mark_read_as_without(tmp_path: Path) -> None:
+    from raist.data.hdd_settings import load_settings
+
+    bom = b"\xef\xbb\xbf"
+    (tmp_path / "can.csv").write_bytes(bom + b"timestamp,speed\n1.0,18\n")
+    can = read_can_signals(tmp_path / "can.csv")
+    assert can.time.tolist() == [1.0] and can.speed.tolist() == [5.0]
+    (tmp_path / "timestamps.csv").write_bytes(bom + b"frame,timestamp\n3,1.0\n4,1.1\n")
+    frames, times = read_timestamps(tmp_path / "timestamps.csv")
+    assert frames.tolist() == [3, 4] and times.tolist() == [1.0, 1.1]
+    (tmp_path / "splits").mkdir()
+    (tmp_path / "splits" / "train.txt").write_bytes(bom + b"s0\ns1\n")
+    (tmp_path / "splits" / "test.txt").write_bytes(bom + b"t0\n")
+    layout = HDDLayout(num_train=2, num_test=1)
+    assert read_split(tmp_path, layout) == {"train": ["s0", "s1"], "test": ["t0"]}
+    (tmp_path / "parked_vehicle.txt").write_bytes(bom + b"201706081335 c1 5 0.1 0.1 0.2 0.2\n")
+    assert [s.session for s in read_risk_list(tmp_path / "parked_vehicle.txt")] == [
+        "201706081335"]
+    (tmp_path / "settings.json").write_bytes(bom + b'{"num_test": 37}')
+    assert load_settings(tmp_path / "settings.json")[0].num_test == 37

@@ -200,17 +200,21 @@ def _number(text: str, kind: type[int] | type[float], where: str) -> float:
 
 
 def _csv_rows(p: Path, what: str, **kwargs: Any) -> list[dict[str, Any]]:
-    """Rows of a UTF-8 csv file with a header, or an HDDFormatError naming the file."""
+    """Rows of a UTF-8 csv file with a header, or an HDDFormatError naming the file.
+
+    A leading byte-order mark (which spreadsheets write) is dropped.
+    """
     try:
-        with p.open(newline="", encoding="utf-8") as handle:
+        with p.open(newline="", encoding="utf-8-sig") as handle:
             return list(csv.DictReader(handle, **kwargs))
     except (UnicodeDecodeError, csv.Error) as err:
         raise HDDFormatError(f"{what} {p} is not a UTF-8 csv file ({err})") from err
 
 
 def _text_lines(p: Path, what: str) -> list[str]:
+    """Lines of a UTF-8 text file (without a leading byte-order mark)."""
     try:
-        return p.read_bytes().decode("utf-8").splitlines()
+        return p.read_bytes().decode("utf-8-sig").splitlines()
     except UnicodeDecodeError as err:
         raise HDDFormatError(f"{what} {p} is not UTF-8 text ({err})") from err
 

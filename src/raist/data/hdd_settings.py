@@ -43,7 +43,7 @@ def load_settings(path: str | Path) -> tuple[HDDLayout, HDDLabelMap]:
     """
     p = Path(path)
     try:
-        obj = json.loads(p.read_text(encoding="utf-8"))
+        obj = json.loads(p.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise HDDFormatError(f"HDD settings file {p}: cannot read it as JSON ({err})") from None
     if not isinstance(obj, dict):
