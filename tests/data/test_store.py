@@ -115,6 +115,19 @@ def test_splits_by_network_without_test_families() -> None:
     assert make_splits(rows, test_families=["arterial"], val_fraction=0.5)["train"]
 
 
+def test_splits_keep_a_network_for_training() -> None:
+    rows = [{"clip_id": f"c{i}", "family": "f", "network": f"n{i % 4}"} for i in range(8)]
+    # 40 % of 4 networks is 2 for val and 2 for test, which left training none
+    assert make_splits(rows, val_fraction=0.4) == {
+        "train": ["c1", "c3", "c5", "c7"], "val": ["c2", "c6"], "test": ["c0", "c4"]}
+    two = [{"clip_id": f"c{i}", "family": "f", "network": "n0"} for i in range(2)]
+    assert make_splits(two) == {"train": ["c1"], "val": ["c0"], "test": []}  # split by clip
+    held = [{"clip_id": "c0", "family": "f", "network": "n0"},
+            {"clip_id": "c1", "family": "g", "network": "n1"}]
+    assert make_splits(held, test_families=["g"], val_fraction=0.6) == {
+        "train": ["c0"], "val": [], "test": ["c1"]}
+
+
 def test_a_stopped_simulation_or_a_shard_says_how_to_finish_it(tmp_path: Path) -> None:
     _dataset(tmp_path)
     (tmp_path / "splits.json").unlink()

@@ -30,6 +30,8 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
     ``val_fraction`` of the remaining *networks*. Without, test and val each take about
     ``val_fraction`` of the networks (a seeded permutation), so no network is shared between
     splits; with fewer than three networks the split falls back to whole clips by index.
+    Training keeps one network (or clip) at least: where the shares would take every one, val
+    takes fewer, and test none where val and test cannot both leave one for training.
 
     Args:
         entries: manifest rows with ``clip_id``, ``family`` and ``network``.
@@ -72,10 +74,13 @@ def make_splits(entries: Sequence[dict[str, Any]], *, test_families: Sequence[st
     n_val = int(round(val_fraction * len(units))) if units else 0
     if val_fraction > 0 and len(units) >= 2:
         n_val = max(1, n_val)
+    # one unit at least stays for training; without test families test takes as many as val
+    # where that leaves one, else none (as raist.sim.plan.network_roles)
+    room = len(units) - 1 if held else max(1, (len(units) - 1) // 2) if len(units) > 1 else 0
+    n_val = min(n_val, room)
+    n_test = 0 if held or len(units) - 2 * n_val < 1 else n_val
     val = set(perm[:n_val])
-    test_units: set[str] = set()
-    if not held:
-        test_units = set(perm[n_val: 2 * n_val])
+    test_units = set(perm[n_val: n_val + n_test])
     split: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     for e in entries:
         unit = e["clip_id"] if by_clip else e["network"]
