@@ -115,6 +115,15 @@ def test_splits_by_network_without_test_families() -> None:
     assert make_splits(rows, test_families=["arterial"], val_fraction=0.5)["train"]
 
 
+def test_a_listed_clip_whose_file_is_missing_says_how_to_remake_it(tmp_path: Path) -> None:
+    _dataset(tmp_path)
+    (tmp_path / "clips" / "s0-000001.npz").unlink()
+    with pytest.raises(FileNotFoundError, match=(
+            r"s0-000001.npz does not exist, though the manifest of .* lists clip 's0-000001'; "
+            r"restore the file, or delete its manifest line and rerun `raist simulate`")):
+        ClipStore(tmp_path).load("s0-000001")
+
+
 def test_splits_keep_a_network_for_training() -> None:
     rows = [{"clip_id": f"c{i}", "family": "f", "network": f"n{i % 4}"} for i in range(8)]
     # 40 % of 4 networks is 2 for val and 2 for test, which left training none

@@ -192,11 +192,22 @@ class ClipStore:
 
         ``images`` as in ``raist.data.clip.load_clip``: False for no frames, depth or instance,
         or a collection of the fields to read.
+
+        Raises:
+            KeyError: the manifest does not list ``clip_id``.
+            FileNotFoundError: the manifest lists it, its file is missing.
+            ClipValidationError: the file is damaged (``raist.data.clip.load_clip``).
         """
         row = self._by_id.get(clip_id)
         if row is None:
             raise KeyError(f"clip {clip_id!r} is not in the manifest of {self.root}")
-        return load_clip(self.root / row["path"], images=images)
+        path = self.root / row["path"]
+        if not path.is_file():  # a rerun remakes only the clips that no manifest lists
+            raise FileNotFoundError(
+                f"clip file {path} does not exist, though the manifest of {self.root} lists "
+                f"clip {clip_id!r}; restore the file, or delete its manifest line and rerun "
+                "`raist simulate` with the same settings to remake it")
+        return load_clip(path, images=images)
 
     def __len__(self) -> int:
         return len(self._rows)
