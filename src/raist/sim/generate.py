@@ -181,7 +181,8 @@ def generate_dataset(cfg: SimConfig, *, progress: bool = True) -> dict[str, Any]
 def dataset_splits(cfg: SimConfig, rows: list[dict[str, Any]]) -> dict[str, list[str]]:
     """Splits of a dataset's manifest rows: by the roles of its networks (``network_roles``).
 
-    Settings with fewer than 3 networks per family (tiny test sets) split by clip instead
+    Settings with fewer than 3 networks per family (tiny test sets) give the networks no
+    roles: ``make_splits`` splits them by network, by clip where there are fewer than 3 in all
     (a negative master seed, which numpy's generators refuse, seeds that split by its hash).
     """
     from raist.sim.plan import network_roles, stable_hash
