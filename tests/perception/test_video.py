@@ -199,6 +199,26 @@ def test_intrinsics_files(tmp_path: Path) -> None:
         load_intrinsics(tmp_path / "none.json", (1, 1), (1, 1))
 
 
+@pytest.mark.parametrize("size,given", [
+    ({"width": 0, "height": 720}, "width 0 and height 720"),  # ZeroDivisionError
+    ({"width": 1e400, "height": 720}, "width inf and height 720"),  # OverflowError
+    ({"width": -1280, "height": 720}, "width -1280 and height 720"),  # K with fx < 0
+    ({"width": 1280}, "width 1280 and height None"),  # silently read at the video's size
+    ({"width": "1280", "height": 720}, "width '1280' and height 720"),
+])
+def test_intrinsics_file_with_a_bad_image_size_is_named(tmp_path: Path, size: dict[str, object],
+                                                        given: str) -> None:
+    j = tmp_path / "k.json"
+    j.write_text(json.dumps({"fx": 1000, "fy": 1000, "cx": 640, "cy": 360, **size}))
+    with pytest.raises(IntrinsicsError, match=rf"k\.json: \"width\" and \"height\" are the "
+                                              rf"size .*got {given}; give both"):
+        load_intrinsics(j, (1080, 1920), (200, 356))
+    j.write_text(json.dumps({"fx": 1000, "fy": 1000, "cx": 640, "cy": 360, "width": 1280.0,
+                             "height": 720}))
+    np.testing.assert_allclose(load_intrinsics(j, (1080, 1920), (200, 356))[0, 0],
+                               1000 * 356 / 1280, rtol=1e-6)
+
+
 def test_synthetic_scene_decodes(tmp_path: Path) -> None:
     sc = three_agents()
     frames = np.stack([sc.render(f)[0] for f in range(sc.num_frames)])

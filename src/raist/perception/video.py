@@ -259,8 +259,8 @@ def intrinsics_from_hfov(height: int, width: int, hfov_deg: float = 90.0,
                     np.float32)
 
 
-def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int],
-                     to_size: tuple[int, int]) -> np.ndarray:
+def scale_intrinsics(K: np.ndarray, from_size: tuple[float, float],
+                     to_size: tuple[float, float]) -> np.ndarray:
     """K of an image resized from ``from_size`` (H, W) to ``to_size`` (H, W)."""
     sy, sx = to_size[0] / from_size[0], to_size[1] / from_size[1]
     S = np.diag([sx, sy, 1.0])
@@ -279,7 +279,8 @@ def load_intrinsics(path: str | os.PathLike[str], source_size: tuple[int, int],
            "or a text file with a 3x3 matrix")
     if not p.is_file():
         raise IntrinsicsError(f"intrinsics file {p} does not exist; expected {fmt}")
-    ref = source_size
+    ref: tuple[float, float] = source_size
+    size: tuple[object, object] | None = None
     try:
         if p.suffix.lower() == ".json":
             obj = json.loads(p.read_text())
@@ -288,8 +289,8 @@ def load_intrinsics(path: str | os.PathLike[str], source_size: tuple[int, int],
             else:
                 K = np.array([[obj["fx"], 0, obj["cx"]], [0, obj["fy"], obj["cy"]], [0, 0, 1]],
                              np.float64)
-            if "width" in obj and "height" in obj:
-                ref = (int(obj["height"]), int(obj["width"]))
+            if "width" in obj or "height" in obj:
+                size = (obj.get("height"), obj.get("width"))
         else:
             K = np.loadtxt(p, dtype=np.float64)
     except (ValueError, KeyError, TypeError) as err:
@@ -298,4 +299,13 @@ def load_intrinsics(path: str | os.PathLike[str], source_size: tuple[int, int],
         raise IntrinsicsError(
             f"intrinsics file {p}: expected a finite 3x3 K with fx, fy > 0, got {K.tolist()}"
         )
+    if size is not None:
+        dims = [v for v in size if isinstance(v, int | float) and not isinstance(v, bool)
+                and math.isfinite(v) and v > 0]
+        if len(dims) != 2:
+            raise IntrinsicsError(
+                f"intrinsics file {p}: \"width\" and \"height\" are the size [px] of the "
+                f"image K refers to, two numbers > 0, got width {size[1]!r} and height "
+                f"{size[0]!r}; give both, or neither when K is at the video's own size")
+        ref = (dims[0], dims[1])
     return scale_intrinsics(K, ref, out_size)
