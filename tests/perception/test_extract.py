@@ -12,7 +12,12 @@ from raist.data.store import ClipStore
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
 from raist.perception.detect import GivenDetector
-from raist.perception.extract import extract_clips, storable_depth, write_dataset
+from raist.perception.extract import (
+    build_front_end,
+    extract_clips,
+    storable_depth,
+    write_dataset,
+)
 from raist.perception.track import DeepSortTracker
 from tests.perception.synth import sampled_scene
 
@@ -168,3 +173,24 @@ def test_cli_extract_names_depth_maps_of_the_wrong_length(scene_video, tmp_path:
     err = capsys.readouterr().err
     assert rc == 2 and f"--depth-maps {short} holds maps of shape (5, 200, 356)" in err
     assert "the video gives 12 frames of 200 x 356" in err and "F >= 12" in err
+
+
+def test_cli_extract_refuses_weights_that_random_weights_would_not_read(
+        scene_video, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    _, path, _, depth = scene_video
+    np.save(tmp_path / "depth.npy", depth)
+    weights = tmp_path / "detector.pt"
+    weights.write_bytes(b"a state dict")  # never opened: random weights were built instead
+    rc = main(["extract", "--video", str(path), "--out", str(tmp_path / "o"), "--clip-len", "6",
+               "--stride", "6", "--detector", "mobilenet", "--random-weights", "--min-size", "96",
+               "--detector-weights", str(weights), "--depth-maps", str(tmp_path / "depth.npy"),
+               "--embedder", "histogram"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        "raist extract: error: --random-weights builds random detector and depth networks, so "
+        "--detector-weights would not be read; give one or the other")
+    assert not (tmp_path / "o" / "manifest.jsonl").exists()
+    with pytest.raises(ValueError, match="so --detector-weights and --depth-weights would not"):
+        build_front_end(ExtractConfig(), random_weights=True, detector_weights=weights,
+                        depth_weights=tmp_path / "depth-model")

@@ -282,8 +282,14 @@ def build_front_end(
 
     Raises:
         WeightsNotFoundError: detector or depth weights missing.
-        ValueError: no depth source, or unreadable depth maps.
+        ValueError: no depth source, unreadable depth maps, or weights with
+            ``random_weights``.
     """
+    given = [flag for flag, value in (("--detector-weights", detector_weights),
+                                      ("--depth-weights", depth_weights)) if value is not None]
+    if random_weights and given:
+        raise ValueError(f"--random-weights builds random detector and depth networks, so "
+                         f"{' and '.join(given)} would not be read; give one or the other")
     depth: DepthSource
     if depth_maps is not None:
         if isinstance(depth_maps, np.ndarray):
