@@ -194,3 +194,16 @@ def test_cli_extract_refuses_weights_that_random_weights_would_not_read(
     with pytest.raises(ValueError, match="so --detector-weights and --depth-weights would not"):
         build_front_end(ExtractConfig(), random_weights=True, detector_weights=weights,
                         depth_weights=tmp_path / "depth-model")
+
+
+def test_depth_maps_that_are_not_one_float_array_are_named(tmp_path: Path) -> None:
+    archive = tmp_path / "d.npz"
+    np.savez(archive, depth=np.ones((12, 200, 356), np.float32))
+    with pytest.raises(ValueError, match=r"d\.npz is an \.npz archive \(arrays \['depth'\]\); "
+                                         r"expected a \.npy float array"):
+        build_front_end(ExtractConfig(), random_weights=True, depth_maps=archive)
+    words = tmp_path / "w.npy"
+    np.save(words, np.array(["near", "far"]))
+    with pytest.raises(ValueError, match=r"--depth-maps .*w\.npy holds <U4 values; expected a "
+                                         r"float array"):
+        build_front_end(ExtractConfig(), random_weights=True, depth_maps=words)

@@ -300,7 +300,15 @@ def build_front_end(
             except (OSError, ValueError) as err:
                 raise ValueError(f"depth maps {depth_maps}: {err}; expected a .npy float "
                                  "array [F, H, W]") from err
+            if not isinstance(maps, np.ndarray):  # an .npz archive
+                names = list(maps.files)
+                maps.close()
+                raise ValueError(f"depth maps {depth_maps} is an .npz archive (arrays {names});"
+                                 " expected a .npy float array [F, H, W], as np.save writes")
         source = "--depth-maps" + ("" if isinstance(depth_maps, np.ndarray) else f" {depth_maps}")
+        if maps.dtype.kind not in "iuf":
+            raise ValueError(f"{source} holds {maps.dtype} values; expected a float array "
+                             "[F, H, W] of depths")
         depth = GivenDepth(np.asarray(maps, np.float32), source=source)
     elif depth_weights is not None:
         depth = TransformersDepth.from_pretrained(depth_weights, config.depth, progress=progress)
