@@ -11,14 +11,16 @@ from raist.data.clip import load_clip
 from raist.data.store import ClipStore
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
-from raist.perception.detect import GivenDetector
+from raist.perception.detect import Detections, GivenDetector, NoDetector
 from raist.perception.extract import (
     build_front_end,
     extract_clips,
+    perceive,
     storable_depth,
     write_dataset,
 )
-from raist.perception.track import DeepSortTracker
+from raist.perception.track import DeepSortTracker, IouTracker
+from raist.perception.video import DecodedVideo
 from tests.perception.synth import sampled_scene
 
 
@@ -207,3 +209,21 @@ def test_depth_maps_that_are_not_one_float_array_are_named(tmp_path: Path) -> No
     with pytest.raises(ValueError, match=r"--depth-maps .*w\.npy holds <U4 values; expected a "
                                          r"float array"):
         build_front_end(ExtractConfig(), random_weights=True, depth_maps=words)
+
+
+def test_given_depth_maps_of_the_wrong_length_are_refused_before_detection() -> None:
+    video = DecodedVideo(np.zeros((4, 8, 10, 3), np.uint8), np.arange(4) / 3, np.arange(4) / 3,
+                         (8, 10), 3.0, Path("v.mp4"))
+    short = GivenDepth(np.ones((3, 8, 10), np.float32), source="--depth-maps d.npy")
+    # NoDetector raises when called: the maps' error must come first, not after hours of
+    # detection
+    with pytest.raises(ValueError, match=r"--depth-maps d\.npy holds maps of shape \(3, 8, 10\);"
+                                         r" the video gives 4 frames of 8 x 10"):
+        perceive(video, ExtractConfig(), NoDetector(), IouTracker(), short, np.eye(3))
+    maps = np.full((4, 8, 10), 7.0, np.float32)
+    boxes = np.array([[2, 2, 6, 6]], np.float32)
+    found = Detections(boxes, np.array([0.9], np.float32), np.array([2]))
+    p = perceive(video, ExtractConfig(), GivenDetector([found] * 4), IouTracker(),
+                 GivenDepth(maps), np.eye(3, dtype=np.float32))
+    np.testing.assert_allclose(p.position[0], [[28.0, 28.0, 7.0]] * 4)
+    assert p.present.all()

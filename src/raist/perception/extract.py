@@ -132,9 +132,10 @@ def perceive(
 
     Tracking runs over the whole video, so a track keeps its id across clips. A depth network
     sees ``DEPTH_CHUNK`` frames at a time and only the tracks' depths are kept (given maps are
-    used as they are).
+    used as they are, and checked against the frames before the detector runs).
     """
     frames = video.frames
+    given = depth.estimate(frames) if isinstance(depth, GivenDepth) else None
     detections = detector.detect(frames)
     tracks = tracker.track(frames, detections)
     boxes = np.nan_to_num(tracks.boxes, nan=0.0)
@@ -142,9 +143,9 @@ def perceive(
     position = np.zeros((tracks.num_tracks, F, 3), np.float32)
     valid = np.zeros((tracks.num_tracks, F), bool)
     keep: list[np.ndarray] | None = [] if config.include_depth else None
-    step = F if isinstance(depth, GivenDepth) else DEPTH_CHUNK
+    step = F if given is not None else DEPTH_CHUNK
     for s in range(0, F, max(1, step)):
-        maps = depth.estimate(frames[s:s + step])
+        maps = given if given is not None else depth.estimate(frames[s:s + step])
         position[:, s:s + step], valid[:, s:s + step] = lift_tracks(
             boxes[:, s:s + step], tracks.present[:, s:s + step], maps, K, config.depth.window)
         if keep is not None:
