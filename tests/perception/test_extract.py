@@ -12,6 +12,7 @@ from raist.data.store import ClipStore
 from raist.perception.config import ExtractConfig, TrackerConfig, VideoConfig
 from raist.perception.depth import GivenDepth
 from raist.perception.detect import Detections, GivenDetector, NoDetector
+from raist.perception.errors import IntrinsicsError
 from raist.perception.extract import (
     build_front_end,
     extract_clips,
@@ -161,6 +162,24 @@ def test_cli_extract_missing_video(tmp_path: Path, capsys: pytest.CaptureFixture
     rc = main(["extract", "--video", str(tmp_path / "none.mp4"), "--out", str(tmp_path / "o"),
                "--random-weights"])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_a_bad_intrinsics_file_is_named_before_the_video_is_decoded(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the file was read after decoding: minutes of a long video before its error
+    video = tmp_path / "broken.mp4"
+    video.write_bytes(b"not a video")  # decoding it would fail with a VideoError
+    bad = tmp_path / "K.json"
+    bad.write_text(json.dumps({"fx": 500.0, "fy": 500.0, "cx": 320.0}))
+    np.save(tmp_path / "depth.npy", np.ones((1, 4, 4), np.float32))
+    rc = main(["extract", "--video", str(video), "--out", str(tmp_path / "o"),
+               "--random-weights", "--depth-maps", str(tmp_path / "depth.npy"),
+               "--intrinsics", str(bad)])
+    assert rc == 2 and "cannot read intrinsics file" in capsys.readouterr().err
+    with pytest.raises(IntrinsicsError, match="cannot read intrinsics file"):
+        extract_clips(video, ExtractConfig(), NoDetector(), IouTracker(TrackerConfig()),
+                      GivenDepth(np.ones((1, 4, 4), np.float32)), intrinsics_file=bad,
+                      progress=False)
 
 
 def test_cli_extract_names_depth_maps_of_the_wrong_length(scene_video, tmp_path: Path,

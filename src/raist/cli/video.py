@@ -138,7 +138,7 @@ def _run_extract(args: argparse.Namespace) -> int:
         resolve_intrinsics,
         write_dataset,
     )
-    from raist.perception.video import read_video
+    from raist.perception.video import read_intrinsics, read_video
 
     cfg = front_end_config(args)
     try:
@@ -153,6 +153,8 @@ def _run_extract(args: argparse.Namespace) -> int:
                                 tracker=args.tracker, depth_weights=args.depth_weights,
                                 depth_maps=args.depth_maps)
         detector, tracker, depth = front.detector, front.tracker, front.depth
+        if args.intrinsics is not None:  # a bad file is named before the video is decoded
+            read_intrinsics(args.intrinsics)
         video = read_video(args.video, cfg.video)
         K = resolve_intrinsics(video, cfg, intrinsics_file=args.intrinsics)
         clips = clips_from_video(video, cfg, detector, tracker, depth, K)

@@ -42,6 +42,7 @@ from raist.perception.video import (
     clip_windows,
     intrinsics_from_hfov,
     load_intrinsics,
+    read_intrinsics,
     read_video,
 )
 
@@ -242,6 +243,8 @@ def extract_clips(
         VideoError: missing / corrupt / empty / too short video.
         IntrinsicsError: unreadable intrinsics.
     """
+    if intrinsics is None and intrinsics_file is not None:
+        read_intrinsics(intrinsics_file)  # a bad file is named before the video is decoded
     video = read_video(video_path, config.video, progress=progress)
     K = resolve_intrinsics(video, config, intrinsics=intrinsics, intrinsics_file=intrinsics_file)
     return clips_from_video(video, config, detector, tracker, depth, K, progress=progress)

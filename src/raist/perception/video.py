@@ -274,12 +274,24 @@ def load_intrinsics(path: str | os.PathLike[str], source_size: tuple[int, int],
     Raises:
         IntrinsicsError: naming the file and the expected format.
     """
+    K, size = read_intrinsics(path)
+    return scale_intrinsics(K, size or source_size, out_size)
+
+
+def read_intrinsics(path: str | os.PathLike[str]) -> tuple[np.ndarray, tuple[float, float] | None]:
+    """K from a JSON or text file, and the size (H, W) of the image it refers to, if given.
+
+    None: K is at the video's own size. Read before a video is decoded, so that a bad file
+    is named before the work.
+
+    Raises:
+        IntrinsicsError: naming the file and the expected format.
+    """
     p = Path(path)
     fmt = ('JSON {"K": 3x3} or {"fx", "fy", "cx", "cy"[, "width", "height"]}, '
            "or a text file with a 3x3 matrix")
     if not p.is_file():
         raise IntrinsicsError(f"intrinsics file {p} does not exist; expected {fmt}")
-    ref: tuple[float, float] = source_size
     size: tuple[object, object] | None = None
     try:
         if p.suffix.lower() == ".json":
@@ -307,5 +319,5 @@ def load_intrinsics(path: str | os.PathLike[str], source_size: tuple[int, int],
                 f"intrinsics file {p}: \"width\" and \"height\" are the size [px] of the "
                 f"image K refers to, two numbers > 0, got width {size[1]!r} and height "
                 f"{size[0]!r}; give both, or neither when K is at the video's own size")
-        ref = (dims[0], dims[1])
-    return scale_intrinsics(K, ref, out_size)
+        return K, (dims[0], dims[1])
+    return K, None
