@@ -182,6 +182,24 @@ def test_a_bad_intrinsics_file_is_named_before_the_video_is_decoded(
                       progress=False)
 
 
+@pytest.mark.parametrize("flags,named", [
+    (["--tracker", "iou", "--embedder", "histogram"], "--embedder: the appearance embedder"),
+    (["--tracker", "iou", "--embedder-size", "64"], "--embedder-size: the appearance"),
+    (["--embedder", "histogram", "--embedder-weights", "w.pt"], "--embedder histogram reads"),
+    (["--depth-output", "metric"], "--depth-maps are given depths"),
+])
+def test_cli_extract_refuses_flags_that_others_leave_unread(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str], named: str) -> None:
+    # each was read by nobody: the tracker, the embedder or the given maps went their own way
+    video = tmp_path / "broken.mp4"
+    video.write_bytes(b"not a video")
+    np.save(tmp_path / "depth.npy", np.ones((1, 4, 4), np.float32))
+    rc = main(["extract", "--video", str(video), "--out", str(tmp_path / "o"),
+               "--random-weights", "--depth-maps", str(tmp_path / "depth.npy"), *flags])
+    err = capsys.readouterr().err
+    assert rc == 2 and named in err and "Traceback" not in err
+
+
 def test_cli_extract_names_depth_maps_of_the_wrong_length(scene_video, tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]
                                                           ) -> None:  # type: ignore[no-untyped-def]

@@ -99,12 +99,30 @@ def _check_device(device: str) -> None:
                                f"cuda:0 to cuda:{count - 1}")
 
 
+def _check_read_flags(args: argparse.Namespace) -> None:
+    """Raise ``CommandError`` for a front-end flag that the other flags leave unread."""
+    embedder = [flag for flag, value in (
+        ("--embedder", args.embedder), ("--embedder-weights", args.embedder_weights),
+        ("--embedder-size", args.embedder_size)) if value is not None]
+    if args.tracker == "iou" and embedder:
+        raise CommandError(f"{', '.join(embedder)}: the appearance embedder is Deep SORT's, "
+                           "and --tracker iou matches boxes alone; leave them out or use "
+                           "--tracker deepsort")
+    if args.embedder == "histogram" and args.embedder_weights is not None:
+        raise CommandError("--embedder-weights are the MobileNetV2 embedder's, and --embedder "
+                           "histogram reads none; leave them out or use --embedder mobilenet")
+    if getattr(args, "depth_maps", None) is not None and args.depth_output is not None:
+        raise CommandError(f"--depth-output {args.depth_output} says what a depth network "
+                           "predicts, and --depth-maps are given depths in metres; leave it out")
+
+
 def front_end_config(args: argparse.Namespace) -> ExtractConfig:
     """The ``ExtractConfig`` of the flags added by ``add_front_end_flags``."""
     import dataclasses
 
     from raist.perception.config import VideoConfig, profile_config, replace_nested
 
+    _check_read_flags(args)
     base = profile_config(args.profile)
     try:
         video = VideoConfig(fps=args.fps, height=args.height, width=args.width,
