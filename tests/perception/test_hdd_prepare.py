@@ -226,3 +226,17 @@ def test_session_counts_below_their_least_are_refused(tmp_path: Path, flag: str,
     err = capsys.readouterr().err
     assert flag in err and value in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_bad_intrinsics_file_is_refused_before_any_session(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    # it was read after the first session's frames, by then minutes into a run
+    (tmp_path / "hdd").mkdir()
+    bad = tmp_path / "K.txt"
+    bad.write_text("1 0 0\n0 1\n")
+    assert main(["hdd", "prepare", "--root", str(tmp_path / "hdd"), "--out",
+                 str(tmp_path / "out"), "--intrinsics", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read intrinsics file" in err and str(bad) in err
+    assert not (tmp_path / "out").exists()

@@ -132,6 +132,14 @@ def front_end_config(args: argparse.Namespace) -> ExtractConfig:
         raise CommandError(str(err)) from None
     if args.device is not None:
         _check_device(args.device)
+    if args.intrinsics is not None:  # a bad file is named before the video is decoded
+        from raist.perception.errors import IntrinsicsError
+        from raist.perception.video import read_intrinsics
+
+        try:
+            read_intrinsics(args.intrinsics)
+        except IntrinsicsError as err:
+            raise CommandError(str(err)) from None
     try:
         cfg = replace_nested(
             base,
@@ -156,7 +164,7 @@ def _run_extract(args: argparse.Namespace) -> int:
         resolve_intrinsics,
         write_dataset,
     )
-    from raist.perception.video import read_intrinsics, read_video
+    from raist.perception.video import read_video
 
     cfg = front_end_config(args)
     try:
@@ -171,8 +179,6 @@ def _run_extract(args: argparse.Namespace) -> int:
                                 tracker=args.tracker, depth_weights=args.depth_weights,
                                 depth_maps=args.depth_maps)
         detector, tracker, depth = front.detector, front.tracker, front.depth
-        if args.intrinsics is not None:  # a bad file is named before the video is decoded
-            read_intrinsics(args.intrinsics)
         video = read_video(args.video, cfg.video)
         K = resolve_intrinsics(video, cfg, intrinsics_file=args.intrinsics)
         clips = clips_from_video(video, cfg, detector, tracker, depth, K)
