@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
+from raist.features import SmallVideoCNN, WeightsUnavailableError
 from tests.features.helpers import random_clip
 from tests.features.test_cache import Counter, _extractor
 
@@ -48,3 +50,25 @@ def test_a_damaged_cache_entry_is_recomputed_and_overwritten(tmp_path: Path,
     np.testing.assert_array_equal(again.agent, good.agent)
     with np.load(path) as data:  # and overwritten with the good values
         np.testing.assert_array_equal(data["agent"], good.agent)
+
+
+def test_a_weights_file_holding_nan_is_refused_naming_the_file(tmp_path: Path) -> None:
+    state = SmallVideoCNN(channels=(8, 16, 32)).trunk.state_dict()
+    state["1.0.weight"][0, 0, 0, 0, 0] = float("nan")
+    path = tmp_path / "diverged.pth"
+    torch.save(state, path)
+    with pytest.raises(WeightsUnavailableError,
+                       match=r"diverged\.pth holds NaN/inf in 1 tensors .*'1\.0\.weight'"):
+        SmallVideoCNN(channels=(8, 16, 32), weights=path)
+
+
+def test_nan_features_are_refused_and_not_cached(tmp_path: Path) -> None:
+    ex = _extractor(tmp_path, context=False)
+    with torch.no_grad():
+        ex.backbone.trunk[0][0].weight[0, 0, 1, 1, 1] = float("inf")
+    ex._key = None  # the weights changed in place
+    clip = random_clip("c", T=4)
+    with pytest.raises(ValueError, match=r"clip 'c': the SmallVideoCNN .* NaN/inf 'agent'"):
+        ex.features(clip)
+    path = ex.cache_path(clip)
+    assert path is not None and not path.exists()

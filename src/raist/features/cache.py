@@ -258,7 +258,17 @@ class FeatureExtractor:
         out = []
         for b, c in enumerate(clips):
             ctx = None if self.context_encoder is None else self.context_encoder.encode(c)
-            out.append(Features(agent_np[b, : c.num_agents].copy(), ego_np[b].copy(), ctx))
+            feats = Features(agent_np[b, : c.num_agents].copy(), ego_np[b].copy(), ctx)
+            for field, arr in (("agent", feats.agent), ("ego", feats.ego),
+                               ("context", feats.context)):
+                if arr is not None and not np.isfinite(arr).all():
+                    net = self.context_encoder if field == "context" else self.backbone
+                    raise ValueError(
+                        f"clip {c.clip_id!r}: the {type(net).__name__} (weights "
+                        f"{getattr(net, 'weights_id', '?')}) gave NaN/inf {field!r} features, "
+                        "which are neither cached nor returned; its parameters hold NaN/inf "
+                        "(a diverged training?): load finite weights")
+            out.append(feats)
         self.computed += len(clips)
         return out
 

@@ -39,7 +39,8 @@ def load_state_dict_file(
         flag: the CLI flag that passes the path (and ``none``), used in the error message.
 
     Raises:
-        WeightsUnavailableError: naming the path when it is missing or not a state dict.
+        WeightsUnavailableError: naming the path when it is missing, not a state dict, or holds
+            NaN/inf (the features computed from it would be NaN).
     """
     p = Path(path)
     if not p.is_file():
@@ -60,6 +61,13 @@ def load_state_dict_file(
         raise WeightsUnavailableError(
             f"{what}: weights file {p} does not hold a state dict (name -> tensor); "
             "save it with torch.save(model.state_dict(), path)"
+        )
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(v.isfinite().all())]
+    if bad:
+        raise WeightsUnavailableError(
+            f"{what}: weights file {p} holds NaN/inf in {len(bad)} tensors (e.g. {bad[:3]}), "
+            "so every feature computed from it would be NaN; pass a checkpoint saved before "
+            f"the training diverged ({flag} PATH) or {flag} none for random initialisation"
         )
     return state
 
