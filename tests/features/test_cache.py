@@ -181,3 +181,15 @@ def test_clip_with_a_bad_frame_shape_is_refused():
     assert video_clip(random_clip().frames, np.zeros((0, 4, 4))).num_agents == 0
     empty = _extractor(None).features(video_clip(random_clip().frames, np.zeros((0, 4, 4))))
     assert empty.agent.shape == (0, 4, 32) and empty.ego.shape == (4, 32)
+
+
+def test_extraction_leaves_a_trainable_backbone_in_its_mode(tmp_path):
+    bb = SmallVideoCNN(channels=(8, 16, 32)).train()
+    ex = FeatureExtractor(bb, None, tmp_path, progress=False)
+    clip = random_clip("c", T=4)
+    first = ex.features(clip)
+    assert bb.training  # still training: its batch norms go on updating their statistics
+    bb.eval()
+    reference = FeatureExtractor(bb, None, None, progress=False).features(clip)
+    assert not bb.training
+    np.testing.assert_array_equal(first.agent, reference.agent)  # computed in eval mode

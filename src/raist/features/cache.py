@@ -241,7 +241,6 @@ class FeatureExtractor:
                     "load the clip with images=True or point cache_dir at its cached features"
                 )
         device = self._device()
-        self.backbone.eval()
         n_max = max(c.num_agents for c in clips)
         T = clips[0].num_frames
         boxes = np.zeros((len(clips), n_max, T, 4), np.float32)
@@ -251,9 +250,14 @@ class FeatureExtractor:
             present[b, : c.num_agents] = c.tracks.present
         frames = torch.from_numpy(np.stack([c.frames for c in clips]))  # type: ignore[misc]
         x = self.backbone.preprocess(frames.to(device))  # (B, 3, T, H, W)
-        agent, ego = self.backbone.extract(
-            x, torch.from_numpy(boxes).to(device), torch.from_numpy(present).to(device)
-        )  # (B, N, T, C), (B, T, C)
+        training = self.backbone.training  # a trainable backbone goes back to its mode after
+        self.backbone.eval()
+        try:
+            agent, ego = self.backbone.extract(
+                x, torch.from_numpy(boxes).to(device), torch.from_numpy(present).to(device)
+            )  # (B, N, T, C), (B, T, C)
+        finally:
+            self.backbone.train(training)
         agent_np, ego_np = agent.float().cpu().numpy(), ego.float().cpu().numpy()
         out = []
         for b, c in enumerate(clips):
