@@ -292,3 +292,17 @@ def test_build_extractor_with_the_mobilenet_context():
                                            context_weights=None, inpaint="none"), progress=False)
     assert resnet.context_encoder.network == "resnet18"
     assert resnet.backbone_key != ex.backbone_key
+
+
+def test_weights_of_another_network_are_named_in_a_short_message(tmp_path):
+    other = tmp_path / "small.pt"
+    torch.save(SmallVideoCNN(channels=(8, 16, 32)).state_dict(), other)
+    for build in (lambda: get_backbone("mobilenetv2", weights=other),
+                  lambda: ContextEncoder(network="mobilenetv2", weights=other)):
+        with pytest.raises(WeightsUnavailableError) as err:
+            build()
+        message = str(err.value)
+        # the ~300 missing keys are cut, so the file and the fix stay readable
+        assert len(message) < 600, len(message)
+        assert f"weights file {other} is not a MobileNetV2 state dict (Missing key(s)" in message
+        assert message.endswith("PATH), 'imagenet' or 'none'")

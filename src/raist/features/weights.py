@@ -122,9 +122,17 @@ def load_weights_into(
     try:
         module.load_state_dict(state, strict=strict)
     except RuntimeError as err:
-        lines = [line.strip() for line in str(err).strip().splitlines()[1:] if line.strip()]
-        detail = " ".join(lines) or type(err).__name__
-        detail = detail if len(detail) <= 200 else detail[:200] + " ..."
         raise WeightsUnavailableError(
-            f"{what}: weights file {source} does not fit the network ({detail}); expected "
-            f"{expected}") from None
+            f"{what}: weights file {source} does not fit the network ({mismatch_detail(err)}); "
+            f"expected {expected}") from None
+
+
+def mismatch_detail(err: RuntimeError, limit: int = 200) -> str:
+    """The mismatches ``load_state_dict`` reports, on one line of at most ``limit`` characters.
+
+    Its message lists every missing key (hundreds for another network), which would bury the
+    file's name and the fix of an error message.
+    """
+    lines = [line.strip() for line in str(err).strip().splitlines()[1:] if line.strip()]
+    detail = " ".join(lines) or type(err).__name__
+    return detail if len(detail) <= limit else detail[:limit] + " ..."
