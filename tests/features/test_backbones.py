@@ -205,6 +205,10 @@ def test_bad_inputs_give_clear_errors():
         bb(torch.zeros(1, 4, 64, 112, 3))
     with pytest.raises(ValueError, match=r"frames: expected uint8 \(B, T, H, W, 3\)"):
         bb.preprocess(torch.zeros(1, 3, 4, 64, 112, dtype=torch.uint8))
+    floats = torch.full((1, 2, 8, 8, 3), 0.5)
+    with pytest.raises(ValueError, match=r"expected uint8 .* got dtype torch.float32"):
+        bb.preprocess(floats)
+    assert bool((floats == 0.5).all())  # the caller's tensor is left as it was
     with pytest.raises(ValueError, match="unknown name 'i3d'"):
         get_backbone("i3d")
     with pytest.raises(ValueError, match="boxes"):

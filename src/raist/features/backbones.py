@@ -246,6 +246,12 @@ class VideoBackbone(nn.Module):
                 f"frames: expected uint8 (B, T, H, W, 3) RGB, got shape {tuple(frames.shape)}; "
                 "stack clip.frames (each [T, H, W, 3]) along a new first axis"
             )
+        if frames.dtype != torch.uint8:  # a float tensor would be scaled by 1/255 in place
+            raise ValueError(
+                f"frames: expected uint8 (B, T, H, W, 3) RGB in 0..255, got dtype {frames.dtype}; "
+                "pass the uint8 clip.frames (float images in [0, 1]: (frames * 255).round()"
+                ".to(torch.uint8))"
+            )
         # (B, 3, T, H, W) in torch.channels_last_3d: the frames' own memory order (the
         # conversion keeps it), which the 3-D convolutions read fastest; normalised in place
         x = frames.permute(0, 4, 1, 2, 3).to(self._mean.device).float()
