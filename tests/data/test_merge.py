@@ -55,3 +55,15 @@ def test_a_shard_that_describes_a_clip_otherwise_is_refused(tmp_path: Path) -> N
     manifest.write_text(manifest.read_text().replace('"stop": false', '"stop": true', 1))
     with pytest.raises(SimulationError, match="describe clip c1 differently"):
         merge_shards(tmp_path / "out", [tmp_path / "m1"])
+
+
+def test_a_manifest_row_without_an_index_is_named(tmp_path: Path) -> None:
+    # the merge counts the shards' clips by their index: a row without one was a KeyError
+    _shard(tmp_path / "m0", 0, [0, 2])
+    _shard(tmp_path / "m1", 1, [1, 3])
+    manifest = tmp_path / "m1" / manifest_name((1, 2))
+    rows = [json.loads(line) for line in manifest.read_text().splitlines()]
+    del rows[1]["index"]
+    manifest.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
+    with pytest.raises(SimulationError, match=r"clips \['c3'\] have no 'index'"):
+        merge_shards(tmp_path / "out", [tmp_path / "m0", tmp_path / "m1"])

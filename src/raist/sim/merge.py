@@ -106,6 +106,12 @@ def merge_shards(out: str | Path, sources: Sequence[str | Path] = ()) -> dict[st
             copied += _join_manifest(manifest, out / manifest.name)
     cfg = SimConfig.from_dict(mine, out=str(out))
     rows = [r for path in all_manifests(out) for r in read_manifest(path)]
+    unindexed = [r["clip_id"] for r in rows if "index" not in r]
+    if unindexed:
+        raise SimulationError(
+            f"{out}: the manifest rows of clips {unindexed[:5]} have no 'index', which raist "
+            "simulate writes for every clip and the merge counts the shards by; merge the "
+            "shard folders raist simulate made (or give those rows their clip's index)")
     done = {int(r["index"]) for r in rows}
     missing = sorted(set(range(cfg.clips)) - done)
     if missing:
