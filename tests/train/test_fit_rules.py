@@ -119,6 +119,10 @@ def test_a_run_stopped_between_its_model_file_and_its_summary_writes_the_summary
     assert summary["record"] == first["record"]
     assert summary["model_config"] == first["model_config"]
     assert summary["epochs_run"] == first["epochs_run"]
+    # a summary of another run (newer on disk than the model file) is written again too
+    (run / "train.json").write_text(json.dumps({**first, "record": {"epochs": 99}}))
+    fit(clips[:6], clips[6:], run, TINY, cfg)
+    assert json.loads((run / "train.json").read_text())["record"] == first["record"]
 
 
 @pytest.mark.parametrize("field", ["removal_head_weight", "head_listwise", "removal_ranking",

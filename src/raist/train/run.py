@@ -449,13 +449,10 @@ def fit(
         # batch-norm pass over the averaged weights (augmented batches, dropout on) from
         # another random state, and change the network of a run that did not change. A run
         # stopped after the model file and before its summary gets the summary now.
-        summary = out / "train.json"
-        if trainer.is_global_zero and not (
-                summary.is_file()
-                and summary.stat().st_mtime_ns >= result.best_model.stat().st_mtime_ns):
-            from raist.train.checkpoint import read_checkpoint
+        from raist.train.checkpoint import read_checkpoint
 
-            saved = read_checkpoint(result.best_model)
+        saved = read_checkpoint(result.best_model)
+        if trainer.is_global_zero and not _summary_of(out / "train.json", saved["record"]):
             fit_time = saved["record"].get("fit") or {}
             result = dataclasses.replace(
                 result, seconds=fit_time.get("seconds", result.seconds),
@@ -480,6 +477,19 @@ def fit(
         save_model(result.best_model, weights, model_config, record)
         _write_summary(out, result, model_config, record)
     return result
+
+
+def _summary_of(path: Path, record: dict[str, Any]) -> bool:
+    """``path`` is a readable ``train.json`` of the model file whose record is ``record``.
+
+    A run extended to more epochs and stopped before its summary was written keeps the
+    shorter run's; the records (the model file's, and the summary's copy) then differ.
+    """
+    try:
+        written = json.loads(path.read_text(encoding="utf-8")).get("record")
+    except (OSError, ValueError, AttributeError):  # missing, torn, or not an object
+        return False
+    return json.dumps(written, sort_keys=True) == json.dumps(record, sort_keys=True)
 
 
 def _write_summary(out: Path, result: TrainResult, model_config: Any,
