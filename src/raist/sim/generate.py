@@ -92,7 +92,7 @@ def _check_folder(cfg: SimConfig) -> Path:
 
 def _append(path: Path, row: dict[str, Any]) -> None:
     """Append one manifest line with a single write + fsync (a torn last line is ignored)."""
-    data = _line(row).encode()
+    data = manifest_line(row).encode()
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, data)
@@ -203,7 +203,8 @@ def unique_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return list(seen.values())
 
 
-def _line(row: dict[str, Any]) -> str:
+def manifest_line(row: dict[str, Any]) -> str:
+    """One manifest row as its line (keys sorted, so that equal rows are equal lines)."""
     return json.dumps(row, sort_keys=True) + "\n"
 
 
@@ -212,7 +213,7 @@ def _sort_manifest(path: Path) -> list[dict[str, Any]]:
     rows = read_manifest(path)
     ordered = sorted(rows, key=lambda r: int(r["index"]))
     if ordered != rows:
-        write_text(path, "".join(_line(r) for r in ordered))
+        write_text(path, "".join(manifest_line(r) for r in ordered))
     return ordered
 
 

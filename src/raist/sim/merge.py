@@ -10,7 +10,6 @@ file system, may still miss shards that are running).
 from __future__ import annotations
 
 import filecmp
-import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +18,13 @@ from typing import Any
 from raist.data.store import READABLE_FORMAT_VERSIONS, all_manifests, read_manifest
 from raist.io import atomic_write, write_json, write_text
 from raist.sim.config import SimConfig
-from raist.sim.generate import SimulationError, dataset_splits, read_dataset_record, summarize
+from raist.sim.generate import (
+    SimulationError,
+    dataset_splits,
+    manifest_line,
+    read_dataset_record,
+    summarize,
+)
 
 #: Settings that differ between the shards of one dataset (per machine).
 _PER_SHARD = ("workers", "shard", "out")
@@ -67,7 +72,7 @@ def _join_manifest(src: Path, dst: Path) -> bool:
     if len(rows) == len(mine):
         return False
     ordered = sorted(rows.values(), key=lambda r: (int(r.get("index", 0)), r["clip_id"]))
-    write_text(dst, "".join(json.dumps(r, sort_keys=True) + "\n" for r in ordered))
+    write_text(dst, "".join(manifest_line(r) for r in ordered))
     return True
 
 
